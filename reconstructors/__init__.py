@@ -1,0 +1,1 @@
+"""Built-in reconstructors. Each is registered in the ``wildbench.reconstructors`` entry-point group."""

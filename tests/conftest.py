@@ -1,0 +1,54 @@
+"""Shared fixtures: small sequences made by the tests, and the shared real clips."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = Path(os.environ.get("WILDBENCH_SHARED", REPO.parent / "shared"))
+
+
+@pytest.fixture(autouse=True)
+def _isolated_cache(tmp_path_factory, monkeypatch):
+    """Each test session uses its own dataset cache, never the user's."""
+    monkeypatch.setenv("WILDBENCH_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
+
+
+@pytest.fixture(scope="session")
+def tiny_sequence_dir(tmp_path_factory) -> Path:
+    """The embedded tiny sequence, made once per session (read-only: copy before changing)."""
+    from wildbench.tiny import make_tiny_sequence
+
+    folder = tmp_path_factory.mktemp("tiny") / "tiny"
+    make_tiny_sequence(folder)
+    return folder
+
+
+@pytest.fixture
+def tiny_copy(tiny_sequence_dir, tmp_path) -> Path:
+    """A private, writable copy of the tiny sequence."""
+    target = tmp_path / "seq"
+    shutil.copytree(tiny_sequence_dir, target)
+    return target
+
+
+@pytest.fixture(scope="session")
+def shared_real() -> Path:
+    """``../shared/data/real`` (the real clips); skips when the checkout has no shared folder beside it."""
+    folder = SHARED / "data" / "real"
+    if not folder.is_dir():
+        pytest.skip(f"real clips not found at {folder} (a fresh clone has no ../shared; set WILDBENCH_SHARED)")
+    return folder
+
+
+def run_cli(*args: str) -> "subprocess.CompletedProcess[str]":
+    """Run the installed ``wildbench`` console script."""
+    import subprocess
+    import sys
+
+    exe = Path(sys.executable).with_name("wildbench")
+    return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=600)

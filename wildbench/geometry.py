@@ -1,0 +1,138 @@
+"""Rigid-body helpers and every convention change used in the project.
+
+Inside wildbench poses are **world-to-camera** with OpenCV camera axes
+(x right, y down, z forward), exactly as COLMAP stores them:
+``x_cam = R @ x_world + t``.  Arrays are batched: ``R`` has shape (N, 3, 3)
+and ``t`` shape (N, 3).  Conversions to other conventions live here and
+nowhere else:
+
+* TUM / evo trajectory files: camera-to-world, quaternion ``qx qy qz qw``.
+* mitsuba ``look_at``: camera-to-world with +X left, +Y up, +Z forward.
+* nerfstudio / OpenGL: camera-to-world with +X right, +Y up, +Z backward.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+#: OpenCV camera axes expressed in mitsuba's camera frame (x and y flipped).
+MITSUBA_FROM_OPENCV = np.diag([-1.0, -1.0, 1.0])
+#: OpenCV camera axes expressed in OpenGL's camera frame (y and z flipped).
+OPENGL_FROM_OPENCV = np.diag([1.0, -1.0, -1.0])
+
+
+def as_batch(R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``R`` as (N, 3, 3) and ``t`` as (N, 3) float64 arrays."""
+    R = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)
+    t = np.asarray(t, dtype=np.float64).reshape(-1, 3)
+    if len(R) != len(t):
+        raise ValueError(f"{len(R)} rotations but {len(t)} translations")
+    return R, t
+
+
+def invert(R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Invert rigid transforms: (R, t) -> (R^T, -R^T t). Works both ways
+    between world-to-camera and camera-to-world."""
+    R, t = as_batch(R, t)
+    Rt = np.transpose(R, (0, 2, 1))
+    return Rt, -np.einsum("nij,nj->ni", Rt, t)
+
+
+def camera_centers(R_w2c: np.ndarray, t_w2c: np.ndarray) -> np.ndarray:
+    """Camera centres in world coordinates, C = -R^T t, shape (N, 3)."""
+    return invert(R_w2c, t_w2c)[1]
+
+
+def compose(R_a, t_a, R_b, t_b) -> tuple[np.ndarray, np.ndarray]:
+    """Compose transforms: (a ∘ b)(x) = R_a (R_b x + t_b) + t_a."""
+    R_a, t_a = as_batch(R_a, t_a)
+    R_b, t_b = as_batch(R_b, t_b)
+    return R_a @ R_b, np.einsum("nij,nj->ni", R_a, t_b) + t_a
+
+
+def quat_xyzw_to_matrix(q_xyzw: np.ndarray) -> np.ndarray:
+    """Unit quaternions (N, 4) in ``x y z w`` order to rotation matrices."""
+    return Rotation.from_quat(np.asarray(q_xyzw, dtype=np.float64).reshape(-1, 4)).as_matrix()
+
+
+def matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) to quaternions ``x y z w`` with w >= 0."""
+    q = Rotation.from_matrix(np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)).as_quat()
+    return q * np.where(q[:, 3:4] < 0, -1.0, 1.0)
+
+
+def tum_to_w2c(position: np.ndarray, q_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """TUM camera-to-world (position, quaternion) to world-to-camera (R, t)."""
+    R_c2w = quat_xyzw_to_matrix(q_xyzw)
+    return invert(R_c2w, np.asarray(position, dtype=np.float64).reshape(-1, 3))
+
+
+def w2c_to_tum(R_w2c: np.ndarray, t_w2c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World-to-camera (R, t) to TUM camera-to-world (position, quaternion xyzw)."""
+    R_c2w, position = invert(R_w2c, t_w2c)
+    return position, matrix_to_quat_xyzw(R_c2w)
+
+
+def mitsuba_c2w_to_w2c(T_c2w_mitsuba: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """mitsuba sensor ``to_world`` 4x4 matrices (N, 4, 4) to OpenCV world-to-camera."""
+    T = np.asarray(T_c2w_mitsuba, dtype=np.float64).reshape(-1, 4, 4)
+    R_c2w = T[:, :3, :3] @ MITSUBA_FROM_OPENCV
+    return invert(R_c2w, T[:, :3, 3])
+
+
+def w2c_to_mitsuba_c2w(R_w2c: np.ndarray, t_w2c: np.ndarray) -> np.ndarray:
+    """OpenCV world-to-camera to mitsuba ``to_world`` 4x4 matrices (N, 4, 4)."""
+    R_c2w, C = invert(R_w2c, t_w2c)
+    T = np.tile(np.eye(4), (len(C), 1, 1))
+    T[:, :3, :3] = R_c2w @ MITSUBA_FROM_OPENCV
+    T[:, :3, 3] = C
+    return T
+
+
+def w2c_to_opengl_c2w(R_w2c: np.ndarray, t_w2c: np.ndarray) -> np.ndarray:
+    """OpenCV world-to-camera to OpenGL/nerfstudio camera-to-world 4x4 (N, 4, 4)."""
+    R_c2w, C = invert(R_w2c, t_w2c)
+    T = np.tile(np.eye(4), (len(C), 1, 1))
+    T[:, :3, :3] = R_c2w @ OPENGL_FROM_OPENCV
+    T[:, :3, 3] = C
+    return T
+
+
+def opengl_c2w_to_w2c(T_c2w_opengl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """OpenGL/nerfstudio camera-to-world 4x4 to OpenCV world-to-camera."""
+    T = np.asarray(T_c2w_opengl, dtype=np.float64).reshape(-1, 4, 4)
+    return invert(T[:, :3, :3] @ OPENGL_FROM_OPENCV, T[:, :3, 3])
+
+
+def look_at_w2c(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """World-to-camera pose (OpenCV axes) of a camera at ``eye`` looking at ``target``.
+
+    ``up`` is the world up direction; the image y axis points against it.
+    Batched over leading dimension of ``eye``/``target``.
+    """
+    eye = np.asarray(eye, dtype=np.float64).reshape(-1, 3)
+    target = np.broadcast_to(np.asarray(target, dtype=np.float64).reshape(-1, 3), eye.shape)
+    up = np.broadcast_to(np.asarray(up, dtype=np.float64).reshape(-1, 3), eye.shape)
+    z = target - eye
+    z = z / np.linalg.norm(z, axis=1, keepdims=True)
+    x = np.cross(z, up)
+    x = x / np.linalg.norm(x, axis=1, keepdims=True)
+    y = np.cross(z, x)
+    R_c2w = np.stack([x, y, z], axis=2)
+    return invert(R_c2w, eye)
+
+
+def rotation_angle(R: np.ndarray) -> np.ndarray:
+    """Rotation angle in radians of each matrix in (N, 3, 3)."""
+    R = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)
+    cos = (np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0
+    return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def check_rotations(R: np.ndarray, atol: float = 1e-6) -> np.ndarray:
+    """Boolean mask of matrices that are proper rotations within ``atol``."""
+    R = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)
+    ortho = np.abs(R @ np.transpose(R, (0, 2, 1)) - np.eye(3)).max(axis=(1, 2)) < atol
+    return ortho & (np.abs(np.linalg.det(R) - 1.0) < atol)
