@@ -1,0 +1,49 @@
+"""The metrics a report shows, in one table: column, label, which direction is better, format.
+
+Columns are those of the compare results table (one row per run; see
+``metrics.evaluate.RunMetrics.to_flat``).  A report shows a metric only when
+its column exists and has a value for at least one run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+
+@dataclass(kw_only=True, frozen=True)
+class MetricSpec:
+    column: str
+    label: str
+    better: Literal["higher", "lower"]
+    fmt: str = "{:.0f}"
+    #: Which table the metric belongs to: the paper's robustness table or the accuracy table.
+    group: Literal["robustness", "accuracy", "psnr"] = "robustness"
+    #: Multiplier applied before formatting (e.g. seconds to minutes).
+    scale: float = 1.0
+
+
+#: The paper's Table II rows, in its order.
+ROBUSTNESS = (
+    MetricSpec(column="n_registered", label="# Registered", better="higher"),
+    MetricSpec(column="n_models", label="# Models", better="lower"),
+    MetricSpec(column="n_breaks", label="# Breaks", better="lower"),
+    MetricSpec(column="wall_s", label="Time (min)", better="lower", fmt="{:.1f}", scale=1 / 60),
+)
+ACCURACY = (
+    MetricSpec(column="completeness", label="Completeness", better="higher", fmt="{:.3f}", group="accuracy"),
+    MetricSpec(column="ate_rmse", label="ATE RMSE (m)", better="lower", fmt="{:.4f}", group="accuracy"),
+    MetricSpec(column="ate_rmse_pct_path", label="ATE (% path)", better="lower", fmt="{:.2f}", group="accuracy"),
+    MetricSpec(column="ate_penalised", label="ATE penalised (m)", better="lower", fmt="{:.4f}", group="accuracy"),
+    MetricSpec(column="rpe_trans", label="RPE trans", better="lower", fmt="{:.4f}", group="accuracy"),
+    MetricSpec(column="rpe_rot_deg", label="RPE rot (deg)", better="lower", fmt="{:.3f}", group="accuracy"),
+    MetricSpec(column="n_rotation_jumps", label="# Rotation jumps", better="lower", group="accuracy"),
+    MetricSpec(column="focal_error_pct", label="Focal error (%)", better="lower", fmt="{:.2f}", group="accuracy"),
+)
+PSNR = (
+    MetricSpec(column="psnr_avg", label="Avg", better="higher", fmt="{:.2f}", group="psnr"),
+    MetricSpec(column="psnr_min", label="min", better="higher", fmt="{:.2f}", group="psnr"),
+    MetricSpec(column="psnr_max", label="max", better="higher", fmt="{:.2f}", group="psnr"),
+)
+ALL = ROBUSTNESS + ACCURACY + PSNR
+BY_COLUMN = {spec.column: spec for spec in ALL}

@@ -1,0 +1,197 @@
+"""The CI regression gate: compare a compare's robustness metrics against a stored baseline.
+
+Baseline file (JSON, ``wildbench-baseline/1``)::
+
+    {"format": "wildbench-baseline/1", "created": "...", "metrics": [...],
+     "entries": {"<sequence>|<method>": {"seeds": [0, 1], "status": ["ok", "ok"],
+                                         "n_registered": [100, 100], ...}}}
+
+Verdicts per (sequence, method, metric), with ``d`` the per-seed change
+signed so that positive is *worse*, and ``tol`` the metric's tolerance:
+
+* one seed (or no paired seeds): ``worse`` if ``d > tol``, ``better`` if ``d < -tol``, else ``equivalent``;
+* several paired seeds: a paired bootstrap (seeded, 2000 resamples) of the
+  mean of ``d`` gives a 95 % interval ``[lo, hi]``: ``worse`` if ``lo > tol``,
+  ``better`` if ``hi < -tol``, ``equivalent`` if ``-tol <= lo`` and ``hi <= tol``,
+  otherwise ``inconclusive``.
+
+A run that was ok in the baseline and is not ok now is ``worse``.  Time is
+compared as a ratio: ``d = current / baseline - 1``.  The gate fails (exit 1)
+when any verdict is ``worse``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import pandas as pd
+
+from wildbench.errors import InputError
+from wildbench.fsutil import atomic_write_json
+
+FORMAT = "wildbench-baseline/1"
+Verdict = Literal["better", "worse", "equivalent", "inconclusive"]
+
+
+@dataclass(kw_only=True, frozen=True)
+class GateMetric:
+    column: str
+    better: Literal["higher", "lower"]
+    tolerance: float
+    relative: bool = False  # compare current / baseline - 1 instead of the difference
+
+
+#: Gate metrics and default tolerances: no registered frame lost, no extra model or break,
+#: ATE within 10 % relative, time within 2x (ratio).
+DEFAULT_GATE: tuple[GateMetric, ...] = (
+    GateMetric(column="n_registered", better="higher", tolerance=0.0),
+    GateMetric(column="n_models", better="lower", tolerance=0.0),
+    GateMetric(column="n_breaks", better="lower", tolerance=0.0),
+    GateMetric(column="ate_rmse", better="lower", tolerance=0.10, relative=True),
+    GateMetric(column="wall_s", better="lower", tolerance=1.0, relative=True),
+)
+
+
+@dataclass(kw_only=True)
+class Finding:
+    sequence: str
+    method: str
+    metric: str
+    verdict: Verdict
+    baseline: float | None
+    current: float | None
+    interval: tuple[float, float] | None = None
+    note: str = ""
+
+
+def gate_metrics(overrides: dict[str, float] | None = None) -> tuple[GateMetric, ...]:
+    """Default gate metrics with tolerances replaced from ``overrides`` (unknown names rejected)."""
+    overrides = dict(overrides or {})
+    known = {m.column for m in DEFAULT_GATE}
+    unknown = set(overrides) - known
+    if unknown:
+        raise InputError(None, f"unknown gate metric(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(known))}")
+    return tuple(GateMetric(column=m.column, better=m.better, relative=m.relative,
+                            tolerance=float(overrides.get(m.column, m.tolerance))) for m in DEFAULT_GATE)
+
+
+def _key(sequence: str, method: str) -> str:
+    return f"{sequence}|{method}"
+
+
+def baseline_from_runs(runs: pd.DataFrame, metrics: tuple[GateMetric, ...] = DEFAULT_GATE) -> dict:
+    """The baseline document of a results table."""
+    entries = {}
+    for (sequence, method), group in runs.sort_values("seed").groupby(["sequence", "method"], sort=False):
+        entry = {"seeds": [int(s) for s in group["seed"]], "status": [str(s) for s in group["status"]]}
+        for m in metrics:
+            if m.column in group:
+                entry[m.column] = [None if pd.isna(v) else float(v) for v in group[m.column]]
+        entries[_key(str(sequence), str(method))] = entry
+    return {"format": FORMAT, "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "metrics": [m.column for m in metrics], "entries": entries}
+
+
+def write_baseline(path: Path, runs: pd.DataFrame) -> None:
+    atomic_write_json(Path(path), baseline_from_runs(runs))
+
+
+def read_baseline(path: Path) -> dict:
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(path, "baseline file does not exist (create it with --update)") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(path, f"cannot read baseline ({exc})") from None
+    if data.get("format") != FORMAT or not isinstance(data.get("entries"), dict):
+        raise InputError(path, f"not a {FORMAT} file")
+    return data
+
+
+def _signed_change(metric: GateMetric, base: np.ndarray, cur: np.ndarray) -> np.ndarray:
+    if metric.relative:
+        change = cur / np.where(base == 0, np.nan, base) - 1.0
+    else:
+        change = cur - base
+    return change if metric.better == "lower" else -change
+
+
+def paired_bootstrap(d: np.ndarray, seed: int = 0, resamples: int = 2000) -> tuple[float, float]:
+    """95 % bootstrap interval of the mean of paired differences ``d``."""
+    rng = np.random.default_rng(seed)
+    means = d[rng.integers(0, len(d), size=(resamples, len(d)))].mean(axis=1)
+    return float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
+
+
+def verdict_for(d: np.ndarray, tolerance: float) -> tuple[Verdict, tuple[float, float] | None]:
+    d = d[np.isfinite(d)]
+    if len(d) == 0:
+        return "inconclusive", None
+    if len(d) == 1:
+        value = float(d[0])
+        return ("worse" if value > tolerance else "better" if value < -tolerance else "equivalent"), None
+    lo, hi = paired_bootstrap(d)
+    if lo > tolerance:
+        return "worse", (lo, hi)
+    if hi < -tolerance:
+        return "better", (lo, hi)
+    if -tolerance <= lo and hi <= tolerance:
+        return "equivalent", (lo, hi)
+    return "inconclusive", (lo, hi)
+
+
+def compare_to_baseline(runs: pd.DataFrame, baseline: dict,
+                        metrics: tuple[GateMetric, ...] = DEFAULT_GATE) -> list[Finding]:
+    """Findings for every (sequence, method) present in both, plus missing entries as ``worse``."""
+    current = baseline_from_runs(runs, metrics)["entries"]
+    findings: list[Finding] = []
+    for key, base in baseline["entries"].items():
+        sequence, _, method = key.partition("|")
+        cur = current.get(key)
+        if cur is None:
+            findings.append(Finding(sequence=sequence, method=method, metric="run", verdict="worse", baseline=None,
+                                    current=None, note="missing from this compare"))
+            continue
+        base_status = dict(zip(base["seeds"], base["status"]))
+        cur_status = dict(zip(cur["seeds"], cur["status"]))
+        newly_failed = [s for s, st in cur_status.items() if st != "ok" and base_status.get(s) == "ok"]
+        if newly_failed:
+            findings.append(Finding(sequence=sequence, method=method, metric="status", verdict="worse",
+                                    baseline=None, current=None, note=f"seed(s) {newly_failed} no longer ok"))
+        paired = [s for s in cur["seeds"] if s in base_status and base_status[s] == "ok" and cur_status[s] == "ok"]
+        for metric in metrics:
+            if metric.column not in base or metric.column not in cur:
+                continue
+            b = dict(zip(base["seeds"], base[metric.column]))
+            c = dict(zip(cur["seeds"], cur[metric.column]))
+            pairs = [(b[s], c[s]) for s in paired if b.get(s) is not None and c.get(s) is not None]
+            if not pairs:
+                continue
+            bv, cv = np.array(pairs, dtype=float).T
+            verdict, interval = verdict_for(_signed_change(metric, bv, cv), metric.tolerance)
+            findings.append(Finding(sequence=sequence, method=method, metric=metric.column, verdict=verdict,
+                                    baseline=float(bv.mean()), current=float(cv.mean()), interval=interval))
+    return findings
+
+
+def format_findings(findings: list[Finding], only_changes: bool = False) -> str:
+    """A readable diff: one line per finding, worse first."""
+    order = {"worse": 0, "inconclusive": 1, "better": 2, "equivalent": 3}
+    lines = []
+    for f in sorted(findings, key=lambda f: (order[f.verdict], f.sequence, f.method, f.metric)):
+        if only_changes and f.verdict == "equivalent":
+            continue
+        values = ""
+        if f.baseline is not None:
+            values = f"  baseline {f.baseline:.6g} -> current {f.current:.6g}"
+        if f.interval is not None:
+            values += f"  (95% CI of change [{f.interval[0]:+.4g}, {f.interval[1]:+.4g}])"
+        mark = {"worse": "WORSE", "better": "better", "equivalent": "same", "inconclusive": "inconclusive"}[f.verdict]
+        lines.append(f"{mark:>12}  {f.sequence} / {f.method} / {f.metric}{values}{'  ' + f.note if f.note else ''}")
+    return "\n".join(lines)

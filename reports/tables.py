@@ -1,0 +1,151 @@
+"""Aggregation over seeds, best-of ranking, and the per-sequence tables shared by every output format.
+
+Input is the compare results table: one row per run with at least the
+columns ``sequence``, ``method`` (the method label), ``seed``, ``status``,
+``error`` and metric columns (see :mod:`reports.columns`).  Failed runs stay
+in the tables as *failed* with their reason; they never get a rank.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from reports.columns import MetricSpec
+
+ID_COLUMNS = ("sequence", "method")
+
+
+@dataclass(kw_only=True)
+class Cell:
+    """One table cell: a metric of one method on one sequence, aggregated over seeds."""
+
+    mean: float | None = None
+    std: float | None = None
+    minimum: float | None = None
+    maximum: float | None = None
+    n_ok: int = 0
+    n_runs: int = 0
+    failure: str | None = None  # first failure reason, when any run failed
+    rank: int | None = None  # 1, 2, 3 for the best three distinct values
+    published: bool = False
+
+    @property
+    def failed(self) -> bool:
+        return self.n_ok == 0
+
+    def text(self, spec: MetricSpec, with_std: bool = True) -> str:
+        if self.failed or self.mean is None:
+            return "failed" if self.n_runs else "–"
+        value = spec.fmt.format(self.mean * spec.scale)
+        if with_std and self.n_ok > 1 and self.std is not None and self.std > 0:
+            value += " ± " + spec.fmt.format(self.std * spec.scale)
+        if self.n_ok < self.n_runs:
+            value += f" ({self.n_runs - self.n_ok}/{self.n_runs} failed)"
+        return value
+
+
+@dataclass(kw_only=True)
+class SequenceTable:
+    """Cells of one sequence: ``cells[metric_column][method]``."""
+
+    sequence: str
+    n_frames: int | None
+    methods: list[str]
+    cells: dict[str, dict[str, Cell]] = field(default_factory=dict)
+
+
+def first_failure(errors: pd.Series) -> str | None:
+    for error in errors.dropna():
+        text = str(error).strip()
+        if text:
+            return text.splitlines()[0][:200]
+    return None
+
+
+def dense_ranks(values: dict[str, float], better: str) -> dict[str, int]:
+    """Rank 1..3 of each key by value (ties share a rank; the next distinct value takes the next rank)."""
+    finite = {k: v for k, v in values.items() if v is not None and np.isfinite(v)}
+    distinct = sorted(set(np.round(list(finite.values()), 9)), reverse=(better == "higher"))
+    rank_of = {v: i + 1 for i, v in enumerate(distinct[:3])}
+    return {k: rank_of[np.round(v, 9)] for k, v in finite.items() if np.round(v, 9) in rank_of}
+
+
+def build_tables(runs: pd.DataFrame, specs: tuple[MetricSpec, ...], methods: list[str] | None = None,
+                 published: dict[str, dict[str, dict[str, float]]] | None = None) -> list[SequenceTable]:
+    """Per-sequence tables of ``specs`` for every method, ranked among measured and published values.
+
+    ``published[sequence][method][column]`` adds the paper's numbers as extra
+    methods named ``"<method> (published)"``.
+    """
+    methods = methods or list(dict.fromkeys(runs["method"]))
+    tables = []
+    for sequence, group in runs.groupby("sequence", sort=False):
+        ok = group[group["status"] == "ok"]
+        n_frames = int(group["n_frames"].dropna().iloc[0]) if "n_frames" in group and group["n_frames"].notna().any() \
+            else None
+        table = SequenceTable(sequence=str(sequence), n_frames=n_frames, methods=list(methods))
+        pub = (published or {}).get(str(sequence), {})
+        pub_methods = [f"{m} (published)" for m in pub]
+        table.methods = list(methods) + pub_methods
+        for spec in specs:
+            row: dict[str, Cell] = {}
+            for method in methods:
+                runs_m = group[group["method"] == method]
+                ok_m = ok[ok["method"] == method]
+                values = pd.to_numeric(ok_m[spec.column], errors="coerce").dropna() if spec.column in ok_m \
+                    else pd.Series(dtype=float)
+                cell = Cell(n_runs=len(runs_m), n_ok=len(ok_m),
+                            failure=first_failure(runs_m.loc[runs_m["status"] != "ok", "error"])
+                            if "error" in runs_m else None)
+                if len(values):
+                    cell.mean, cell.minimum, cell.maximum = float(values.mean()), float(values.min()), float(values.max())
+                    cell.std = float(values.std(ddof=0))
+                row[method] = cell
+            for name, method in zip(pub_methods, pub):
+                value = pub[method].get(spec.column)
+                row[name] = Cell(mean=value, n_ok=1 if value is not None else 0, n_runs=1, published=True)
+            ranks = dense_ranks({m: c.mean for m, c in row.items() if not c.failed and c.mean is not None},
+                                spec.better)
+            for m, rank in ranks.items():
+                row[m].rank = rank
+            if any(c.mean is not None for c in row.values()):
+                table.cells[spec.column] = row
+        tables.append(table)
+    return tables
+
+
+def aggregate(runs: pd.DataFrame) -> pd.DataFrame:
+    """Mean/std/min/max of every numeric metric per (sequence, method) over successful seeds."""
+    numeric = [c for c in runs.columns if c not in ("seed",) and pd.api.types.is_numeric_dtype(runs[c])]
+    ok = runs[runs["status"] == "ok"]
+    stats = ok.groupby(list(ID_COLUMNS), sort=False)[numeric].agg(["mean", "std", "min", "max"])
+    stats.columns = [f"{col}_{stat}" for col, stat in stats.columns]
+    counts = runs.groupby(list(ID_COLUMNS), sort=False).agg(n_runs=("status", "size"),
+                                                           n_ok=("status", lambda s: int((s == "ok").sum())))
+    return counts.join(stats).reset_index()
+
+
+def markdown_table(table: SequenceTable, specs: tuple[MetricSpec, ...]) -> str:
+    """A GitHub-markdown table: metrics as rows, methods as columns; the best value bold and the
+    best three marked with superscripts ¹ ² ³ (ties share a rank)."""
+    marks = {1: "**{}**¹", 2: "{}²", 3: "{}³"}
+    header = "| Metric | " + " | ".join(table.methods) + " |"
+    lines = [header, "|" + "---|" * (len(table.methods) + 1)]
+    for spec in specs:
+        row = table.cells.get(spec.column)
+        if row is None:
+            continue
+        texts = []
+        for method in table.methods:
+            cell = row.get(method, Cell())
+            text = cell.text(spec)
+            if cell.rank:
+                text = marks[cell.rank].format(text)
+            if cell.failed and cell.failure and not cell.published:
+                text += f" ({cell.failure})"
+            texts.append(text.replace("|", "\\|"))
+        lines.append(f"| {spec.label} | " + " | ".join(texts) + " |")
+    return "\n".join(lines)

@@ -1,0 +1,118 @@
+"""Report tables, LaTeX and the regression gate on results tables the tests build."""
+
+import shutil
+import subprocess
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from reports.columns import ROBUSTNESS
+from reports.latex import document, robustness_table
+from reports.regress import baseline_from_runs, compare_to_baseline, gate_metrics, verdict_for
+from reports.tables import build_tables, dense_ranks
+from tests.conftest import run_cli
+
+
+def _runs(seeds=(0,), registered=None, breaks=None):
+    registered = registered or {"A": 100, "B": 90, "C": 100}
+    breaks = breaks or {"A": 0, "B": 3, "C": 1}
+    rows = []
+    for seq in ("s1", "s2"):
+        for method in ("A", "B", "C"):
+            for seed in seeds:
+                rows.append({"sequence": seq, "method": method, "seed": seed, "status": "ok", "error": None,
+                             "n_frames": 100, "n_registered": registered[method], "n_models": 1 if method != "B" else 2,
+                             "n_breaks": breaks[method], "wall_s": {"A": 60.0, "B": 600.0, "C": 120.0}[method],
+                             "ate_rmse": {"A": 0.1, "B": 0.5, "C": 0.2}[method] + 0.001 * seed})
+    return pd.DataFrame(rows)
+
+
+def test_dense_ranks_follow_the_paper():
+    # Table II, Yanshan Park: registered 2989 / 3327 / 3327 -> nd / fs / fs
+    assert dense_ranks({"colmap": 2989, "glomap": 3327, "ours": 3327}, "higher") == {"colmap": 2, "glomap": 1,
+                                                                                    "ours": 1}
+    # breaks 3 / 5 / 0 -> nd / rd / fs
+    assert dense_ranks({"colmap": 3, "glomap": 5, "ours": 0}, "lower") == {"colmap": 2, "glomap": 3, "ours": 1}
+
+
+def test_tables_rank_and_mark_failures():
+    runs = _runs()
+    runs.loc[(runs.sequence == "s2") & (runs.method == "C"), ["status", "error"]] = ["failed", "mapper: no init pair"]
+    tables = build_tables(runs, ROBUSTNESS)
+    s1, s2 = tables
+    assert s1.cells["n_registered"]["A"].rank == 1 and s1.cells["n_registered"]["B"].rank == 2
+    assert s1.cells["n_breaks"]["B"].rank == 3
+    failed = s2.cells["n_registered"]["C"]
+    assert failed.failed and failed.rank is None and "no init pair" in failed.failure
+    assert s2.cells["n_registered"]["B"].rank == 2
+
+
+def test_seed_aggregation_mean_std():
+    runs = _runs(seeds=(0, 1, 2))
+    runs.loc[runs.seed == 1, "n_breaks"] += 3
+    table = build_tables(runs, ROBUSTNESS)[0]
+    cell = table.cells["n_breaks"]["A"]
+    assert cell.mean == pytest.approx(1.0) and cell.std == pytest.approx(np.std([0, 3, 0]))
+    assert cell.n_ok == 3
+
+
+def test_latex_layout_and_colours():
+    tex = robustness_table(build_tables(_runs(), ROBUSTNESS), ROBUSTNESS, caption="x")
+    assert r"\multirow{4}{*}{s1}" in tex and r"\textbf{Time Average} (min)" in tex
+    row = next(line for line in tex.splitlines() if "# Breaks" in line)  # the first sequence's row
+    assert r"\fs 0" in row and r"\nd 1" in row and r"\rd 3" in row
+    assert tex.count(r"\hdashline") == 1 and r"\toprule" in tex and r"\bottomrule" in tex
+
+
+def test_latex_compiles(tmp_path):
+    if shutil.which("pdflatex") is None:
+        pytest.skip("pdflatex is not installed (apt-get install texlive-latex-extra to run this check)")
+    tex = document(robustness_table(build_tables(_runs(), ROBUSTNESS), ROBUSTNESS, caption="Results & more"))
+    (tmp_path / "t.tex").write_text(tex)
+    proc = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "t.tex"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-2000:]
+    assert (tmp_path / "t.pdf").stat().st_size > 1000
+
+
+def test_regress_verdicts():
+    base = _runs(seeds=(0, 1, 2))
+    findings = compare_to_baseline(base, baseline_from_runs(base))
+    assert {f.verdict for f in findings} == {"equivalent"}
+    worse = base.copy()
+    worse.loc[(worse.sequence == "s1") & (worse.method == "A"), "n_breaks"] += 1
+    worse.loc[(worse.sequence == "s2") & (worse.method == "C"), "n_registered"] -= 2
+    bad = {(f.sequence, f.method, f.metric) for f in compare_to_baseline(worse, baseline_from_runs(base))
+           if f.verdict == "worse"}
+    assert bad == {("s1", "A", "n_breaks"), ("s2", "C", "n_registered")}
+    # a tolerance of one break accepts the planted break
+    tolerant = compare_to_baseline(worse, baseline_from_runs(base), gate_metrics({"n_breaks": 1}))
+    assert ("s1", "A", "n_breaks") not in {(f.sequence, f.method, f.metric) for f in tolerant if f.verdict == "worse"}
+
+
+def test_bootstrap_verdicts():
+    assert verdict_for(np.array([0.0, 0.0, 0.0]), 0.0)[0] == "equivalent"
+    assert verdict_for(np.array([1.0, 1.2, 0.9]), 0.0)[0] == "worse"
+    assert verdict_for(np.array([-1.0, -1.2, -0.9]), 0.0)[0] == "better"
+    assert verdict_for(np.array([-1.0, 1.0, 0.0, 2.0]), 0.1)[0] == "inconclusive"
+
+
+def test_regress_cli(tmp_path):
+    base_dir, cur_dir = tmp_path / "base", tmp_path / "cur"
+    base_dir.mkdir(), cur_dir.mkdir()
+    runs = _runs()
+    runs.to_csv(base_dir / "results.csv", index=False)
+    proc = run_cli("regress", str(base_dir), "--baseline", str(tmp_path / "b.json"), "--update")
+    assert proc.returncode == 0, proc.stderr
+    runs.to_csv(cur_dir / "results.csv", index=False)
+    proc = run_cli("regress", str(cur_dir), "--baseline", str(tmp_path / "b.json"))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    runs.loc[0, "n_breaks"] += 1
+    runs.loc[2, "n_registered"] -= 2
+    runs.to_csv(cur_dir / "results.csv", index=False)
+    proc = run_cli("regress", str(cur_dir), "--baseline", str(tmp_path / "b.json"))
+    assert proc.returncode == 1
+    assert "WORSE  s1 / A / n_breaks" in proc.stdout and "WORSE  s1 / C / n_registered" in proc.stdout
+    proc = run_cli("regress", str(cur_dir), "--baseline", str(tmp_path / "missing.json"))
+    assert proc.returncode == 2 and "missing.json" in proc.stderr
