@@ -9,6 +9,8 @@ nowhere else:
 * TUM / evo trajectory files: camera-to-world, quaternion ``qx qy qz qw``.
 * mitsuba ``look_at``: camera-to-world with +X left, +Y up, +Z forward.
 * nerfstudio / OpenGL: camera-to-world with +X right, +Y up, +Z backward.
+* TartanAir: camera-to-world of an NED camera body (+X forward, +Y right, +Z down).
+* EuRoC: quaternions stored ``w x y z``.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from scipy.spatial.transform import Rotation
 MITSUBA_FROM_OPENCV = np.diag([-1.0, -1.0, 1.0])
 #: OpenCV camera axes expressed in OpenGL's camera frame (y and z flipped).
 OPENGL_FROM_OPENCV = np.diag([1.0, -1.0, -1.0])
+#: OpenCV camera axes expressed in an NED camera body frame (x forward, y right, z down; TartanAir).
+NED_FROM_OPENCV = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
 
 def as_batch(R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -104,6 +108,20 @@ def opengl_c2w_to_w2c(T_c2w_opengl: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     T = np.asarray(T_c2w_opengl, dtype=np.float64).reshape(-1, 4, 4)
     return invert(T[:, :3, :3] @ OPENGL_FROM_OPENCV, T[:, :3, 3])
 
+
+def quat_wxyz_to_xyzw(q_wxyz: np.ndarray) -> np.ndarray:
+    """Quaternions (N, 4) stored ``w x y z`` (EuRoC) to ``x y z w``."""
+    q = np.asarray(q_wxyz, dtype=np.float64).reshape(-1, 4)
+    return q[:, [1, 2, 3, 0]]
+
+
+def ned_c2w_to_w2c(position: np.ndarray, q_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """TartanAir camera-to-world poses of an NED camera body to OpenCV world-to-camera.
+
+    Only the camera axes change; the world frame is kept as given (NED, z down).
+    """
+    R_c2w = quat_xyzw_to_matrix(q_xyzw) @ NED_FROM_OPENCV
+    return invert(R_c2w, np.asarray(position, dtype=np.float64).reshape(-1, 3))
 
 def look_at_w2c(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)
                 ) -> tuple[np.ndarray, np.ndarray]:
