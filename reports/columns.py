@@ -28,7 +28,7 @@ ROBUSTNESS = (
     MetricSpec(column="n_registered", label="# Registered", better="higher"),
     MetricSpec(column="n_models", label="# Models", better="lower"),
     MetricSpec(column="n_breaks", label="# Breaks", better="lower"),
-    MetricSpec(column="wall_s", label="Time (min)", better="lower", fmt="{:.1f}", scale=1 / 60),
+    MetricSpec(column="wall_s", label="Time (min)", better="lower", fmt="{:.2f}", scale=1 / 60),
 )
 ACCURACY = (
     MetricSpec(column="completeness", label="Completeness", better="higher", fmt="{:.3f}", group="accuracy"),

@@ -1,0 +1,231 @@
+"""Assemble a compare's report: Markdown, single-file HTML (images embedded) and LaTeX."""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from reports.columns import ACCURACY, PSNR, ROBUSTNESS
+from reports.latex import document, psnr_table, robustness_table
+from reports.load import CompareResults, load_compare
+from reports.tables import SequenceTable, build_tables, markdown_table
+from wildbench.fsutil import atomic_write_text
+
+FORMATS = ("md", "html", "latex")
+
+
+@dataclass(kw_only=True)
+class Report:
+    """Everything a report shows, independent of the output format."""
+
+    title: str
+    robustness: list[SequenceTable]
+    accuracy: list[SequenceTable]
+    psnr: list[SequenceTable]
+    definitions: list[str]
+    methods: dict[str, str]  # method label -> description (reconstructor, config, priors, reference)
+    failures: list[tuple[str, str, int, str]]  # sequence, method, seed, reason
+    plots: dict[str, Path] = field(default_factory=dict)  # caption -> PNG
+
+
+def _definitions() -> list[str]:
+    lines = []
+    try:
+        from metrics.evaluate import MetricsConfig
+    except ImportError:
+        return ["(metric definitions unavailable: the metrics package is not installed)"]
+    text = MetricsConfig().describe()
+    lines += [line for line in str(text).splitlines() if line.strip()]
+    lines.append("PSNR is a CPU radiance-field proxy of the paper's Nerfacto protocol (see metrics.psnr), "
+                 "not Nerfacto itself.")
+    lines.append("Cells show the mean over successful seeds (± standard deviation when several); "
+                 "a run that failed is shown as failed with its reason and never ranked.")
+    lines.append("Ranks: the best three distinct values per sequence and metric (ties share a rank); "
+                 "published values from the paper take part in the ranking and are marked as published.")
+    return lines
+
+
+def _method_descriptions(results: CompareResults) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for method, group in results.runs.groupby("method", sort=False):
+        row = group.iloc[0]
+        name = row.get("method_name", method)
+        config = row.get("config")
+        text = f"reconstructor `{name}`"
+        if isinstance(config, str) and config not in ("", "{}"):
+            text += f", config {config}"
+        if bool(row.get("reference", False)):
+            text += " — REFERENCE (ground truth, not a method to rank)"
+        out[str(method)] = text
+    return out
+
+
+#: Published metric names of the manifest (``overall`` table) -> results-table columns, with a scale.
+PUBLISHED_COLUMNS = {"registered": ("n_registered", 1.0), "models": ("n_models", 1.0), "breaks": ("n_breaks", 1.0),
+                     "minutes": ("wall_s", 60.0)}
+
+
+def _published(sequences: list[str]) -> dict[str, dict[str, dict[str, float]]]:
+    """``{sequence: {method: {column: value}}}`` of the paper's numbers for sequences in the manifest."""
+    try:
+        from wildbench.ingest.manifest import load_manifest, published_numbers
+    except ImportError:
+        return {}
+    known = load_manifest()
+    found: dict[str, dict[str, dict[str, float]]] = {}
+    for sequence in sequences:
+        if sequence not in known:
+            continue
+        numbers = published_numbers(sequence)
+        per_method: dict[str, dict[str, float]] = {}
+        for method, values in numbers.get("overall", {}).items():
+            for key, (column, scale) in PUBLISHED_COLUMNS.items():
+                if values.get(key) is not None:
+                    per_method.setdefault(method, {})[column] = float(values[key]) * scale
+        for method, values in numbers.get("psnr", {}).items():
+            for key in ("avg", "min", "max"):
+                if values.get(key) is not None:
+                    per_method.setdefault(method, {})[f"psnr_{key}"] = float(values[key])
+        if per_method:
+            found[sequence] = per_method
+    return found
+
+
+def collect(results: CompareResults, plots_dir: Path | None = None) -> Report:
+    runs = results.runs
+    published = _published(results.sequences)
+    failures = [(str(r["sequence"]), str(r["method"]), int(r["seed"]), str(r.get("error") or "").strip()[:300])
+                for _, r in runs[runs["status"] != "ok"].iterrows()]
+    report = Report(title=f"wildbench compare: {results.root.name}",
+                    robustness=build_tables(runs, ROBUSTNESS, results.methods, published),
+                    accuracy=build_tables(runs, ACCURACY, results.methods),
+                    psnr=build_tables(runs, PSNR, results.methods, published),
+                    definitions=_definitions(), methods=_method_descriptions(results), failures=failures)
+    if plots_dir is not None:
+        from reports.plots import make_plots
+
+        report.plots = make_plots(results, plots_dir)
+    return report
+
+
+def to_markdown(report: Report, image_links: bool = True) -> str:
+    parts = [f"# {report.title}", "", "## Methods", ""]
+    parts += [f"- **{m}**: {d}" for m, d in report.methods.items()]
+    for heading, tables, specs in (("Robustness (the paper's Table II)", report.robustness, ROBUSTNESS),
+                                   ("Accuracy against ground truth", report.accuracy, ACCURACY),
+                                   ("Rendering (PSNR proxy)", report.psnr, PSNR)):
+        shown = [t for t in tables if t.cells]
+        if not shown:
+            continue
+        parts += ["", f"## {heading}"]
+        for table in shown:
+            frames = f" ({table.n_frames} frames)" if table.n_frames else ""
+            parts += ["", f"### {table.sequence}{frames}", "", markdown_table(table, specs)]
+    if report.failures:
+        parts += ["", "## Failed runs", "", "| Sequence | Method | Seed | Reason |", "|---|---|---|---|"]
+        parts += [f"| {s} | {m} | {k} | {r.splitlines()[0] if r else 'unknown'} |".replace("\n", " ")
+                  for s, m, k, r in report.failures]
+    if report.plots and image_links:
+        parts += ["", "## Plots"]
+        parts += [f"\n![{caption}](plots/{path.name})" for caption, path in report.plots.items()]
+    parts += ["", "## Definitions", ""] + [f"- {line}" for line in report.definitions]
+    return "\n".join(parts) + "\n"
+
+
+def to_html(report: Report) -> str:
+    """One self-contained HTML page: the Markdown tables rendered as HTML, images inlined as base64."""
+    body = [f"<h1>{html.escape(report.title)}</h1>", "<h2>Methods</h2><ul>"]
+    body += [f"<li><b>{html.escape(m)}</b>: {html.escape(d)}</li>" for m, d in report.methods.items()]
+    body.append("</ul>")
+    for heading, tables, specs in (("Robustness (the paper's Table II)", report.robustness, ROBUSTNESS),
+                                   ("Accuracy against ground truth", report.accuracy, ACCURACY),
+                                   ("Rendering (PSNR proxy)", report.psnr, PSNR)):
+        shown = [t for t in tables if t.cells]
+        if not shown:
+            continue
+        body.append(f"<h2>{html.escape(heading)}</h2>")
+        for table in shown:
+            frames = f" ({table.n_frames} frames)" if table.n_frames else ""
+            body.append(f"<h3>{html.escape(table.sequence + frames)}</h3><table><tr><th>Metric</th>"
+                        + "".join(f"<th>{html.escape(m)}</th>" for m in table.methods) + "</tr>")
+            for spec in specs:
+                row = table.cells.get(spec.column)
+                if row is None:
+                    continue
+                cells = []
+                for method in table.methods:
+                    cell = row.get(method)
+                    text = cell.text(spec) if cell else "–"
+                    title = html.escape(cell.failure or "") if cell and cell.failed else ""
+                    cls = f"r{cell.rank}" if cell and cell.rank else ("failed" if cell and cell.failed else "")
+                    cells.append(f'<td class="{cls}" title="{title}">{html.escape(text)}</td>')
+                body.append(f"<tr><td>{html.escape(spec.label)}</td>{''.join(cells)}</tr>")
+            body.append("</table>")
+    if report.failures:
+        body.append("<h2>Failed runs</h2><table><tr><th>Sequence</th><th>Method</th><th>Seed</th><th>Reason</th></tr>")
+        body += [f"<tr><td>{html.escape(s)}</td><td>{html.escape(m)}</td><td>{k}</td><td><pre>{html.escape(r)}</pre>"
+                 "</td></tr>" for s, m, k, r in report.failures]
+        body.append("</table>")
+    if report.plots:
+        body.append("<h2>Plots</h2>")
+        for caption, path in report.plots.items():
+            data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
+            body.append(f'<figure><img src="data:image/png;base64,{data}" alt="{html.escape(caption)}">'
+                        f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+    body.append("<h2>Definitions</h2><ul>" + "".join(f"<li>{html.escape(d)}</li>" for d in report.definitions)
+                + "</ul>")
+    style = ("body{font-family:sans-serif;max-width:1200px;margin:auto}table{border-collapse:collapse;margin:8px 0}"
+             "td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}td:first-child{text-align:left}"
+             ".r1{background:#8fd18f;font-weight:bold}.r2{background:#b8f0c8}.r3{background:#fff3a0}"
+             ".failed{color:#999}img{max-width:100%}pre{white-space:pre-wrap;margin:0;text-align:left}")
+    return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(report.title)}</title>"
+            f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n")
+
+
+def to_latex(report: Report) -> str:
+    bodies = [robustness_table([t for t in report.robustness if t.cells], ROBUSTNESS,
+                               caption="Reconstruction results (measured; published numbers in italics).")]
+    if any(t.cells for t in report.psnr):
+        bodies.append(psnr_table(report.psnr, PSNR, caption="Rendering results: average/min/max PSNR (CPU "
+                                                              "radiance-field proxy) over segments."))
+    return document(*bodies)
+
+
+def write_report(compare_dir: str | Path, formats: tuple[str, ...] = FORMATS, out: str | Path | None = None,
+                 plots: bool = True) -> list[Path]:
+    """Write the report files; returns their paths. ``out`` is a file (one format) or a folder."""
+    results = load_compare(compare_dir)
+    unknown = set(formats) - set(FORMATS)
+    if unknown:
+        from wildbench.errors import InputError
+
+        raise InputError(None, f"unknown report format(s) {', '.join(sorted(unknown))}; known: {', '.join(FORMATS)}")
+    out_path = Path(out) if out is not None else results.root / "report"
+    single_file = out is not None and len(formats) == 1 and out_path.suffix != ""
+    folder = out_path.parent if single_file else out_path
+    folder.mkdir(parents=True, exist_ok=True)
+    report = collect(results, plots_dir=folder / "plots" if plots else None)
+    writers = {"md": ("report.md", to_markdown), "html": ("report.html", to_html), "latex": ("tables.tex", to_latex)}
+    written = []
+    for fmt in formats:
+        name, writer = writers[fmt]
+        target = out_path if single_file else folder / name
+        atomic_write_text(target, writer(report))
+        written.append(target)
+    atomic_write_text(folder / "report.json", json.dumps({"definitions": report.definitions,
+                                                          "failures": report.failures,
+                                                          "plots": {k: str(v) for k, v in report.plots.items()}},
+                                                         indent=2))
+    return written
+
+
+def summary_frame(results: CompareResults) -> pd.DataFrame:
+    """The aggregate table (per sequence and method) as a DataFrame, for printing."""
+    from reports.tables import aggregate
+
+    return aggregate(results.runs)

@@ -1,0 +1,221 @@
+"""Report plots (matplotlib, PNG): top-down trajectories, per-stage time bars, ATE over frames.
+
+Trajectories are drawn per sequence, one panel per method (its first
+successful seed), each model in its own colour.  With ground truth, every
+model is Sim(3)-aligned to it separately (disconnected models have
+independent gauges) and the ground truth is drawn in grey; breaks found by
+the metrics are marked with red crosses.  The top-down view is the plane of
+the two main axes of the ground-truth (else the largest model's) centres.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from reports.load import CompareResults  # noqa: E402
+
+MODEL_COLOURS = plt.get_cmap("tab10").colors
+
+
+def _plane(points: np.ndarray) -> np.ndarray:
+    """(3, 2) projection onto the two main axes of ``points``."""
+    centred = points - points.mean(axis=0)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    return vt[:2].T
+
+
+def _break_frames(row: pd.Series) -> list[int]:
+    value = row.get("break_frames")
+    if value is None or (isinstance(value, float) and np.isnan(value)):
+        return []
+    if isinstance(value, str):
+        try:
+            value = json.loads(value)
+        except json.JSONDecodeError:
+            return []
+    return [int(v) for v in np.atleast_1d(value)]
+
+
+def _models(run_dir: Path, sequence):
+    from wildbench.colmap_model import model_poses
+    from wildbench.run import RunFolder
+
+    return [model_poses(rec, sequence) for rec in RunFolder(run_dir).reconstructions()]
+
+
+def _aligned_centres(model, gt) -> tuple[np.ndarray, np.ndarray]:
+    """Centres of ``model`` Sim(3)-aligned to ground truth (when ≥ 3 frames overlap) and their frame ids."""
+    from metrics.align import AlignmentError, align
+
+    centres = model.centers
+    if gt is None:
+        return centres, model.frame_indices
+    gt_centres = dict(zip(gt.frame_indices.tolist(), gt.centers))
+    common = [k for k, f in enumerate(model.frame_indices) if int(f) in gt_centres]
+    if len(common) < 3:
+        return centres, model.frame_indices
+    try:
+        sim = align(centres[common], np.array([gt_centres[int(model.frame_indices[k])] for k in common]), "sim3")
+    except AlignmentError:
+        return centres, model.frame_indices
+    return sim.apply_points(centres), model.frame_indices
+
+
+def _first_ok_runs(results: CompareResults, sequence: str) -> list[tuple[str, pd.Series]]:
+    runs = results.runs[(results.runs["sequence"] == sequence)]
+    chosen = []
+    for method in results.methods:
+        rows = runs[runs["method"] == method].sort_values("seed")
+        ok = rows[rows["status"] == "ok"]
+        if len(rows):
+            chosen.append((method, ok.iloc[0] if len(ok) else rows.iloc[0]))
+    return chosen
+
+
+def _load_sequence(row: pd.Series):
+    from wildbench.errors import InputError
+    from wildbench.sequence import Sequence
+
+    path = row.get("sequence_path")
+    if path is None or (isinstance(path, float) and np.isnan(path)):
+        return None
+    try:
+        return Sequence.load(path, check="none")
+    except InputError:
+        return None
+
+
+def trajectory_figure(results: CompareResults, sequence_name: str, out: Path) -> Path | None:
+    chosen = _first_ok_runs(results, sequence_name)
+    if not chosen:
+        return None
+    sequence = _load_sequence(chosen[0][1])
+    if sequence is None:
+        return None
+    gt = sequence.groundtruth()
+    fig, axes = plt.subplots(1, len(chosen), figsize=(4.2 * len(chosen), 4.2), squeeze=False)
+    projection = None
+    if gt is not None and len(gt) >= 3:
+        projection = _plane(gt.centers)
+    for ax, (method, row) in zip(axes[0], chosen):
+        ax.set_title(f"{method} (seed {int(row['seed'])})", fontsize=9)
+        ax.set_aspect("equal", adjustable="datalim")
+        run_dir = results.run_dir(row)
+        if row["status"] != "ok" or run_dir is None or not run_dir.is_dir():
+            ax.text(0.5, 0.5, f"{row['status']}", ha="center", va="center", transform=ax.transAxes, color="gray")
+            continue
+        models = [m for m in _models(run_dir, sequence) if len(m)]
+        if not models:
+            continue
+        if projection is None:
+            projection = _plane(models[0].centers) if len(models[0]) >= 3 else np.eye(3)[:, :2]
+        if gt is not None:
+            g = gt.centers @ projection
+            ax.plot(g[:, 0], g[:, 1], color="0.7", lw=2.5, label="ground truth", zorder=1)
+        breaks = set(_break_frames(row))
+        for k, model in enumerate(models):
+            centres, frames = _aligned_centres(model, gt)
+            p = centres @ projection
+            colour = MODEL_COLOURS[k % len(MODEL_COLOURS)]
+            ax.plot(p[:, 0], p[:, 1], "-", color=colour, lw=1.2, label=f"model {k} ({len(model)})", zorder=2)
+            if k == 0 and breaks:
+                at = np.isin(frames, list(breaks))
+                ax.plot(p[at, 0], p[at, 1], "x", color="red", ms=9, mew=2, label="break", zorder=3)
+        ax.legend(fontsize=7, loc="best")
+    fig.suptitle(f"{sequence_name}: top-down trajectories" + (" (Sim(3)-aligned to ground truth)" if gt else ""),
+                 fontsize=10)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def time_figure(results: CompareResults, out: Path) -> Path | None:
+    """Stacked per-stage wall time (mean over ok seeds) per sequence and method."""
+    runs = results.runs[results.runs["status"] == "ok"]
+    stage_cols = [c for c in runs.columns if c.startswith("time_") and c.endswith("_s")]
+    if runs.empty or not stage_cols:
+        return None
+    means = runs.groupby(["sequence", "method"], sort=False)[stage_cols].mean().fillna(0.0)
+    labels = [f"{s}\n{m}" for s, m in means.index]
+    fig, ax = plt.subplots(figsize=(max(5, 0.9 * len(labels) + 2), 4))
+    bottom = np.zeros(len(means))
+    for k, col in enumerate(stage_cols):
+        ax.bar(range(len(means)), means[col].to_numpy(), bottom=bottom, label=col[5:-2],
+               color=plt.get_cmap("tab20").colors[k % 20])
+        bottom += means[col].to_numpy()
+    ax.set_xticks(range(len(means)), labels, fontsize=7, rotation=45, ha="right")
+    ax.set_ylabel("wall time (s)")
+    ax.set_title("time per stage (mean over successful seeds)", fontsize=10)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def ate_figure(results: CompareResults, sequence_name: str, out: Path) -> Path | None:
+    """Camera-centre error of each method's largest model (Sim(3)-aligned) along the frames."""
+    chosen = [(m, r) for m, r in _first_ok_runs(results, sequence_name) if r["status"] == "ok"]
+    if not chosen:
+        return None
+    sequence = _load_sequence(chosen[0][1])
+    gt = sequence.groundtruth() if sequence is not None else None
+    if gt is None:
+        return None
+    gt_centres = dict(zip(gt.frame_indices.tolist(), gt.centers))
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    drawn = False
+    for method, row in chosen:
+        run_dir = results.run_dir(row)
+        if run_dir is None or not run_dir.is_dir():
+            continue
+        models = _models(run_dir, sequence)
+        if not models or len(models[0]) < 3:
+            continue
+        centres, frames = _aligned_centres(models[0], gt)
+        known = np.array([int(f) in gt_centres for f in frames])
+        errors = np.linalg.norm(centres[known] - np.array([gt_centres[int(f)] for f in frames[known]]), axis=1)
+        ax.plot(frames[known], errors, lw=1, label=method)
+        drawn = True
+    if not drawn:
+        plt.close(fig)
+        return None
+    ax.set_xlabel("frame")
+    ax.set_ylabel("camera-centre error (Sim(3)-aligned)")
+    ax.set_title(f"{sequence_name}: ATE over frames (largest model)", fontsize=10)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def _safe(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)[:80]
+
+
+def make_plots(results: CompareResults, folder: Path) -> dict[str, Path]:
+    """Every plot of a report, as ``caption -> PNG path``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    plots: dict[str, Path] = {}
+    for sequence in results.sequences:
+        path = trajectory_figure(results, sequence, folder / f"trajectory_{_safe(sequence)}.png")
+        if path:
+            plots[f"{sequence}: trajectories"] = path
+        path = ate_figure(results, sequence, folder / f"ate_{_safe(sequence)}.png")
+        if path:
+            plots[f"{sequence}: ATE over frames"] = path
+    path = time_figure(results, folder / "time_per_stage.png")
+    if path:
+        plots["time per stage"] = path
+    return plots
