@@ -1,0 +1,80 @@
+"""Place-recognition rule and geometric verification with relative Sim(3)."""
+
+import numpy as np
+
+from reconstructors.loop.detect import LoopDetector, LoopDetectorConfig
+from reconstructors.loop.verify import dense_depth_lookup, relative_sim3
+from wildbench.geometry import compose, invert
+from wildbench.sequence import Sequence
+
+
+def _unit(v):
+    return v / np.linalg.norm(v)
+
+
+def _place_descriptors(places, rng, noise=0.05, dim=32):
+    """Descriptors of frames that see ``places[i]``; same place -> similar descriptor."""
+    centres = {p: _unit(rng.normal(size=dim)) for p in set(places)}
+    return [_unit(centres[p] + noise * rng.normal(size=dim)) for p in places]
+
+
+def test_consecutive_rule_needs_consistent_matches():
+    rng = np.random.default_rng(0)
+    # frames 0..99 walk through places 0..99; frames 100..109 revisit places 10..19 (a true loop)
+    places = list(range(100)) + list(range(10, 20))
+    detector = LoopDetector(LoopDetectorConfig(skip=50, min_score=0.8, consecutive=3, match_window=5))
+    found = [c for f, d in enumerate(_place_descriptors(places, rng)) if (c := detector.add(f, d))]
+    assert found, "the revisit was not detected"
+    first = found[0]
+    assert first.query_frame in range(100, 103 + 3) and 10 <= first.match_frame <= 19
+    assert all(abs((q - 90) - m) <= 1 for q, m in first.support)
+
+
+def test_inconsistent_matches_are_rejected():
+    rng = np.random.default_rng(1)
+    # queries 100..105 each resemble a different, far apart old place: the query side is consecutive,
+    # the matched side is not, so the paper's query-only rule would fire and ours must not
+    places = list(range(100)) + [5, 60, 20, 80, 35, 70]
+    detector = LoopDetector(LoopDetectorConfig(skip=30, min_score=0.8, consecutive=3, match_window=5))
+    assert not [c for f, d in enumerate(_place_descriptors(places, rng)) if detector.add(f, d)]
+
+
+def test_skip_window_and_suppression():
+    rng = np.random.default_rng(2)
+    places = list(range(60)) + list(range(10, 30))
+    detector = LoopDetector(LoopDetectorConfig(skip=50, min_score=0.8, consecutive=3, match_window=5, suppress=30))
+    accepted = []
+    for f, d in enumerate(_place_descriptors(places, rng)):
+        candidate = detector.add(f, d)
+        if candidate:
+            detector.mark_accepted(candidate)
+            accepted.append(candidate)
+    assert len(accepted) == 1  # the rest of the same revisit is suppressed
+    # no match younger than the skip window
+    assert all(c.query_frame - c.match_frame >= 50 for c in accepted)
+
+
+def test_relative_sim3_recovers_pose_and_scale(tiny_sequence_dir):
+    seq = Sequence.load(tiny_sequence_dir)
+    gt = seq.groundtruth()
+    a, b = 6, 10
+    K = seq.intrinsics.K()
+    scale_b = 2.5  # frame B's depths live at another (drifted) scale
+    result = relative_sim3(seq.read_image(a, gray=True), seq.read_image(b, gray=True),
+                           dense_depth_lookup(seq.read_depth(a)), dense_depth_lookup(seq.read_depth(b) * scale_b),
+                           K, seed=0)
+    assert result.accepted, result.reason
+    # truth: x_a = R_a R_b^T (x_b_true - t_b) + t_a with x_b_true = x_b / scale_b
+    R_ab, t_ab = compose(gt.R[a], gt.t[a], *invert(gt.R[b], gt.t[b]))
+    S = result.a_from_b
+    assert abs(S.s[0] * scale_b - 1.0) < 0.02
+    np.testing.assert_allclose(S.R[0], R_ab[0], atol=0.02)
+    np.testing.assert_allclose(S.t[0], t_ab[0], atol=0.05 * np.linalg.norm(t_ab[0]) + 0.01)
+
+
+def test_unrelated_frames_are_not_verified(tiny_sequence_dir):
+    seq = Sequence.load(tiny_sequence_dir)
+    noise = np.random.default_rng(0).integers(0, 255, size=(seq.height, seq.width), dtype=np.uint8)
+    result = relative_sim3(seq.read_image(0, gray=True), noise, dense_depth_lookup(seq.read_depth(0)),
+                           dense_depth_lookup(np.ones((seq.height, seq.width), np.float32)), seq.intrinsics.K())
+    assert not result.accepted
