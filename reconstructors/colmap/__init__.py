@@ -1,0 +1,6 @@
+"""The paper's baselines through pycolmap: ``colmap`` (incremental) and ``glomap`` (global).
+
+Shared extraction and matching live in :mod:`reconstructors.colmap.common`;
+the mappers in :mod:`reconstructors.colmap.incremental` and
+:mod:`reconstructors.colmap.glomap`.
+"""

@@ -1,0 +1,484 @@
+"""What the ``colmap`` and ``glomap`` baselines share: config, SIFT extraction, pair generation and matching.
+
+Extraction (pycolmap SIFT on the CPU):
+
+* one camera shared by every frame (``CameraMode.SINGLE``), model
+  ``camera_model`` (``SIMPLE_RADIAL`` by default);
+* with ``known_intrinsics=true`` and intrinsics in ``sequence.json`` the camera
+  starts from them (converted to ``camera_model``) and the mappers keep them
+  fixed; otherwise the focal length starts from COLMAP's prior
+  ``1.2 max(W, H)`` and is self-calibrated;
+* ``max_image_size`` caps the longer image side used for extraction (0: the
+  sequence's size); keypoints are scaled back, so models keep the sequence's
+  resolution;
+* the sequence's ``masks/`` (nonzero = keep) are passed to COLMAP when present
+  and ``use_masks=true``.
+
+Matching, as the paper ran the baselines (Sec. IV-A.4):
+
+* sequential pairs: every frame with the ``overlap`` (20) frames after it, so
+  each frame meets 20 frames before and after (``quadratic_overlap`` adds
+  COLMAP's extra ``i + 2^k`` pairs; off by default);
+* loop candidates: COLMAP's vocabulary tree needs a vocabulary file that is not
+  available offline, so candidate pairs come from the project's own retrieval
+  (:mod:`reconstructors.retrieval`): a VLAD (or bag-of-words) descriptor over
+  the frames' RootSIFT descriptors read back from the database, with a
+  vocabulary trained by seeded k-means on this sequence, and the
+  ``loop_candidates`` most similar frames outside the sequential window;
+* all pairs are matched and geometrically verified by pycolmap
+  (``match_image_pairs``) in chunks, so progress can be reported;
+* ``max_H_inlier_ratio`` is 0.95 instead of COLMAP's 0.8: a pair is labelled
+  planar/panoramic when the homography explains more than this fraction of
+  the fundamental-matrix inliers.  Man-made (and synthetic box) scenes are
+  mostly planes; with 0.8 many good pairs were labelled planar and the global
+  mapper got relative rotations flipped by 90-170 degrees (field notes).
+
+Determinism: COLMAP's multi-threaded matching and mapping are not
+deterministic between identical runs.  With ``threads=1`` every stage runs on
+one thread with the run's seed in every RANSAC/mapper PRNG, which makes the
+output repeatable; ``details.deterministic`` records which case a run is.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator, Literal
+
+import cv2  # noqa: F401  - must be loaded before pycolmap: the other order crashes cv2's PNG writer
+import numpy as np
+
+from reconstructors.base import ReconstructionFailed, ReconstructorConfig
+from reconstructors.retrieval import make_descriptor, top_k_pairs
+from wildbench.colmap_model import image_name
+from wildbench.progress import Progress
+from wildbench.sequence import Intrinsics, Sequence
+from wildbench.timing import Stopwatch
+
+CameraModel = Literal["SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV"]
+#: COLMAP's focal prior when nothing is known: ``default_focal_length_factor`` times max(W, H).
+FOCAL_PRIOR_FACTOR = 1.2
+#: Lines of the captured COLMAP log kept in the run folder.
+LOG_TAIL_LINES = 400
+
+
+def _help(text: str) -> dict:
+    return {"help": text}
+
+
+@dataclass(kw_only=True)
+class SfmConfig(ReconstructorConfig):
+    """Options shared by the pycolmap baselines (feature extraction and matching)."""
+
+    max_image_size: int = field(default=0, metadata=_help(
+        "longest image side for SIFT extraction, 0 = the sequence's size (the paper ran the baselines at 2K)"))
+    threads: int = field(default=-1, metadata=_help(
+        "threads for every stage, -1 = all cores; 1 makes the run deterministic (multi-threaded COLMAP is not)"))
+    camera_model: CameraModel = field(default="SIMPLE_RADIAL", metadata=_help(
+        "COLMAP camera model of the one camera shared by all frames"))
+    known_intrinsics: bool = field(default=True, metadata=_help(
+        "start from the sequence's intrinsics and keep them fixed when it has them; false: self-calibrate"))
+    use_masks: bool = field(default=True, metadata=_help("ignore features outside the sequence's masks/ if present"))
+    max_num_features: int = field(default=8192, metadata=_help("SIFT features per image (COLMAP's default)"))
+    overlap: int = field(default=20, metadata=_help("sequential matching: frames matched before and after each frame"))
+    quadratic_overlap: bool = field(default=False, metadata=_help(
+        "also match frame i with i + 2^k (COLMAP's quadratic overlap)"))
+    loop_candidates: int = field(default=5, metadata=_help(
+        "retrieval loop candidates per frame outside the sequential window, 0 = sequential matching only"))
+    retrieval: Literal["vlad", "bow"] = field(default="vlad", metadata=_help(
+        "global descriptor for loop candidates: VLAD or tf-idf bag of words over RootSIFT"))
+    vocabulary_size: int = field(default=64, metadata=_help(
+        "visual words of the retrieval vocabulary (k-means on this sequence's descriptors)"))
+    max_H_inlier_ratio: float = field(default=0.95, metadata=_help(
+        "two-view geometry: above this H/F inlier ratio a pair counts as planar (COLMAP default 0.8, see docs)"))
+    min_num_inliers: int = field(default=15, metadata=_help("two-view geometry: inliers for a verified pair"))
+    match_chunk: int = field(default=400, metadata=_help("pairs per matching call (progress granularity)"))
+
+    def __post_init__(self) -> None:
+        if self.max_image_size < 0:
+            raise ValueError(f"max_image_size={self.max_image_size} must be >= 0")
+        if self.threads == 0 or self.threads < -1:
+            raise ValueError(f"threads={self.threads} must be -1 (all cores) or positive")
+        if self.overlap < 1:
+            raise ValueError(f"overlap={self.overlap} must be positive")
+        if self.loop_candidates < 0:
+            raise ValueError(f"loop_candidates={self.loop_candidates} must be >= 0")
+        if not 0.0 < self.max_H_inlier_ratio <= 1.0:
+            raise ValueError(f"max_H_inlier_ratio={self.max_H_inlier_ratio} must be in (0, 1]")
+        if self.vocabulary_size < 1 or self.match_chunk < 1 or self.max_num_features < 1:
+            raise ValueError("vocabulary_size, match_chunk and max_num_features must be positive")
+
+
+def plain(value: Any) -> Any:
+    """pycolmap option dicts (enums, arrays) as JSON-ready values."""
+    if isinstance(value, dict):
+        return {str(k): plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, set)):
+        return [plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (bool, int, float, str)) or value is None:
+        return value
+    return getattr(value, "name", str(value))
+
+
+def pycolmap_version() -> str:
+    import pycolmap
+
+    return str(pycolmap.__version__)
+
+
+# -- log capture -------------------------------------------------------------
+
+class ColmapLog:
+    """Collects what COLMAP writes to stderr (glog), stage by stage."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.path.write_text("")
+
+    @contextlib.contextmanager
+    def capture(self, stage: str) -> Iterator[None]:
+        """Redirect file descriptor 2 into the log while pycolmap runs."""
+        import sys
+
+        sys.stderr.flush()
+        with open(self.path, "ab") as log:
+            log.write(f"==== {stage}\n".encode())
+            log.flush()
+            saved = os.dup(2)
+            try:
+                os.dup2(log.fileno(), 2)
+                yield
+            finally:
+                os.dup2(saved, 2)
+                os.close(saved)
+
+    def text(self, since_stage: str | None = None) -> str:
+        text = self.path.read_text(errors="replace")
+        if since_stage is not None:
+            marker = f"==== {since_stage}\n"
+            if marker in text:
+                text = text[text.rindex(marker):]
+        return text
+
+    def tail(self, lines: int = LOG_TAIL_LINES) -> str:
+        return "\n".join(self.text().splitlines()[-lines:])
+
+
+def log_reason_lines(text: str, limit: int = 6) -> list[str]:
+    """The warning/error lines of a glog excerpt (``W``/``E`` prefixed), message part only."""
+    out = []
+    for line in text.splitlines():
+        if line[:1] in ("W", "E", "F") and "]" in line and line[1:2].isdigit():
+            message = line.split("]", 1)[1].strip()
+            if message and message not in out:
+                out.append(message)
+    return out[-limit:]
+
+
+# -- camera ------------------------------------------------------------------
+
+def camera_params(intrinsics: Intrinsics, model: str) -> tuple[list[float], list[str]]:
+    """``intrinsics`` expressed in COLMAP ``model``; also notes on distortion that could not be carried over."""
+    K = intrinsics.K()
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    p = intrinsics.params
+    source = {"SIMPLE_RADIAL": {"k1": p[3]} if intrinsics.model == "SIMPLE_RADIAL" else {},
+              "RADIAL": {"k1": p[3], "k2": p[4]} if intrinsics.model == "RADIAL" else {},
+              "OPENCV": dict(zip(("k1", "k2", "p1", "p2"), p[4:8])) if intrinsics.model == "OPENCV" else {}}
+    dist = source.get(intrinsics.model, {})
+    notes = []
+    if model == "SIMPLE_PINHOLE":
+        params, kept = [(fx + fy) / 2, cx, cy], ()
+    elif model == "PINHOLE":
+        params, kept = [fx, fy, cx, cy], ()
+    elif model == "SIMPLE_RADIAL":
+        params, kept = [(fx + fy) / 2, cx, cy, dist.get("k1", 0.0)], ("k1",)
+    elif model == "RADIAL":
+        params, kept = [(fx + fy) / 2, cx, cy, dist.get("k1", 0.0), dist.get("k2", 0.0)], ("k1", "k2")
+    elif model == "OPENCV":
+        params, kept = [fx, fy, cx, cy] + [dist.get(k, 0.0) for k in ("k1", "k2", "p1", "p2")], ("k1", "k2", "p1",
+                                                                                                 "p2")
+    else:
+        raise ValueError(f"unsupported camera model {model!r}")
+    dropped = {k: v for k, v in dist.items() if k not in kept and abs(v) > 0}
+    if dropped:
+        notes.append(f"distortion {dropped} of the sequence's {intrinsics.model} camera is not representable "
+                     f"in {model} and was dropped")
+    if model.startswith("SIMPLE") and abs(fx - fy) > 1e-6 * max(fx, fy):
+        notes.append(f"fx={fx:g} and fy={fy:g} differ; {model} uses their mean")
+    return [float(v) for v in params], notes
+
+
+# -- the pipeline up to the mapper ------------------------------------------
+
+@dataclass(kw_only=True)
+class Prepared:
+    """Everything the mappers need after extraction and matching."""
+
+    database: Path
+    image_root: Path
+    names: list[str]
+    image_ids: list[int]
+    fixed_intrinsics: bool
+    details: dict[str, Any]
+
+
+def _threads(cfg: SfmConfig) -> int:
+    return cfg.threads
+
+
+def _seed(seed: int) -> int:
+    """COLMAP treats negative seeds as 'random': map the run's seed to a valid non-negative one."""
+    return int(seed) % (2**31 - 1)
+
+
+def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progress: Progress,
+            log: ColmapLog) -> tuple[Path, dict[str, Any]]:
+    """SIFT extraction into a new database; returns it and the extraction details."""
+    import pycolmap
+
+    database = workdir / "database.db"
+    image_root = (sequence.root / "images").resolve()
+    names = [image_name(sequence, i) for i in range(len(sequence))]
+    details: dict[str, Any] = {}
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = cfg.camera_model
+    reader.default_focal_length_factor = FOCAL_PRIOR_FACTOR
+    fixed = False
+    if cfg.known_intrinsics and sequence.intrinsics is not None:
+        params, notes = camera_params(sequence.intrinsics, cfg.camera_model)
+        reader.camera_params = ",".join(f"{v:.17g}" for v in params)
+        fixed = True
+        details["intrinsics_source"] = "sequence (fixed)"
+        if notes:
+            details["intrinsics_notes"] = notes
+    elif cfg.known_intrinsics:
+        details["intrinsics_source"] = f"none in sequence: self-calibrated from f = {FOCAL_PRIOR_FACTOR} max(W, H)"
+    else:
+        details["intrinsics_source"] = f"known_intrinsics=false: self-calibrated from f = {FOCAL_PRIOR_FACTOR} max(W, H)"
+    if cfg.use_masks and sequence.has("masks"):
+        mask_dir = workdir / "masks"
+        for i, name in enumerate(names):
+            target = mask_dir / f"{name}.png"
+            target.parent.mkdir(parents=True, exist_ok=True)
+            if not cv2.imwrite(str(target), sequence.read_mask(i).astype(np.uint8) * 255):
+                raise OSError(f"cannot write {target}")
+        reader.mask_path = str(mask_dir)
+        details["masks"] = True
+    else:
+        details["masks"] = False
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = _threads(cfg)
+    extraction.use_gpu = False
+    extraction.max_image_size = cfg.max_image_size if cfg.max_image_size > 0 else max(sequence.width,
+                                                                                      sequence.height)
+    extraction.sift.max_num_features = cfg.max_num_features
+    chunk = max(10, min(100, len(names) // 10 or 1))
+    progress("extract", 0, len(names))
+    for start in range(0, len(names), chunk):
+        if start > 0:
+            reader.existing_camera_id = 1  # every chunk joins the one camera created by the first
+        with log.capture("extract"):
+            pycolmap.extract_features(database, image_root, image_names=names[start:start + chunk],
+                                      camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
+                                      extraction_options=extraction, device=pycolmap.Device.cpu)
+        progress("extract", min(start + chunk, len(names)), len(names))
+    with pycolmap.Database.open(database) as db:
+        cameras = db.read_all_cameras()
+        n_keypoints = [db.num_keypoints_for_image(im.image_id) for im in db.read_all_images()]
+    if len(cameras) != 1:
+        raise RuntimeError(f"expected one shared camera in the database, found {len(cameras)}")
+    camera = cameras[0]
+    details.update({
+        "camera_model": cfg.camera_model,
+        "fixed_intrinsics": fixed,
+        "initial_camera": {"params": [float(v) for v in camera.params], "width": int(camera.width),
+                           "height": int(camera.height)},
+        "focal_prior": {"has_prior_focal_length": bool(camera.has_prior_focal_length),
+                        "focal": float(camera.mean_focal_length()),
+                        "source": "sequence intrinsics" if fixed else
+                        f"COLMAP default {FOCAL_PRIOR_FACTOR} max(W, H) (not a prior: the focal is self-calibrated)"},
+        "keypoints_per_image": {"mean": float(np.mean(n_keypoints)) if n_keypoints else 0.0,
+                                "min": int(min(n_keypoints, default=0)), "max": int(max(n_keypoints, default=0))},
+        "extraction_options": plain(extraction.todict()),
+        "reader_options": plain(reader.todict()),
+    })
+    return database, details
+
+
+def sequential_pairs(n: int, overlap: int, quadratic: bool = False) -> set[tuple[int, int]]:
+    """COLMAP's sequential pairs over ``n`` frames (``i < j``)."""
+    pairs: set[tuple[int, int]] = set()
+    for i in range(n):
+        for d in range(1, overlap + 1):
+            if i + d < n:
+                pairs.add((i, i + d))
+        if quadratic:
+            for k in range(overlap):
+                j = i + 2 ** k
+                if j >= n:
+                    break
+                pairs.add((i, j))
+    return pairs
+
+
+def read_descriptors(database: Path, image_ids: list[int]) -> list[np.ndarray]:
+    """Per-image SIFT descriptors (float32 (N, 128)) from the database, in ``image_ids`` order."""
+    import pycolmap
+
+    out = []
+    with pycolmap.Database.open(database) as db:
+        for image_id in image_ids:
+            if not db.exists_descriptors(image_id):
+                out.append(np.zeros((0, 128), np.float32))
+                continue
+            d = db.read_descriptors(image_id)
+            data = np.asarray(getattr(d, "data", d), dtype=np.float32)  # uint8 RootSIFT, scaled
+            out.append(data.reshape(len(data), -1))
+    return out
+
+
+def loop_candidate_pairs(database: Path, image_ids: list[int], cfg: SfmConfig, seed: int,
+                         exclude_within: int) -> tuple[list[tuple[int, int, float]], dict[str, Any]]:
+    """Retrieval loop candidates (indices into ``image_ids``) and what the retrieval did."""
+    t0 = time.perf_counter()
+    descriptors = read_descriptors(database, image_ids)
+    # COLMAP stores descriptors L1_ROOT-normalised (RootSIFT), so an L2 normalisation suffices
+    descriptor = make_descriptor(cfg.retrieval, cfg.vocabulary_size, input_norm="l2")
+    if sum(len(d) for d in descriptors) < cfg.vocabulary_size:
+        return [], {"descriptor": descriptor.info(), "skipped": "too few local descriptors for a vocabulary"}
+    descriptor.fit(descriptors, seed=seed)
+    global_descriptors = descriptor.describe_all(descriptors)
+    pairs = top_k_pairs(global_descriptors, cfg.loop_candidates, exclude_within=exclude_within)
+    return pairs, {"descriptor": descriptor.info(), "k": cfg.loop_candidates, "exclude_within": exclude_within,
+                   "seconds": time.perf_counter() - t0}
+
+
+def match(database: Path, names: list[str], image_ids: list[int], cfg: SfmConfig, seed: int, progress: Progress,
+          log: ColmapLog, workdir: Path, *, compute_relative_pose: bool = False) -> dict[str, Any]:
+    """Sequential + loop-candidate matching with geometric verification; returns the matching details."""
+    import pycolmap
+
+    n = len(names)
+    sequential = sequential_pairs(n, cfg.overlap, cfg.quadratic_overlap)
+    loop: list[tuple[int, int, float]] = []
+    retrieval: dict[str, Any] = {"enabled": cfg.loop_candidates > 0}
+    if cfg.loop_candidates > 0 and n > cfg.overlap + 1:
+        loop, info = loop_candidate_pairs(database, image_ids, cfg, seed, exclude_within=cfg.overlap)
+        retrieval.update(info)
+    loop_pairs = sorted({(i, j) for i, j, _ in loop} - sequential)
+    pairs = sorted(sequential) + loop_pairs
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = _threads(cfg)
+    matching.use_gpu = False
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.max_H_inlier_ratio = cfg.max_H_inlier_ratio
+    verification.min_num_inliers = cfg.min_num_inliers
+    verification.compute_relative_pose = compute_relative_pose
+    verification.ransac.random_seed = _seed(seed)
+    verification.ransac.num_threads = 1
+    progress("match", 0, len(pairs))
+    pairs_file = workdir / "pairs.txt"
+    for start in range(0, len(pairs), cfg.match_chunk):
+        chunk = pairs[start:start + cfg.match_chunk]
+        pairs_file.write_text("".join(f"{names[i]} {names[j]}\n" for i, j in chunk))
+        pairing = pycolmap.ImportedPairingOptions()
+        pairing.match_list_path = str(pairs_file)
+        with log.capture("match"):
+            pycolmap.match_image_pairs(database, matching_options=matching, pairing_options=pairing,
+                                       verification_options=verification, device=pycolmap.Device.cpu)
+        progress("match", start + len(chunk), len(pairs))
+    verified, configurations = verified_pairs(database, image_ids, cfg.min_num_inliers)
+    loop_verified = [p for p in loop_pairs if p in verified]
+    return {
+        "pairs": {"sequential": len(sequential), "loop_candidates": len(loop_pairs), "total": len(pairs),
+                  "verified": len(verified), "loop_verified": len(loop_verified)},
+        "two_view_configurations": configurations,
+        "loop_verified_pairs": [[int(i), int(j)] for i, j in loop_verified[:200]],
+        "retrieval": retrieval,
+        "matching_options": plain(matching.todict()),
+        "verification_options": plain(verification.todict()),
+    }
+
+
+def verified_pairs(database: Path, image_ids: list[int],
+                   min_inliers: int) -> tuple[set[tuple[int, int]], dict[str, int]]:
+    """Frame-index pairs whose verified geometry has at least ``min_inliers`` inlier matches, and how many
+    pairs COLMAP labelled with each two-view configuration (CALIBRATED, PLANAR, PANORAMIC, DEGENERATE ...)."""
+    import pycolmap
+
+    index_of = {image_id: k for k, image_id in enumerate(image_ids)}
+    out: set[tuple[int, int]] = set()
+    configurations: dict[str, int] = {}
+    with pycolmap.Database.open(database) as db:
+        pair_ids, geometries = db.read_two_view_geometries()
+        for pair_id, geometry in zip(pair_ids, geometries):
+            try:
+                label = pycolmap.TwoViewGeometryConfiguration(int(geometry.config)).name
+            except (TypeError, ValueError):
+                label = getattr(geometry.config, "name", str(geometry.config))
+            configurations[label] = configurations.get(label, 0) + 1
+            a, b = pycolmap.pair_id_to_image_pair(pair_id)
+            if len(geometry.inlier_matches) >= min_inliers and a in index_of and b in index_of:
+                i, j = sorted((index_of[a], index_of[b]))
+                out.add((i, j))
+    return out, configurations
+
+
+def prepare(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progress: Progress, timer: Stopwatch,
+            log: ColmapLog, *, compute_relative_pose: bool = False) -> Prepared:
+    """Extraction and matching, timed as the ``extract`` and ``match`` stages."""
+    import pycolmap
+
+    pycolmap.set_random_seed(_seed(seed))
+    with timer.stage("extract"):
+        database, details = extract(sequence, workdir, cfg, seed, progress, log)
+    names = [image_name(sequence, i) for i in range(len(sequence))]
+    with pycolmap.Database.open(database) as db:
+        id_of = {im.name: im.image_id for im in db.read_all_images()}
+    missing = [n for n in names if n not in id_of]
+    if missing:
+        raise ReconstructionFailed(f"COLMAP could not read {len(missing)} image(s), first {missing[0]}",
+                                   details=details, stages=timer.stages)
+    image_ids = [int(id_of[n]) for n in names]
+    if details["keypoints_per_image"]["max"] == 0:
+        raise ReconstructionFailed("no SIFT features in any frame (textureless images?): nothing to match",
+                                   details=details, stages=timer.stages)
+    with timer.stage("match"):
+        details.update(match(database, names, image_ids, cfg, seed, progress, log, workdir,
+                             compute_relative_pose=compute_relative_pose))
+    return Prepared(database=database, image_root=(sequence.root / "images").resolve(), names=names,
+                    image_ids=image_ids, fixed_intrinsics=bool(details["fixed_intrinsics"]), details=details)
+
+
+def common_details(cfg: SfmConfig, seed: int) -> dict[str, Any]:
+    """Version and determinism facts every baseline run records."""
+    deterministic = cfg.threads == 1
+    return {
+        "pycolmap_version": pycolmap_version(),
+        "seed": seed,
+        "colmap_seed": _seed(seed),
+        "threads": cfg.threads,
+        "deterministic": deterministic,
+        "determinism_note": ("threads=1: single-threaded with seeded PRNGs, repeatable" if deterministic else
+                             "multi-threaded COLMAP matching and mapping are not deterministic between identical "
+                             "runs; use threads=1 for a repeatable run"),
+        "device": "cpu",
+    }
+
+
+def models_summary(reconstructions: list) -> list[dict[str, Any]]:
+    """Registered images, points and camera of each model, largest first."""
+    out = []
+    for rec in sorted(reconstructions, key=lambda r: r.num_reg_images(), reverse=True):
+        cams = [{"model": c.model.name, "params": [float(v) for v in c.params]} for c in rec.cameras.values()]
+        out.append({"n_images": int(rec.num_reg_images()), "n_points": int(rec.num_points3D()), "cameras": cams})
+    return out
+
