@@ -115,6 +115,12 @@ def quat_wxyz_to_xyzw(q_wxyz: np.ndarray) -> np.ndarray:
     return q[:, [1, 2, 3, 0]]
 
 
+def quat_xyzw_to_wxyz(q_xyzw: np.ndarray) -> np.ndarray:
+    """Quaternions (N, 4) ``x y z w`` to the ``w x y z`` order EuRoC stores."""
+    q = np.asarray(q_xyzw, dtype=np.float64).reshape(-1, 4)
+    return q[:, [3, 0, 1, 2]]
+
+
 def ned_c2w_to_w2c(position: np.ndarray, q_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """TartanAir camera-to-world poses of an NED camera body to OpenCV world-to-camera.
 
