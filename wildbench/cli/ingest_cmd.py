@@ -1,0 +1,119 @@
+"""``wildbench datasets ingest | fetch | import | manifest``: real data into sequence folders."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from wildbench.progress import PrintProgress
+
+
+@click.command("ingest")
+@click.argument("source", type=click.Path(path_type=Path))
+@click.option("--fps", type=float, required=True,
+              help="Video: frames per second to extract. Image folder: the rate of its images.")
+@click.option("--size", "size", default="512x288", show_default=True, help="Output size WIDTHxHEIGHT.")
+@click.option("--start", type=float, default=0.0, show_default=True, help="Seconds into the source to start.")
+@click.option("--duration", type=float, default=None, help="Seconds of source to take (default: to the end).")
+@click.option("--max-frames", type=int, default=None, help="Stop after this many frames.")
+@click.option("--resize", type=click.Choice(["crop", "stretch"]), default="crop", show_default=True,
+              help="crop: centre-crop to the output aspect ratio first; stretch: resize only.")
+@click.option("--image-format", type=click.Choice(["png", "jpg"]), default="png", show_default=True)
+@click.option("--name", default=None, help="Sequence name (default: the output folder's name).")
+@click.option("--out", "out", type=click.Path(path_type=Path), required=True, help="Sequence folder to write.")
+@click.option("--overwrite", is_flag=True, help="Replace an existing, different sequence folder.")
+def ingest_command(source: Path, fps: float, size: str, start: float, duration: float | None,
+                   max_frames: int | None, resize: str, image_format: str, name: str | None, out: Path,
+                   overwrite: bool) -> None:
+    """Turn a video file (exact PTS timestamps) or a folder of images into a sequence folder.
+
+    Resumable: an interrupted ingest restarted with the same arguments continues where it
+    stopped; re-running a finished one does nothing.
+    """
+    from wildbench.ingest.core import IngestConfig, ingest, parse_size
+
+    width, height = parse_size(size)
+    config = IngestConfig(fps=fps, width=width, height=height, start=start, duration=duration,
+                          max_frames=max_frames, resize=resize, image_format=image_format, name=name)
+    seq = ingest(source, out, config, PrintProgress(), overwrite=overwrite)
+    click.echo(f"{out}: {len(seq)} frames, {seq.width}x{seq.height}, "
+               f"t = {seq.timestamps[0]:.3f} .. {seq.timestamps[-1]:.3f} s")
+
+
+@click.command("fetch")
+@click.argument("name")
+@click.option("--from-file", "from_file", type=click.Path(path_type=Path), default=None,
+              help="Use this video file instead of downloading (when the network or yt-dlp is unavailable).")
+@click.option("--start", type=float, default=None, help="Override the manifest's start offset (seconds).")
+@click.option("--out", "out", type=click.Path(path_type=Path), default=None,
+              help="Sequence folder (default: the dataset cache, so NAME works as a dataset name).")
+@click.option("--overwrite", is_flag=True, help="Replace an existing, different sequence folder.")
+def fetch_command(name: str, from_file: Path | None, start: float | None, out: Path | None, overwrite: bool) -> None:
+    """Download manifest entry NAME with yt-dlp (or take --from-file) and ingest it with its manifest settings."""
+    from wildbench.ingest.fetch import fetch
+
+    result = fetch(name, from_file=from_file, start=start, out=out, progress=PrintProgress(), overwrite=overwrite)
+    for warning in result.warnings:
+        click.echo(f"warning: {warning}", err=True)
+    click.echo(f"{result.sequence.root}: {len(result.sequence)} frames from {result.video}")
+
+
+@click.command("import")
+@click.argument("format", type=click.Choice(["tum", "euroc", "kitti", "tartanair", "7scenes", "colmap"]))
+@click.argument("path", type=click.Path(path_type=Path))
+@click.option("--out", "out", type=click.Path(path_type=Path), required=True, help="Sequence folder to write.")
+@click.option("--first", type=int, default=0, show_default=True, help="First frame index.")
+@click.option("--stride", type=int, default=1, show_default=True, help="Keep every N-th frame.")
+@click.option("--max-frames", type=int, default=None, help="At most this many frames.")
+@click.option("--depth/--no-depth", default=True, show_default=True, help="Write depth/ when the dataset has it.")
+@click.option("--undistort/--keep-distortion", default=None,
+              help="Undistort to PINHOLE, or keep the distortion in the intrinsics "
+                   "(default: TUM fr1/fr2 undistort, EuRoC keeps OPENCV).")
+@click.option("--fps", type=float, default=None, help="Frame rate for formats without timestamps.")
+@click.option("--camera", type=int, default=0, show_default=True, help="KITTI camera 0-3.")
+@click.option("--images", type=click.Path(path_type=Path), default=None, help="COLMAP: the image folder.")
+@click.option("--poses", type=click.Path(path_type=Path), default=None, help="KITTI: the poses file.")
+@click.option("--name", default=None, help="Sequence name (default: the output folder's name).")
+@click.option("--overwrite", is_flag=True, help="Replace an existing output folder.")
+def import_command(format: str, path: Path, out: Path, first: int, stride: int, max_frames: int | None,
+                   depth: bool, undistort: bool | None, fps: float | None, camera: int, images: Path | None,
+                   poses: Path | None, name: str | None, overwrite: bool) -> None:
+    """Read a dataset with ground truth (FORMAT: tum, euroc, kitti, tartanair, 7scenes, colmap) into a sequence folder."""
+    from wildbench.ingest.readers import READERS, ReaderConfig
+
+    config = ReaderConfig(first=first, stride=stride, max_frames=max_frames, depth=depth, undistort=undistort,
+                          fps=fps, camera=camera, images=images, poses=poses, name=name)
+    seq = READERS[format](path, out, config, PrintProgress(), overwrite=overwrite)
+    gt = seq.groundtruth()
+    click.echo(f"{out}: {len(seq)} frames, {seq.width}x{seq.height}, "
+               f"{0 if gt is None else len(gt)} ground-truth poses"
+               + (", depth" if seq.has("depth") else ""))
+
+
+@click.command("manifest")
+@click.argument("name", required=False)
+@click.option("--json", "as_json", is_flag=True, help="Print the entry (or all entries) as JSON.")
+def manifest_command(name: str | None, as_json: bool) -> None:
+    """List the paper's real-video sequences, or show one with its published numbers."""
+    from wildbench.ingest.manifest import get_entry, load_manifest
+
+    entries = [get_entry(name)] if name else list(load_manifest().values())
+    if as_json:
+        click.echo(json.dumps({e.name: e.raw for e in entries}, indent=2))
+        return
+    for entry in entries:
+        click.echo(f"{entry.name}: {entry.describe()}")
+        if name:
+            for method, row in entry.published["overall"].items():
+                psnr = entry.published.get("psnr", {}).get(method)
+                click.echo(f"  {method:<7} registered {row['registered']:>5}  models {row['models']}  "
+                           f"breaks {row['breaks']:>2}  {row['minutes']:>4} min"
+                           + (f"  PSNR avg {psnr['avg']} (min {psnr['min']}, max {psnr['max']})" if psnr else ""))
+
+
+def register(datasets: click.Group) -> None:
+    """Add the ingestion subcommands to ``wildbench datasets``."""
+    for command in (ingest_command, fetch_command, import_command, manifest_command):
+        datasets.add_command(command)

@@ -1,0 +1,1 @@
+"""Real data into sequence folders: the datasets manifest, video/image-folder ingestion, dataset readers."""

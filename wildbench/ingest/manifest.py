@@ -1,0 +1,274 @@
+"""The datasets manifest: the paper's real-video sequences and their published numbers.
+
+``datasets_manifest/sequences/<name>.toml`` holds one sequence of the paper's
+Table II each (source URL and start offset, extraction settings, expected
+frame count, and the paper's COLMAP / GLOMAP / own-method numbers);
+``datasets_manifest/paper.toml`` holds what the paper says about all of them;
+``datasets_manifest/schema.json`` (JSON Schema) validates each entry.
+Values the paper does not give are the string ``"unknown"``.
+
+Manifest names are also dataset names (:func:`dataset_source`): they resolve
+to ``<cache>/sequences/<name>`` once ``wildbench datasets fetch NAME`` has
+ingested the video.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import tomllib
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from wildbench.errors import InputError
+
+UNKNOWN = "unknown"
+#: The paper's method key, and which wildbench reconstructor stands for each published method.
+PUBLISHED_METHOD_OF = {"colmap": "colmap", "glomap": "glomap", "wildslam": "ours", "ours": "ours"}
+
+
+def manifest_dir() -> Path:
+    """The manifest folder: ``$WILDBENCH_MANIFEST`` or ``datasets_manifest/`` of this checkout."""
+    env = os.environ.get("WILDBENCH_MANIFEST")
+    return Path(env) if env else Path(__file__).resolve().parents[2] / "datasets_manifest"
+
+
+# -- a small JSON Schema validator (the subset schema.json uses) --------------
+_TYPES = {"object": dict, "array": list, "string": str, "boolean": bool}
+
+
+def _type_ok(value: Any, kind: str) -> bool:
+    if kind == "integer":
+        return isinstance(value, int) and not isinstance(value, bool)
+    if kind == "number":
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    return isinstance(value, _TYPES[kind])
+
+
+def validate(value: Any, schema: dict[str, Any], root: dict[str, Any] | None = None, where: str = "") -> list[str]:
+    """Errors of ``value`` against a JSON Schema (type, enum, const, required, properties,
+    additionalProperties, items, min/maxItems, minLength, pattern, minimum, maximum,
+    exclusiveMinimum, anyOf, local ``$ref``); an empty list means valid."""
+    root = schema if root is None else root
+    here = where or "<entry>"
+    if "$ref" in schema:
+        target: Any = root
+        for part in schema["$ref"].lstrip("#/").split("/"):
+            target = target[part]
+        return validate(value, target, root, where)
+    if "anyOf" in schema:
+        if not any(not validate(value, option, root, where) for option in schema["anyOf"]):
+            return [f"{here}: {value!r} matches none of {schema['anyOf']}"]
+        return []
+    if "const" in schema and (value != schema["const"] or type(value) is not type(schema["const"])):
+        return [f"{here}: must be {schema['const']!r}, got {value!r}"]
+    if "enum" in schema and not any(value == e and type(value) is type(e) for e in schema["enum"]):
+        return [f"{here}: must be one of {schema['enum']}, got {value!r}"]
+    if "type" in schema and not _type_ok(value, schema["type"]):
+        return [f"{here}: must be of type {schema['type']}, got {type(value).__name__} {value!r}"]
+    errors: list[str] = []
+    if isinstance(value, dict):
+        for key in schema.get("required", []):
+            if key not in value:
+                errors.append(f"{here}: missing key {key!r}")
+        props = schema.get("properties", {})
+        for key, item in value.items():
+            path = f"{where}.{key}" if where else key
+            if key in props:
+                errors += validate(item, props[key], root, path)
+            elif schema.get("additionalProperties") is False:
+                errors.append(f"{here}: unknown key {key!r}")
+    if isinstance(value, list):
+        if len(value) < schema.get("minItems", 0) or len(value) > schema.get("maxItems", len(value)):
+            errors.append(f"{here}: wrong number of items ({len(value)})")
+        if "items" in schema:
+            for i, item in enumerate(value):
+                errors += validate(item, schema["items"], root, f"{where}[{i}]")
+    if isinstance(value, str):
+        if len(value) < schema.get("minLength", 0):
+            errors.append(f"{here}: too short")
+        if "pattern" in schema and not re.search(schema["pattern"], value):
+            errors.append(f"{here}: {value!r} does not match {schema['pattern']!r}")
+    if _type_ok(value, "number"):
+        if "minimum" in schema and value < schema["minimum"]:
+            errors.append(f"{here}: {value} < minimum {schema['minimum']}")
+        if "maximum" in schema and value > schema["maximum"]:
+            errors.append(f"{here}: {value} > maximum {schema['maximum']}")
+        if "exclusiveMinimum" in schema and value <= schema["exclusiveMinimum"]:
+            errors.append(f"{here}: {value} <= exclusive minimum {schema['exclusiveMinimum']}")
+    return errors
+
+
+def check_consistency(data: dict[str, Any]) -> list[str]:
+    """Cross-field checks the schema cannot express (transcription guards)."""
+    errors = []
+    ex = data["extraction"]
+    if abs(ex["duration_s"] * ex["fps"] - ex["expected_frames"]) > 1.0:
+        errors.append(f"duration_s {ex['duration_s']} x fps {ex['fps']} != expected_frames {ex['expected_frames']}")
+    for method, row in data["published"]["overall"].items():
+        if row["registered"] > ex["expected_frames"]:
+            errors.append(f"published.overall.{method}: registered {row['registered']} > frames {ex['expected_frames']}")
+    for method, row in data["published"].get("psnr", {}).items():
+        if not row["min"] <= row["avg"] <= row["max"]:
+            errors.append(f"published.psnr.{method}: not min <= avg <= max ({row})")
+    start = data["source"]["start_s"]
+    match = re.search(r"[?&]t=(\d+)", data["source"]["url"])
+    if (match is None) != (start == UNKNOWN) or (match and int(match.group(1)) != start):
+        errors.append(f"source.start_s {start!r} disagrees with the URL {data['source']['url']}")
+    return errors
+
+
+# -- entries ------------------------------------------------------------------
+@dataclass(kw_only=True, frozen=True)
+class ManifestEntry:
+    """One real-video sequence of the manifest."""
+
+    name: str
+    title: str
+    location: str
+    url: str
+    youtube_id: str
+    start_s: float | None  # None: unknown
+    fps: float
+    fps_basis: str
+    drone: bool | None  # None: unknown
+    width: int
+    height: int
+    expected_frames: int
+    duration_s: float
+    published: dict[str, Any]
+    path: Path
+    raw: dict[str, Any]
+
+    @property
+    def start_known(self) -> bool:
+        return self.start_s is not None
+
+    def describe(self) -> str:
+        start = f"from {self.start_s:g} s" if self.start_known else "start unknown"
+        return (f"{self.title}: {self.expected_frames} frames at {self.fps:g} fps, {self.width}x{self.height}, "
+                f"{start} ({self.url})")
+
+
+def _entry(path: Path, schema: dict[str, Any]) -> ManifestEntry:
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise InputError(path, f"cannot parse manifest entry: {exc}") from None
+    errors = validate(data, schema)
+    if not errors:
+        errors = check_consistency(data)
+    if errors:
+        raise InputError(path, "invalid manifest entry: " + "; ".join(errors))
+    if data["name"] != path.stem:
+        raise InputError(path, f"name {data['name']!r} differs from the file name {path.stem!r}")
+    src, ex = data["source"], data["extraction"]
+    return ManifestEntry(name=data["name"], title=data["title"], location=data["location"], url=src["url"],
+                         youtube_id=src["youtube_id"],
+                         start_s=None if src["start_s"] == UNKNOWN else float(src["start_s"]),
+                         fps=float(ex["fps"]), fps_basis=ex["fps_basis"],
+                         drone=None if ex["drone"] == UNKNOWN else bool(ex["drone"]),
+                         width=int(ex["width"]), height=int(ex["height"]),
+                         expected_frames=int(ex["expected_frames"]), duration_s=float(ex["duration_s"]),
+                         published=data["published"], path=path, raw=data)
+
+
+def load_schema(folder: Path | None = None) -> dict[str, Any]:
+    path = (folder or manifest_dir()) / "schema.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(path, f"cannot read manifest schema: {exc}") from None
+
+
+@lru_cache(maxsize=8)
+def _load(folder: Path) -> dict[str, ManifestEntry]:
+    schema = load_schema(folder)
+    files = sorted((folder / "sequences").glob("*.toml"))
+    if not files:
+        raise InputError(folder / "sequences", "no manifest entries (*.toml)")
+    return {e.name: e for e in (_entry(f, schema) for f in files)}
+
+
+def load_manifest(folder: str | Path | None = None) -> dict[str, ManifestEntry]:
+    """Every validated manifest entry by name (in file-name order)."""
+    return dict(_load(Path(folder) if folder else manifest_dir()))
+
+
+def paper_info(folder: str | Path | None = None) -> dict[str, Any]:
+    """``paper.toml``: extraction rules, method names, table captions, the Table II time-average row."""
+    path = Path(folder or manifest_dir()) / "paper.toml"
+    try:
+        return tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise InputError(path, f"cannot parse: {exc}") from None
+
+
+def get_entry(name: str) -> ManifestEntry:
+    """The entry called ``name``; an error lists the known names."""
+    entries = load_manifest()
+    if name not in entries:
+        raise InputError(None, f"{name!r} is not in the datasets manifest; known: {', '.join(entries)}")
+    return entries[name]
+
+
+def published_numbers(name: str, method: str | None = None) -> dict[str, Any]:
+    """The paper's published numbers for sequence ``name``.
+
+    Without ``method``: ``{"overall": {method: {registered, models, breaks, minutes}},
+    "psnr": {method: {avg, min, max}}, "psnr_clipped": [...]}`` (tables the paper does
+    not give for this sequence are absent). With ``method`` (``colmap``, ``glomap``,
+    ``wildslam``/``ours``): ``{"overall": {...}, "psnr": {...}}`` of that method only.
+    """
+    published = get_entry(name).published
+    if method is None:
+        return json.loads(json.dumps(published))
+    if method not in PUBLISHED_METHOD_OF:
+        raise InputError(None, f"the paper publishes no numbers for method {method!r}; "
+                               f"known: {', '.join(PUBLISHED_METHOD_OF)}")
+    key = PUBLISHED_METHOD_OF[method]
+    out: dict[str, Any] = {"overall": dict(published["overall"][key])}
+    if "psnr" in published:
+        out["psnr"] = dict(published["psnr"][key])
+    if "psnr_clipped" in published:
+        out["psnr_clipped"] = [{"frames": list(seg["frames"]), "psnr": seg[key]} for seg in published["psnr_clipped"]]
+    return out
+
+
+# -- dataset names ------------------------------------------------------------
+def sequence_folder(name: str) -> Path:
+    """Where ``wildbench datasets fetch NAME`` puts the ingested sequence."""
+    from wildbench.datasets import cache_dir
+
+    return cache_dir() / "sequences" / name
+
+
+def _describe() -> list[tuple[str, str]]:
+    rows = []
+    for name, entry in load_manifest().items():
+        state = "ingested" if (sequence_folder(name) / "sequence.json").is_file() else \
+            f"not fetched: 'wildbench datasets fetch {name}'"
+        rows.append((name, f"{entry.describe()} [{state}]"))
+    return rows
+
+
+def _resolve(spec: str) -> Path | None:
+    entries = load_manifest()
+    if spec not in entries:
+        return None
+    folder = sequence_folder(spec)
+    if (folder / "sequence.json").is_file():
+        return folder
+    raise InputError(folder, f"manifest sequence {spec!r} is not ingested yet: run 'wildbench datasets fetch {spec}' "
+                             f"(downloads {entries[spec].url} with yt-dlp), or, with the video at hand, "
+                             f"'wildbench datasets fetch {spec} --from-file VIDEO'")
+
+
+def dataset_source():
+    """The manifest's entries as dataset names (for :data:`wildbench.datasets.SOURCE_MODULES`)."""
+    from wildbench.datasets import DatasetSource
+
+    return DatasetSource(kind="manifest", describe=_describe, resolve=_resolve)
