@@ -1,0 +1,463 @@
+"""Evaluate a run folder: :func:`evaluate_run` -> :class:`RunMetrics` -> ``metrics.json``.
+
+``evaluate_run(run_dir, sequence=None, config=None)`` reads ``result.json`` and
+``models/`` (and the sequence's ground truth when there is one; without a
+``sequence`` argument the path recorded in ``result.json`` is tried).  A run
+whose status is not ``ok`` gives metrics with that status and failure-aware
+scores (nothing registered), never an exception.  Definitions are in
+:mod:`metrics.robustness` and :mod:`metrics.accuracy` and are printed by
+:meth:`MetricsConfig.describe`.
+
+Flat columns (:meth:`RunMetrics.to_flat`; every key is always present, ``None``
+when it does not apply; lengths in ground-truth units, metres):
+
+=====================  ==============================================================
+``status``             run status: ok, failed, timeout, oom
+``error``              first line of the run's error, or None
+``method``, ``label``, ``seed``, ``reference``, ``sequence``   what was run (reference: oracle-like)
+``n_frames``           frames in the sequence
+``n_registered``       sequence frames registered in the largest model
+``n_registered_all``   sequence frames registered in any model
+``n_models``           models with at least one registered frame
+``model_sizes``        registered frames per model, ``;``-separated, largest first
+``n_breaks``           translation breaks in the largest model
+``break_frames``       their frame indices (last frame before each jump), ``;``-separated
+``n_breaks_all``       translation breaks summed over all models
+``n_rotation_jumps``   rotation jumps in the largest model
+``rotation_jump_frames``  their frame indices, ``;``-separated
+``wall_s``, ``cpu_s``, ``peak_rss_mb``   whole-run time and memory (result.json)
+``time_<stage>_s``, ``cpu_<stage>_s``    wall / CPU seconds per stage
+``has_gt``             ground-truth poses were available
+``n_gt_frames``        frames with ground-truth poses
+``alignment``          alignment used for ATE/RPE: none, se3, sim3
+``ate_rmse``, ``ate_mean``, ``ate_median``, ``ate_max``, ``ate_std``   ATE of the largest model
+``ate_rot_deg``        RMS orientation error of the largest model after alignment (degrees)
+``ate_rmse_pct_path``  ate_rmse / path_length * 100
+``ate_rmse_all_models``  RMSE over all models, each aligned on its own
+``sim3_scale``         scale of the alignment (1 for none/se3)
+``rpe_trans``, ``rpe_trans_mean``   RMSE / mean translational RPE of the largest model
+``rpe_rot_deg``, ``rpe_rot_mean_deg``   RMSE / mean rotational RPE (degrees)
+``scale_drift_pct``    local-scale range along the path, percent
+``focal_error_pct``    focal-length error, percent
+``completeness``       registered frames of the largest model / frames with ground truth (or all frames)
+``ate_penalised``      ATE over all ground-truth frames, unregistered ones at the penalty
+``auc_<T>deg``         COLMAP-style relative pose AUC at T degrees, percent
+``path_length``        ground-truth path length over the largest model's matched frames
+``est_path_length``    path length of the largest model, in its own units
+=====================  ==============================================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+import numpy as np
+
+from metrics import accuracy, robustness
+from metrics.align import AlignmentError
+from wildbench.errors import ConfigError, InputError
+from wildbench.fsutil import atomic_write_json, to_jsonable
+from wildbench.geometry import invert
+
+FORMAT = "wildbench-metrics/1"
+Flat = dict[str, float | int | str | None]
+
+
+def _help(text: str) -> dict[str, str]:
+    return {"help": text}
+
+
+@dataclass(kw_only=True)
+class MetricsConfig:
+    """How run folders are scored; ``describe()`` gives the definitions in words."""
+
+    break_k: int = field(default=10, metadata=_help("neighbouring steps on each side for the break test"))
+    break_tau: float = field(default=10.0, metadata=_help("a step is a break when step / local mean > tau"))
+    break_floor: float = field(default=0.05, metadata=_help("local-mean floor, as a fraction of the model's mean step"))
+    rot_tau: float = field(default=10.0, metadata=_help("a rotation step is a jump when angle / local mean > rot_tau"))
+    rot_floor_deg: float = field(default=1.0, metadata=_help("local-mean floor for rotation steps (degrees)"))
+    alignment: Literal["none", "se3", "sim3"] = field(default="sim3", metadata=_help("alignment before ATE/RPE"))
+    rpe_delta: float = field(default=1.0, metadata=_help("RPE pair spacing (frames or metres)"))
+    rpe_delta_unit: Literal["frames", "m"] = field(default="frames", metadata=_help("unit of rpe_delta"))
+    scale_window: int = field(default=20, metadata=_help("poses per window for the local scale"))
+    penalty: float = field(default=1.0, metadata=_help("unregistered-frame error, in RMS radii of the GT path"))
+    auc_thresholds_deg: tuple[float, ...] = field(default=(1.0, 5.0, 10.0),
+                                                  metadata=_help("AUC thresholds (degrees)"))
+    auc_max_pairs: int = field(default=50_000, metadata=_help("most ordered frame pairs for the AUC (seeded sample)"))
+    auc_min_baseline: float = field(default=1e-3, metadata=_help("GT baseline below which only rotation counts (m)"))
+    seed: int = field(default=0, metadata=_help("seed of the AUC pair sample"))
+
+    def __post_init__(self) -> None:
+        if self.break_k < 1:
+            raise ValueError(f"break_k={self.break_k} must be at least 1")
+        if self.scale_window < 2:
+            raise ValueError(f"scale_window={self.scale_window} must be at least 2")
+        if self.rpe_delta <= 0:
+            raise ValueError(f"rpe_delta={self.rpe_delta} must be positive")
+        if not self.auc_thresholds_deg or min(self.auc_thresholds_deg) <= 0:
+            raise ValueError("auc_thresholds_deg must be positive")
+        self.auc_thresholds_deg = tuple(float(t) for t in self.auc_thresholds_deg)
+
+    def to_dict(self) -> dict[str, Any]:
+        return to_jsonable(self)
+
+    @classmethod
+    def from_overrides(cls, overrides: Mapping[str, Any] | None = None) -> "MetricsConfig":
+        """Build from ``key=value`` strings (``--set``); unknown keys or bad values raise ConfigError."""
+        hints = typing.get_type_hints(cls)
+        names = {f.name for f in dataclasses.fields(cls)}
+        values: dict[str, Any] = {}
+        for key, raw in dict(overrides or {}).items():
+            if key not in names:
+                raise ConfigError(f"unknown metrics key {key!r}; known: {', '.join(sorted(names))}")
+            hint = hints[key]
+            try:
+                if typing.get_origin(hint) is Literal:
+                    if raw not in typing.get_args(hint):
+                        raise ValueError(f"not one of {', '.join(typing.get_args(hint))}")
+                    values[key] = raw
+                elif typing.get_origin(hint) is tuple:
+                    items = raw if isinstance(raw, (list, tuple)) else [v for v in str(raw).split(",") if v]
+                    values[key] = tuple(float(v) for v in items)
+                elif hint is int:
+                    values[key] = int(raw)
+                elif hint is float:
+                    values[key] = float(raw)
+                else:
+                    values[key] = hint(raw)
+            except (TypeError, ValueError) as exc:
+                raise ConfigError(f"{key}: cannot use {raw!r} ({exc})") from None
+        try:
+            return cls(**values)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+
+    def describe(self) -> str:
+        """The metric definitions with this config's values, for reports."""
+        c = self
+        auc = ", ".join(f"{t:g}°" for t in c.auc_thresholds_deg)
+        return "\n".join([
+            "Registered images: frames of the sequence registered in the largest model (most frames).",
+            "Models: models with at least one registered frame.",
+            f"Breaks: per model, registered frames in frame order, step d_i = ||c_i+1 - c_i|| of camera centres; "
+            f"local mean m_i = mean of the up to {2 * c.break_k} steps d_i-{c.break_k}..d_i+{c.break_k} excluding "
+            f"d_i; a break when d_i / max(m_i, {c.break_floor:g} * mean step of the model) > {c.break_tau:g} "
+            "(the floor keeps a still camera's jitter from counting). Location: the last frame before the jump.",
+            f"Rotation jumps: the same test on angles between consecutive orientations, floor {c.rot_floor_deg:g}°, "
+            f"threshold {c.rot_tau:g}.",
+            f"ATE: camera-centre error after {c.alignment} Umeyama alignment (evo's -a / -as); RMSE, mean, median, "
+            "max, std.",
+            f"RPE: evo's relative pose error at delta {c.rpe_delta:g} {c.rpe_delta_unit} (pairs from the "
+            "reference path), translation (RMSE) and rotation (degrees, RMSE).",
+            f"Scale drift: 100 (max/min - 1) of the local scale (path length ratio) over windows of "
+            f"{c.scale_window} poses.",
+            "Focal error: |f_est - f_gt| / f_gt in percent, focal normalised by image width.",
+            "Completeness: registered frames of the largest model / frames with ground truth.",
+            f"Penalised ATE: RMSE over all ground-truth frames; an unregistered frame (or one outside the largest "
+            f"model) counts {c.penalty:g} x the RMS radius of the ground-truth path.",
+            f"AUC: COLMAP benchmark relative pose error max(dR, dt) over ordered frame pairs (at most "
+            f"{c.auc_max_pairs}, seed {c.seed}); 180° when not in one common model; dt = 0 below a "
+            f"{c.auc_min_baseline:g} m baseline; area under recall up to {auc}, percent.",
+        ])
+
+
+@dataclass(kw_only=True)
+class ModelMetrics:
+    """Per-model figures."""
+
+    index: int
+    n_registered: int
+    n_breaks: int
+    break_frames: list[int]
+    n_rotation_jumps: int
+    rotation_jump_frames: list[int]
+    n_gt_matched: int = 0
+    ate: dict[str, float] | None = None
+    sim3_scale: float | None = None
+
+
+@dataclass(kw_only=True)
+class RunMetrics:
+    """Everything :func:`evaluate_run` measures on one run folder."""
+
+    status: str
+    error: str | None = None
+    method: str | None = None
+    label: str | None = None
+    seed: int | None = None
+    reference: bool = False
+    sequence: str | None = None
+    n_frames: int | None = None
+    n_registered: int = 0
+    n_registered_all: int = 0
+    n_models: int = 0
+    model_sizes: list[int] = field(default_factory=list)
+    n_breaks: int | None = None
+    break_frames: list[int] = field(default_factory=list)
+    n_breaks_all: int | None = None
+    n_rotation_jumps: int | None = None
+    rotation_jump_frames: list[int] = field(default_factory=list)
+    wall_s: float | None = None
+    cpu_s: float | None = None
+    peak_rss_mb: float | None = None
+    stages: dict[str, tuple[float, float]] = field(default_factory=dict)  # name -> (wall_s, cpu_s)
+    has_gt: bool = False
+    n_gt_frames: int | None = None
+    alignment: str | None = None
+    ate_rmse: float | None = None
+    ate_mean: float | None = None
+    ate_median: float | None = None
+    ate_max: float | None = None
+    ate_std: float | None = None
+    ate_rot_deg: float | None = None
+    ate_rmse_pct_path: float | None = None
+    ate_rmse_all_models: float | None = None
+    sim3_scale: float | None = None
+    rpe_trans: float | None = None
+    rpe_trans_mean: float | None = None
+    rpe_rot_deg: float | None = None
+    rpe_rot_mean_deg: float | None = None
+    scale_drift_pct: float | None = None
+    focal_error_pct: float | None = None
+    completeness: float | None = None
+    ate_penalised: float | None = None
+    auc: dict[float, float] = field(default_factory=dict)  # threshold (deg) -> AUC (percent)
+    auc_thresholds_deg: tuple[float, ...] = ()
+    path_length: float | None = None
+    est_path_length: float | None = None
+    models: list[ModelMetrics] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def failed(self) -> bool:
+        return self.status != "ok"
+
+    def to_flat(self) -> Flat:
+        """One row of stable columns (see the module docstring)."""
+        join = lambda xs: ";".join(str(int(x)) for x in xs)  # noqa: E731
+        flat: Flat = {
+            "status": self.status, "error": self.error, "method": self.method, "label": self.label,
+            "seed": self.seed, "reference": int(self.reference), "sequence": self.sequence,
+            "n_frames": self.n_frames, "n_registered": self.n_registered, "n_registered_all": self.n_registered_all,
+            "n_models": self.n_models, "model_sizes": join(self.model_sizes), "n_breaks": self.n_breaks,
+            "break_frames": join(self.break_frames), "n_breaks_all": self.n_breaks_all,
+            "n_rotation_jumps": self.n_rotation_jumps, "rotation_jump_frames": join(self.rotation_jump_frames),
+            "wall_s": self.wall_s, "cpu_s": self.cpu_s, "peak_rss_mb": self.peak_rss_mb,
+        }
+        for name, (wall, cpu) in self.stages.items():
+            key = re.sub(r"[^a-z0-9]+", "_", name.lower()).strip("_") or "stage"
+            flat[f"time_{key}_s"] = wall
+            flat[f"cpu_{key}_s"] = cpu
+        for key in ("has_gt",):
+            flat[key] = int(getattr(self, key))
+        for key in ("n_gt_frames", "alignment", "ate_rmse", "ate_mean", "ate_median", "ate_max", "ate_std",
+                    "ate_rot_deg", "ate_rmse_pct_path", "ate_rmse_all_models", "sim3_scale", "rpe_trans",
+                    "rpe_trans_mean", "rpe_rot_deg", "rpe_rot_mean_deg", "scale_drift_pct", "focal_error_pct",
+                    "completeness", "ate_penalised"):
+            flat[key] = getattr(self, key)
+        for t in self.auc_thresholds_deg:
+            flat[auc_key(t)] = self.auc.get(t)
+        flat["path_length"] = self.path_length
+        flat["est_path_length"] = self.est_path_length
+        return flat
+
+    def to_dict(self) -> dict[str, Any]:
+        data = to_jsonable(self)
+        data["auc"] = {auc_key(t): v for t, v in self.auc.items()}
+        return data
+
+
+def auc_key(threshold_deg: float) -> str:
+    """Flat column name of the AUC at ``threshold_deg``: ``auc_5deg``, ``auc_2.5deg``."""
+    return f"auc_{float(threshold_deg):g}deg"
+
+
+def _recorded_sequence(result) -> Any:
+    from wildbench.sequence import Sequence
+
+    path = (result.sequence or {}).get("path")
+    if not path or not Path(path).is_dir():
+        return None
+    try:
+        return Sequence.load(path, check="none")
+    except InputError:
+        return None
+
+
+def _first_line(text: str | None) -> str | None:
+    return text.strip().splitlines()[0] if text and text.strip() else None
+
+
+def _jumps(model, cfg: MetricsConfig) -> tuple[robustness.Jumps, robustness.Jumps]:
+    return robustness.pose_breaks(model.R, model.t, model.frame_indices, k=cfg.break_k, tau=cfg.break_tau,
+                                  floor=cfg.break_floor, rot_tau=cfg.rot_tau, rot_floor_deg=cfg.rot_floor_deg)
+
+
+def evaluate_models(models: list, *, n_frames: int | None, gt=None, intrinsics=None,
+                    config: MetricsConfig | None = None, metrics: RunMetrics | None = None) -> RunMetrics:
+    """Score model poses (``ModelPoses``-like: frame_indices, R, t, intrinsics) against optional ground truth.
+
+    ``gt`` is a world-to-camera :class:`~wildbench.trajectory.Trajectory` with
+    frame indices; ``intrinsics`` the sequence's camera.  No I/O.
+    """
+    cfg = config or MetricsConfig()
+    m = metrics or RunMetrics(status="ok")
+    m.n_frames = n_frames if n_frames is not None else m.n_frames
+    m.auc_thresholds_deg = cfg.auc_thresholds_deg
+    sizes = robustness.model_sizes([mp.frame_indices for mp in models], m.n_frames)
+    order = np.argsort(-sizes, kind="stable")
+    models = [models[k] for k in order if sizes[k] > 0]
+    sizes = sizes[order][sizes[order] > 0]
+    m.model_sizes = [int(s) for s in sizes]
+    m.n_models = len(models)
+    m.n_registered = int(sizes[0]) if len(sizes) else 0
+    all_frames = np.unique(np.concatenate([mp.frame_indices for mp in models])) if models else np.zeros(0, int)
+    m.n_registered_all = int(len(all_frames))
+    has_gt = gt is not None and len(gt) > 0
+    m.has_gt = bool(has_gt)
+    if has_gt:
+        m.n_gt_frames = int(len(gt))
+        m.alignment = cfg.alignment
+        gt_R_c2w, gt_C = invert(gt.R, gt.t)
+        gt_index = {int(f): k for k, f in enumerate(gt.frame_indices)}
+        m.completeness = accuracy.completeness(
+            int(np.isin(models[0].frame_indices, gt.frame_indices).sum()) if models else 0, len(gt))
+        penalty_error = cfg.penalty * accuracy.rms_radius(gt_C)
+    elif m.n_frames:
+        m.completeness = accuracy.completeness(m.n_registered, m.n_frames)
+    if not models:
+        if has_gt:
+            m.ate_penalised = penalty_error
+            m.auc = {t: 0.0 for t in cfg.auc_thresholds_deg}
+        return m
+    sse_total, n_total = 0.0, 0
+    for k, mp in enumerate(models):
+        breaks, rot = _jumps(mp, cfg)
+        mm = ModelMetrics(index=int(order[k]), n_registered=int(len(mp.frame_indices)), n_breaks=breaks.count,
+                          break_frames=[int(f) for f in breaks.frames], n_rotation_jumps=rot.count,
+                          rotation_jump_frames=[int(f) for f in rot.frames])
+        if has_gt:
+            _, i_est, i_gt = np.intersect1d(mp.frame_indices, gt.frame_indices, return_indices=True)
+            mm.n_gt_matched = int(len(i_est))
+            if len(i_est) >= 3:
+                est_R_c2w, est_C = invert(mp.R[i_est], mp.t[i_est])
+                try:
+                    res = accuracy.ate(gt_R_c2w[i_gt], gt_C[i_gt], est_R_c2w, est_C, cfg.alignment)
+                except AlignmentError as exc:
+                    m.notes.append(f"model {mm.index}: {exc}")
+                else:
+                    mm.ate, mm.sim3_scale = res.stats.to_dict(), res.alignment.s
+                    sse_total, n_total = sse_total + res.stats.sse, n_total + res.stats.n
+                    if k == 0:
+                        _largest_accuracy(m, cfg, res, gt_R_c2w[i_gt], gt_C[i_gt], est_R_c2w, est_C,
+                                          penalty_error, len(gt))
+        m.models.append(mm)
+    largest = m.models[0]
+    m.n_breaks, m.break_frames = largest.n_breaks, largest.break_frames
+    m.n_rotation_jumps, m.rotation_jump_frames = largest.n_rotation_jumps, largest.rotation_jump_frames
+    m.n_breaks_all = int(sum(mm.n_breaks for mm in m.models))
+    m.est_path_length = float(np.linalg.norm(np.diff(models[0].centers, axis=0), axis=1).sum())
+    if n_total:
+        m.ate_rmse_all_models = float(np.sqrt(sse_total / n_total))
+    if has_gt:
+        if m.ate_penalised is None:  # the largest model could not be aligned: every frame counts as missing
+            m.ate_penalised = penalty_error
+        m.auc = _auc(models, gt, cfg)
+    if intrinsics is not None and models[0].intrinsics:
+        cams = models[0].intrinsics
+        m.focal_error_pct = accuracy.focal_error_pct(float(np.mean([c.focal for c in cams])), cams[0].width,
+                                                     intrinsics.focal, intrinsics.width)
+    return m
+
+
+def _largest_accuracy(m: RunMetrics, cfg: MetricsConfig, res: accuracy.AteResult, ref_R, ref_C, est_R, est_C,
+                      penalty_error: float, n_gt: int) -> None:
+    s = res.stats
+    m.ate_rmse, m.ate_mean, m.ate_median, m.ate_max, m.ate_std = s.rmse, s.mean, s.median, s.max, s.std
+    m.ate_rot_deg = float(np.sqrt(np.mean(res.rot_errors_deg ** 2)))
+    m.sim3_scale = res.alignment.s
+    m.path_length = float(np.linalg.norm(np.diff(ref_C, axis=0), axis=1).sum())
+    m.ate_rmse_pct_path = 100.0 * s.rmse / m.path_length if m.path_length > 0 else None
+    try:
+        r = accuracy.rpe(ref_R, ref_C, est_R, est_C, delta=cfg.rpe_delta, delta_unit=cfg.rpe_delta_unit,
+                         alignment=cfg.alignment, pairs_from_reference=True)
+        m.rpe_trans, m.rpe_trans_mean = r.trans_stats.rmse, r.trans_stats.mean
+        m.rpe_rot_deg, m.rpe_rot_mean_deg = r.rot_stats.rmse, r.rot_stats.mean
+    except (ValueError, AlignmentError) as exc:
+        m.notes.append(f"RPE: {exc}")
+    aligned = res.alignment.apply_points(est_C)
+    m.scale_drift_pct = accuracy.scale_drift_pct(ref_C, aligned, cfg.scale_window)
+    m.ate_penalised = accuracy.penalised_ate(res.errors, n_gt, penalty_error)
+
+
+def _auc(models: list, gt, cfg: MetricsConfig) -> dict[float, float]:
+    n = len(gt)
+    model_of = np.full(n, -1, dtype=np.int64)
+    est_R = np.tile(np.eye(3), (n, 1, 1))
+    est_t = np.zeros((n, 3))
+    for k in reversed(range(len(models))):  # largest model last, so it wins for frames in several models
+        mp = models[k]
+        _, i_est, i_gt = np.intersect1d(mp.frame_indices, gt.frame_indices, return_indices=True)
+        model_of[i_gt], est_R[i_gt], est_t[i_gt] = k, mp.R[i_est], mp.t[i_est]
+    i, j = accuracy.sample_pairs(n, cfg.auc_max_pairs, cfg.seed)
+    if len(i) == 0:
+        return {}
+    errors = accuracy.relative_pose_errors(gt.R, gt.t, est_R, est_t, model_of, i, j,
+                                           min_baseline=cfg.auc_min_baseline)
+    aucs = accuracy.pose_auc(errors, cfg.auc_thresholds_deg)
+    return {t: float(a) for t, a in zip(cfg.auc_thresholds_deg, aucs)}
+
+
+def evaluate_run(run_dir: Path, sequence=None, config: MetricsConfig | None = None) -> RunMetrics:
+    """Metrics of one run folder (see the module docstring); a failed run gives failed metrics."""
+    from wildbench.run import RunFolder
+
+    from metrics.io import read_models
+
+    cfg = config or MetricsConfig()
+    folder = RunFolder(run_dir)
+    res = folder.result
+    if sequence is None:
+        sequence = _recorded_sequence(res)
+    n_frames = len(sequence) if sequence is not None else (res.sequence or {}).get("n_frames")
+    m = RunMetrics(status=res.status, error=_first_line(res.error), method=res.method, label=res.label,
+                   seed=res.seed, reference=bool(res.reference),
+                   sequence=sequence.name if sequence is not None else (res.sequence or {}).get("name"),
+                   n_frames=int(n_frames) if n_frames is not None else None, wall_s=res.wall_s, cpu_s=res.cpu_s,
+                   peak_rss_mb=res.peak_rss_mb, stages={s.name: (s.wall_s, s.cpu_s) for s in res.stages})
+    if sequence is None:
+        m.notes.append("no sequence: frames are ordered by image name and every registered image counts")
+    gt = sequence.groundtruth() if sequence is not None else None
+    intrinsics = sequence.intrinsics if sequence is not None else None
+    models = read_models(folder.root, sequence) if res.status == "ok" else []
+    return evaluate_models(models, n_frames=m.n_frames, gt=gt, intrinsics=intrinsics, config=cfg, metrics=m)
+
+
+def write_metrics(run_dir: Path, metrics: RunMetrics, config: MetricsConfig | None = None) -> Path:
+    """Write ``metrics.json`` (flat row, per-model figures, definitions) into the run folder."""
+    cfg = config or MetricsConfig()
+    path = Path(run_dir) / "metrics.json"
+    atomic_write_json(path, {"format": FORMAT, "flat": metrics.to_flat(), "metrics": metrics.to_dict(),
+                             "config": cfg.to_dict(), "definitions": cfg.describe()})
+    return path
+
+
+def read_metrics(run_dir: Path) -> Flat:
+    """The flat row of a run folder's ``metrics.json``."""
+    import json
+
+    path = Path(run_dir) / "metrics.json"
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(path, "missing metrics.json (run 'wildbench metrics' first)") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(path, f"cannot parse metrics.json ({exc})") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT or not isinstance(data.get("flat"), dict):
+        raise InputError(path, f"not a {FORMAT} file")
+    return data["flat"]

@@ -1,0 +1,15 @@
+"""Novel-view-synthesis PSNR, as a CPU proxy for the paper's Nerfacto evaluation.
+
+``psnr_for_run(run_dir, sequence, config) -> PsnrResult`` is the entry point
+for the metrics command, the compare runner and reports; every number it
+returns is labelled a proxy (:data:`PROXY_LABEL`).  See
+:mod:`metrics.psnr.proxy` for the protocol and :mod:`metrics.psnr.field`
+for the radiance field.
+"""
+
+from metrics.psnr.image_metrics import psnr, ssim
+from metrics.psnr.proxy import (PROXY_LABEL, FramePoses, PsnrConfig, PsnrResult, SegmentResult, fill_unregistered,
+                                holdout_mask, psnr_for_poses, psnr_for_run, run_frame_poses, segment_bounds)
+
+__all__ = ["PROXY_LABEL", "FramePoses", "PsnrConfig", "PsnrResult", "SegmentResult", "fill_unregistered",
+           "holdout_mask", "psnr", "psnr_for_poses", "psnr_for_run", "run_frame_poses", "segment_bounds", "ssim"]

@@ -1,0 +1,144 @@
+"""``wildbench metrics RUN_DIR``, ``wildbench ate REF EST``, ``wildbench rpe REF EST``: thin entry points over :mod:`metrics`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from wildbench.errors import InputError
+
+FORMAT_CHOICE = click.Choice(["tum", "kitti", "euroc", "auto"])
+ALIGN_CHOICE = click.Choice(["none", "se3", "sim3"])
+
+
+def _fmt(value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def _table(rows: dict) -> str:
+    width = max((len(k) for k in rows), default=0)
+    return "\n".join(f"{k:<{width}}  {_fmt(v)}" for k, v in rows.items())
+
+
+@click.command("metrics")
+@click.argument("run_dir", type=click.Path(path_type=Path))
+@click.option("--sequence", "sequence_dir", type=click.Path(path_type=Path), default=None,
+              help="sequence folder (default: the one recorded in result.json, when it still exists)")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="metrics config override (repeatable)")
+@click.option("--json", "as_json", is_flag=True, help="print the flat metrics as JSON instead of a table")
+@click.option("--describe", is_flag=True, help="also print the metric definitions")
+def metrics_command(run_dir: Path, sequence_dir: Path | None, overrides: tuple[str, ...], as_json: bool,
+                    describe: bool) -> None:
+    """Score RUN_DIR, write RUN_DIR/metrics.json and print the figures."""
+    from metrics.evaluate import MetricsConfig, evaluate_run, write_metrics
+    from reconstructors.base import parse_set_options
+    from wildbench.sequence import Sequence
+
+    config = MetricsConfig.from_overrides(parse_set_options(overrides))
+    sequence = Sequence.load(sequence_dir, check="none") if sequence_dir is not None else None
+    result = evaluate_run(run_dir, sequence, config)
+    path = write_metrics(run_dir, result, config)
+    flat = result.to_flat()
+    if as_json:
+        click.echo(json.dumps(flat, indent=2))
+    else:
+        click.echo(_table(flat))
+        for note in result.notes:
+            click.echo(f"note: {note}")
+        click.echo(f"-> {path}")
+    if describe:
+        click.echo(config.describe())
+
+
+def _pair(ref: Path, est: Path, fmt: str, max_diff: float):
+    from metrics.io import matched_pair, read_trajectory
+    from wildbench.geometry import invert
+
+    ref_traj = read_trajectory(ref, fmt)
+    est_traj = read_trajectory(est, fmt)
+    kind = "kitti" if fmt == "kitti" or (fmt == "auto" and _is_kitti(ref)) else fmt
+    r, e = matched_pair(ref_traj, est_traj, ref_path=ref, est_path=est, fmt=kind, max_diff=max_diff)
+    return invert(r.R, r.t), invert(e.R, e.t), len(ref_traj), len(est_traj)
+
+
+def _is_kitti(path: Path) -> bool:
+    from metrics.io import detect_format
+
+    return detect_format(path) == "kitti"
+
+
+def _stats_rows(stats, prefix: str = "") -> dict:
+    return {f"{prefix}{k}": v for k, v in stats.to_dict().items()}
+
+
+def _alignment_error(est: Path, exc: Exception) -> InputError:
+    return InputError(est, f"cannot align: {exc}")
+
+
+@click.command("ate")
+@click.argument("ref", type=click.Path(path_type=Path))
+@click.argument("est", type=click.Path(path_type=Path))
+@click.option("--format", "fmt", type=FORMAT_CHOICE, default="tum", show_default=True, help="format of both files")
+@click.option("--align", "alignment", type=ALIGN_CHOICE, default="none", show_default=True,
+              help="Umeyama alignment of EST to REF (evo's -a = se3, -as = sim3)")
+@click.option("--t-max-diff", "max_diff", type=float, default=0.01, show_default=True,
+              help="timestamp association tolerance (s)")
+@click.option("--json", "as_json", is_flag=True, help="print JSON")
+def ate_command(ref: Path, est: Path, fmt: str, alignment: str, max_diff: float, as_json: bool) -> None:
+    """Absolute trajectory error of EST against REF (camera centres; evo_ape's translation part)."""
+    from metrics.accuracy import ate
+    from metrics.align import AlignmentError
+
+    (rR, rC), (eR, eC), n_ref, n_est = _pair(ref, est, fmt, max_diff)
+    try:
+        res = ate(rR, rC, eR, eC, alignment)
+    except AlignmentError as exc:
+        raise _alignment_error(est, exc) from None
+    rows = {"alignment": alignment, "n_ref": n_ref, "n_est": n_est, "n_matched": res.stats.n,
+            "scale": res.alignment.s, **_stats_rows(res.stats)}
+    click.echo(json.dumps(rows, indent=2) if as_json else _table(rows))
+
+
+@click.command("rpe")
+@click.argument("ref", type=click.Path(path_type=Path))
+@click.argument("est", type=click.Path(path_type=Path))
+@click.option("--format", "fmt", type=FORMAT_CHOICE, default="tum", show_default=True, help="format of both files")
+@click.option("--align", "alignment", type=ALIGN_CHOICE, default="none", show_default=True,
+              help="Umeyama alignment of EST to REF (evo's -a = se3, -as = sim3)")
+@click.option("--delta", type=float, default=1.0, show_default=True, help="pair spacing")
+@click.option("--delta-unit", type=click.Choice(["frames", "m"]), default="frames", show_default=True)
+@click.option("--all-pairs", is_flag=True, help="every i with i + delta (evo's --all_pairs)")
+@click.option("--pairs-from-reference", is_flag=True, help="pick distance pairs on REF's path (evo's flag)")
+@click.option("--t-max-diff", "max_diff", type=float, default=0.01, show_default=True,
+              help="timestamp association tolerance (s)")
+@click.option("--json", "as_json", is_flag=True, help="print JSON")
+def rpe_command(ref: Path, est: Path, fmt: str, alignment: str, delta: float, delta_unit: str, all_pairs: bool,
+                pairs_from_reference: bool, max_diff: float, as_json: bool) -> None:
+    """Relative pose error of EST against REF, translation and rotation (degrees), as evo_rpe."""
+    from metrics.accuracy import rpe
+    from metrics.align import AlignmentError
+
+    (rR, rC), (eR, eC), n_ref, n_est = _pair(ref, est, fmt, max_diff)
+    try:
+        res = rpe(rR, rC, eR, eC, delta=delta, delta_unit=delta_unit, alignment=alignment, all_pairs=all_pairs,
+                  pairs_from_reference=pairs_from_reference)
+    except AlignmentError as exc:
+        raise _alignment_error(est, exc) from None
+    except ValueError as exc:
+        raise InputError(est, str(exc)) from None
+    rows = {"alignment": alignment, "delta": delta, "delta_unit": delta_unit, "n_matched": len(rC),
+            "n_pairs": res.trans_stats.n, **_stats_rows(res.trans_stats, "trans_"),
+            **_stats_rows(res.rot_stats, "rot_deg_")}
+    click.echo(json.dumps(rows, indent=2) if as_json else _table(rows))
+
+
+def register(main: click.Group) -> None:
+    main.add_command(metrics_command)
+    main.add_command(ate_command)
+    main.add_command(rpe_command)
