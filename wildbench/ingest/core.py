@@ -151,8 +151,10 @@ class VideoSource:
             self.start_pts = int(stream.start_time or 0)
             rate = stream.average_rate or stream.guessed_rate
             self.rate = float(rate) if rate else None
-            self.codec = stream.codec_context.name if stream.codec_context is not None else None
-            self.src_size = (int(stream.width or 0), int(stream.height or 0))
+            if stream.codec_context is None:
+                raise self._no_decoder()
+            self.codec = stream.codec_context.name
+            self.src_size = (int(stream.codec_context.width or 0), int(stream.codec_context.height or 0))
             if stream.duration:
                 self.src_duration: float | None = float(stream.duration * self.time_base)
             elif container.duration:
@@ -162,8 +164,6 @@ class VideoSource:
             self.src_frames = int(stream.frames or 0) or None
         finally:
             container.close()
-        if self.codec is None:
-            raise self._no_decoder()
         if self.src_duration is not None and config.start >= self.src_duration:
             raise InputError(path, f"--start {config.start:g} s is past the end of the video ({self.src_duration:.2f} s)")
         # half a source frame: a grid time takes the nearest frame
