@@ -16,7 +16,8 @@ import click
 from wildbench import __version__
 from wildbench.errors import WildbenchError
 
-COMMAND_MODULES = ("wildbench.cli.datasets_cmd", "wildbench.cli.run_cmd", "wildbench.cli.report_cmd")
+COMMAND_MODULES = ("wildbench.cli.datasets_cmd", "wildbench.cli.run_cmd", "wildbench.cli.report_cmd",
+                   "wildbench.cli.metrics_cmd")
 
 
 class _Group(click.Group):
