@@ -36,6 +36,8 @@ def read_colmap(path: str | Path, out: str | Path, config: ReaderConfig = Reader
     path, out = Path(path), Path(out)
     rec = read_reconstruction(path)
     images_dir = Path(config.images) if config.images else _default_images(path)
+    if not images_dir.is_dir():
+        raise InputError(images_dir, "images folder does not exist")
     entries = sorted(rec.images.values(), key=lambda im: natural_key(im.name))
     if not entries:
         raise InputError(path, "the model has no images")
