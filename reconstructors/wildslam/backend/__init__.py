@@ -1,0 +1,1 @@
+"""Backend: bundle adjustment over the patch graph (``ba``)."""

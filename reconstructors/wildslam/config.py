@@ -1,0 +1,95 @@
+"""Configuration of ``wildslam`` (every key is a ``--set`` option).
+
+DPVO values are those of its released configs (``config/default.yaml``; the
+paper's code, like DPV-SLAM, uses a removal window of 22, an optimisation
+window of 10 and a patch lifetime of 13).  DPVO measures flow on its 1/4
+resolution feature maps; the pixel thresholds here are in full-resolution
+input pixels, so DPVO's values are quoted with that factor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from reconstructors.base import ReconstructorConfig
+
+
+def _h(text: str) -> dict:
+    return {"help": text}
+
+
+@dataclass(kw_only=True)
+class WildSlamConfig(ReconstructorConfig):
+    # patch graph
+    n_patches: int = field(default=96, metadata=_h(
+        "patches per frame (default 96; DPVO PATCHES_PER_FRAME 80-96, the paper's code 80-384)"))
+    patch_size: int = field(default=3, metadata=_h("patch side p in pixels, one inverse depth per patch (DPVO P = 3)"))
+    patch_lifetime: int = field(default=13, metadata=_h(
+        "patches of the last N keyframes get edges into each new frame (default 13; DPVO PATCH_LIFETIME 13)"))
+    backward_edges: int = field(default=3, metadata=_h(
+        "a new frame's patches get edges to the last N keyframes (default 3; DPVO links them to all "
+        "PATCH_LIFETIME = 13 frames, which costs one LK call pair each here)"))
+    removal_window: int = field(default=22, metadata=_h(
+        "edges whose source patch is older than the last N keyframes are retired (default 22; DPVO REMOVAL_WINDOW 22)"))
+    optimization_window: int = field(default=10, metadata=_h(
+        "poses of the last N keyframes are optimised, older ones fixed (default 10; DPVO OPTIMIZATION_WINDOW 10)"))
+    min_texture: float = field(default=0.05, metadata=_h(
+        "minimum weakest-direction RMS gradient (Shi-Tomasi) at a patch centre, grey levels per pixel "
+        "(default 0.05; DPVO samples patches at random)"))
+    use_masks: bool = field(default=True, metadata=_h(
+        "never place patches on pixels the sequence's masks/ (or a mask provider) exclude (default true)"))
+    # frontend
+    estimator: str = field(default="klt", metadata=_h(
+        "correspondence estimator (default klt: pyramidal Lucas-Kanade; DPVO uses its learned update operator)"))
+    klt_window: int = field(default=21, metadata=_h("LK window side in pixels (default 21, OpenCV's common choice)"))
+    klt_levels: int = field(default=3, metadata=_h("LK pyramid levels above the base (default 3)"))
+    klt_fb_max: float = field(default=1.0, metadata=_h("reject tracks with forward-backward error above this (px, default 1.0)"))
+    klt_fb_sigma: float = field(default=0.5, metadata=_h("weight exp(-(fb/sigma)^2) of the forward-backward error (px, default 0.5)"))
+    klt_ncc_min: float = field(default=0.5, metadata=_h(
+        "reject tracks whose appearance NCC with the host snippet is below this (default 0.5)"))
+    appearance_size: int = field(default=7, metadata=_h("side of the appearance snippet used for the NCC weight (px, default 7)"))
+    # backend
+    ba_iterations: int = field(default=2, metadata=_h("LM iterations per new frame (default 2; DPVO runs 2 BA iterations per update)"))
+    robust_loss: Literal["huber", "cauchy", "none"] = field(default="huber", metadata=_h(
+        "robust loss on reprojection errors (default huber; DPVO relies on its learned weights instead)"))
+    robust_scale: float = field(default=1.5, metadata=_h("robust loss scale in pixels (default 1.5)"))
+    outlier_px: float = field(default=4.0, metadata=_h("edges whose residual after BA exceeds this are dropped (px, default 4)"))
+    # keyframes and motion
+    keyframe_index: int = field(default=4, metadata=_h(
+        "the keyframe this many from the newest is the culling candidate (default 4; DPVO KEYFRAME_INDEX 4)"))
+    keyframe_thresh: float = field(default=12.5, metadata=_h(
+        "cull the candidate when the mean flow between its neighbours is below this (full-res px, default 12.5; "
+        "DPVO KEYFRAME_THRESH 12.5 at 1/4 resolution, i.e. 50 px, which leaves too few keyframes for LK)"))
+    motion_model: Literal["damped_linear", "static"] = field(default="damped_linear", metadata=_h(
+        "pose prediction for a new frame (default damped_linear; DPVO MOTION_MODEL DAMPED_LINEAR)"))
+    motion_damping: float = field(default=0.5, metadata=_h("damping of the linear motion model (default 0.5; DPVO MOTION_DAMPING 0.5)"))
+    # initialisation and failure
+    init_frames: int = field(default=10, metadata=_h(
+        "frames with enough motion before initialising (default 10 as in the paper's code; DPVO 8)"))
+    init_motion_px: float = field(default=2.0, metadata=_h(
+        "before initialisation a frame is kept only if the median flow since the last kept one exceeds this "
+        "(full-res px, default 2; DPVO motion_probe 2.0 at 1/4 resolution)"))
+    init_max_frames: int = field(default=40, metadata=_h(
+        "give up initialising (too little parallax) after this many kept frames (default 40)"))
+    init_min_parallax_deg: float = field(default=1.0, metadata=_h(
+        "median triangulation angle needed by the two-view initialisation (degrees, default 1)"))
+    init_iterations: int = field(default=12, metadata=_h("LM iterations of the initial BA (default 12; DPVO runs 12 updates)"))
+    min_tracked: int = field(default=15, metadata=_h(
+        "tracking is lost when fewer edges than this reach a new frame; a new model then starts (default 15)"))
+    min_patches: int = field(default=20, metadata=_h(
+        "a frame with fewer trackable patches than this cannot start a model (default 20)"))
+
+    def __post_init__(self) -> None:
+        for key in ("n_patches", "patch_lifetime", "removal_window", "optimization_window", "init_frames",
+                    "ba_iterations", "patch_size", "appearance_size", "klt_window"):
+            if getattr(self, key) < 1:
+                raise ValueError(f"{key}={getattr(self, key)} must be >= 1")
+        if self.patch_size % 2 == 0 or self.appearance_size % 2 == 0:
+            raise ValueError("patch_size and appearance_size must be odd")
+        if self.init_frames < 2:
+            raise ValueError("init_frames must be >= 2")
+        if self.optimization_window > self.removal_window:
+            raise ValueError("optimization_window must not exceed removal_window")
+        if not 0.0 <= self.motion_damping <= 1.0:
+            raise ValueError("motion_damping must be in [0, 1]")

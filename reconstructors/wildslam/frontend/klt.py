@@ -1,0 +1,96 @@
+"""Built-in correspondence estimator: pyramidal Lucas-Kanade (OpenCV), classical stand-in for DPVO's network.
+
+For every requested edge (patch -> target frame) the patch is tracked from
+its known position nearest to the target (the host centre, or the edge
+already measured in the frame just before, so long edges are chained
+through short gaps), starting from the current reprojection prediction
+(``OPTFLOW_USE_INITIAL_FLOW``).  All points of one (reference frame, target
+frame) pair go into one OpenCV call, and one more call tracks them back for
+the forward-backward check.  The weight is
+``exp(-(fb / fb_sigma)^2) * ncc`` where ``fb`` is the forward-backward error
+and ``ncc`` the normalised cross-correlation between the patch's appearance
+snippet in its host and the snippet at the target; targets failing either
+threshold, leaving the image or landing on a masked pixel get weight 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from reconstructors.wildslam.frontend.base import ESTIMATORS
+from reconstructors.wildslam.frontend.patches import ncc, sample_patches
+from reconstructors.wildslam.graph import Edges, PatchGraph
+
+
+@dataclass(kw_only=True)
+class KLTOptions:
+    window: int = 21
+    levels: int = 3
+    iterations: int = 30
+    fb_max: float = 1.0
+    fb_sigma: float = 0.5
+    ncc_min: float = 0.5
+    border: float = 2.0
+
+
+class KLTEstimator:
+    """Pyramidal LK seeded by the reprojection, with forward-backward and appearance weights."""
+
+    def __init__(self, options: KLTOptions | None = None):
+        self.o = options or KLTOptions()
+        self.calls = 0  # OpenCV LK calls made (two per frame pair)
+
+    def _lk(self, a: np.ndarray, b: np.ndarray, pts: np.ndarray, init: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        o = self.o
+        nxt, status, _ = cv2.calcOpticalFlowPyrLK(
+            a, b, pts.astype(np.float32).reshape(-1, 1, 2), init.astype(np.float32).reshape(-1, 1, 2).copy(),
+            winSize=(o.window, o.window), maxLevel=o.levels, flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, o.iterations, 0.01))
+        self.calls += 1
+        return nxt.reshape(-1, 2).astype(np.float64), status.reshape(-1).astype(bool)
+
+    def estimate(self, graph: PatchGraph, edges: Edges) -> tuple[np.ndarray, np.ndarray]:
+        n = len(edges)
+        targets, weights = np.zeros((n, 2)), np.zeros(n)
+        if n == 0:
+            return targets, weights
+        pred, front = graph.reproject(edges.patch, edges.frame)
+        ref_frame, ref_pos = graph.observations(edges.patch, edges.frame)
+        w, h = graph.width, graph.height
+        inside = lambda p, m: (p[:, 0] >= m) & (p[:, 0] <= w - 1 - m) & (p[:, 1] >= m) & (p[:, 1] <= h - 1 - m)
+        seed = np.where((front & inside(pred, 0.0))[:, None], pred, ref_pos)
+        pair = ref_frame * (len(graph.added) + 1) + edges.frame
+        for key in np.unique(pair):  # one LK call (plus its backward check) per frame pair
+            sel = np.flatnonzero(pair == key)
+            a, b = graph.images[int(ref_frame[sel[0]])], graph.images[int(edges.frame[sel[0]])]
+            fwd, ok_f = self._lk(a, b, ref_pos[sel], seed[sel])
+            back, ok_b = self._lk(b, a, fwd, ref_pos[sel])
+            fb = np.linalg.norm(back - ref_pos[sel], axis=1)
+            ok = ok_f & ok_b & (fb < self.o.fb_max) & inside(fwd, self.o.border)
+            targets[sel] = fwd
+            weights[sel] = np.where(ok, np.exp(-(fb / self.o.fb_sigma) ** 2), 0.0)
+        # appearance similarity against the host snippet (one remap per target frame)
+        host_snip = graph.appearance(edges.patch)
+        sim = np.zeros(n)
+        for f in np.unique(edges.frame):
+            sel = np.flatnonzero((edges.frame == f) & (weights > 0))
+            if len(sel):
+                sim[sel] = ncc(host_snip[sel], sample_patches(graph.images[int(f)], targets[sel], graph.appearance_size))
+            mask = graph.masks.get(int(f))
+            if mask is not None and len(sel):
+                ij = np.clip(np.round(targets[sel]).astype(int), 0, [w - 1, h - 1])
+                sim[sel] *= mask[ij[:, 1], ij[:, 0]]
+        weights = np.where(sim >= self.o.ncc_min, weights * sim, 0.0)
+        return targets, weights
+
+
+def _factory(config: Any) -> KLTEstimator:
+    return KLTEstimator(KLTOptions(window=config.klt_window, levels=config.klt_levels, fb_max=config.klt_fb_max,
+                                   fb_sigma=config.klt_fb_sigma, ncc_min=config.klt_ncc_min))
+
+
+ESTIMATORS["klt"] = _factory

@@ -1,0 +1,58 @@
+"""Patch selection and appearance sampling (vectorised)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def select_patches(image: np.ndarray, n: int, *, border: int, min_distance: float, min_texture: float,
+                   keep: np.ndarray | None = None) -> np.ndarray:
+    """Up to ``n`` patch centres (K, 2) on corners of ``image`` (grey uint8).
+
+    Corners are maxima of the minimum-eigenvalue (Shi-Tomasi) response, at
+    least ``min_distance`` apart, ``border`` pixels from the image edge, whose
+    RMS grey-level gradient along the weakest direction (5x5 window) is at
+    least ``min_texture`` grey levels per pixel (black or flat frames yield none).  Pixels where ``keep`` is False,
+    and pixels within ``border`` of one, never receive a patch."""
+    h, w = image.shape
+    allowed = np.zeros((h, w), np.uint8)
+    allowed[border:h - border, border:w - border] = 255
+    if keep is not None:
+        k = cv2.erode(keep.astype(np.uint8), np.ones((2 * border + 1, 2 * border + 1), np.uint8))
+        allowed &= (k > 0).astype(np.uint8) * 255
+    if n <= 0 or not allowed.any():
+        return np.zeros((0, 2))
+    pts = cv2.goodFeaturesToTrack(image, maxCorners=n, qualityLevel=1e-3, minDistance=float(min_distance),
+                                  mask=allowed, blockSize=5, useHarrisDetector=False)
+    if pts is None:
+        return np.zeros((0, 2))
+    pts = pts.reshape(-1, 2).astype(np.float64)
+    eig = cv2.cornerMinEigenVal(image, blockSize=5, ksize=3)
+    # OpenCV scales 3x3 Sobel output by 1/(4*5*255) and sums its square over the 5x5 block; a ramp of
+    # slope g gives a Sobel response of 8 g, so the weakest-direction RMS gradient is:
+    lam = eig[np.round(pts[:, 1]).astype(int), np.round(pts[:, 0]).astype(int)]
+    strength = np.sqrt(np.maximum(lam, 0.0) * (4 * 5 * 255.0) ** 2 / (25.0 * 64.0))
+    return pts[strength >= min_texture]
+
+
+def sample_patches(image: np.ndarray, centres: np.ndarray, size: int) -> np.ndarray:
+    """Bilinear ``size x size`` snippets (K, size, size) float32 around ``centres`` (one remap call)."""
+    if len(centres) == 0:
+        return np.zeros((0, size, size), np.float32)
+    o = np.arange(size, dtype=np.float32) - (size - 1) / 2.0
+    gx, gy = np.meshgrid(o, o)
+    mx = (centres[:, 0, None, None] + gx[None]).astype(np.float32).reshape(-1, size)
+    my = (centres[:, 1, None, None] + gy[None]).astype(np.float32).reshape(-1, size)
+    out = cv2.remap(image.astype(np.float32), mx, my, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(len(centres), size, size)
+
+
+def ncc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Normalised cross-correlation of snippet pairs (K, s, s) -> (K,) in [-1, 1]."""
+    a = a.reshape(len(a), -1).astype(np.float64)
+    b = b.reshape(len(b), -1).astype(np.float64)
+    a = a - a.mean(axis=1, keepdims=True)
+    b = b - b.mean(axis=1, keepdims=True)
+    den = np.sqrt(np.sum(a * a, axis=1) * np.sum(b * b, axis=1))
+    return np.where(den > 1e-9, np.sum(a * b, axis=1) / np.maximum(den, 1e-9), 0.0)

@@ -1,0 +1,403 @@
+"""The wildslam pipeline (part 1): DPVO-style patch visual odometry on the CPU.
+
+Per frame: predict the pose (damped linear motion model), track the live
+patches into the new frame and the new frame's patches back into the last
+keyframes (frontend), add the new patches, run a few LM iterations of the
+window BA (backend), drop outlier edges, cull a redundant keyframe and
+retire old edges.  Before that, frames are collected until the camera has
+moved (median flow) and ``init_frames`` are kept; a two-view essential-matrix
+start then seeds the poses and depths of the initial BA.  At the end every
+frame gets a pose (non-keyframes through their stored relative poses).
+Tracking loss ends the current model and starts a new one; the reason is
+recorded in ``details["breaks"]``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor
+from reconstructors.wildslam.backend import ba
+from reconstructors.wildslam.config import WildSlamConfig
+from reconstructors.wildslam.frontend import make_estimator
+from reconstructors.wildslam.frontend.base import CorrespondenceEstimator
+from reconstructors.wildslam.frontend.patches import sample_patches, select_patches
+from reconstructors.wildslam.graph import Edges, PatchGraph
+from reconstructors.wildslam.lie import relative, se3_exp, se3_log, so3_exp, so3_log
+from wildbench.colmap_model import build_reconstruction, image_name
+from wildbench.progress import Progress
+from wildbench.sequence import Sequence
+from wildbench.timing import Stopwatch
+
+#: A mask provider: frame index -> boolean keep-mask (True = usable) or None.
+MaskProvider = Callable[[int], "np.ndarray | None"]
+
+
+class TrackingLost(Exception):
+    """The current model cannot continue; ``reason`` says why."""
+
+    def __init__(self, frame: int, reason: str):
+        super().__init__(reason)
+        self.frame, self.reason = frame, reason
+
+
+@dataclass(kw_only=True)
+class VOStats:
+    frames_offered: int = 0
+    frames_dropped_before_init: int = 0
+    keyframes_culled: int = 0
+    max_probe_flow: float = 0.0
+    max_patches: int = 0
+    init_error: str = ""
+
+
+class PatchVO:
+    """One model's visual odometry over the patch graph."""
+
+    def __init__(self, cfg: WildSlamConfig, K: np.ndarray, width: int, height: int, n_frames: int,
+                 estimator: CorrespondenceEstimator, timer: Stopwatch | None = None):
+        self.cfg = cfg
+        self.graph = PatchGraph(n_frames=n_frames, n_patches=cfg.n_patches, patch_size=cfg.patch_size,
+                                appearance_size=cfg.appearance_size, K=K, width=width, height=height)
+        self.estimator = estimator
+        self.timer = timer or Stopwatch()
+        self.initialized = False
+        self.stats = VOStats()
+        self.border = max(cfg.appearance_size // 2 + 1, cfg.patch_size // 2 + 1, 4)
+        self.min_distance = 0.5 * np.sqrt(width * height / cfg.n_patches)
+
+    # -- helpers -----------------------------------------------------------
+    def _patches(self, image: np.ndarray, mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.cfg
+        centres = select_patches(image, cfg.n_patches, border=self.border, min_distance=self.min_distance,
+                                 min_texture=cfg.min_texture, keep=mask if cfg.use_masks else None)
+        return centres, sample_patches(image, centres, cfg.appearance_size)
+
+    def _predict(self) -> tuple[np.ndarray, np.ndarray]:
+        g, kf = self.graph, self.graph.keyframes
+        R1, t1 = g.R[kf[-1]], g.t[kf[-1]]
+        if not self.initialized or len(kf) < 2 or self.cfg.motion_model == "static":
+            return R1.copy(), t1.copy()
+        R12, t12 = relative(R1, t1, g.R[kf[-2]], g.t[kf[-2]])
+        xi = self.cfg.motion_damping * se3_log(R12, t12)
+        dR, dt = se3_exp(xi)
+        return dR[0] @ R1, dR[0] @ t1 + dt[0]
+
+    def _track(self, edges: Edges) -> int:
+        """Estimate ``edges`` and add those with a correspondence; returns how many were added."""
+        if len(edges) == 0:
+            return 0
+        with self.timer.stage("frontend"):
+            targets, weights = self.estimator.estimate(self.graph, edges)
+        ok = weights > 0
+        self.graph.add_edges(Edges(patch=edges.patch[ok], frame=edges.frame[ok]), targets[ok], weights[ok])
+        return int(ok.sum())
+
+    # -- per frame ---------------------------------------------------------
+    def step(self, f: int, image: np.ndarray, mask: np.ndarray | None = None) -> bool:
+        """Offer frame ``f``; returns whether it entered the graph.  Raises :class:`TrackingLost`."""
+        cfg, g = self.cfg, self.graph
+        g.counter += 1
+        self.stats.frames_offered += 1
+        with self.timer.stage("patches"):
+            centres, snippets = self._patches(image, mask)
+        self.stats.max_patches = max(self.stats.max_patches, len(centres))
+        if not g.keyframes:
+            if len(centres) < cfg.min_patches:
+                raise TrackingLost(f, f"frame {f} has {len(centres)} trackable patches (< min_patches="
+                                      f"{cfg.min_patches}): black, flat or fully masked image")
+            g.add_frame(f, np.eye(3), np.zeros(3), image, centres, 1.0, snippets, mask)
+            return True
+        prev = g.keyframes[-1]
+        if not self.initialized:
+            # DPVO's motion probe: keep the frame only when the camera has moved since the last kept one
+            ids = g.patch_ids([prev])
+            g.images[f] = image
+            g.R[f], g.t[f] = g.R[prev], g.t[prev]
+            with self.timer.stage("frontend"):
+                tgt, w = self.estimator.estimate(g, Edges(patch=ids, frame=np.full(len(ids), f)))
+            del g.images[f]
+            flow = float(np.median(np.linalg.norm(tgt[w > 0] - g.centre[ids][w > 0], axis=1))) if (w > 0).sum() >= cfg.min_tracked else 0.0
+            if (w > 0).sum() < cfg.min_tracked:
+                raise TrackingLost(f, f"frame {f}: only {(w > 0).sum()} patches tracked from frame {prev} "
+                                      "before initialisation")
+            self.stats.max_probe_flow = max(self.stats.max_probe_flow, flow)
+            if flow < cfg.init_motion_px:
+                g.add_dropped(f, prev)
+                self.stats.frames_dropped_before_init += 1
+                return False
+        R, t = self._predict()
+        depth0 = 1.0
+        if self.initialized:
+            recent = g.patch_ids(g.window(3))
+            depth0 = float(np.median(g.inv_depth[recent])) if len(recent) else 1.0
+        g.add_frame(f, R, t, image, centres, depth0, snippets, mask)
+        # forward edges: live patches of the last keyframes into the new frame
+        window = g.keyframes[:-1] if not self.initialized else g.keyframes[-cfg.patch_lifetime - 1:-1]
+        src = g.patch_ids(window)
+        n_fwd = self._track(Edges(patch=src, frame=np.full(len(src), f)))
+        if n_fwd < cfg.min_tracked:
+            raise TrackingLost(f, f"frame {f}: only {n_fwd} patches tracked into it (< min_tracked={cfg.min_tracked})")
+        # backward edges: the new frame's patches into the last keyframes, nearest first (chained)
+        new = g.patch_ids([f])
+        for j in reversed(g.keyframes[-cfg.backward_edges - 1:-1]):
+            self._track(Edges(patch=new, frame=np.full(len(new), j)))
+        if not self.initialized:
+            if len(g.keyframes) >= cfg.init_frames:
+                self._initialize(f)
+            return True
+        self._optimize(cfg.ba_iterations)
+        n_in = int(np.sum((g.e_frame == f) & (g.e_weight > 0)))
+        if n_in < cfg.min_tracked:
+            raise TrackingLost(f, f"frame {f}: {n_in} edges left after outlier rejection (< min_tracked)")
+        with self.timer.stage("keyframes"):
+            self._cull_keyframe()
+            g.retire_edges(cfg.removal_window)
+        return True
+
+    # -- initialisation ----------------------------------------------------
+    def _initialize(self, f: int) -> None:
+        """Two-view start between the first kept frame and the newest one that still shares enough
+        tracks and parallax with it, then a BA over all kept frames."""
+        cfg, g = self.cfg, self.graph
+        kf = g.keyframes
+        a = kf[0]
+        reason = "no frame shares tracks with the first one"
+        with self.timer.stage("init"):
+            for b in reversed(kf[1:]):
+                sel = (g.e_frame == b) & (g.host(g.e_patch) == a) & (g.e_weight > 0)
+                reason = self._two_view(a, b, g.e_patch[sel], g.e_target[sel])
+                if reason is None or reason.startswith("median parallax"):
+                    break  # an older b has even less parallax
+        if reason is not None:
+            self.stats.init_error = reason
+            if len(kf) >= cfg.init_max_frames:
+                raise TrackingLost(f, f"initialisation failed after {len(kf)} frames: {reason}")
+            return
+        with self.timer.stage("ba"):
+            # depths first (poses fixed), then everything
+            self._optimize(5, poses=False)
+            self._optimize(cfg.init_iterations)
+            self._optimize(cfg.init_iterations)
+        res = self._residuals()
+        if len(res) == 0 or np.median(res) > 1.0:
+            self.stats.init_error = f"initial BA did not converge (median residual {np.median(res) if len(res) else np.inf:.2f} px)"
+            if len(kf) >= cfg.init_max_frames:
+                raise TrackingLost(f, f"initialisation failed: {self.stats.init_error}")
+            return
+        self.initialized = True
+
+    def _two_view(self, a: int, b: int, pa: np.ndarray, xb: np.ndarray) -> str | None:
+        """Set poses of all init keyframes and depths of their patches from an essential matrix; returns an
+        error message when the geometry is degenerate."""
+        cfg, g = self.cfg, self.graph
+        if len(pa) < 30:
+            return f"only {len(pa)} patches tracked from frame {a} to {b}"
+        Kinv = np.linalg.inv(g.K)
+        na = g.bearing(pa)[:, :2]
+        nb = (np.c_[xb, np.ones(len(xb))] @ Kinv.T)[:, :2]
+        E, inl = cv2.findEssentialMat(na, nb, np.eye(3), method=cv2.RANSAC, prob=0.999,
+                                      threshold=1.0 / g.K[0, 0])
+        if E is None or E.shape != (3, 3):
+            return "essential matrix estimation failed"
+        n_ok, R, t, inl2, X = cv2.recoverPose(E, na, nb, np.eye(3), distanceThresh=1e6, mask=inl.copy())
+        good = inl2.ravel() > 0
+        if good.sum() < 20:
+            return f"only {int(good.sum())} essential-matrix inliers with positive depth"
+        X = (X[:3] / X[3]).T[good]
+        ra = np.c_[na[good], np.ones(good.sum())]
+        C_b = -R.T @ t.ravel()
+        rb = X - C_b
+        cosang = np.sum(ra * rb, axis=1) / (np.linalg.norm(ra, axis=1) * np.linalg.norm(rb, axis=1))
+        parallax = float(np.degrees(np.median(np.arccos(np.clip(cosang, -1, 1)))))
+        if parallax < cfg.init_min_parallax_deg:
+            return f"median parallax {parallax:.2f} deg < init_min_parallax_deg={cfg.init_min_parallax_deg} (rotation only?)"
+        z = X[:, 2]
+        if np.any(z <= 0):
+            return "triangulated points behind the first camera"
+        # poses: frame a at the origin, b from E (|t| = 1), the others inter-/extrapolated by frame index
+        kf = np.asarray(g.keyframes)
+        s = (kf - a) / max(b - a, 1)
+        w = so3_log(R[None])[0]
+        g.R[kf] = so3_exp(s[:, None] * w[None])
+        g.t[kf] = s[:, None] * t.ravel()[None]
+        g.R[a], g.t[a] = np.eye(3), np.zeros(3)
+        g.R[b], g.t[b] = R, t.ravel()
+        inv_med = float(np.median(1.0 / z))
+        g.inv_depth[g.patch_ids(kf)] = inv_med
+        g.inv_depth[pa[good]] = 1.0 / z
+        return None
+
+    # -- backend -----------------------------------------------------------
+    def _problem(self, poses: bool = True) -> tuple[ba.BAProblem, np.ndarray, np.ndarray, np.ndarray]:
+        g, cfg = self.graph, self.cfg
+        use = np.flatnonzero(g.e_weight > 0)
+        window = np.asarray(g.window(cfg.optimization_window if self.initialized else len(g.keyframes)))
+        window = window[window != g.keyframes[0]]
+        if poses:
+            # only patches seen by a free pose matter to the poses (the others' depths are decoupled)
+            is_free = np.zeros(len(g.added), dtype=bool)
+            is_free[window] = True
+            touch = is_free[g.host(g.e_patch[use])] | is_free[g.e_frame[use]]
+            relevant = np.zeros(len(g.inv_depth), dtype=bool)
+            relevant[g.e_patch[use][touch]] = True
+            use = use[relevant[g.e_patch[use]]]
+        ep, ef = g.e_patch[use], g.e_frame[use]
+        patches, p_idx = np.unique(ep, return_inverse=True)
+        hosts = g.host(patches)
+        frames, f_idx = np.unique(np.concatenate([hosts, ef]), return_inverse=True)
+        free = np.isin(frames, window) if poses else np.zeros(len(frames), dtype=bool)
+        anchor = None
+        fixed = np.flatnonzero(~free)
+        if poses and len(fixed) == 1 and free.any():
+            anchor = (int(fixed[0]), int(np.flatnonzero(free)[0]))
+        pb = ba.BAProblem(R=g.R[frames].copy(), t=g.t[frames].copy(), free=free, host=f_idx[:len(patches)],
+                          bearing=g.bearing(patches), inv_depth=g.inv_depth[patches].copy(),
+                          edge_patch=p_idx, edge_frame=f_idx[len(patches):], target=g.e_target[use],
+                          weight=g.e_weight[use], K=(g.K[0, 0], g.K[1, 1], g.K[0, 2], g.K[1, 2]), scale_anchor=anchor)
+        return pb, use, patches, frames
+
+    def _optimize(self, iterations: int, poses: bool = True) -> None:
+        g, cfg = self.graph, self.cfg
+        if not np.any(g.e_weight > 0):
+            return
+        with self.timer.stage("ba"):
+            pb, use, patches, frames = self._problem(poses)
+            res = ba.solve(pb, ba.BAOptions(iterations=iterations, robust=cfg.robust_loss,
+                                            robust_scale=cfg.robust_scale))
+            g.R[frames[pb.free]], g.t[frames[pb.free]] = res.R[pb.free], res.t[pb.free]
+            g.inv_depth[patches] = res.inv_depth
+            bad = np.zeros(len(g.e_weight), dtype=bool)
+            bad[use] = res.residual > cfg.outlier_px
+            g.keep_edges(~bad)
+
+    def _residuals(self) -> np.ndarray:
+        g = self.graph
+        ok = g.e_weight > 0
+        uv, front = g.reproject(g.e_patch[ok], g.e_frame[ok])
+        return np.linalg.norm(uv - g.e_target[ok], axis=1)[front]
+
+    def _cull_keyframe(self) -> None:
+        """DPVO ``keyframe()``: drop keyframe n-KI when the flow between its neighbours is small."""
+        g, cfg = self.graph, self.cfg
+        ki = cfg.keyframe_index
+        if len(g.keyframes) < ki + 2:
+            return
+        i, k, j = g.keyframes[-ki - 2], g.keyframes[-ki - 1], g.keyframes[-ki]
+        if k == g.keyframes[0]:
+            return
+        m = 0.5 * (g.flow_magnitude(i, j) + g.flow_magnitude(j, i))
+        if m < cfg.keyframe_thresh:
+            g.remove_keyframe(k)
+            self.stats.keyframes_culled += 1
+
+    # -- output ------------------------------------------------------------
+    def poses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(frame indices, R, t) of every frame this model accepted."""
+        return self.graph.all_poses()
+
+
+def sequence_mask_provider(sequence: Sequence) -> MaskProvider | None:
+    """Keep-masks from the sequence's ``masks/`` folder, or None when it has none."""
+    if not sequence.has("masks"):
+        return None
+    return sequence.read_mask
+
+
+class WildSlamReconstructor(Reconstructor):
+    """DPVO-style patch visual odometry with a sliding-window Schur-complement BA (part 1 of wildslam)."""
+
+    name = "wildslam"
+    Config = WildSlamConfig
+
+    def __init__(self, config: WildSlamConfig | None = None, mask_provider: MaskProvider | None = None):
+        super().__init__(config)
+        self.mask_provider = mask_provider
+
+    def reconstruct(self, sequence: Sequence, workdir: Path, seed: int, progress: Progress) -> ReconstructionOutput:
+        cfg: WildSlamConfig = self.config  # type: ignore[assignment]
+        timer = Stopwatch()
+        intr = sequence.intrinsics
+        if intr is None:
+            raise ReconstructionFailed(f"{sequence.root}: wildslam needs intrinsics in sequence.json "
+                                       "(self-calibration is part 2)")
+        if intr.model not in ("PINHOLE", "SIMPLE_PINHOLE"):
+            raise ReconstructionFailed(f"wildslam part 1 handles pinhole cameras only, not {intr.model}")
+        n = len(sequence)
+        if n < cfg.init_frames:
+            raise ReconstructionFailed(f"the sequence has {n} frames, fewer than init_frames={cfg.init_frames} "
+                                       "that initialisation needs")
+        cv2.setRNGSeed(seed)
+        masks = self.mask_provider if self.mask_provider is not None else (
+            sequence_mask_provider(sequence) if cfg.use_masks else None)
+        K = intr.K()
+        models: list[PatchVO] = []
+        breaks: list[dict] = []
+        attempts: list[VOStats] = []
+        vo: PatchVO | None = None
+        last_error = ""
+        t0 = time.perf_counter()
+        for f in range(n):
+            with timer.stage("read"):
+                image = sequence.read_image(f, gray=True)
+                mask = masks(f) if masks is not None else None
+            if vo is None:
+                vo = PatchVO(cfg, K, sequence.width, sequence.height, n, make_estimator(cfg.estimator, cfg), timer)
+            try:
+                vo.step(f, image, mask)
+            except TrackingLost as lost:
+                last_error = lost.reason
+                if vo.initialized:  # a new model starts at the next frame
+                    breaks.append({"frame": lost.frame, "reason": lost.reason})
+                    models.append(vo)
+                attempts.append(vo.stats)
+                vo = None
+            elapsed = time.perf_counter() - t0
+            progress("wildslam", f + 1, n, fps=round((f + 1) / max(elapsed, 1e-9), 1))
+        if vo is not None:
+            attempts.append(vo.stats)
+            if vo.initialized:
+                models.append(vo)
+        if not models:
+            raise ReconstructionFailed(self._why_not(attempts, last_error), stages=timer.stages)
+        with timer.stage("output"):
+            reconstructions, sizes = [], []
+            for m in models:
+                frames, R, t = m.poses()
+                names = [image_name(sequence, int(i)) for i in frames]
+                reconstructions.append(build_reconstruction(intr, names, R, t, image_ids=[int(i) + 1 for i in frames]))
+                sizes.append(len(frames))
+        registered = int(sum(sizes))
+        details = {
+            "models": len(models), "frames_per_model": sizes, "registered": registered, "frames": n,
+            "breaks": breaks, "keyframes": [len(m.graph.keyframes) for m in models],
+            "keyframes_culled": [m.stats.keyframes_culled for m in models],
+            "frames_dropped_before_init": [m.stats.frames_dropped_before_init for m in models],
+            "fps": round(n / max(time.perf_counter() - t0, 1e-9), 2),
+            "estimator": cfg.estimator,
+        }
+        if registered < n:
+            details["unregistered_reason"] = last_error or "frames before a model could initialise"
+        return ReconstructionOutput(reconstructions=reconstructions, stages=timer.stages, details=details)
+
+    def _why_not(self, attempts: list[VOStats], last_error: str) -> str:
+        """The reason no model could start, from the statistics of every attempt."""
+        cfg: WildSlamConfig = self.config  # type: ignore[assignment]
+        max_patches = max((a.max_patches for a in attempts), default=0)
+        if max_patches < cfg.min_patches:
+            return (f"no frame has enough texture to track ({max_patches} patches at most, min_patches="
+                    f"{cfg.min_patches}): black or flat images")
+        kept = max((a.frames_offered - a.frames_dropped_before_init for a in attempts), default=0)
+        if kept < cfg.init_frames:
+            flow = max((a.max_probe_flow for a in attempts), default=0.0)
+            return (f"the camera did not move enough to initialise: at most {kept} of init_frames="
+                    f"{cfg.init_frames} frames had median flow above init_motion_px={cfg.init_motion_px} "
+                    f"(largest {flow:.2f} px); static camera?")
+        errors = [a.init_error for a in attempts if a.init_error]
+        return f"initialisation failed: {errors[-1] if errors else last_error}"

@@ -1,0 +1,192 @@
+"""End-to-end and degenerate-input tests of the ``wildslam`` reconstructor (part 1: patch VO)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from metrics.align import umeyama
+from reconstructors.base import ReconstructionFailed
+from reconstructors.wildslam.config import WildSlamConfig
+from reconstructors.wildslam.frontend import ESTIMATORS
+from reconstructors.wildslam.frontend.patches import select_patches
+from reconstructors.wildslam.graph import Edges, PatchGraph
+from reconstructors.wildslam.slam import PatchVO, WildSlamReconstructor
+from wildbench.colmap_model import model_poses
+from wildbench.execute import execute
+from wildbench.geometry import camera_centers
+from wildbench.progress import null_progress
+from wildbench.sequence import Intrinsics, Sequence, SequenceWriter
+from wildbench.tiny import make_tiny_sequence
+
+
+def _ate_pct(rec, seq: Sequence) -> tuple[float, int]:
+    """Sim(3)-aligned ATE RMSE in % of the ground-truth path length, and the number of registered frames."""
+    poses = model_poses(rec, seq)
+    gt = seq.groundtruth()
+    C_gt = camera_centers(gt.R, gt.t)
+    est = poses.centers
+    ref = C_gt[poses.frame_indices]
+    err = np.linalg.norm(umeyama(est, ref, with_scale=True).apply_points(est) - ref, axis=1)
+    path = np.linalg.norm(np.diff(C_gt, axis=0), axis=1).sum()
+    return 100.0 * float(np.sqrt(np.mean(err**2))) / path, len(poses)
+
+
+def _run(seq: Sequence, tmp_path, **cfg):
+    return WildSlamReconstructor(WildSlamConfig(**cfg)).reconstruct(seq, tmp_path, 0, null_progress)
+
+
+@pytest.fixture(scope="module")
+def tiny_long(tmp_path_factory) -> Sequence:
+    """A longer tiny room walk (60 frames, 160x120): slower motion, more keyframe culling."""
+    return make_tiny_sequence(tmp_path_factory.mktemp("tiny_long") / "seq", frames=60, width=160, height=120)
+
+
+def test_tiny_one_model_all_frames_low_ate(tiny_sequence_dir, tmp_path):
+    seq = Sequence.load(tiny_sequence_dir)
+    out = _run(seq, tmp_path)
+    assert len(out.reconstructions) == 1 and out.details["breaks"] == []
+    ate, n = _ate_pct(out.reconstructions[0], seq)
+    assert n == len(seq)
+    assert ate < 2.0, f"ATE {ate:.2f}% of path length"
+    names = {s.name for s in out.stages}
+    assert {"frontend", "ba", "output"} <= names
+
+
+def test_tiny_long_via_execute(tiny_long, tmp_path):
+    result = execute(WildSlamReconstructor(), tiny_long, tmp_path / "run")
+    assert result.status == "ok", result.error
+    saved = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert saved["details"]["models"] == 1 and saved["details"]["breaks"] == []
+    assert saved["details"]["keyframes_culled"][0] > 0  # keyframe culling ran
+    import pycolmap
+
+    rec = pycolmap.Reconstruction(str(tmp_path / "run" / "models" / "0"))
+    ate, n = _ate_pct(rec, tiny_long)
+    assert n == len(tiny_long) and ate < 2.0, f"ATE {ate:.2f}%"
+
+
+class _GroundTruthEstimator:
+    """A test estimator: the exact reprojection of each patch from ground-truth depth and poses."""
+
+    def __init__(self, seq: Sequence):
+        gt = seq.groundtruth()
+        self.R, self.t, self.K = gt.R, gt.t, seq.intrinsics.K()
+        self.depth = {i: seq.read_depth(i) for i in range(len(seq))}
+
+    def estimate(self, graph: PatchGraph, edges: Edges):
+        h = graph.host(edges.patch)
+        c = graph.centre[edges.patch]
+        z = np.array([self.depth[int(f)][int(round(y)), int(round(x))] for f, (x, y) in zip(h, c)])  # test only
+        ray = np.c_[c, np.ones(len(c))] @ np.linalg.inv(self.K).T * z[:, None]
+        Xw = np.einsum("nji,nj->ni", self.R[h], ray - self.t[h])
+        Xc = np.einsum("nij,nj->ni", self.R[edges.frame], Xw) + self.t[edges.frame]
+        uv = Xc[:, :2] / Xc[:, 2:] * [self.K[0, 0], self.K[1, 1]] + [self.K[0, 2], self.K[1, 2]]
+        ok = (Xc[:, 2] > 0) & (uv[:, 0] > 0) & (uv[:, 0] < graph.width - 1) & (uv[:, 1] > 0) & (uv[:, 1] < graph.height - 1)
+        return uv, ok.astype(float)
+
+
+def test_estimator_is_pluggable_without_touching_the_backend(tiny_sequence_dir, tmp_path):
+    seq = Sequence.load(tiny_sequence_dir)
+    ESTIMATORS["test-groundtruth"] = lambda cfg: _GroundTruthEstimator(seq)
+    try:
+        out = _run(seq, tmp_path, estimator="test-groundtruth")
+    finally:
+        del ESTIMATORS["test-groundtruth"]
+    ate, n = _ate_pct(out.reconstructions[0], seq)
+    assert n == len(seq) and ate < 0.3, f"exact correspondences give ATE {ate:.3f}%"
+    assert out.details["estimator"] == "test-groundtruth"
+
+
+def test_windows_and_graph_invariants(tiny_long):
+    cfg = WildSlamConfig()
+    from reconstructors.wildslam.frontend import make_estimator
+
+    vo = PatchVO(cfg, tiny_long.intrinsics.K(), tiny_long.width, tiny_long.height, len(tiny_long),
+                 make_estimator("klt", cfg))
+    for f in range(45):
+        vo.step(f, tiny_long.read_image(f, gray=True))
+        g = vo.graph
+        if not vo.initialized:
+            continue
+        live = set(g.window(cfg.removal_window))
+        assert set(g.host(g.e_patch).tolist()) <= live and set(g.e_frame.tolist()) <= live
+        assert (g.host(g.e_patch) != g.e_frame).all() and (g.e_weight > 0).all()
+        assert set(g.images) <= live  # images of retired frames are freed
+        pb, *_ = vo._problem()
+        assert pb.free.sum() <= cfg.optimization_window and not pb.free.all()
+        assert g.keyframes[0] == 0 and np.allclose(g.R[0], np.eye(3)) and np.allclose(g.t[0], 0)
+    frames, R, t = vo.poses()
+    assert frames.tolist() == list(range(45))
+    assert np.isfinite(R).all() and np.isfinite(t).all()
+
+
+def test_masked_pixels_never_get_patches(tiny_sequence_dir, tmp_path):
+    seq = Sequence.load(tiny_sequence_dir)
+    image = seq.read_image(0, gray=True)
+    keep = np.ones(image.shape, bool)
+    keep[:, 40:100] = False
+    pts = select_patches(image, 96, border=4, min_distance=5, min_texture=0.05, keep=keep)
+    assert len(pts) > 20
+    assert not np.any((pts[:, 0] >= 40 - 4) & (pts[:, 0] < 100 + 4))
+    cfg = WildSlamConfig()
+    recon = WildSlamReconstructor(cfg, mask_provider=lambda i: keep)
+    from reconstructors.wildslam.frontend import make_estimator
+
+    vo = PatchVO(cfg, seq.intrinsics.K(), seq.width, seq.height, len(seq), make_estimator("klt", cfg))
+    for f in range(12):
+        vo.step(f, seq.read_image(f, gray=True), keep)
+    c = vo.graph.centre[vo.graph.patch_valid]
+    assert len(c) and not np.any((c[:, 0] >= 40) & (c[:, 0] < 100))
+    assert recon.mask_provider is not None
+
+
+def _write(tmp_path, images, intrinsics=True, name="deg") -> Sequence:
+    h, w = images[0].shape[:2]
+    intr = Intrinsics.pinhole(fx=0.9 * w, fy=0.9 * w, cx=w / 2, cy=h / 2, width=w, height=h) if intrinsics else None
+    with SequenceWriter(tmp_path / name, name=name, source="test", fps=10, width=w, height=h, intrinsics=intr) as wr:
+        for i, im in enumerate(images):
+            wr.add_frame(timestamp=i / 10, image=im)
+    return Sequence.load(tmp_path / name)
+
+
+def test_static_camera_fails_clearly(tiny_sequence_dir, tmp_path):
+    still = Sequence.load(tiny_sequence_dir).read_image(0)
+    rng = np.random.default_rng(0)
+    frames = [np.clip(still + rng.normal(0, 1.0, still.shape), 0, 255).astype(np.uint8) for _ in range(20)]
+    with pytest.raises(ReconstructionFailed, match="did not move enough"):
+        _run(_write(tmp_path, frames), tmp_path)
+
+
+def test_black_frames_fail_clearly(tmp_path):
+    with pytest.raises(ReconstructionFailed, match="texture"):
+        _run(_write(tmp_path, [np.zeros((120, 160, 3), np.uint8)] * 12), tmp_path)
+
+
+def test_too_few_frames_and_missing_intrinsics(tiny_sequence_dir, tmp_path):
+    seq = Sequence.load(tiny_sequence_dir)
+    few = [seq.read_image(i) for i in range(5)]
+    with pytest.raises(ReconstructionFailed, match="fewer than init_frames"):
+        _run(_write(tmp_path, few, name="few"), tmp_path)
+    with pytest.raises(ReconstructionFailed, match="intrinsics"):
+        _run(_write(tmp_path, few, intrinsics=False, name="nointr"), tmp_path)
+
+
+def test_failure_becomes_a_failed_run_folder(tmp_path):
+    seq = _write(tmp_path, [np.zeros((120, 160, 3), np.uint8)] * 12)
+    result = execute(WildSlamReconstructor(), seq, tmp_path / "run")
+    assert result.status == "failed" and "texture" in result.error
+
+
+def test_config_rejects_bad_values():
+    from wildbench.errors import ConfigError
+
+    with pytest.raises(ConfigError):
+        WildSlamConfig.from_overrides({"optimization_window": "30", "removal_window": "22"})
+    with pytest.raises(ConfigError):
+        WildSlamConfig.from_overrides({"patch_size": "4"})
+    cfg = WildSlamConfig.from_overrides({"n_patches": "64", "robust_loss": "cauchy"})
+    assert cfg.n_patches == 64 and cfg.robust_loss == "cauchy"
+    assert all(help_ for _, help_ in WildSlamConfig.field_help().values())
