@@ -1,0 +1,510 @@
+"""Mask providers (paper Sec. III-B.2): frame -> boolean keep-mask, True = usable pixel.
+
+No patch or feature may be taken on a masked pixel: dynamic objects
+(pedestrians, riders, vehicles, animals) and regions without strong
+constraints (sky) are masked.  Providers, by the name of config key ``mask=``:
+
+- ``off``: every pixel kept.
+- ``oracle``: the sequence's ``semantics/`` labels (:mod:`wildbench.labels`) of the masked classes.
+- ``file``: PNG keep-masks, nonzero = keep (the paper code's convention): the
+  sequence's ``masks/`` or any folder of ``<stem>.png`` (or ``<image name>.png``, COLMAP's naming).
+- ``classical``: offline on real video, no model: OpenCV's HOG people detector
+  (pedestrians; riders are often found as people) plus a sky segmenter from
+  colour, brightness, gradient and connection to the top border
+  (:func:`segment_sky`).  It cannot find vehicles or animals.
+- ``learned``: a semantic segmentation model (SegFormer-style logits or
+  Mask2Former/MaskFormer queries) read through ``transformers`` from a local
+  folder, with an id -> class mapping taken from the model's ``id2label``
+  through :data:`LABEL_SYNONYMS` or given explicitly.
+
+Every provider can dilate the masked area by ``dilate`` pixels, and raises
+:class:`~reconstructors.priors.errors.FrameUnusable` when a frame keeps at most
+``min_keep_fraction`` of its pixels; :meth:`MaskProvider.keep_mask_or_none`
+turns that into a warning and ``None`` so the caller skips the frame.
+"""
+
+from __future__ import annotations
+
+import warnings
+from abc import ABC, abstractmethod
+from pathlib import Path
+from typing import Any, ClassVar, Iterable
+
+import numpy as np
+
+from reconstructors.priors.errors import FrameSkippedWarning, FrameUnusable, PriorFileError
+from wildbench.errors import ConfigError, InputError
+from wildbench.labels import DEFAULT_MASKED_CLASSES, LABEL_IDS
+from wildbench.sequence import Sequence
+
+#: Alternative spellings accepted in ``classes=`` (config) for :mod:`wildbench.labels` names.
+CLASS_ALIASES: dict[str, str] = {"person": "pedestrian", "people": "pedestrian", "pedestrians": "pedestrian",
+                                 "vehicles": "vehicle", "car": "vehicle", "riders": "rider", "animals": "animal"}
+
+#: Model label names (Cityscapes, ADE20K, COCO, Mapillary spellings) that map to each wildbench class.
+LABEL_SYNONYMS: dict[str, tuple[str, ...]] = {
+    "pedestrian": ("person", "pedestrian", "people", "human", "person-other"),
+    "rider": ("rider", "bicyclist", "motorcyclist", "other rider"),
+    "vehicle": ("car", "truck", "bus", "train", "motorcycle", "motorbike", "bicycle", "van", "caravan", "trailer",
+                "boat", "airplane", "minibike", "vehicle", "autorickshaw", "on rails", "other vehicle", "wheeled slow"),
+    "animal": ("animal", "dog", "cat", "horse", "bird", "sheep", "cow", "elephant", "bear", "zebra", "giraffe",
+               "ground animal"),
+    "sky": ("sky", "sky-other-merged", "sky-other"),
+}
+
+
+def parse_classes(classes: str | Iterable[str] | None) -> tuple[str, ...]:
+    """Masked class names (wildbench label names or :data:`CLASS_ALIASES`), from a list or a comma string."""
+    if classes is None:
+        return DEFAULT_MASKED_CLASSES
+    items = [c.strip().lower() for c in (classes.split(",") if isinstance(classes, str) else classes)]
+    out: list[str] = []
+    for item in filter(None, items):
+        name = CLASS_ALIASES.get(item, item)
+        if name not in LABEL_IDS:
+            raise ConfigError(f"unknown mask class {item!r}; known: {', '.join(sorted(LABEL_IDS))} "
+                              f"(aliases: {', '.join(sorted(CLASS_ALIASES))})")
+        if name not in out:
+            out.append(name)
+    return tuple(out)
+
+
+def dilate_masked(keep: np.ndarray, pixels: int) -> np.ndarray:
+    """Grow the masked (False) area of ``keep`` by ``pixels`` (square structuring element)."""
+    if pixels <= 0:
+        return keep
+    import cv2
+
+    kernel = np.ones((2 * pixels + 1, 2 * pixels + 1), np.uint8)
+    return cv2.erode(keep.astype(np.uint8), kernel, borderType=cv2.BORDER_REPLICATE) > 0
+
+
+def patch_keep_mask(keep: np.ndarray, patch_size: int) -> np.ndarray:
+    """Pixels where a ``patch_size`` x ``patch_size`` patch centred there lies wholly on kept pixels
+    and inside the image: sample patch centres from this so no patch touches a masked pixel."""
+    r = patch_size // 2
+    out = dilate_masked(keep, r)
+    if r > 0:
+        out = out.copy()
+        out[:r], out[-r:], out[:, :r], out[:, -r:] = False, False, False, False
+    return out
+
+
+def sample_patch_centres(keep: np.ndarray, n: int, patch_size: int, seed: int | np.random.Generator) -> np.ndarray:
+    """``n`` random patch centres (x, y) in pixels, (n, 2) float, whose whole patch is kept.
+
+    Fewer than ``n`` rows when fewer valid centres exist (none: shape (0, 2)).
+    """
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    ys, xs = np.nonzero(patch_keep_mask(keep, patch_size))
+    pick = rng.choice(len(xs), size=min(n, len(xs)), replace=False) if len(xs) else np.zeros(0, np.int64)
+    return np.stack([xs[pick], ys[pick]], axis=1).astype(np.float64)
+
+
+class MaskProvider(ABC):
+    """Frame index (and optionally its RGB image) -> boolean keep-mask (H, W), True = usable."""
+
+    name: ClassVar[str]
+
+    def __init__(self, sequence: Sequence, *, dilate: int = 0, min_keep_fraction: float = 0.0):
+        if dilate < 0:
+            raise ConfigError(f"mask dilate must be >= 0, got {dilate}")
+        if not 0.0 <= min_keep_fraction < 1.0:
+            raise ConfigError(f"min_keep_fraction must be in [0, 1), got {min_keep_fraction}")
+        self.sequence = sequence
+        self.dilate = int(dilate)
+        self.min_keep_fraction = float(min_keep_fraction)
+
+    @abstractmethod
+    def _keep(self, index: int, image: np.ndarray | None) -> np.ndarray:
+        """The raw keep-mask of frame ``index`` (before dilation and checks)."""
+
+    def keep_mask(self, index: int, image: np.ndarray | None = None) -> np.ndarray:
+        """Boolean keep-mask of frame ``index``; ``image`` (RGB uint8) saves re-reading it.
+
+        Raises :class:`PriorFileError` for a missing or wrong-size mask file,
+        :class:`FrameUnusable` when at most ``min_keep_fraction`` of the pixels are kept.
+        """
+        if not 0 <= index < len(self.sequence):
+            raise IndexError(f"frame {index} out of range (sequence has {len(self.sequence)})")
+        keep = np.asarray(self._keep(index, image), dtype=bool)
+        H, W = self.sequence.height, self.sequence.width
+        if keep.shape != (H, W):
+            raise PriorFileError(self.sequence.image_path(index),
+                                 f"{self.name} mask is {keep.shape}, expected ({H}, {W})", frame=index)
+        keep = dilate_masked(keep, self.dilate)
+        fraction = float(keep.mean())
+        if fraction <= self.min_keep_fraction:
+            raise FrameUnusable(index, f"{self.name} mask keeps {100 * fraction:.2f}% of the pixels "
+                                       f"(at most {100 * self.min_keep_fraction:.2f}%)")
+        return keep
+
+    def keep_mask_or_none(self, index: int, image: np.ndarray | None = None) -> np.ndarray | None:
+        """:meth:`keep_mask`, or ``None`` with a :class:`FrameSkippedWarning` when the frame is unusable."""
+        try:
+            return self.keep_mask(index, image)
+        except FrameUnusable as exc:
+            warnings.warn(f"skipping {exc}", FrameSkippedWarning, stacklevel=2)
+            return None
+
+    def describe(self) -> dict[str, Any]:
+        """Settings for ``result.json``."""
+        return {"mask": self.name, "dilate": self.dilate, "min_keep_fraction": self.min_keep_fraction}
+
+    def _image(self, index: int, image: np.ndarray | None) -> np.ndarray:
+        return self.sequence.read_image(index) if image is None else image
+
+
+class NoMask(MaskProvider):
+    """``mask=off``: every pixel is kept."""
+
+    name = "off"
+
+    def _keep(self, index: int, image: np.ndarray | None) -> np.ndarray:
+        return np.ones((self.sequence.height, self.sequence.width), bool)
+
+
+class OracleMasks(MaskProvider):
+    """``mask=oracle``: ground-truth labels in ``semantics/`` of the masked classes."""
+
+    name = "oracle"
+
+    def __init__(self, sequence: Sequence, *, classes: str | Iterable[str] | None = None, **kw: Any):
+        super().__init__(sequence, **kw)
+        if not sequence.has("semantics"):
+            raise InputError(sequence.root / "semantics", "mask=oracle needs the sequence's semantics/ labels")
+        self.classes = parse_classes(classes)
+        self._ids = np.array([LABEL_IDS[c] for c in self.classes], dtype=np.int64)
+
+    def _keep(self, index: int, image: np.ndarray | None) -> np.ndarray:
+        try:
+            labels = self.sequence.read_semantics(index)
+        except InputError as exc:
+            raise PriorFileError(exc.path, str(exc).split(": ", 1)[-1], frame=index) from None
+        if labels.ndim != 2:
+            raise PriorFileError(self.sequence.root / "semantics", f"label image has shape {labels.shape}, "
+                                 "expected a single channel", frame=index)
+        return ~np.isin(labels, self._ids)
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "classes": list(self.classes)}
+
+
+class FileMasks(MaskProvider):
+    """``mask=file``: PNG keep-masks, nonzero = keep; the sequence's ``masks/`` or ``folder``."""
+
+    name = "file"
+
+    def __init__(self, sequence: Sequence, *, folder: str | Path | None = None, **kw: Any):
+        super().__init__(sequence, **kw)
+        self.folder = Path(folder) if folder else sequence.root / "masks"
+        if not self.folder.is_dir():
+            raise InputError(self.folder, "mask=file: mask folder does not exist")
+
+    def path(self, index: int) -> Path:
+        """The mask file of frame ``index``: ``<stem>.png``, else ``<image file name>.png``."""
+        frame = self.sequence.frames[index]
+        first = self.folder / f"{frame.stem}.png"
+        if first.is_file():
+            return first
+        second = self.folder / f"{Path(frame.image).name}.png"
+        return second if second.is_file() else first
+
+    def _keep(self, index: int, image: np.ndarray | None) -> np.ndarray:
+        import cv2
+
+        path = self.path(index)
+        if not path.is_file():
+            raise PriorFileError(path, "missing mask file", frame=index)
+        mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if mask is None:
+            raise PriorFileError(path, "unreadable or corrupt mask image", frame=index)
+        if mask.shape != (self.sequence.height, self.sequence.width):
+            raise PriorFileError(path, f"mask is {mask.shape[1]}x{mask.shape[0]}, "
+                                 f"expected {self.sequence.width}x{self.sequence.height}", frame=index)
+        return mask > 0
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "folder": str(self.folder)}
+
+
+# -- classical ---------------------------------------------------------------
+def segment_sky(image: np.ndarray, *, work_size: int = 256, min_brightness: float = 0.35,
+                max_texture: float = 0.035, max_saturation_grey: float = 0.18, min_brightness_grey: float = 0.55,
+                colour_tolerance: float = 0.08, min_area: float = 0.002, max_hole: float = 0.1) -> np.ndarray:
+    """Boolean sky mask (True = sky) of an RGB uint8 image, without a model.
+
+    Works on the image resized to ``work_size`` on its longer side, in three steps:
+
+    1. Seeds: bright (max channel >= ``min_brightness``), smooth (5x5 mean of
+       the Sobel gradient magnitude of the blurred grey image <= ``max_texture``
+       per pixel) and sky-coloured pixels: blue-dominant (b >= r, b >= g - 0.04)
+       or a bright grey/white overcast sky (saturation <= ``max_saturation_grey``,
+       brightness >= ``min_brightness_grey``).  After a 3x3 opening, the seed
+       components that touch the top border and cover ``min_area`` of the image.
+    2. Growth: a sky's colour varies smoothly with height, so a colour model
+       ``rgb(y) = a + b y`` is fitted to the seeds; sky is every pixel within
+       ``colour_tolerance`` (RGB distance, 0-1 units) of it and brightness
+       >= ``min_brightness``, in components connected to the seeds.  This
+       recovers the skyline that the texture test blurs, and drops facades of a
+       colour near but not equal to the sky's.
+    3. Holes enclosed by sky (clouds, birds, wires) up to ``max_hole`` of the
+       image are filled; the mask is resized back.
+    """
+    import cv2
+
+    H, W = image.shape[:2]
+    scale = min(1.0, work_size / max(H, W))
+    small = cv2.resize(image, (max(1, round(W * scale)), max(1, round(H * scale))), interpolation=cv2.INTER_AREA) \
+        if scale < 1.0 else image
+    rgb = small.astype(np.float32) / 255.0
+    h, w = rgb.shape[:2]
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    v = rgb.max(axis=2)
+    s = (v - rgb.min(axis=2)) / np.maximum(v, 1e-6)
+    gray = cv2.GaussianBlur(rgb.mean(axis=2), (0, 0), 1.0)
+    grad = np.hypot(cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)) / 8.0
+    texture = cv2.blur(grad, (5, 5))
+    colour = ((b >= r) & (b >= g - 0.04)) | ((s <= max_saturation_grey) & (v >= min_brightness_grey))
+    candidate = (v >= min_brightness) & (texture <= max_texture) & colour
+    candidate = cv2.morphologyEx(candidate.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(candidate, connectivity=4)
+    top = np.unique(labels[0][labels[0] > 0])
+    seeds = np.isin(labels, top[stats[top, cv2.CC_STAT_AREA] >= min_area * labels.size])
+    if not seeds.any():
+        return np.zeros((H, W), bool)
+    # 2. colour model of the seeds, linear in the row; refitted once on the seeds that fit it
+    rows_of = np.arange(h, dtype=np.float32) / h
+    basis = np.stack([np.ones(h, np.float32), rows_of], axis=1)  # (h, 2)
+    ys = np.nonzero(seeds)[0]
+    inliers = seeds
+    for _ in range(2):
+        yi = np.nonzero(inliers)[0]
+        coef, *_ = np.linalg.lstsq(basis[yi], rgb[inliers], rcond=None)  # (2, 3)
+        residual = np.linalg.norm(rgb - (basis @ coef)[:, None, :], axis=2)
+        fitting = seeds & (residual <= colour_tolerance)
+        if fitting.sum() < 0.2 * len(ys):
+            break
+        inliers = fitting
+    close = ((residual <= colour_tolerance) & (v >= min_brightness)).astype(np.uint8)
+    _, labels, _, _ = cv2.connectedComponentsWithStats(close, connectivity=4)
+    keep_labels = np.unique(labels[inliers & (close > 0)])
+    sky = np.isin(labels, keep_labels[keep_labels > 0])
+    # 3. fill enclosed holes
+    _, holes, hstats, _ = cv2.connectedComponentsWithStats((~sky).astype(np.uint8), connectivity=4)
+    border = np.unique(np.concatenate([holes[0], holes[-1], holes[:, 0], holes[:, -1]]))
+    small_holes = np.flatnonzero(hstats[:, cv2.CC_STAT_AREA] <= max_hole * holes.size)
+    fill = np.setdiff1d(small_holes[small_holes > 0], border)
+    sky |= np.isin(holes, fill)
+    if scale < 1.0:
+        sky = cv2.resize(sky.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR) >= 0.5
+    return sky
+
+
+def detect_people(image: np.ndarray, *, hog: Any | None = None, min_height: int = 64, min_weight: float = 0.3,
+                  win_stride: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV HOG people detections of an RGB uint8 image: boxes (N, 4) as x0, y0, x1, y1 and weights (N,).
+
+    The detector's window is 64x128; the image is upscaled so that people
+    ``min_height`` pixels tall fill it.  Detections below ``min_weight`` are dropped.
+    """
+    import cv2
+
+    if hog is None:
+        hog = cv2.HOGDescriptor()
+        hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+    up = max(1.0, 128.0 / min_height)
+    gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    if up > 1.0:
+        gray = cv2.resize(gray, None, fx=up, fy=up, interpolation=cv2.INTER_LINEAR)
+    if gray.shape[0] < 128 or gray.shape[1] < 64:
+        return np.zeros((0, 4)), np.zeros(0)
+    rects, weights = hog.detectMultiScale(gray, winStride=(win_stride, win_stride), padding=(8, 8), scale=1.05)
+    rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
+    weights = np.asarray(weights, dtype=np.float64).reshape(-1)
+    good = weights >= min_weight
+    boxes = rects[good] / up
+    boxes[:, 2:] += boxes[:, :2]
+    return boxes, weights[good]
+
+
+def boxes_to_keep(boxes: np.ndarray, height: int, width: int, pad: float = 0.1) -> np.ndarray:
+    """Keep-mask with every box (x0, y0, x1, y1), grown by ``pad`` of its size, masked."""
+    keep = np.ones((height, width), bool)
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    dw, dh = pad * (b[:, 2] - b[:, 0]), pad * (b[:, 3] - b[:, 1])
+    x0 = np.clip(np.floor(b[:, 0] - dw), 0, width).astype(int)
+    x1 = np.clip(np.ceil(b[:, 2] + dw), 0, width).astype(int)
+    y0 = np.clip(np.floor(b[:, 1] - dh), 0, height).astype(int)
+    y1 = np.clip(np.ceil(b[:, 3] + dh), 0, height).astype(int)
+    for xa, xb, ya, yb in zip(x0, x1, y0, y1):  # one slice per box
+        keep[ya:yb, xa:xb] = False
+    return keep
+
+
+class ClassicalMasks(MaskProvider):
+    """``mask=classical``: HOG people boxes (``people``) and :func:`segment_sky` (``sky``), no model."""
+
+    name = "classical"
+
+    def __init__(self, sequence: Sequence, *, people: bool = True, sky: bool = True, min_person_height: int = 64,
+                 min_weight: float = 0.3, box_pad: float = 0.1, **kw: Any):
+        super().__init__(sequence, **kw)
+        import cv2
+
+        self.people, self.sky = bool(people), bool(sky)
+        self.min_person_height, self.min_weight, self.box_pad = int(min_person_height), float(min_weight), box_pad
+        self._hog = cv2.HOGDescriptor()
+        self._hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+
+    def _keep(self, index: int, image: np.ndarray | None) -> np.ndarray:
+        image = self._image(index, image)
+        H, W = image.shape[:2]
+        keep = np.ones((H, W), bool)
+        if self.people:
+            boxes, _ = detect_people(image, hog=self._hog, min_height=self.min_person_height,
+                                     min_weight=self.min_weight)
+            if len(boxes):
+                keep &= boxes_to_keep(boxes, H, W, self.box_pad)
+        if self.sky:
+            keep &= ~segment_sky(image)
+        return keep
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "people": self.people, "sky": self.sky,
+                "min_person_height": self.min_person_height, "min_weight": self.min_weight, "box_pad": self.box_pad}
+
+
+# -- learned -----------------------------------------------------------------
+def model_ids_for_classes(id2label: dict[int, str], classes: Iterable[str]) -> dict[int, str]:
+    """Model class ids whose label name is a synonym (:data:`LABEL_SYNONYMS`) of one of ``classes``."""
+    wanted = {syn: cls for cls in classes for syn in LABEL_SYNONYMS.get(cls, (cls,))}
+    return {int(i): wanted[name.strip().lower()] for i, name in id2label.items() if name.strip().lower() in wanted}
+
+
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
+
+
+def load_local_model(folder: str | Path, auto_class: str) -> tuple[Any, Any | None]:
+    """A ``transformers`` model (and its image processor, when the folder has one) from a local folder only."""
+    folder = Path(folder)
+    if not (folder / "config.json").is_file():
+        raise InputError(folder, "not a local transformers model folder (no config.json); "
+                                 "weights are never downloaded")
+    import transformers
+
+    try:
+        model = getattr(transformers, auto_class).from_pretrained(folder, local_files_only=True)
+    except (OSError, ValueError, KeyError) as exc:
+        raise InputError(folder, f"cannot load the model: {exc}") from None
+    processor = None
+    if (folder / "preprocessor_config.json").is_file():
+        processor = transformers.AutoImageProcessor.from_pretrained(folder, local_files_only=True)
+    return model.eval(), processor
+
+
+def preprocess(image: np.ndarray, processor: Any | None, size: int, multiple: int) -> Any:
+    """``pixel_values`` (1, 3, h, w) for a model: its processor, or ImageNet normalisation at ``size``."""
+    import cv2
+    import torch
+
+    if processor is not None:
+        return processor(images=image, return_tensors="pt")["pixel_values"]
+    H, W = image.shape[:2]
+    s = size / max(H, W)
+    h, w = (max(multiple, int(round(H * s / multiple)) * multiple), max(multiple, int(round(W * s / multiple)) * multiple))
+    x = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR).astype(np.float32)
+    x = (x / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
+    return torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1)))[None]
+
+
+class LearnedMasks(MaskProvider):
+    """``mask=learned``: a semantic segmentation model from a local ``transformers`` folder (``model=``).
+
+    Semantic-logit models (SegFormer, UperNet, DPT, BEiT, MobileViT:
+    ``AutoModelForSemanticSegmentation``) are argmaxed after bilinear
+    upsampling of the logits; Mask2Former/MaskFormer models combine class and
+    mask queries as their ``post_process_semantic_segmentation`` does.  Pixels
+    whose class maps to a masked wildbench class are masked.  ``id2class``
+    (model id -> wildbench class name) overrides the mapping from the model's
+    ``id2label``.  Without a ``preprocessor_config.json`` the image is resized
+    to ``input_size`` on its longer side (a multiple of 32) and ImageNet-normalised.
+    """
+
+    name = "learned"
+
+    def __init__(self, sequence: Sequence, *, model: str | Path, classes: str | Iterable[str] | None = None,
+                 id2class: dict[int, str] | None = None, input_size: int = 512, device: str = "cpu", **kw: Any):
+        super().__init__(sequence, **kw)
+        self.model_path = Path(model)
+        self.classes = parse_classes(classes)
+        self.model, self.processor = load_local_model(self.model_path, "AutoModelForSemanticSegmentation"
+                                                      if not self._is_universal(self.model_path)
+                                                      else "AutoModelForUniversalSegmentation")
+        self.device = device
+        self.model.to(device)
+        self.input_size = int(input_size)
+        if id2class is not None:
+            mapping = {int(k): parse_classes([v])[0] for k, v in id2class.items()}
+            self.id2class = {k: v for k, v in mapping.items() if v in self.classes}
+        else:
+            self.id2class = model_ids_for_classes(dict(self.model.config.id2label), self.classes)
+        if not self.id2class:
+            raise ConfigError(f"mask=learned: no class of {self.model_path} maps to {', '.join(self.classes)}; "
+                              f"give id2class (model labels: {list(self.model.config.id2label.values())[:20]})")
+        self._masked_ids = np.array(sorted(self.id2class), dtype=np.int64)
+
+    @staticmethod
+    def _is_universal(folder: Path) -> bool:
+        import json
+
+        try:
+            model_type = json.loads((folder / "config.json").read_text()).get("model_type", "")
+        except (OSError, ValueError):
+            return False
+        return model_type in ("mask2former", "maskformer", "oneformer")
+
+    def predict_labels(self, image: np.ndarray) -> np.ndarray:
+        """Model class id per pixel (H, W) int64 of an RGB uint8 image."""
+        import torch
+
+        H, W = image.shape[:2]
+        x = preprocess(image, self.processor, self.input_size, 32).to(self.device)
+        with torch.inference_mode():
+            out = self.model(pixel_values=x)
+            if hasattr(out, "class_queries_logits"):
+                cls = out.class_queries_logits.softmax(-1)[..., :-1]  # drop the no-object class
+                masks = out.masks_queries_logits.sigmoid()
+                logits = torch.einsum("bqc,bqhw->bchw", cls, masks)
+            else:
+                logits = out.logits
+            logits = torch.nn.functional.interpolate(logits, size=(H, W), mode="bilinear", align_corners=False)
+        return logits.argmax(1)[0].cpu().numpy().astype(np.int64)
+
+    def _keep(self, index: int, image: np.ndarray | None) -> np.ndarray:
+        return ~np.isin(self.predict_labels(self._image(index, image)), self._masked_ids)
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "model": str(self.model_path), "classes": list(self.classes),
+                "id2class": {str(k): v for k, v in self.id2class.items()}, "input_size": self.input_size}
+
+
+MASK_PROVIDERS: dict[str, type[MaskProvider]] = {
+    "off": NoMask, "oracle": OracleMasks, "file": FileMasks, "classical": ClassicalMasks, "learned": LearnedMasks}
+
+
+def make_mask_provider(name: str, sequence: Sequence, **options: Any) -> MaskProvider:
+    """The provider for config value ``mask=name`` (off, oracle, file, classical, learned).
+
+    ``options`` go to the provider: ``dilate``, ``min_keep_fraction`` for all;
+    ``classes`` (oracle, learned); ``folder`` (file); ``people``, ``sky``,
+    ``min_person_height``, ``min_weight``, ``box_pad`` (classical); ``model``,
+    ``id2class``, ``input_size``, ``device`` (learned).
+    """
+    if name not in MASK_PROVIDERS:
+        raise ConfigError(f"mask={name!r} is not one of {', '.join(MASK_PROVIDERS)}")
+    try:
+        return MASK_PROVIDERS[name](sequence, **options)
+    except TypeError as exc:
+        raise ConfigError(f"mask={name}: {exc}") from None

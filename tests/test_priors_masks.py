@@ -1,0 +1,306 @@
+"""Mask providers: oracle, file, classical (HOG + sky), learned (tiny random SegFormer), bad input."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from reconstructors.priors import (
+    FrameSkippedWarning,
+    FrameUnusable,
+    PriorFileError,
+    make_mask_provider,
+    patch_keep_mask,
+    sample_patch_centres,
+    segment_sky,
+)
+from reconstructors.priors.masks import boxes_to_keep, detect_people, model_ids_for_classes, parse_classes
+from wildbench.errors import ConfigError, InputError
+from wildbench.labels import LABEL_IDS
+from wildbench.sequence import Intrinsics, Sequence, SequenceWriter
+
+SKY, GROUND, BUILDING, VEGETATION, PEDESTRIAN, VEHICLE = (LABEL_IDS[n] for n in (
+    "sky", "ground", "building", "vegetation", "pedestrian", "vehicle"))
+
+
+def _noise(rng: np.random.Generator, h: int, w: int, cells: int) -> np.ndarray:
+    """Smooth value noise in [0, 1], (h, w)."""
+    import cv2
+
+    grid = rng.random((cells, max(2, cells * w // h))).astype(np.float32)
+    return cv2.resize(grid, (w, h), interpolation=cv2.INTER_CUBIC).clip(0, 1)
+
+
+def street_frame(rng: np.random.Generator, height: int, width: int, walker_x: float) -> tuple[np.ndarray, np.ndarray]:
+    """A synthetic street: gradient sky (some frames overcast), textured facades with a random
+    skyline, trees, a textured road, a pedestrian and a car. Returns RGB uint8 and labels uint8."""
+    H, W = height, width
+    y, x = np.mgrid[0:H, 0:W].astype(np.float32)
+    labels = np.full((H, W), SKY, np.uint8)
+    overcast = rng.random() < 0.3
+    top = np.array([200, 205, 212] if overcast else [60, 120, 210], np.float32)
+    low = np.array([235, 236, 238] if overcast else [165, 195, 235], np.float32)
+    t = (y / H)[..., None]
+    rgb = top * (1 - t) + low * t + rng.normal(0, 1.5, (H, W, 1)).astype(np.float32)
+    horizon = int(0.62 * H)
+    # skyline: buildings of random widths and heights
+    edges = np.cumsum(rng.integers(W // 10, W // 4, size=20))
+    heights = rng.uniform(0.15, 0.55, size=20) * H
+    col = np.searchsorted(edges, x[0], side="right")
+    roof = horizon - heights[np.minimum(col, 19)]
+    building = (y >= roof[None, :]) & (y < horizon)
+    facade_colour = rng.uniform(60, 200, size=(21, 3)).astype(np.float32)[np.minimum(col, 20)]
+    windows = ((np.mod(x, 12) < 6) & (np.mod(y, 14) < 7)).astype(np.float32)[..., None]
+    tex = _noise(rng, H, W, 24)[..., None]
+    facade = facade_colour[None, :, :] * (0.6 + 0.5 * tex) * (1 - 0.45 * windows)
+    rgb = np.where(building[..., None], facade, rgb)
+    labels[building] = BUILDING
+    # trees: green blobs reaching above some roofs
+    for cx in rng.uniform(0, W, size=2):
+        r = rng.uniform(0.08, 0.14) * H
+        tree = (x - cx) ** 2 + (y - (horizon - 1.2 * r)) ** 2 < r ** 2
+        green = np.stack([40 + 60 * tex[..., 0], 90 + 90 * tex[..., 0], 30 + 40 * tex[..., 0]], axis=-1)
+        rgb = np.where(tree[..., None], green, rgb)
+        labels[tree] = VEGETATION
+    # road
+    road = y >= horizon
+    rgb = np.where(road[..., None], (90 + 80 * _noise(rng, H, W, 40))[..., None] * np.ones(3, np.float32), rgb)
+    labels[road] = GROUND
+    # a car and a pedestrian (an ellipse body with a head)
+    car = (np.abs(x - 0.75 * W) < 0.12 * W) & (y > horizon - 0.08 * H) & (y < horizon + 0.06 * H)
+    rgb = np.where(car[..., None], np.array([170, 30, 30], np.float32) * (0.7 + 0.4 * tex), rgb)
+    labels[car] = VEHICLE
+    body = ((x - walker_x) / (0.035 * W)) ** 2 + ((y - (horizon - 0.02 * H)) / (0.12 * H)) ** 2 < 1
+    head = (x - walker_x) ** 2 + (y - (horizon - 0.17 * H)) ** 2 < (0.03 * H) ** 2
+    person = body | head
+    rgb = np.where(person[..., None], np.array([40, 60, 120], np.float32) * (0.6 + 0.6 * tex), rgb)
+    labels[person] = PEDESTRIAN
+    return np.clip(rgb, 0, 255).astype(np.uint8), labels
+
+
+def make_street_sequence(out: Path, *, frames: int = 6, width: int = 192, height: int = 144, seed: int = 0,
+                         with_masks: bool = True) -> Sequence:
+    """A small street sequence with semantics/ (and masks/ from the labels) and no poses."""
+    rng = np.random.default_rng(seed)
+    f = 0.8 * width
+    intr = Intrinsics.pinhole(fx=f, fy=f, cx=width / 2, cy=height / 2, width=width, height=height)
+    with SequenceWriter(out, name="street", source="tests", fps=10.0, width=width, height=height,
+                        intrinsics=intr) as writer:
+        for i in range(frames):
+            rgb, labels = street_frame(rng, height, width, walker_x=(0.2 + 0.1 * i) * width)
+            keep = ~np.isin(labels, [SKY, PEDESTRIAN, VEHICLE])
+            writer.add_frame(timestamp=i / 10.0, image=rgb, semantics=labels, mask=keep if with_masks else None)
+    return Sequence.load(out)
+
+
+@pytest.fixture(scope="module")
+def street(tmp_path_factory) -> Sequence:
+    return make_street_sequence(tmp_path_factory.mktemp("street") / "street")
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum() / max(1, (a | b).sum()))
+
+
+# -- oracle -------------------------------------------------------------------
+def test_oracle_keeps_no_dynamic_or_sky_pixel(street):
+    provider = make_mask_provider("oracle", street)
+    for i in range(len(street)):
+        labels = street.read_semantics(i)
+        keep = provider.keep_mask(i)
+        assert keep.dtype == bool and keep.shape == (street.height, street.width)
+        dynamic = np.isin(labels, [PEDESTRIAN, VEHICLE, SKY])
+        assert dynamic.any()
+        assert not keep[dynamic].any()
+        assert keep[~dynamic].all()
+
+
+def test_oracle_classes_are_configurable_and_dilation_grows_the_mask(street):
+    only_people = make_mask_provider("oracle", street, classes="person")
+    labels = street.read_semantics(0)
+    keep = only_people.keep_mask(0)
+    assert not keep[labels == PEDESTRIAN].any() and keep[labels == SKY].all()
+    dilated = make_mask_provider("oracle", street, classes=["pedestrian"], dilate=3).keep_mask(0)
+    assert (~dilated).sum() > (~keep).sum() and not (dilated & ~keep).any()
+    assert only_people.describe()["classes"] == ["pedestrian"]
+    with pytest.raises(ConfigError, match="unknown mask class"):
+        parse_classes("person,dragon")
+
+
+def test_oracle_needs_semantics(tiny_sequence_dir):
+    with pytest.raises(InputError, match="semantics"):
+        make_mask_provider("oracle", Sequence.load(tiny_sequence_dir))
+
+
+# -- file ---------------------------------------------------------------------
+def test_file_masks_match_the_written_masks(street, tmp_path):
+    provider = make_mask_provider("file", street)
+    for i in range(len(street)):
+        assert np.array_equal(provider.keep_mask(i), street.read_mask(i))
+    # a separate folder in COLMAP's naming (<image name>.png), 0 = drop, any nonzero = keep
+    import cv2
+
+    folder = tmp_path / "colmap_masks"
+    folder.mkdir()
+    for i in range(len(street)):
+        mask = np.where(street.read_mask(i), 7, 0).astype(np.uint8)
+        cv2.imwrite(str(folder / f"{Path(street.frames[i].image).name}.png"), mask)
+    other = make_mask_provider("file", street, folder=folder)
+    assert np.array_equal(other.keep_mask(2), street.read_mask(2))
+
+
+def test_file_masks_bad_input(street, tmp_path):
+    import shutil
+
+    import cv2
+
+    copy = tmp_path / "seq"
+    shutil.copytree(street.root, copy)
+    seq = Sequence.load(copy)
+    (copy / "masks" / f"{seq.frames[1].stem}.png").unlink()
+    cv2.imwrite(str(copy / "masks" / f"{seq.frames[2].stem}.png"), np.ones((10, 12), np.uint8))
+    cv2.imwrite(str(copy / "masks" / f"{seq.frames[3].stem}.png"), np.zeros((seq.height, seq.width), np.uint8))
+    provider = make_mask_provider("file", seq)
+    with pytest.raises(PriorFileError, match=r"000001\.png.*missing mask file") as missing:
+        provider.keep_mask(1)
+    assert missing.value.frame == 1 and isinstance(missing.value, InputError)
+    with pytest.raises(PriorFileError, match=r"000002\.png.*12x10"):
+        provider.keep_mask(2)
+    with pytest.raises(FrameUnusable, match="frame 3"):
+        provider.keep_mask(3)
+    with pytest.warns(FrameSkippedWarning, match="frame 3"):
+        assert provider.keep_mask_or_none(3) is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert provider.keep_mask_or_none(0) is not None
+    with pytest.raises(InputError, match="does not exist"):
+        make_mask_provider("file", seq, folder=tmp_path / "nope")
+    with pytest.raises(ConfigError, match="not one of"):
+        make_mask_provider("magic", seq)
+    with pytest.raises(ConfigError, match="unexpected keyword"):
+        make_mask_provider("file", seq, colour="red")
+
+
+def test_min_keep_fraction_skips_nearly_masked_frames(street):
+    provider = make_mask_provider("oracle", street, min_keep_fraction=0.99)
+    with pytest.warns(FrameSkippedWarning):
+        assert provider.keep_mask_or_none(0) is None
+
+
+# -- classical ----------------------------------------------------------------
+def test_sky_segmenter_finds_the_sky(street):
+    scores = []
+    for i in range(len(street)):
+        truth = street.read_semantics(i) == SKY
+        scores.append(iou(segment_sky(street.read_image(i)), truth))
+    print(f"classical sky IoU on {len(scores)} street frames: mean {np.mean(scores):.3f}, min {np.min(scores):.3f}")
+    assert np.min(scores) > 0.9
+
+
+def test_sky_segmenter_finds_no_sky_indoors(tiny_sequence_dir):
+    seq = Sequence.load(tiny_sequence_dir)
+    fractions = [segment_sky(seq.read_image(i)).mean() for i in range(0, len(seq), 6)]
+    assert max(fractions) < 0.05
+
+
+def test_classical_provider_masks_sky(street):
+    provider = make_mask_provider("classical", street)
+    keep = provider.keep_mask(0)
+    truth_sky = street.read_semantics(0) == SKY
+    assert iou(~keep & truth_sky, truth_sky) > 0.9
+    assert provider.describe()["mask"] == "classical"
+
+
+def test_classical_provider_masks_people_on_real_frames(street, shared_real):
+    # real frames of a girl jumping on a bed: the HOG detector must mask her torso
+    frames = shared_real / "sam2_bedroom" / "frames"
+    import cv2
+
+    bedroom = make_mask_provider("classical", street, sky=False, min_person_height=128)
+    for name, (x, y) in (("00050.jpg", (360, 250)), ("00150.jpg", (390, 300))):
+        image = cv2.imread(str(frames / name))[:, :, ::-1].copy()
+        boxes, weights = detect_people(image, min_height=128)
+        assert len(boxes) >= 1
+        keep = bedroom._keep(0, image)  # the street's size does not matter for _keep
+        assert not keep[y, x], f"{name}: the person at ({x}, {y}) is not masked"
+        assert keep.mean() > 0.5
+
+
+def test_boxes_to_keep_and_patch_sampling():
+    keep = boxes_to_keep(np.array([[10, 20, 30, 60]]), 80, 100, pad=0.0)
+    assert not keep[20:60, 10:30].any() and keep.sum() == 80 * 100 - 40 * 20
+    centres = sample_patch_centres(keep, 200, patch_size=7, seed=3)
+    assert len(centres) == 200
+    ok = patch_keep_mask(keep, 7)
+    xs, ys = centres[:, 0].astype(int), centres[:, 1].astype(int)
+    assert ok[ys, xs].all()
+    for x, y in zip(xs, ys):  # every pixel of every 7x7 patch is kept and inside
+        assert keep[y - 3:y + 4, x - 3:x + 4].all() and 3 <= x < 97 and 3 <= y < 77
+    assert np.array_equal(sample_patch_centres(keep, 200, 7, seed=3), centres)
+    assert sample_patch_centres(np.zeros((20, 20), bool), 5, 3, seed=0).shape == (0, 2)
+
+
+# -- learned ------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def tiny_segformer(tmp_path_factory) -> Path:
+    """A tiny randomly initialised SegFormer saved to a local folder (no download)."""
+    import torch
+    from transformers import SegformerConfig, SegformerForSemanticSegmentation
+
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    labels = {0: "road", 1: "sky", 2: "person", 3: "car", 4: "building"}
+    config = SegformerConfig(num_channels=3, num_encoder_blocks=2, depths=[1, 1], sr_ratios=[2, 1],
+                             hidden_sizes=[8, 16], patch_sizes=[7, 3], strides=[4, 2], num_attention_heads=[1, 1],
+                             mlp_ratios=[2, 2], decoder_hidden_size=16, num_labels=5, id2label=labels,
+                             label2id={v: k for k, v in labels.items()})
+    model = SegformerForSemanticSegmentation(config)
+    folder = tmp_path_factory.mktemp("segformer") / "tiny-segformer"
+    model.save_pretrained(folder)
+    return folder
+
+
+def test_learned_masks_follow_the_model(street, tiny_segformer):
+    import torch
+
+    torch.set_num_threads(1)
+    provider = make_mask_provider("learned", street, model=tiny_segformer, input_size=128)
+    assert provider.id2class == {1: "sky", 2: "pedestrian", 3: "vehicle"}
+    image = street.read_image(0)
+    labels = provider.predict_labels(image)
+    assert labels.shape == image.shape[:2] and set(np.unique(labels)) <= set(range(5))
+    keep = provider.keep_mask(0, image)
+    assert np.array_equal(keep, ~np.isin(labels, [1, 2, 3]))
+    assert np.array_equal(provider.keep_mask(0), keep)  # reads the frame itself, deterministic
+    # an explicit mapping: only model class 4 ("building") masked
+    only = make_mask_provider("learned", street, model=tiny_segformer, input_size=128,
+                              classes="pedestrian", id2class={4: "person"})
+    assert only.id2class == {4: "pedestrian"}
+    assert np.array_equal(only.keep_mask(0, image), labels != 4)
+    assert json.dumps(only.describe())
+
+
+def test_learned_masks_with_saved_processor_and_bad_folders(street, tiny_segformer, tmp_path):
+    import shutil
+
+    from transformers import SegformerImageProcessor
+
+    folder = tmp_path / "with-processor"
+    shutil.copytree(tiny_segformer, folder)
+    SegformerImageProcessor(size={"height": 64, "width": 64}).save_pretrained(folder)
+    provider = make_mask_provider("learned", street, model=folder)
+    assert provider.processor is not None
+    assert provider.keep_mask(1).shape == (street.height, street.width)
+    with pytest.raises(InputError, match="no config.json"):
+        make_mask_provider("learned", street, model=tmp_path / "empty")
+    with pytest.raises(ConfigError, match="no class"):
+        make_mask_provider("learned", street, model=tiny_segformer, classes="animal")
+
+
+def test_model_label_synonyms():
+    ids = model_ids_for_classes({0: "Person", 1: "sky", 2: "truck", 3: "tree", 4: "dog"}, parse_classes(None))
+    assert ids == {0: "pedestrian", 1: "sky", 2: "vehicle", 4: "animal"}
