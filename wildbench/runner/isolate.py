@@ -1,0 +1,236 @@
+"""One run in its own process, under a wall-time and a memory limit.
+
+:func:`run_isolated` is what both the local pool (a thread per slot) and
+Dask workers execute.  It starts :mod:`wildbench.runner.worker` in a new
+session, watches its wall time and the summed RSS of its process tree
+(psutil), and whatever happens leaves a complete run folder: the worker's
+own, or one written here with status ``failed`` (crash, Python error outside
+the method, a signal), ``timeout`` or ``oom`` and the tail of the log.  Only
+an interruption (Ctrl-C, cancel) leaves no run folder, so that the run is
+redone on resume.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable
+
+from wildbench.fsutil import atomic_write_json
+from wildbench.runner.plan import RunTask, is_done
+
+LOG_TAIL_CHARS = 4000
+POLL_S = 0.2
+#: Share of the executing machine's memory that one run may use when no memory limit is set.
+DEFAULT_MEMORY_SHARE = 0.8
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def memory_limit_bytes(task: RunTask) -> int:
+    import psutil
+
+    if task.memory_limit_gb:
+        return int(task.memory_limit_gb * 2**30)
+    return int(DEFAULT_MEMORY_SHARE * psutil.virtual_memory().total)
+
+
+def log_tail(path: Path, chars: int = LOG_TAIL_CHARS) -> str:
+    try:
+        with open(path, "rb") as handle:
+            handle.seek(0, os.SEEK_END)
+            size = handle.tell()
+            handle.seek(max(0, size - chars))
+            return handle.read().decode("utf-8", errors="replace")
+    except OSError:
+        return ""
+
+
+def tree_rss(pid: int) -> int:
+    """Summed resident set size (bytes) of ``pid`` and all its descendants."""
+    import psutil
+
+    try:
+        root = psutil.Process(pid)
+        procs = [root] + root.children(recursive=True)
+    except psutil.Error:
+        return 0
+    total = 0
+    for proc in procs:
+        try:
+            total += proc.memory_info().rss
+        except psutil.Error:
+            pass
+    return total
+
+
+def kill_tree(pid: int) -> None:
+    """SIGKILL ``pid`` and every descendant (also those in their own sessions)."""
+    import psutil
+
+    for _ in range(2):  # a second pass catches children spawned while the first one ran
+        try:
+            root = psutil.Process(pid)
+            procs = root.children(recursive=True) + [root]
+        except psutil.Error:
+            procs = []
+        for proc in procs:
+            try:
+                proc.kill()
+            except psutil.Error:
+                pass
+        if not procs:
+            return
+
+
+def _remove_partials(run_dir: Path) -> None:
+    """Staging/work folders a killed worker may have left beside its run folder."""
+    if not run_dir.parent.is_dir():
+        return
+    for pattern in (f".{run_dir.name}.staging-*", f".{run_dir.name}.work-*", f".{run_dir.name}.old-*"):
+        for path in run_dir.parent.glob(pattern):
+            shutil.rmtree(path, ignore_errors=True)
+
+
+def _last_progress(state_dir: Path) -> dict[str, Any]:
+    try:
+        return json.loads((state_dir / "progress.json").read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _failure_result(task: RunTask, status: str, error: str, *, wall_s: float, peak_rss: int, started_at: str,
+                    exit_code: int | None, log: str) -> None:
+    """Publish the run folder of a run whose worker died or was killed."""
+    from wildbench.run import RunResult, machine_info, package_versions, write_run
+
+    progress = _last_progress(task.state_dir)
+    result = RunResult(status=status, method=task.method, config=task.config, seed=task.seed, label=task.label,
+                       error=error, sequence={"name": task.sequence, "path": task.sequence_path,
+                                              "hash": task.sequence_hash, "n_frames": task.n_frames},
+                       versions=package_versions(), machine=machine_info(), wall_s=wall_s,
+                       peak_rss_mb=peak_rss / 2**20, started_at=started_at, finished_at=_now(),
+                       details={"compare": task.identity(), "written_by": "runner", "exit_code": exit_code,
+                                "last_stage": progress.get("stage"), "last_done": progress.get("done")})
+    write_run(task.run_dir, result, log=log or None)
+
+
+def _describe_exit(code: int) -> str:
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        return f"killed by {name} (signal {-code})"
+    return f"exited with code {code}"
+
+
+def run_isolated(task: RunTask, should_stop: Callable[[], bool] = lambda: False,
+                 poll_s: float = POLL_S) -> dict[str, Any]:
+    """Run ``task`` in a child process; returns ``{"key", "status", "wall_s"}`` (status ``interrupted`` on stop).
+
+    Never raises for anything the run does.
+    """
+    if should_stop():
+        return {"key": task.key, "status": "interrupted", "wall_s": 0.0}
+    state = task.state_dir
+    state.mkdir(parents=True, exist_ok=True)
+    (state / "progress.json").unlink(missing_ok=True)
+    limit = memory_limit_bytes(task)
+    atomic_write_json(state / "task.json", {"task": task.to_dict(), "memory_limit_bytes": limit})
+    task.log_path.parent.mkdir(parents=True, exist_ok=True)
+    _remove_partials(task.run_dir)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    started_at, t0 = _now(), time.monotonic()
+    peak = 0
+    reason: str | None = None
+    with open(task.log_path, "wb") as log:
+        proc = subprocess.Popen([task.python or sys.executable, "-m", "wildbench.runner.worker", str(state / "task.json")],
+                                stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                                start_new_session=True, close_fds=True)
+        try:
+            while proc.poll() is None:
+                if should_stop():
+                    reason = "interrupted"
+                elif time.monotonic() - t0 > task.timeout_s:
+                    reason = "timeout"
+                else:
+                    rss = tree_rss(proc.pid)
+                    peak = max(peak, rss)
+                    if rss > limit:
+                        reason = "oom"
+                if reason:
+                    kill_tree(proc.pid)
+                    break
+                time.sleep(poll_s)
+        except BaseException:
+            kill_tree(proc.pid)
+            proc.wait()
+            _remove_partials(task.run_dir)
+            raise
+        code = proc.wait()
+    wall = time.monotonic() - t0
+    if is_done(task):  # the worker published its run folder (it may have been killed after that)
+        shutil.rmtree(state, ignore_errors=True)
+        return {"key": task.key, "status": _status_of(task), "wall_s": wall}
+    if reason == "interrupted":
+        _remove_partials(task.run_dir)
+        return {"key": task.key, "status": "interrupted", "wall_s": wall}
+    _remove_partials(task.run_dir)
+    tail = log_tail(task.log_path)
+    where = _last_progress(state)
+    at = f" during stage {where['stage']!r}" if where.get("stage") else ""
+    if reason == "timeout":
+        status, error = "timeout", f"run exceeded the wall-time limit of {task.timeout_s:g} s{at}; killed"
+    elif reason == "oom":
+        status, error = "oom", (f"run exceeded the memory limit of {limit / 2**30:.2f} GiB "
+                                f"(process tree RSS {peak / 2**30:.2f} GiB){at}; killed")
+    elif code == -signal.SIGKILL:
+        status, error = "oom", (f"worker {_describe_exit(code)}{at}, not by the runner: most likely the kernel's "
+                                "out-of-memory killer")
+    elif "MemoryError" in tail:
+        status, error = "oom", f"worker {_describe_exit(code)}{at} with a MemoryError"
+    else:
+        status, error = "failed", f"worker {_describe_exit(code)}{at} without writing a run folder"
+    _failure_result(task, status, f"{error}; log tail:\n{tail}", wall_s=wall, peak_rss=peak, started_at=started_at,
+                    exit_code=code, log=tail)
+    shutil.rmtree(state, ignore_errors=True)
+    return {"key": task.key, "status": status, "wall_s": wall}
+
+
+def _status_of(task: RunTask) -> str:
+    try:
+        return json.loads((task.run_dir / "result.json").read_text())["status"]
+    except (OSError, ValueError, KeyError):
+        return "failed"
+
+
+def run_on_dask_worker(task: RunTask, stop_event: str | None = None) -> dict[str, Any]:
+    """The Dask task: :func:`run_isolated` on the worker, stopped when the named ``distributed.Event`` is set."""
+    should_stop: Callable[[], bool] = lambda: False
+    if stop_event:
+        from distributed import Event
+
+        event = Event(stop_event)
+        last = [0.0, False]
+
+        def should_stop() -> bool:
+            now = time.monotonic()
+            if now - last[0] >= 1.0:
+                last[0] = now
+                try:
+                    last[1] = bool(event.is_set())
+                except Exception:  # noqa: BLE001 - a scheduler hiccup must not kill the run
+                    pass
+            return last[1]
+
+    return run_isolated(task, should_stop)

@@ -1,0 +1,237 @@
+"""The results table of a compare: one tidy row per run, and the aggregate over seeds.
+
+Columns of a row:
+
+* identity: ``sequence``, ``method`` (the method *label* of the suite),
+  ``method_name`` (the reconstructor), ``seed``, ``config`` (the suite's
+  overrides as JSON), ``config_hash``, ``code_version``, ``run_key``,
+  ``sequence_hash``, ``sequence_spec``, ``n_frames``, ``run_dir``
+  (relative to the compare folder);
+* the run: ``status``, ``error``, ``reference``, ``n_models``,
+  ``n_registered``, timings ``wall_s``, ``cpu_s``, ``peak_rss_mb``,
+  ``stage_<name>_wall_s`` / ``_cpu_s``, ``started_at``, ``finished_at``;
+* every column of ``metrics.evaluate.evaluate_run(run_dir, sequence).to_flat()``
+  (they take precedence over the run columns of the same name);
+* ``machine_<key>`` (where the run ran) and ``version_<package>``.
+
+Rows are cached in ``.rows/<key>.json`` beside the run folders, keyed by the
+bytes of ``result.json`` and the metrics code, so a rerun does not
+recompute metrics of finished runs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from wildbench.fsutil import atomic_write_bytes, atomic_write_json
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from wildbench.runner.plan import Plan, RunTask
+    from wildbench.sequence import Sequence
+
+RESULTS = "results"
+AGGREGATE = "aggregate"
+GROUP_COLUMNS = ["sequence", "method", "method_name"]
+#: Numeric columns that are not results to aggregate over seeds (also every ``machine_`` and ``version_`` column).
+NOT_AGGREGATED = {"seed", "n_frames", "reference", "has_gt", "n_gt_frames"}
+IDENTITY_COLUMNS = ("sequence", "method", "method_name", "seed", "config", "config_hash", "code_version",
+                    "run_key", "sequence_hash", "sequence_spec", "n_frames", "run_dir")
+
+
+def metrics_fingerprint() -> str:
+    """A hash of the metrics code (``metrics`` package sources), or ``none`` without that package."""
+    try:
+        import metrics
+    except ImportError:
+        return "none"
+    h = hashlib.sha256()
+    for path in sorted(Path(metrics.__file__).parent.rglob("*.py")):
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _first_line(text: str | None) -> str | None:
+    return text.strip().splitlines()[0] if text and text.strip() else None
+
+
+def base_row(task: "RunTask", result: dict[str, Any]) -> dict[str, Any]:
+    """The columns that come from the task and ``result.json``."""
+    row: dict[str, Any] = {
+        "sequence": task.sequence, "method": task.label, "method_name": task.method, "seed": task.seed,
+        "config": json.dumps(task.overrides, sort_keys=True), "config_hash": task.config_hash,
+        "code_version": task.code_version, "run_key": task.key, "sequence_hash": task.sequence_hash,
+        "sequence_spec": task.sequence_spec, "n_frames": task.n_frames, "run_dir": task.rel_dir,
+        "status": result.get("status"), "error": _first_line(result.get("error")),
+        "reference": int(bool(result.get("reference", False))),
+        "n_models": len(result.get("models") or []),
+        "n_registered": (result.get("models") or [{}])[0].get("n_images", 0) if result.get("models") else 0,
+        "wall_s": result.get("wall_s"), "cpu_s": result.get("cpu_s"), "peak_rss_mb": result.get("peak_rss_mb"),
+        "started_at": result.get("started_at"), "finished_at": result.get("finished_at"),
+    }
+    for stage in result.get("stages") or []:
+        row[f"stage_{stage['name']}_wall_s"] = stage.get("wall_s")
+        row[f"stage_{stage['name']}_cpu_s"] = stage.get("cpu_s")
+    return row
+
+
+def metrics_columns(run_dir: Path, sequence: "Sequence | None") -> dict[str, Any]:
+    """``evaluate_run(...).to_flat()``, also written as the run's ``metrics.json``; ``{}`` without the metrics package."""
+    try:
+        from metrics.evaluate import evaluate_run, write_metrics
+    except ImportError:
+        return {}
+    metrics = evaluate_run(run_dir, sequence)
+    write_metrics(run_dir, metrics)
+    return dict(metrics.to_flat())
+
+
+def make_row(task: "RunTask", sequence: "Sequence | None") -> dict[str, Any]:
+    """The full results-table row of a finished run."""
+    result = json.loads((task.run_dir / "result.json").read_text())
+    row = base_row(task, result)
+    try:
+        metrics = metrics_columns(task.run_dir, sequence)
+        row["metrics_error"] = None
+    except Exception as exc:  # noqa: BLE001 - a metrics bug must not lose the run's row
+        metrics = {}
+        row["metrics_error"] = f"{type(exc).__name__}: {exc}"
+    identity = set(IDENTITY_COLUMNS)
+    row.update({k: v for k, v in metrics.items() if k not in identity})
+    for key, value in (result.get("machine") or {}).items():
+        row[f"machine_{key}"] = value
+    for key, value in (result.get("versions") or {}).items():
+        row[f"version_{key}"] = value
+    return row
+
+
+def _row_path(task: "RunTask") -> Path:
+    return Path(task.out_dir) / ".rows" / f"{task.key}.json"
+
+
+def _fingerprint(task: "RunTask") -> str:
+    data = (task.run_dir / "result.json").read_bytes()
+    return hashlib.sha256(data).hexdigest()[:16] + "-" + metrics_fingerprint()
+
+
+def cached_row(task: "RunTask", sequence: "Sequence | None") -> dict[str, Any]:
+    """The row of a finished run, from ``.rows/`` when it is current, else computed and cached."""
+    path = _row_path(task)
+    fingerprint = _fingerprint(task)
+    try:
+        cached = json.loads(path.read_text())
+        if cached.get("fingerprint") == fingerprint:
+            return cached["row"]
+    except (OSError, ValueError, KeyError):
+        pass
+    row = make_row(task, sequence)
+    atomic_write_json(path, {"fingerprint": fingerprint, "row": row})
+    return row
+
+
+def collect(plan: "Plan") -> "pd.DataFrame":
+    """One row per finished run of ``plan`` (plan order); runs not finished are left out."""
+    import pandas as pd
+
+    from wildbench.runner.plan import is_done
+    from wildbench.sequence import Sequence
+
+    sequences: dict[str, Sequence | None] = {}
+    rows = []
+    for task in plan.tasks:
+        if not is_done(task):
+            continue
+        if task.sequence not in sequences:
+            try:
+                sequences[task.sequence] = Sequence.load(task.sequence_path, check="none")
+            except Exception:  # noqa: BLE001 - the sequence may have moved; metrics then go without it
+                sequences[task.sequence] = None
+        rows.append(cached_row(task, sequences[task.sequence]))
+    return pd.DataFrame(rows, columns=_column_order(rows))
+
+
+def _column_order(rows: list[dict[str, Any]]) -> list[str]:
+    """Identity and run columns first, then metrics, stages, machine and versions (first-seen order within each)."""
+    seen = list(dict.fromkeys(k for row in rows for k in row))
+    rank = [lambda c: not c.startswith(("stage_", "machine_", "version_")), lambda c: c.startswith("stage_"),
+            lambda c: c.startswith("machine_"), lambda c: c.startswith("version_")]
+    return [c for test in rank for c in seen if test(c)]
+
+
+def aggregate(runs: "pd.DataFrame") -> "pd.DataFrame":
+    """Per (sequence, method label): ``n_runs``, ``n_ok`` and mean/std/min/max over seeds of every numeric column."""
+    import pandas as pd
+
+    if runs.empty:
+        return pd.DataFrame(columns=GROUP_COLUMNS + ["n_runs", "n_ok"])
+    numeric = [c for c in runs.columns if c not in NOT_AGGREGATED and c not in GROUP_COLUMNS
+               and not c.startswith(("machine_", "version_"))
+               and pd.api.types.is_numeric_dtype(runs[c]) and not pd.api.types.is_bool_dtype(runs[c])]
+    grouped = runs.groupby(GROUP_COLUMNS, sort=False, dropna=False)
+    out = grouped.agg(n_runs=("seed", "size"), n_ok=("status", lambda s: int((s == "ok").sum())),
+                      seeds=("seed", lambda s: ",".join(str(int(v)) for v in sorted(s))),
+                      statuses=("status", lambda s: ",".join(sorted(set(map(str, s)))))).reset_index()
+    if numeric:
+        stats = grouped[numeric].agg(["mean", "std", "min", "max"])
+        stats.columns = [f"{col}_{stat}" for col, stat in stats.columns]
+        out = out.merge(stats.reset_index(), on=GROUP_COLUMNS, how="left")
+    return out
+
+
+def arrow_safe(df: "pd.DataFrame") -> "pd.DataFrame":
+    """Object columns made uniform for Parquet: numbers (and booleans) as numbers, anything else as text."""
+    import pandas as pd
+
+    out = df.copy()
+    for col in out.columns:
+        if out[col].dtype != object:
+            continue
+        values = out[col].dropna()
+        if len(values) and all(isinstance(v, (bool, int, float)) for v in values):
+            out[col] = pd.to_numeric(out[col].map(lambda v: float(v) if isinstance(v, bool) else v))
+        elif len(values) and not all(isinstance(v, str) for v in values):
+            out[col] = out[col].map(lambda v: v if v is None or isinstance(v, str) or v != v else json.dumps(v)
+                                    if isinstance(v, (list, dict)) else str(v))
+    return out
+
+
+def _write_table(df: "pd.DataFrame", out_dir: Path, stem: str) -> list[Path]:
+    import io
+
+    df = arrow_safe(df)
+    parquet, csv = out_dir / f"{stem}.parquet", out_dir / f"{stem}.csv"
+    buffer = io.BytesIO()
+    df.to_parquet(buffer, index=False)
+    atomic_write_bytes(parquet, buffer.getvalue())
+    atomic_write_bytes(csv, df.to_csv(index=False).encode())
+    return [parquet, csv]
+
+
+def write_tables(plan: "Plan") -> tuple["pd.DataFrame", "pd.DataFrame", list[Path]]:
+    """Collect the rows of ``plan`` and write ``results`` and ``aggregate`` as Parquet and CSV."""
+    runs = collect(plan)
+    agg = aggregate(runs)
+    written = _write_table(runs, plan.out_dir, RESULTS) + _write_table(agg, plan.out_dir, AGGREGATE)
+    return runs, agg, written
+
+
+def volatile_columns(df: "pd.DataFrame") -> list[str]:
+    """Columns that differ between two identical runs (timings, memory, dates, machine)."""
+    out = []
+    for col in df.columns:
+        if (col in ("wall_s", "cpu_s", "peak_rss_mb", "started_at", "finished_at") or col.startswith("machine_")
+                or col.startswith("stage_") or "time" in col or col.endswith("_s") or "rss" in col
+                or col.startswith("wall_s_") or col.startswith("cpu_s_") or col.startswith("peak_rss")):
+            out.append(col)
+    return out
+
+
+def stable_view(df: "pd.DataFrame") -> "pd.DataFrame":
+    """``df`` without volatile columns, sorted by run, for comparing two compares."""
+    keep = [c for c in df.columns if c not in volatile_columns(df)]
+    return df[keep].sort_values(["sequence", "method", "seed"]).reset_index(drop=True)

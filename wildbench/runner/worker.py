@@ -1,0 +1,133 @@
+"""The child process of one run: ``python -m wildbench.runner.worker STATE_DIR/task.json``.
+
+It builds the reconstructor, limits its own address space
+(``RLIMIT_AS``: the address space it has after imports plus the run's
+memory limit, inherited by the programs it starts), runs
+:func:`wildbench.execute.execute` into the run folder, reports progress in
+``STATE_DIR/progress.json`` (stage, frames done, frame rate) and computes the
+run's results-table row.  A watchdog thread ends the run (and every program
+it started) when its parent dies, so a ``kill -9`` of the compare leaves no
+orphans behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+
+from wildbench.fsutil import atomic_write_json
+
+PROGRESS_FILE = "progress.json"
+PROGRESS_INTERVAL_S = 0.5
+
+
+class ProgressFile:
+    """A progress callback that writes the current stage, counts and frame rate to a JSON file (throttled)."""
+
+    def __init__(self, path: Path, interval: float = PROGRESS_INTERVAL_S):
+        self.path = Path(path)
+        self.interval = interval
+        self.started = time.time()
+        self._stage: str | None = None
+        self._stage_t0 = self.started
+        self._stage_done0 = 0
+        self._last_write = 0.0
+        self.write("starting", 0, None)
+
+    def write(self, stage: str, done: int, total: int | None, rate: float | None = None, **info: object) -> None:
+        atomic_write_json(self.path, {"pid": os.getpid(), "host": socket.gethostname(), "started": self.started,
+                                      "updated": time.time(), "stage": stage, "done": done, "total": total,
+                                      "rate": rate, "info": {k: str(v) for k, v in info.items()}})
+        self._last_write = time.monotonic()
+
+    def __call__(self, stage: str, done: int, total: int | None = None, **info: object) -> None:
+        now = time.monotonic()
+        if stage != self._stage:
+            self._stage, self._stage_t0, self._stage_done0 = stage, now, done
+        elapsed = now - self._stage_t0
+        rate = (done - self._stage_done0) / elapsed if elapsed > 0 and done > self._stage_done0 else None
+        finished = total is not None and done >= total
+        if finished or now - self._last_write >= self.interval or done == self._stage_done0:
+            try:
+                self.write(stage, done, total, rate, **info)
+            except OSError:  # progress is a courtesy; never fail a run for it
+                pass
+
+
+def _kill_descendants() -> None:
+    import psutil
+
+    try:
+        children = psutil.Process().children(recursive=True)
+    except psutil.Error:
+        return
+    for child in children:
+        try:
+            child.kill()
+        except psutil.Error:
+            pass
+
+
+def _watch_parent(parent: int, interval: float = 0.5) -> None:
+    """End this process and its descendants as soon as the parent process is gone."""
+    while True:
+        time.sleep(interval)
+        if os.getppid() != parent:
+            _kill_descendants()
+            os._exit(3)
+
+
+def _limit_address_space(limit_bytes: int) -> int:
+    """Cap the address space at what the process already maps plus ``limit_bytes``; returns the cap."""
+    import psutil
+
+    cap = int(psutil.Process().memory_info().vms + limit_bytes)
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    if hard != resource.RLIM_INFINITY:
+        cap = min(cap, hard)
+    resource.setrlimit(resource.RLIMIT_AS, (cap, hard))
+    return cap
+
+
+def main(argv: list[str]) -> int:
+    """Run the task described by ``argv[0]`` (a task.json); exit 0 once its run folder is written."""
+    parent = os.getppid()
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="parent-watchdog").start()
+    task_file = Path(argv[0])
+    spec = json.loads(task_file.read_text())
+    from wildbench.runner.plan import RunTask
+
+    task = RunTask.from_dict(spec["task"])
+    progress = ProgressFile(task_file.parent / PROGRESS_FILE)
+
+    from wildbench import registry
+    from wildbench.execute import execute
+    from wildbench.sequence import Sequence
+
+    reconstructor = registry.build(task.method, task.overrides)
+    sequence = Sequence.load(task.sequence_path, check="none")
+    if spec.get("memory_limit_bytes"):
+        cap = _limit_address_space(int(spec["memory_limit_bytes"]))
+        print(f"worker: address space limited to {cap / 2**30:.2f} GiB", flush=True)
+    print(f"worker: {task.name}: {task.method} {task.overrides}", flush=True)
+    result = execute(reconstructor, sequence, task.run_dir, seed=task.seed, progress=progress, label=task.label,
+                     extra={"compare": task.identity()})
+    print(f"worker: {task.name}: {result.status} in {result.wall_s:.2f} s", flush=True)
+    progress.write("metrics", 0, None)
+    try:
+        from wildbench.runner.results import cached_row
+
+        cached_row(task, sequence)
+    except Exception as exc:  # noqa: BLE001 - the parent computes the row again; the run itself is done
+        print(f"worker: metrics row not computed here ({type(exc).__name__}: {exc})", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
