@@ -38,12 +38,40 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from metrics.align import Alignment, Similarity, align
-from wildbench.geometry import rotation_angle
-
 DeltaUnit = Literal["frames", "m"]
+
+
+def rotation_angle_deg(R: np.ndarray) -> np.ndarray:
+    """Angle (degrees) of each rotation in (N, 3, 3), by atan2 of sine and cosine (exact near 0 too)."""
+    R = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)
+    axis = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
+    sin = np.linalg.norm(axis, axis=1) / 2.0
+    cos = (np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0
+    return np.rad2deg(np.arctan2(sin, cos))
+
+
+def relative_angle_deg(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Angle (degrees) of ``A_k^T B_k`` for rotation stacks (N, 3, 3)."""
+    A = np.asarray(A, dtype=np.float64).reshape(-1, 3, 3)
+    B = np.asarray(B, dtype=np.float64).reshape(-1, 3, 3)
+    return rotation_angle_deg(np.transpose(A, (0, 2, 1)) @ B)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N, 3) arrays (np.cross without its overhead)."""
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+
+
+def _norm(a: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.einsum("ni,ni->n", a, a))
+
+
+def vector_angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle (degrees) between row vectors of ``a`` and ``b`` (N, 3), by atan2; 0 where one is zero."""
+    return np.rad2deg(np.arctan2(_norm(_cross(a, b)), np.einsum("ni,ni->n", a, b)))
 
 
 @dataclass(kw_only=True)
@@ -80,6 +108,8 @@ class AteResult:
     stats: ErrorStats
     alignment: Similarity
     rot_errors_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) orientation errors
+    est_R: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))  # aligned camera-to-world rotations
+    est_C: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # aligned centres
 
 
 def ate(ref_R: np.ndarray, ref_C: np.ndarray, est_R: np.ndarray, est_C: np.ndarray,
@@ -92,8 +122,9 @@ def ate(ref_R: np.ndarray, ref_C: np.ndarray, est_R: np.ndarray, est_C: np.ndarr
     sim = align(est_C, ref_C, alignment)
     est_R2, est_C2 = sim.apply_c2w(est_R, est_C)
     errors = np.linalg.norm(est_C2 - ref_C, axis=1)
-    rot = np.rad2deg(rotation_angle(np.transpose(np.asarray(ref_R).reshape(-1, 3, 3), (0, 2, 1)) @ est_R2))
-    return AteResult(errors=errors, stats=error_stats(errors), alignment=sim, rot_errors_deg=rot)
+    rot = relative_angle_deg(ref_R, est_R2)
+    return AteResult(errors=errors, stats=error_stats(errors), alignment=sim, rot_errors_deg=rot, est_R=est_R2,
+                     est_C=est_C2)
 
 
 def _chain_from_zero(nxt: np.ndarray) -> np.ndarray:
@@ -170,17 +201,11 @@ def rpe(ref_R: np.ndarray, ref_C: np.ndarray, est_R: np.ndarray, est_C: np.ndarr
                      rel_tol=rel_tol)
     if len(i) == 0:
         raise ValueError(f"delta = {delta} ({delta_unit}) gives no pose pair among {len(ref_C)} poses")
-    q_Rt = np.transpose(ref_R[i], (0, 2, 1))
-    p_Rt = np.transpose(est_R[i], (0, 2, 1))
-    q_rel_R = q_Rt @ ref_R[j]
-    p_rel_R = p_Rt @ est_R[j]
-    q_rel_t = np.einsum("nij,nj->ni", q_Rt, ref_C[j] - ref_C[i])
-    p_rel_t = np.einsum("nij,nj->ni", p_Rt, est_C[j] - est_C[i])
-    q_rel_Rt = np.transpose(q_rel_R, (0, 2, 1))
-    E_R = q_rel_Rt @ p_rel_R
-    E_t = np.einsum("nij,nj->ni", q_rel_Rt, p_rel_t - q_rel_t)
-    trans = np.linalg.norm(E_t, axis=1)
-    rot = np.rad2deg(Rotation.from_matrix(E_R).magnitude())
+    # E = (Q_i^-1 Q_j)^-1 (P_i^-1 P_j).  With B_k = P_k Q_k^T (per pose): R(E) is conjugate to B_i^T B_j, and
+    # ||t(E)|| = ||P_i^T dP - Q_i^T dQ|| = ||B_i^T dP - dQ|| for the centre differences dP, dQ of the pair.
+    B = est_R @ np.transpose(ref_R, (0, 2, 1))
+    trans = _norm(np.einsum("nji,nj->ni", B[i], est_C[j] - est_C[i]) - (ref_C[j] - ref_C[i]))
+    rot = relative_angle_deg(B[i], B[j])
     return RpeResult(i=i, j=j, trans=trans, rot_deg=rot, trans_stats=error_stats(trans), rot_stats=error_stats(rot),
                      alignment=sim)
 
@@ -258,34 +283,30 @@ def relative_pose_errors(ref_R: np.ndarray, ref_t: np.ndarray, est_R: np.ndarray
     """COLMAP's relative pose error ``max(dR, dt)`` (degrees) for ordered pairs (i, j) of **world-to-camera** poses.
 
     ``model[k]`` is the model of frame k (-1: unregistered; then ``est_*[k]`` is
-    ignored); pairs not in one common model score 180.
+    ignored); pairs not in one common model score 180.  With ``A_k = Re_k^T Rg_k``
+    the rotation error of (i, j) is the angle of ``A_i^T A_j`` and the relative
+    translations ``R_j (C_i - C_j)`` compare as ``A_j (Cg_i - Cg_j)`` against
+    ``Ce_i - Ce_j``, so only per-frame matrices are multiplied.
     """
-    ref_R = np.asarray(ref_R, dtype=np.float64)
-    est_R = np.asarray(est_R, dtype=np.float64)
-    ref_t = np.asarray(ref_t, dtype=np.float64)
-    est_t = np.asarray(est_t, dtype=np.float64)
+    ref_R = np.asarray(ref_R, dtype=np.float64).reshape(-1, 3, 3)
+    est_R = np.asarray(est_R, dtype=np.float64).reshape(-1, 3, 3)
     model = np.asarray(model)
     same = (model[i] >= 0) & (model[i] == model[j])
     i, j = i[same], j[same]
     errors = np.full(len(same), 180.0)
     if len(i) == 0:
         return errors
-
-    def rel(R, t):
-        R_ts = R[j] @ np.transpose(R[i], (0, 2, 1))  # tgt_from_src = cam_from_world[j] * cam_from_world[i]^-1
-        return R_ts, t[j] - np.einsum("nij,nj->ni", R_ts, t[i])
-
-    gR, gt = rel(ref_R, ref_t)
-    eR, et = rel(est_R, est_t)
-    dR = np.rad2deg(rotation_angle(np.transpose(eR, (0, 2, 1)) @ gR))
-    g_norm = np.linalg.norm(gt, axis=1)
-    e_norm = np.linalg.norm(et, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos = np.einsum("ni,ni->n", gt, et) / (g_norm * e_norm)
-    dt = np.rad2deg(np.arccos(np.clip(cos, -1.0, 1.0)))
-    dt = np.where(e_norm > 0, dt, 180.0)
-    dt = np.where(g_norm < min_baseline, 0.0, dt)
-    errors[same] = np.maximum(dR, np.nan_to_num(dt, nan=180.0))
+    A = np.transpose(est_R, (0, 2, 1)) @ ref_R
+    Aj = A[j]
+    dR = relative_angle_deg(A[i], Aj)
+    Cg = -np.einsum("nji,nj->ni", ref_R, np.asarray(ref_t, dtype=np.float64).reshape(-1, 3))
+    Ce = -np.einsum("nji,nj->ni", est_R, np.asarray(est_t, dtype=np.float64).reshape(-1, 3))
+    g = np.einsum("nij,nj->ni", Aj, Cg[i] - Cg[j])
+    e = Ce[i] - Ce[j]
+    dt = vector_angle_deg(g, e)
+    dt = np.where(np.einsum("ni,ni->n", e, e) > 0, dt, 180.0)
+    dt = np.where(_norm(g) < min_baseline, 0.0, dt)
+    errors[same] = np.maximum(dR, dt)
     return errors
 
 

@@ -31,11 +31,11 @@ class Similarity:
 
     def apply_points(self, x: np.ndarray) -> np.ndarray:
         """Transform (N, 3) points."""
-        return self.s * np.asarray(x, dtype=np.float64) @ self.R.T + self.t
+        return self.s * np.einsum("ij,nj->ni", self.R, np.asarray(x, dtype=np.float64)) + self.t
 
     def apply_c2w(self, R_c2w: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Transform camera-to-world poses: rotations ``R @ R_c2w``, centres ``s R C + t``."""
-        return self.R @ np.asarray(R_c2w, dtype=np.float64), self.apply_points(C)
+        return np.einsum("ij,njk->nik", self.R, np.asarray(R_c2w, dtype=np.float64)), self.apply_points(C)
 
     def matrix(self) -> np.ndarray:
         """The 4x4 Sim(3) matrix ``[[s R, t], [0, 1]]`` (evo's ``alignment_transformation_sim3``)."""
@@ -60,8 +60,8 @@ def umeyama(x: np.ndarray, y: np.ndarray, with_scale: bool = False) -> Similarit
         raise AlignmentError(f"alignment needs at least 2 poses, got {n}")
     mean_x, mean_y = x.mean(axis=0), y.mean(axis=0)
     xc, yc = x - mean_x, y - mean_y
-    sigma_x = float(np.linalg.norm(xc) ** 2) / n
-    cov = yc.T @ xc / n
+    sigma_x = float(np.einsum("ni,ni->", xc, xc)) / n  # ||xc||_F^2 without a (thread-contended) BLAS dot
+    cov = np.einsum("ni,nj->ij", yc, xc) / n
     u, d, v = np.linalg.svd(cov)
     if np.count_nonzero(d > np.finfo(d.dtype).eps) < m - 1:
         raise AlignmentError("degenerate point set (all poses on one point), alignment is not possible")

@@ -88,7 +88,7 @@ class MetricsConfig:
     penalty: float = field(default=1.0, metadata=_help("unregistered-frame error, in RMS radii of the GT path"))
     auc_thresholds_deg: tuple[float, ...] = field(default=(1.0, 5.0, 10.0),
                                                   metadata=_help("AUC thresholds (degrees)"))
-    auc_max_pairs: int = field(default=50_000, metadata=_help("most ordered frame pairs for the AUC (seeded sample)"))
+    auc_max_pairs: int = field(default=20_000, metadata=_help("most ordered frame pairs for the AUC (seeded sample)"))
     auc_min_baseline: float = field(default=1e-3, metadata=_help("GT baseline below which only rotation counts (m)"))
     seed: int = field(default=0, metadata=_help("seed of the AUC pair sample"))
 
@@ -316,15 +316,14 @@ def evaluate_models(models: list, *, n_frames: int | None, gt=None, intrinsics=N
     m.model_sizes = [int(s) for s in sizes]
     m.n_models = len(models)
     m.n_registered = int(sizes[0]) if len(sizes) else 0
-    all_frames = np.unique(np.concatenate([mp.frame_indices for mp in models])) if models else np.zeros(0, int)
-    m.n_registered_all = int(len(all_frames))
+    all_frames = np.concatenate([mp.frame_indices for mp in models]) if models else np.zeros(0, int)
+    m.n_registered_all = int(len(np.unique(all_frames)) if len(models) > 1 else len(all_frames))
     has_gt = gt is not None and len(gt) > 0
     m.has_gt = bool(has_gt)
     if has_gt:
         m.n_gt_frames = int(len(gt))
         m.alignment = cfg.alignment
         gt_R_c2w, gt_C = invert(gt.R, gt.t)
-        gt_index = {int(f): k for k, f in enumerate(gt.frame_indices)}
         m.completeness = accuracy.completeness(
             int(np.isin(models[0].frame_indices, gt.frame_indices).sum()) if models else 0, len(gt))
         penalty_error = cfg.penalty * accuracy.rms_radius(gt_C)
@@ -354,8 +353,7 @@ def evaluate_models(models: list, *, n_frames: int | None, gt=None, intrinsics=N
                     mm.ate, mm.sim3_scale = res.stats.to_dict(), res.alignment.s
                     sse_total, n_total = sse_total + res.stats.sse, n_total + res.stats.n
                     if k == 0:
-                        _largest_accuracy(m, cfg, res, gt_R_c2w[i_gt], gt_C[i_gt], est_R_c2w, est_C,
-                                          penalty_error, len(gt))
+                        _largest_accuracy(m, cfg, res, gt_R_c2w[i_gt], gt_C[i_gt], penalty_error, len(gt))
         m.models.append(mm)
     largest = m.models[0]
     m.n_breaks, m.break_frames = largest.n_breaks, largest.break_frames
@@ -375,7 +373,7 @@ def evaluate_models(models: list, *, n_frames: int | None, gt=None, intrinsics=N
     return m
 
 
-def _largest_accuracy(m: RunMetrics, cfg: MetricsConfig, res: accuracy.AteResult, ref_R, ref_C, est_R, est_C,
+def _largest_accuracy(m: RunMetrics, cfg: MetricsConfig, res: accuracy.AteResult, ref_R, ref_C,
                       penalty_error: float, n_gt: int) -> None:
     s = res.stats
     m.ate_rmse, m.ate_mean, m.ate_median, m.ate_max, m.ate_std = s.rmse, s.mean, s.median, s.max, s.std
@@ -383,14 +381,14 @@ def _largest_accuracy(m: RunMetrics, cfg: MetricsConfig, res: accuracy.AteResult
     m.sim3_scale = res.alignment.s
     m.path_length = float(np.linalg.norm(np.diff(ref_C, axis=0), axis=1).sum())
     m.ate_rmse_pct_path = 100.0 * s.rmse / m.path_length if m.path_length > 0 else None
-    try:
-        r = accuracy.rpe(ref_R, ref_C, est_R, est_C, delta=cfg.rpe_delta, delta_unit=cfg.rpe_delta_unit,
-                         alignment=cfg.alignment, pairs_from_reference=True)
+    aligned = res.est_C
+    try:  # already aligned by the ATE's transform
+        r = accuracy.rpe(ref_R, ref_C, res.est_R, aligned, delta=cfg.rpe_delta, delta_unit=cfg.rpe_delta_unit,
+                         alignment="none", pairs_from_reference=True)
         m.rpe_trans, m.rpe_trans_mean = r.trans_stats.rmse, r.trans_stats.mean
         m.rpe_rot_deg, m.rpe_rot_mean_deg = r.rot_stats.rmse, r.rot_stats.mean
     except (ValueError, AlignmentError) as exc:
         m.notes.append(f"RPE: {exc}")
-    aligned = res.alignment.apply_points(est_C)
     m.scale_drift_pct = accuracy.scale_drift_pct(ref_C, aligned, cfg.scale_window)
     m.ate_penalised = accuracy.penalised_ate(res.errors, n_gt, penalty_error)
 

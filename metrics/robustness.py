@@ -120,7 +120,9 @@ def model_sizes(frame_sets: list[np.ndarray], n_frames: int | None = None) -> np
     """Registered sequence frames per model (frame indices outside ``[0, n_frames)`` and repeats are not counted)."""
     sizes = []
     for frames in frame_sets:
-        frames = np.unique(np.asarray(frames, dtype=np.int64))
+        frames = np.asarray(frames, dtype=np.int64)
+        if len(frames) > 1 and not np.all(frames[1:] > frames[:-1]):  # ModelPoses are sorted already
+            frames = np.unique(frames)
         if n_frames is not None:
             frames = frames[(frames >= 0) & (frames < n_frames)]
         sizes.append(len(frames))
