@@ -347,3 +347,12 @@ def test_real_7scenes_slice(shared_real, tmp_path):
     assert "depth camera" in seq.info.extra["poses_of"]
     assert seq.info.extra["depth_camera_intrinsics"]["fx"] == 585.0
     assert np.allclose(camera_centers(gt.R, gt.t), gt.centers)
+
+
+def test_intrinsics_override_is_recorded(tmp_path):
+    make_7scenes(tmp_path / "seq-04", n=2)
+    seq = READERS["7scenes"](tmp_path / "seq-04", tmp_path / "seq", ReaderConfig(intrinsics=(52.5, 52.5, 32, 24)))
+    assert seq.intrinsics.model == "PINHOLE" and seq.intrinsics.params == (52.5, 52.5, 32.0, 24.0)
+    assert seq.info.extra["intrinsics_source"] == "user (--intrinsics)" and seq.info.ground_truth["intrinsics"]
+    with pytest.raises(InputError, match="FX,FY,CX,CY"):
+        ReaderConfig(intrinsics=(0.0, 1.0, 2.0, 3.0))

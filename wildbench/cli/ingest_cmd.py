@@ -76,15 +76,24 @@ def fetch_command(name: str, from_file: Path | None, start: float | None, out: P
 @click.option("--images", type=click.Path(path_type=Path), default=None, help="COLMAP: the image folder.")
 @click.option("--poses", type=click.Path(path_type=Path), default=None, help="KITTI: the poses file.")
 @click.option("--name", default=None, help="Sequence name (default: the output folder's name).")
+@click.option("--intrinsics", default=None, metavar="FX,FY,CX,CY",
+              help="Record this pinhole camera instead of the dataset's (e.g. 525,525,320,240 for 7-Scenes colour).")
 @click.option("--overwrite", is_flag=True, help="Replace an existing output folder.")
 def import_command(format: str, path: Path, out: Path, first: int, stride: int, max_frames: int | None,
                    depth: bool, undistort: bool | None, fps: float | None, camera: int, images: Path | None,
-                   poses: Path | None, name: str | None, overwrite: bool) -> None:
+                   poses: Path | None, name: str | None, intrinsics: str | None, overwrite: bool) -> None:
     """Read a dataset with ground truth (FORMAT: tum, euroc, kitti, tartanair, 7scenes, colmap) into a sequence folder."""
+    from wildbench.errors import InputError
     from wildbench.ingest.readers import READERS, ReaderConfig
 
+    camera_params = None
+    if intrinsics is not None:
+        try:
+            camera_params = tuple(float(v) for v in intrinsics.split(","))
+        except ValueError:
+            raise InputError(None, f"--intrinsics must be FX,FY,CX,CY, got {intrinsics!r}") from None
     config = ReaderConfig(first=first, stride=stride, max_frames=max_frames, depth=depth, undistort=undistort,
-                          fps=fps, camera=camera, images=images, poses=poses, name=name)
+                          fps=fps, camera=camera, images=images, poses=poses, name=name, intrinsics=camera_params)
     seq = READERS[format](path, out, config, PrintProgress(), overwrite=overwrite)
     gt = seq.groundtruth()
     click.echo(f"{out}: {len(seq)} frames, {seq.width}x{seq.height}, "

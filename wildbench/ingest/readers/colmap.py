@@ -74,4 +74,4 @@ def read_colmap(path: str | Path, out: str | Path, config: ReaderConfig = Reader
              f"{len(camera_ids)} cameras or an unsupported model: no shared intrinsics"}
     return write_frames(out, items, total=len(items), name=config.name or out.name, source=str(path),
                         fps=fps / config.stride, width=width, height=height, intrinsics=intrinsics, extra=extra,
-                        progress=progress, overwrite=overwrite)
+                        progress=progress, overwrite=overwrite, override=config.intrinsics)

@@ -38,8 +38,13 @@ class ReaderConfig:
     poses: Path | None = None
     #: Sequence name (default: the output folder's name).
     name: str | None = None
+    #: PINHOLE ``(fx, fy, cx, cy)`` to record instead of the dataset's camera (e.g. 7-Scenes colour, f ~ 525).
+    intrinsics: tuple[float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
+        if self.intrinsics is not None and (len(self.intrinsics) != 4 or min(self.intrinsics[:2]) <= 0):
+            raise InputError(None, f"--intrinsics must be four numbers FX,FY,CX,CY with positive focal lengths, "
+                                   f"got {self.intrinsics}")
         if self.first < 0 or self.stride < 1 or (self.max_frames is not None and self.max_frames < 1):
             raise InputError(None, f"bad frame selection first={self.first} stride={self.stride} "
                                    f"max_frames={self.max_frames}")
@@ -166,9 +171,18 @@ class Item:
 def write_frames(out: Path, items: Iterable[Item], *, total: int, name: str, source: str, fps: float,
                  width: int, height: int, intrinsics: Intrinsics | None, extra: dict[str, Any],
                  maps: tuple[np.ndarray, np.ndarray] | None = None, progress: Progress = null_progress,
-                 overwrite: bool = False) -> Sequence:
-    """Write a sequence folder; images are copied unless ``maps`` (undistortion) is given."""
+                 overwrite: bool = False, override: tuple[float, float, float, float] | None = None) -> Sequence:
+    """Write a sequence folder; images are copied unless ``maps`` (undistortion) is given.
+
+    ``override`` (``ReaderConfig.intrinsics``) replaces the intrinsics with a user-given pinhole.
+    """
     import cv2
+
+    if override is not None:
+        fx, fy, cx, cy = (float(v) for v in override)
+        extra = {**extra, "intrinsics_source": "user (--intrinsics)",
+                 "dataset_intrinsics": None if intrinsics is None else intrinsics.to_dict()}
+        intrinsics = Intrinsics.pinhole(fx=fx, fy=fy, cx=cx, cy=cy, width=width, height=height)
 
     writer = SequenceWriter(out, name=name, source=source, fps=fps, width=width, height=height,
                             intrinsics=intrinsics, extra=extra, overwrite=overwrite)

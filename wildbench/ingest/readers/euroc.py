@@ -101,4 +101,5 @@ def read_euroc(path: str | Path, out: str | Path, config: ReaderConfig = ReaderC
              "undistorted": undistort}
     return write_frames(out, items, total=len(keep), name=config.name or out.name, source=str(path),
                         fps=calib["rate_hz"] / config.stride, width=width, height=height, intrinsics=intrinsics,
-                        extra=extra, maps=maps, progress=progress, overwrite=overwrite)
+                        extra=extra, maps=maps, progress=progress, overwrite=overwrite,
+                        override=config.intrinsics)

@@ -91,4 +91,4 @@ def read_kitti(path: str | Path, out: str | Path, config: ReaderConfig = ReaderC
     fps = float(1.0 / np.median(np.diff(stamps[keep]))) if len(keep) > 1 else 10.0
     return write_frames(out, items, total=len(keep), name=config.name or out.name, source=str(path), fps=fps,
                         width=width, height=height, intrinsics=intrinsics, extra=extra, progress=progress,
-                        overwrite=overwrite)
+                        overwrite=overwrite, override=config.intrinsics)

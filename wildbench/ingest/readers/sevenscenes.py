@@ -111,4 +111,4 @@ def read_7scenes(path: str | Path, out: str | Path, config: ReaderConfig = Reade
              "frames_without_pose": skipped}
     return write_frames(out, items, total=len(items), name=config.name or out.name, source=str(path),
                         fps=fps / config.stride, width=width, height=height, intrinsics=None, extra=extra,
-                        progress=progress, overwrite=overwrite)
+                        progress=progress, overwrite=overwrite, override=config.intrinsics)

@@ -77,4 +77,4 @@ def read_tartanair(path: str | Path, out: str | Path, config: ReaderConfig = Rea
              "timestamps": f"synthetic: frame index / {fps:g}", "depth": "rendered depth in metres" if with_depth else None}
     return write_frames(out, items, total=len(keep), name=config.name or out.name, source=str(path),
                         fps=fps / config.stride, width=width, height=height, intrinsics=intrinsics, extra=extra,
-                        progress=progress, overwrite=overwrite)
+                        progress=progress, overwrite=overwrite, override=config.intrinsics)

@@ -109,4 +109,5 @@ def read_tum_rgbd(path: str | Path, out: str | Path, config: ReaderConfig = Read
     fps = float(1.0 / np.median(np.diff(stamps))) if len(stamps) > 1 else 30.0
     return write_frames(out, items, total=len(keep), name=config.name or out.name, source=str(path), fps=fps,
                         width=width, height=height, intrinsics=intrinsics, extra=extra, maps=maps,
-                        progress=progress, overwrite=overwrite)
+                        progress=progress, overwrite=overwrite,
+                        override=config.intrinsics)
