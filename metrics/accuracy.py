@@ -22,8 +22,9 @@ with :func:`wildbench.geometry.invert`.  Definitions:
 * **Penalised ATE**: RMSE over *all* ground-truth frames in which an unregistered
   frame has error ``penalty * rms_radius`` (``rms_radius``: RMS distance of the
   reference centres from their centroid, the error of placing the frame at the
-  centroid); with ``penalty = 1`` dropping frames never beats registering them
-  with an error below the trivial estimate's.
+  centroid).  Leaving a frame unregistered therefore never scores better than
+  registering it with an error below the penalty; plain ATE, which ignores
+  missing frames, rewards dropping hard frames instead.
 * **AUC** (COLMAP's benchmark, relative pose): for ordered frame pairs (i, j),
   the error is ``max(dR, dt)`` in degrees where dR is the angle of the relative
   rotation error and dt the angle between relative translation directions (0

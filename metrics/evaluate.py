@@ -9,42 +9,41 @@ scores (nothing registered), never an exception.  Definitions are in
 :meth:`MetricsConfig.describe`.
 
 Flat columns (:meth:`RunMetrics.to_flat`; every key is always present, ``None``
-when it does not apply; lengths in ground-truth units, metres):
+when it does not apply, except that stage columns depend on the method's stages
+and AUC columns on ``auc_thresholds_deg``; lengths in ground-truth units, metres):
 
-=====================  ==============================================================
-``status``             run status: ok, failed, timeout, oom
-``error``              first line of the run's error, or None
-``method``, ``label``, ``seed``, ``reference``, ``sequence``   what was run (reference: oracle-like)
-``n_frames``           frames in the sequence
-``n_registered``       sequence frames registered in the largest model
-``n_registered_all``   sequence frames registered in any model
-``n_models``           models with at least one registered frame
-``model_sizes``        registered frames per model, ``;``-separated, largest first
-``n_breaks``           translation breaks in the largest model
-``break_frames``       their frame indices (last frame before each jump), ``;``-separated
-``n_breaks_all``       translation breaks summed over all models
-``n_rotation_jumps``   rotation jumps in the largest model
-``rotation_jump_frames``  their frame indices, ``;``-separated
-``wall_s``, ``cpu_s``, ``peak_rss_mb``   whole-run time and memory (result.json)
-``time_<stage>_s``, ``cpu_<stage>_s``    wall / CPU seconds per stage
-``has_gt``             ground-truth poses were available
-``n_gt_frames``        frames with ground-truth poses
-``alignment``          alignment used for ATE/RPE: none, se3, sim3
-``ate_rmse``, ``ate_mean``, ``ate_median``, ``ate_max``, ``ate_std``   ATE of the largest model
-``ate_rot_deg``        RMS orientation error of the largest model after alignment (degrees)
-``ate_rmse_pct_path``  ate_rmse / path_length * 100
-``ate_rmse_all_models``  RMSE over all models, each aligned on its own
-``sim3_scale``         scale of the alignment (1 for none/se3)
-``rpe_trans``, ``rpe_trans_mean``   RMSE / mean translational RPE of the largest model
-``rpe_rot_deg``, ``rpe_rot_mean_deg``   RMSE / mean rotational RPE (degrees)
-``scale_drift_pct``    local-scale range along the path, percent
-``focal_error_pct``    focal-length error, percent
-``completeness``       registered frames of the largest model / frames with ground truth (or all frames)
-``ate_penalised``      ATE over all ground-truth frames, unregistered ones at the penalty
-``auc_<T>deg``         COLMAP-style relative pose AUC at T degrees, percent
-``path_length``        ground-truth path length over the largest model's matched frames
-``est_path_length``    path length of the largest model, in its own units
-=====================  ==============================================================
+* ``status``: run status: ok, failed, timeout, oom
+* ``error``: first line of the run's error, or None
+* ``method``, ``label``, ``seed``, ``reference``, ``sequence``: what was run (reference: oracle-like)
+* ``n_frames``: frames in the sequence
+* ``n_registered``: sequence frames registered in the largest model
+* ``n_registered_all``: sequence frames registered in any model
+* ``n_models``: models with at least one registered frame
+* ``model_sizes``: registered frames per model, ``;``-separated, largest first
+* ``n_breaks``: translation breaks in the largest model
+* ``break_frames``: their frame indices (last frame before each jump), ``;``-separated
+* ``n_breaks_all``: translation breaks summed over all models
+* ``n_rotation_jumps``: rotation jumps in the largest model
+* ``rotation_jump_frames``: their frame indices, ``;``-separated
+* ``wall_s``, ``cpu_s``, ``peak_rss_mb``: whole-run time and memory (result.json)
+* ``time_<stage>_s``, ``cpu_<stage>_s``: wall / CPU seconds per stage
+* ``has_gt``: ground-truth poses were available
+* ``n_gt_frames``: frames with ground-truth poses
+* ``alignment``: alignment used for ATE/RPE: none, se3, sim3
+* ``ate_rmse``, ``ate_mean``, ``ate_median``, ``ate_max``, ``ate_std``: ATE of the largest model
+* ``ate_rot_deg``: RMS orientation error of the largest model after alignment (degrees)
+* ``ate_rmse_pct_path``: ate_rmse / path_length * 100
+* ``ate_rmse_all_models``: RMSE over all models, each aligned on its own
+* ``sim3_scale``: scale of the alignment (1 for none/se3)
+* ``rpe_trans``, ``rpe_trans_mean``: RMSE / mean translational RPE of the largest model
+* ``rpe_rot_deg``, ``rpe_rot_mean_deg``: RMSE / mean rotational RPE (degrees)
+* ``scale_drift_pct``: local-scale range along the path, percent
+* ``focal_error_pct``: focal-length error, percent
+* ``completeness``: registered frames of the largest model / frames with ground truth (or all frames)
+* ``ate_penalised``: ATE over all ground-truth frames, unregistered ones at the penalty
+* ``auc_<T>deg``: COLMAP-style relative pose AUC at T degrees, percent
+* ``path_length``: ground-truth path length over the largest model's matched frames
+* ``est_path_length``: path length of the largest model, in its own units
 """
 
 from __future__ import annotations
@@ -54,7 +53,7 @@ import re
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import TYPE_CHECKING, Any, Literal, Mapping
 
 import numpy as np
 
@@ -63,6 +62,10 @@ from metrics.align import AlignmentError
 from wildbench.errors import ConfigError, InputError
 from wildbench.fsutil import atomic_write_json, to_jsonable
 from wildbench.geometry import invert
+
+if TYPE_CHECKING:
+    from wildbench.sequence import Intrinsics, Sequence
+    from wildbench.trajectory import Trajectory
 
 FORMAT = "wildbench-metrics/1"
 Flat = dict[str, float | int | str | None]
@@ -277,7 +280,7 @@ def auc_key(threshold_deg: float) -> str:
     return f"auc_{float(threshold_deg):g}deg"
 
 
-def _recorded_sequence(result) -> Any:
+def _recorded_sequence(result) -> "Sequence | None":
     from wildbench.sequence import Sequence
 
     path = (result.sequence or {}).get("path")
@@ -298,8 +301,9 @@ def _jumps(model, cfg: MetricsConfig) -> tuple[robustness.Jumps, robustness.Jump
                                   floor=cfg.break_floor, rot_tau=cfg.rot_tau, rot_floor_deg=cfg.rot_floor_deg)
 
 
-def evaluate_models(models: list, *, n_frames: int | None, gt=None, intrinsics=None,
-                    config: MetricsConfig | None = None, metrics: RunMetrics | None = None) -> RunMetrics:
+def evaluate_models(models: list, *, n_frames: int | None, gt: "Trajectory | None" = None,
+                    intrinsics: "Intrinsics | None" = None, config: MetricsConfig | None = None,
+                    metrics: RunMetrics | None = None) -> RunMetrics:
     """Score model poses (``ModelPoses``-like: frame_indices, R, t, intrinsics) against optional ground truth.
 
     ``gt`` is a world-to-camera :class:`~wildbench.trajectory.Trajectory` with
@@ -411,7 +415,8 @@ def _auc(models: list, gt, cfg: MetricsConfig) -> dict[float, float]:
     return {t: float(a) for t, a in zip(cfg.auc_thresholds_deg, aucs)}
 
 
-def evaluate_run(run_dir: Path, sequence=None, config: MetricsConfig | None = None) -> RunMetrics:
+def evaluate_run(run_dir: Path, sequence: "Sequence | None" = None, config: MetricsConfig | None = None
+                 ) -> RunMetrics:
     """Metrics of one run folder (see the module docstring); a failed run gives failed metrics."""
     from wildbench.run import RunFolder
 

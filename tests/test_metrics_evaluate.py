@@ -98,6 +98,18 @@ def test_failed_run_gets_failed_metrics(runs, tiny_sequence_dir, tmp_path):
     assert all(isinstance(v, (int, float, str)) or v is None for v in flat.values())
 
 
+def test_documented_columns_are_the_flat_columns(runs):
+    import re
+
+    import metrics.evaluate as ev
+
+    documented = set(re.findall(r"^\* (.*?):", ev.__doc__, flags=re.M))
+    names = {n for line in documented for n in re.findall(r"``([a-z0-9_<>]+)``", line)}
+    flat = evaluate_run(runs["clean"][0]).to_flat()
+    templated = {k for k in flat if re.fullmatch(r"(time|cpu)_.+_s|auc_.+deg", k) and k != "cpu_s"}
+    assert names - {"time_<stage>_s", "cpu_<stage>_s", "auc_<T>deg"} == set(flat) - templated
+
+
 def test_without_sequence_counts_images(runs, tmp_path):
     run_dir = tmp_path / "moved"
     shutil.copytree(runs["jump"][0], run_dir)
