@@ -74,7 +74,8 @@ def test_tum_interpolates_ground_truth_and_reads_depth(tmp_path):
     np.testing.assert_allclose(R_c2w, Rz(truth["omega"] * dt), atol=1e-6)
     assert seq.intrinsics.model == "PINHOLE"
     np.testing.assert_allclose(seq.intrinsics.params, np.array([535.4, 539.2, 320.1, 247.6]) * 0.1)
-    assert (seq.root / seq.frames[3].image).read_bytes() == (root / "rgb" / f"{truth['stamps'][3]:.6f}.png").read_bytes()
+    copied = (seq.root / seq.frames[3].image).read_bytes()
+    assert copied == (root / "rgb" / f"{truth['stamps'][3]:.6f}.png").read_bytes()
     depth = seq.read_depth(2)
     assert depth.dtype == np.float32 and np.isnan(depth[:4, :4]).all()
     np.testing.assert_allclose(depth[10:, 10:], 1.5)

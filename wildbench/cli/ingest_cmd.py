@@ -82,7 +82,10 @@ def fetch_command(name: str, from_file: Path | None, start: float | None, out: P
 def import_command(format: str, path: Path, out: Path, first: int, stride: int, max_frames: int | None,
                    depth: bool, undistort: bool | None, fps: float | None, camera: int, images: Path | None,
                    poses: Path | None, name: str | None, intrinsics: str | None, overwrite: bool) -> None:
-    """Read a dataset with ground truth (FORMAT: tum, euroc, kitti, tartanair, 7scenes, colmap) into a sequence folder."""
+    """Read a dataset with ground truth into a sequence folder.
+
+    FORMAT: tum, euroc, kitti, tartanair, 7scenes, colmap.
+    """
     from wildbench.errors import InputError
     from wildbench.ingest.readers import READERS, ReaderConfig
 

@@ -165,7 +165,8 @@ class VideoSource:
         finally:
             container.close()
         if self.src_duration is not None and config.start >= self.src_duration:
-            raise InputError(path, f"--start {config.start:g} s is past the end of the video ({self.src_duration:.2f} s)")
+            raise InputError(path, f"--start {config.start:g} s is past the end of the video "
+                                   f"({self.src_duration:.2f} s)")
         # half a source frame: a grid time takes the nearest frame
         self.eps = 0.5 / self.rate if self.rate else 1e-3
 
@@ -454,6 +455,7 @@ def ingest(source: str | Path, out: str | Path, config: IngestConfig, progress: 
         except (OSError, json.JSONDecodeError):
             old = None
         if old == json.loads(json.dumps(params)):
+            shutil.rmtree(out.parent / f".{out.name}.ingest", ignore_errors=True)  # left by a crash after finishing
             seq = Sequence.load(out, check="none")
             progress("ingest", len(seq), len(seq), note="already ingested")
             return seq

@@ -70,7 +70,8 @@ def download(entry: ManifestEntry, progress: Progress = null_progress) -> Path:
                                f"{_how_by_hand(entry)}") from None
     found = [p for p in sorted(target_dir.glob(f"{entry.youtube_id}.*")) if p.suffix not in (".part", ".ytdl")]
     if not found:
-        raise InputError(target_dir, f"yt-dlp finished but wrote no video for {entry.youtube_id}; {_how_by_hand(entry)}")
+        raise InputError(target_dir, f"yt-dlp finished but wrote no video for {entry.youtube_id}; "
+                                     f"{_how_by_hand(entry)}")
     return found[0]
 
 

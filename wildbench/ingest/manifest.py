@@ -110,7 +110,8 @@ def check_consistency(data: dict[str, Any]) -> list[str]:
         errors.append(f"duration_s {ex['duration_s']} x fps {ex['fps']} != expected_frames {ex['expected_frames']}")
     for method, row in data["published"]["overall"].items():
         if row["registered"] > ex["expected_frames"]:
-            errors.append(f"published.overall.{method}: registered {row['registered']} > frames {ex['expected_frames']}")
+            errors.append(f"published.overall.{method}: registered {row['registered']} "
+                          f"> frames {ex['expected_frames']}")
     for method, row in data["published"].get("psnr", {}).items():
         if not row["min"] <= row["avg"] <= row["max"]:
             errors.append(f"published.psnr.{method}: not min <= avg <= max ({row})")

@@ -14,7 +14,8 @@ import numpy as np
 
 from wildbench.errors import InputError
 from wildbench.ingest.core import natural_key
-from wildbench.ingest.readers.common import Item, ReaderConfig, c2w_matrices_to_w2c, floats, image_size, read_list, select, write_frames
+from wildbench.ingest.readers.common import (Item, ReaderConfig, c2w_matrices_to_w2c, floats, image_size, read_list,
+                                             select, write_frames)
 from wildbench.progress import Progress, null_progress
 from wildbench.sequence import Intrinsics, Sequence
 

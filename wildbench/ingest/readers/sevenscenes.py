@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from wildbench.errors import InputError
-from wildbench.ingest.readers.common import Item, ReaderConfig, c2w_matrices_to_w2c, image_size, select, write_frames
+from wildbench.ingest.readers.common import (Item, ReaderConfig, c2w_matrices_to_w2c, image_size, select,
+                                             write_frames)
 from wildbench.progress import Progress, null_progress
 from wildbench.sequence import Sequence
 

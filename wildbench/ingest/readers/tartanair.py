@@ -74,7 +74,8 @@ def read_tartanair(path: str | Path, out: str | Path, config: ReaderConfig = Rea
                   depth=depth_loader(files[i]) if with_depth else None) for i in keep)
     intrinsics = Intrinsics.pinhole(fx=FX, fy=FY, cx=CX, cy=CY, width=640, height=480).scaled(width, height)
     extra = {"dataset": "TartanAir", "poses_of": "left camera (NED body converted to OpenCV axes; NED world kept)",
-             "timestamps": f"synthetic: frame index / {fps:g}", "depth": "rendered depth in metres" if with_depth else None}
+             "timestamps": f"synthetic: frame index / {fps:g}",
+             "depth": "rendered depth in metres" if with_depth else None}
     return write_frames(out, items, total=len(keep), name=config.name or out.name, source=str(path),
                         fps=fps / config.stride, width=width, height=height, intrinsics=intrinsics, extra=extra,
                         progress=progress, overwrite=overwrite, override=config.intrinsics)
