@@ -8,8 +8,6 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import pandas as pd
-
 from reports.columns import ACCURACY, PSNR, ROBUSTNESS
 from reports.latex import document, psnr_table, robustness_table
 from reports.load import CompareResults, load_compare
@@ -222,10 +220,3 @@ def write_report(compare_dir: str | Path, formats: tuple[str, ...] = FORMATS, ou
                                                           "plots": {k: str(v) for k, v in report.plots.items()}},
                                                          indent=2))
     return written
-
-
-def summary_frame(results: CompareResults) -> pd.DataFrame:
-    """The aggregate table (per sequence and method) as a DataFrame, for printing."""
-    from reports.tables import aggregate
-
-    return aggregate(results.runs)

@@ -43,8 +43,9 @@ def _cell(cell: Cell | None, spec: MetricSpec) -> str:
     if cell.failed or cell.mean is None:
         return r"\textcolor{gray}{failed}" if cell.n_runs else "--"
     value = spec.fmt.format(cell.mean * spec.scale)
-    if cell.n_ok > 1 and cell.std:
-        value += r"{\scriptsize$\pm$" + spec.fmt.format(cell.std * spec.scale) + "}"
+    spread = spec.fmt.format((cell.std or 0.0) * spec.scale)
+    if cell.n_ok > 1 and float(spread) != 0.0:
+        value += r"{\scriptsize$\pm$" + spread + "}"
     if cell.published:
         value = r"\textit{" + value + "}"
     return RANK_MACRO.get(cell.rank or 0, "") + value
@@ -77,7 +78,8 @@ def robustness_table(tables: list[SequenceTable], specs: tuple[MetricSpec, ...],
         from reports.tables import dense_ranks
 
         averages = {m: float(np.mean(v)) if v else None for m, v in time_means.items()}
-        ranks = dense_ranks(averages, "lower")
+        ranks = dense_ranks({m: float(time_spec.fmt.format(a * time_spec.scale)) for m, a in averages.items()
+                             if a is not None}, "lower")
         cells = [(RANK_MACRO.get(ranks.get(m, 0), "") + time_spec.fmt.format(averages[m] * time_spec.scale))
                  if averages[m] is not None else "--" for m in methods]
         lines.append(r"\textbf{Time Average} (min) & & & " + " & ".join(cells) + r" \\")

@@ -10,7 +10,6 @@ the two main axes of the ground-truth (else the largest model's) centres.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import matplotlib
@@ -36,11 +35,8 @@ def _break_frames(row: pd.Series) -> list[int]:
     value = row.get("break_frames")
     if value is None or (isinstance(value, float) and np.isnan(value)):
         return []
-    if isinstance(value, str):
-        try:
-            value = json.loads(value)
-        except json.JSONDecodeError:
-            return []
+    if isinstance(value, str):  # metrics writes ``;``-separated frame indices
+        return [int(v) for v in value.replace(",", ";").split(";") if v.strip().lstrip("-").isdigit()]
     return [int(v) for v in np.atleast_1d(value)]
 
 
@@ -84,11 +80,13 @@ def _load_sequence(row: pd.Series):
     from wildbench.errors import InputError
     from wildbench.sequence import Sequence
 
-    path = row.get("sequence_path")
-    if path is None or (isinstance(path, float) and np.isnan(path)):
+    from wildbench.datasets import resolve_sequence
+
+    spec = row.get("sequence_spec", row.get("sequence_path"))
+    if spec is None or (isinstance(spec, float) and np.isnan(spec)):
         return None
     try:
-        return Sequence.load(path, check="none")
+        return Sequence.load(resolve_sequence(str(spec)), check="none")
     except InputError:
         return None
 
@@ -142,7 +140,7 @@ def trajectory_figure(results: CompareResults, sequence_name: str, out: Path) ->
 def time_figure(results: CompareResults, out: Path) -> Path | None:
     """Stacked per-stage wall time (mean over ok seeds) per sequence and method."""
     runs = results.runs[results.runs["status"] == "ok"]
-    stage_cols = [c for c in runs.columns if c.startswith("time_") and c.endswith("_s")]
+    stage_cols = [c for c in runs.columns if c.startswith("time_") and c.endswith("_s")]  # metrics.evaluate columns
     if runs.empty or not stage_cols:
         return None
     means = runs.groupby(["sequence", "method"], sort=False)[stage_cols].mean().fillna(0.0)

@@ -40,8 +40,10 @@ class Cell:
         if self.failed or self.mean is None:
             return "failed" if self.n_runs else "–"
         value = spec.fmt.format(self.mean * spec.scale)
-        if with_std and self.n_ok > 1 and self.std is not None and self.std > 0:
-            value += " ± " + spec.fmt.format(self.std * spec.scale)
+        if with_std and self.n_ok > 1 and self.std is not None:
+            spread = spec.fmt.format(self.std * spec.scale)
+            if float(spread) != 0.0:  # a spread that rounds to zero is not shown
+                value += " ± " + spread
         if self.n_ok < self.n_runs:
             value += f" ({self.n_runs - self.n_ok}/{self.n_runs} failed)"
         return value
@@ -107,8 +109,9 @@ def build_tables(runs: pd.DataFrame, specs: tuple[MetricSpec, ...], methods: lis
             for name, method in zip(pub_methods, pub):
                 value = pub[method].get(spec.column)
                 row[name] = Cell(mean=value, n_ok=1 if value is not None else 0, n_runs=1, published=True)
-            ranks = dense_ranks({m: c.mean for m, c in row.items() if not c.failed and c.mean is not None},
-                                spec.better)
+            # rank what the reader sees: values rounded as displayed, so equal-looking cells tie
+            ranks = dense_ranks({m: float(spec.fmt.format(c.mean * spec.scale)) for m, c in row.items()
+                                 if not c.failed and c.mean is not None}, spec.better)
             for m, rank in ranks.items():
                 row[m].rank = rank
             if any(c.mean is not None for c in row.values()):
@@ -117,20 +120,10 @@ def build_tables(runs: pd.DataFrame, specs: tuple[MetricSpec, ...], methods: lis
     return tables
 
 
-def aggregate(runs: pd.DataFrame) -> pd.DataFrame:
-    """Mean/std/min/max of every numeric metric per (sequence, method) over successful seeds."""
-    numeric = [c for c in runs.columns if c not in ("seed",) and pd.api.types.is_numeric_dtype(runs[c])]
-    ok = runs[runs["status"] == "ok"]
-    stats = ok.groupby(list(ID_COLUMNS), sort=False)[numeric].agg(["mean", "std", "min", "max"])
-    stats.columns = [f"{col}_{stat}" for col, stat in stats.columns]
-    counts = runs.groupby(list(ID_COLUMNS), sort=False).agg(n_runs=("status", "size"),
-                                                           n_ok=("status", lambda s: int((s == "ok").sum())))
-    return counts.join(stats).reset_index()
-
-
 def markdown_table(table: SequenceTable, specs: tuple[MetricSpec, ...]) -> str:
     """A GitHub-markdown table: metrics as rows, methods as columns; the best value bold and the
-    best three marked with superscripts ¹ ² ³ (ties share a rank)."""
+    best three marked with superscripts ¹ ² ³ (ties share a rank). Failure reasons are listed
+    separately (see :mod:`reports.build`)."""
     marks = {1: "**{}**¹", 2: "{}²", 3: "{}³"}
     header = "| Metric | " + " | ".join(table.methods) + " |"
     lines = [header, "|" + "---|" * (len(table.methods) + 1)]
@@ -144,8 +137,6 @@ def markdown_table(table: SequenceTable, specs: tuple[MetricSpec, ...]) -> str:
             text = cell.text(spec)
             if cell.rank:
                 text = marks[cell.rank].format(text)
-            if cell.failed and cell.failure and not cell.published:
-                text += f" ({cell.failure})"
             texts.append(text.replace("|", "\\|"))
         lines.append(f"| {spec.label} | " + " | ".join(texts) + " |")
     return "\n".join(lines)

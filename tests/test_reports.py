@@ -116,3 +116,28 @@ def test_regress_cli(tmp_path):
     assert "WORSE  s1 / A / n_breaks" in proc.stdout and "WORSE  s1 / C / n_registered" in proc.stdout
     proc = run_cli("regress", str(cur_dir), "--baseline", str(tmp_path / "missing.json"))
     assert proc.returncode == 2 and "missing.json" in proc.stderr
+
+
+def test_report_of_a_compare_shows_breaks_and_models(tmp_path):
+    """A compare of oracle variants: the report's tables show the injected break and the split models."""
+    suite = tmp_path / "suite.toml"
+    suite.write_text('sequences = ["tiny"]\nseeds = 1\n[methods.clean]\nmethod = "oracle"\n'
+                     '[methods.breaks]\nmethod = "oracle"\njumps = 1\n'
+                     '[methods.split]\nmethod = "oracle"\nsplit = 2\n')
+    out = tmp_path / "cmp"
+    proc = run_cli("compare", "--suite", str(suite), "--out", str(out))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    md = (out / "report" / "report.md").read_text()
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
+            for line in md.splitlines() if line.startswith("| #")}
+    # columns: clean, breaks, split
+    assert rows["# Breaks"][0].startswith("**0**") and rows["# Breaks"][1].startswith("1")
+    assert rows["# Models"][0].startswith("**1**") and rows["# Models"][2].startswith("2")
+    assert rows["# Registered"][0].startswith("**24**") and rows["# Registered"][2].startswith("12")
+    plots = sorted(p.name for p in (out / "report" / "plots").iterdir())
+    assert "trajectory_tiny.png" in plots and "time_per_stage.png" in plots
+    html = (out / "report" / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == len(plots)
+    assert "Breaks: per model" in md and "Penalised ATE" in md  # the definitions are printed
+    tex = (out / "report" / "tables.tex").read_text()
+    assert r"\fs 1" in tex and r"\textbf{Time Average}" in tex
