@@ -81,7 +81,7 @@ class DaskBackend:
                                             dashboard_address=None, memory_limit=0, silence_logs=logging.ERROR)
                 self.client = Client(self.cluster)
             else:
-                self.client = Client(address, timeout="20s")
+                self.client = Client(address, timeout="10s")
         except (OSError, TimeoutError, ValueError) as exc:
             raise InputError(None, f"--cluster {address}: cannot reach a Dask scheduler ({exc})") from None
         workers = self.client.scheduler_info().get("workers", {})
@@ -278,6 +278,9 @@ def run_compare(plan: Plan, *, jobs: int = 1, cluster: str | None = None, overwr
             while pending and time.monotonic() < deadline:
                 _collect_finished(pending, state, summary, view)
                 time.sleep(0.1)
+            for task in pending.values():
+                state.status[task.key] = "interrupted"
+                state.running.pop(task.key, None)
         finally:
             if backend is not None:
                 backend.close()
@@ -306,6 +309,7 @@ def _collect_finished(pending: dict[Any, RunTask], state: MatrixState, summary: 
         except Exception as exc:  # noqa: BLE001 - a harness/cluster error for one run must not stop the others
             if str(exc) == "cancelled" or type(exc).__name__ == "CancelledError":
                 state.status[task.key] = "interrupted"
+                state.running.pop(task.key, None)
                 continue
             status, wall = "error", 0.0
             summary.errors[task.key] = f"{type(exc).__name__}: {exc}"

@@ -5,7 +5,7 @@ Columns of a row:
 * identity: ``sequence``, ``method`` (the method *label* of the suite),
   ``method_name`` (the reconstructor), ``seed``, ``config`` (the suite's
   overrides as JSON), ``config_hash``, ``code_version``, ``run_key``,
-  ``sequence_hash``, ``sequence_spec``, ``n_frames``, ``run_dir``
+  ``sequence_hash``, ``sequence_spec``, ``sequence_path``, ``n_frames``, ``run_dir``
   (relative to the compare folder);
 * the run: ``status``, ``error``, ``reference``, ``n_models``,
   ``n_registered``, timings ``wall_s``, ``cpu_s``, ``peak_rss_mb``,
@@ -40,7 +40,7 @@ GROUP_COLUMNS = ["sequence", "method", "method_name"]
 #: Numeric columns that are not results to aggregate over seeds (also every ``machine_`` and ``version_`` column).
 NOT_AGGREGATED = {"seed", "n_frames", "reference", "has_gt", "n_gt_frames"}
 IDENTITY_COLUMNS = ("sequence", "method", "method_name", "seed", "config", "config_hash", "code_version",
-                    "run_key", "sequence_hash", "sequence_spec", "n_frames", "run_dir")
+                    "run_key", "sequence_hash", "sequence_spec", "sequence_path", "n_frames", "run_dir")
 
 
 def metrics_fingerprint() -> str:
@@ -66,7 +66,8 @@ def base_row(task: "RunTask", result: dict[str, Any]) -> dict[str, Any]:
         "sequence": task.sequence, "method": task.label, "method_name": task.method, "seed": task.seed,
         "config": json.dumps(task.overrides, sort_keys=True), "config_hash": task.config_hash,
         "code_version": task.code_version, "run_key": task.key, "sequence_hash": task.sequence_hash,
-        "sequence_spec": task.sequence_spec, "n_frames": task.n_frames, "run_dir": task.rel_dir,
+        "sequence_spec": task.sequence_spec, "sequence_path": task.sequence_path, "n_frames": task.n_frames,
+        "run_dir": task.rel_dir,
         "status": result.get("status"), "error": _first_line(result.get("error")),
         "reference": int(bool(result.get("reference", False))),
         "n_models": len(result.get("models") or []),
