@@ -281,3 +281,36 @@ def test_real_image_folders(shared_real, tmp_path):
     assert living.info.extra["ingest"]["source_files"][0] == "frame_0001.jpg"
     assert living.info.extra["ingest"]["source_info"]["width"] == 1920
     Sequence.load(living.root, check="decode")
+
+
+def test_ingest_killed_with_sigkill_resumes_to_the_same_folder(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    video = make_video(tmp_path / "long.mp4", n=400, size=(160, 120))
+    args = ["datasets", "ingest", str(video), "--fps", "30", "--size", "160x120"]
+    clean = run_cli(*args, "--out", str(tmp_path / "clean"))
+    assert clean.returncode == 0, clean.stderr
+    out = tmp_path / "killed"
+    exe = Path(sys.executable).with_name("wildbench")
+    proc = subprocess.Popen([str(exe), *args, "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    journal = tmp_path / ".killed.ingest" / "journal.jsonl"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        if journal.is_file() and len(journal.read_text().splitlines()) >= 20:
+            os.kill(proc.pid, signal.SIGKILL)
+            break
+        time.sleep(0.005)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the ingest finished before it could be killed"
+    assert not out.exists()
+    resumed = run_cli(*args, "--out", str(out))
+    assert resumed.returncode == 0, resumed.stderr
+    assert "resumed=" in resumed.stderr and "resumed=0" not in resumed.stderr
+    a, b = folder_bytes(tmp_path / "clean"), folder_bytes(out)
+    assert a.keys() == b.keys() and all(a[k] == b[k] for k in a if k != "sequence.json")
+    ja, jb = json.loads(a["sequence.json"]), json.loads(b["sequence.json"])
+    assert ja["frames"] == jb["frames"] and len(ja["frames"]) == 400

@@ -230,6 +230,7 @@ class VideoSource:
         for attempt in ("seek", "from-start"):
             container = self._open()
             stream = container.streams.video[0]
+            stream.thread_type = "AUTO"  # frame/slice threads: same pictures, faster
             seeked = attempt == "seek" and wanted_from > 1.0
             if seeked:
                 container.seek(self.start_pts + int(wanted_from / self.time_base), stream=stream, backward=True)
