@@ -357,3 +357,32 @@ def test_intrinsics_override_is_recorded(tmp_path):
     assert seq.info.extra["intrinsics_source"] == "user (--intrinsics)" and seq.info.ground_truth["intrinsics"]
     with pytest.raises(InputError, match="FX,FY,CX,CY"):
         ReaderConfig(intrinsics=(0.0, 1.0, 2.0, 3.0))
+
+
+def depth_reprojection_error(seq: Sequence, K: np.ndarray, a: int, b: int, invert_poses: bool = False) -> float:
+    """Median |z| disagreement when frame a's depth is moved into frame b with the ground-truth poses."""
+    gt = seq.groundtruth()
+    da, db = seq.read_depth(a), seq.read_depth(b)
+    v, u = np.nonzero(np.isfinite(da))
+    X = np.linalg.inv(K) @ np.vstack([u, v, np.ones_like(u)]) * da[v, u]
+    (Ra, ta), (Rb, tb) = (gt.R[a], gt.t[a]), (gt.R[b], gt.t[b])
+    if invert_poses:  # the other reading of the pose files
+        (Ra, ta), (Rb, tb) = (Ra.T, -Ra.T @ ta), (Rb.T, -Rb.T @ tb)
+    Xb = Rb @ (Ra.T @ (X - ta[:, None])) + tb[:, None]
+    p = K @ Xb
+    ub, vb = np.round(p[0] / p[2]).astype(int), np.round(p[1] / p[2]).astype(int)
+    ok = (ub >= 0) & (ub < seq.width) & (vb >= 0) & (vb < seq.height) & (Xb[2] > 0)
+    dz = db[vb[ok], ub[ok]] - Xb[2][ok]
+    return float(np.median(np.abs(dz[np.isfinite(dz)])))
+
+
+def test_real_7scenes_depth_and_poses_agree(shared_real, tmp_path):
+    """Sensor depth moved between frames by the ground truth lands on the other frame's depth (mm-level),
+    which it does not with the poses read the other way round."""
+    seq = READERS["7scenes"](shared_real / "7scenes_redkitchen_0000_0299", tmp_path / "k",
+                             ReaderConfig(stride=30))
+    cam = seq.info.extra["depth_camera_intrinsics"]
+    K = np.array([[cam["fx"], 0, cam["cx"]], [0, cam["fy"], cam["cy"]], [0, 0, 1.0]])
+    assert depth_reprojection_error(seq, K, 0, 1) < 0.02
+    assert depth_reprojection_error(seq, K, 0, 1, invert_poses=True) > 0.05
+    assert depth_reprojection_error(seq, K, 3, 5) < 0.04
