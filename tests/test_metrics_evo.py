@@ -177,3 +177,26 @@ def test_cli_ate_and_rpe_json_equal_evo(files, alignment, flags):
     res = main_rpe.rpe(copy.deepcopy(evo_ref), copy.deepcopy(evo_est), evo_metrics.PoseRelation.rotation_angle_deg,
                        delta=4, delta_unit=evo_metrics.Unit.frames, align=align, correct_scale=scale)
     assert abs(json.loads(out.output)["rot_deg_rmse"] - res.stats["rmse"]) <= TOL
+
+
+def test_cli_euroc_reference_tum_estimate_equals_evo(tmp_path):
+    """evo_ape euroc GT.csv EST.tum -as: EuRoC ground truth against a TUM estimate."""
+    from wildbench.cli import main
+
+    ref, est = random_pair(11, 200, scale=0.05)
+    write_trajectory(tmp_path / "gt.csv", ref, "euroc")
+    write_trajectory(tmp_path / "est.txt", est, "tum")
+    evo_ref, evo_est = sync.associate_trajectories(file_interface.read_euroc_csv_trajectory(str(tmp_path / "gt.csv")),
+                                                   file_interface.read_tum_trajectory_file(str(tmp_path / "est.txt")),
+                                                   max_diff=0.01)
+    res = main_ape.ape(evo_ref, evo_est, evo_metrics.PoseRelation.translation_part, align=True, correct_scale=True)
+    out = CliRunner().invoke(main, ["ate", str(tmp_path / "gt.csv"), str(tmp_path / "est.txt"), "--format", "euroc",
+                                    "--est-format", "tum", "--align", "sim3", "--json"])
+    assert out.exit_code == 0, out.output
+    ours = json.loads(out.output)
+    assert ours["n_matched"] == evo_ref.num_poses
+    for key in STATS:
+        assert abs(ours[key] - res.stats[key]) <= TOL
+    out = CliRunner().invoke(main, ["ate", str(tmp_path / "gt.csv"), str(tmp_path / "est.txt"), "--format", "kitti",
+                                    "--est-format", "tum"])
+    assert out.exit_code == 2 and "both files must be KITTI" in out.output

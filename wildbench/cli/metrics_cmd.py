@@ -56,21 +56,21 @@ def metrics_command(run_dir: Path, sequence_dir: Path | None, overrides: tuple[s
         click.echo(config.describe())
 
 
-def _pair(ref: Path, est: Path, fmt: str, max_diff: float):
-    from metrics.io import matched_pair, read_trajectory
+def _pair(ref: Path, est: Path, fmt: str, est_fmt: str | None, max_diff: float):
+    """Matched camera-to-world poses of two trajectory files, and their pose counts."""
+    from metrics.io import detect_format, matched_pair, read_trajectory
     from wildbench.geometry import invert
 
-    ref_traj = read_trajectory(ref, fmt)
-    est_traj = read_trajectory(est, fmt)
-    kind = "kitti" if fmt == "kitti" or (fmt == "auto" and _is_kitti(ref)) else fmt
-    r, e = matched_pair(ref_traj, est_traj, ref_path=ref, est_path=est, fmt=kind, max_diff=max_diff)
+    ref_fmt = detect_format(ref) if fmt == "auto" else fmt
+    est_fmt = est_fmt or fmt
+    est_fmt = detect_format(est) if est_fmt == "auto" else est_fmt
+    if (ref_fmt == "kitti") != (est_fmt == "kitti"):
+        raise InputError(est if est_fmt != "kitti" else ref,
+                         "KITTI files have no timestamps; both files must be KITTI to be matched by index")
+    ref_traj = read_trajectory(ref, ref_fmt)
+    est_traj = read_trajectory(est, est_fmt)
+    r, e = matched_pair(ref_traj, est_traj, ref_path=ref, est_path=est, fmt=ref_fmt, max_diff=max_diff)
     return invert(r.R, r.t), invert(e.R, e.t), len(ref_traj), len(est_traj)
-
-
-def _is_kitti(path: Path) -> bool:
-    from metrics.io import detect_format
-
-    return detect_format(path) == "kitti"
 
 
 def _stats_rows(stats, prefix: str = "") -> dict:
@@ -84,18 +84,20 @@ def _alignment_error(est: Path, exc: Exception) -> InputError:
 @click.command("ate")
 @click.argument("ref", type=click.Path(path_type=Path))
 @click.argument("est", type=click.Path(path_type=Path))
-@click.option("--format", "fmt", type=FORMAT_CHOICE, default="tum", show_default=True, help="format of both files")
+@click.option("--format", "fmt", type=FORMAT_CHOICE, default="tum", show_default=True, help="format of REF (and EST)")
+@click.option("--est-format", type=FORMAT_CHOICE, default=None, help="format of EST when it differs from REF's")
 @click.option("--align", "alignment", type=ALIGN_CHOICE, default="none", show_default=True,
               help="Umeyama alignment of EST to REF (evo's -a = se3, -as = sim3)")
 @click.option("--t-max-diff", "max_diff", type=float, default=0.01, show_default=True,
               help="timestamp association tolerance (s)")
 @click.option("--json", "as_json", is_flag=True, help="print JSON")
-def ate_command(ref: Path, est: Path, fmt: str, alignment: str, max_diff: float, as_json: bool) -> None:
+def ate_command(ref: Path, est: Path, fmt: str, est_format: str | None, alignment: str, max_diff: float,
+                as_json: bool) -> None:
     """Absolute trajectory error of EST against REF (camera centres; evo_ape's translation part)."""
     from metrics.accuracy import ate
     from metrics.align import AlignmentError
 
-    (rR, rC), (eR, eC), n_ref, n_est = _pair(ref, est, fmt, max_diff)
+    (rR, rC), (eR, eC), n_ref, n_est = _pair(ref, est, fmt, est_format, max_diff)
     try:
         res = ate(rR, rC, eR, eC, alignment)
     except AlignmentError as exc:
@@ -108,7 +110,8 @@ def ate_command(ref: Path, est: Path, fmt: str, alignment: str, max_diff: float,
 @click.command("rpe")
 @click.argument("ref", type=click.Path(path_type=Path))
 @click.argument("est", type=click.Path(path_type=Path))
-@click.option("--format", "fmt", type=FORMAT_CHOICE, default="tum", show_default=True, help="format of both files")
+@click.option("--format", "fmt", type=FORMAT_CHOICE, default="tum", show_default=True, help="format of REF (and EST)")
+@click.option("--est-format", type=FORMAT_CHOICE, default=None, help="format of EST when it differs from REF's")
 @click.option("--align", "alignment", type=ALIGN_CHOICE, default="none", show_default=True,
               help="Umeyama alignment of EST to REF (evo's -a = se3, -as = sim3)")
 @click.option("--delta", type=float, default=1.0, show_default=True, help="pair spacing")
@@ -118,13 +121,14 @@ def ate_command(ref: Path, est: Path, fmt: str, alignment: str, max_diff: float,
 @click.option("--t-max-diff", "max_diff", type=float, default=0.01, show_default=True,
               help="timestamp association tolerance (s)")
 @click.option("--json", "as_json", is_flag=True, help="print JSON")
-def rpe_command(ref: Path, est: Path, fmt: str, alignment: str, delta: float, delta_unit: str, all_pairs: bool,
-                pairs_from_reference: bool, max_diff: float, as_json: bool) -> None:
+def rpe_command(ref: Path, est: Path, fmt: str, est_format: str | None, alignment: str, delta: float,
+                delta_unit: str, all_pairs: bool, pairs_from_reference: bool, max_diff: float,
+                as_json: bool) -> None:
     """Relative pose error of EST against REF, translation and rotation (degrees), as evo_rpe."""
     from metrics.accuracy import rpe
     from metrics.align import AlignmentError
 
-    (rR, rC), (eR, eC), n_ref, n_est = _pair(ref, est, fmt, max_diff)
+    (rR, rC), (eR, eC), n_ref, n_est = _pair(ref, est, fmt, est_format, max_diff)
     try:
         res = rpe(rR, rC, eR, eC, delta=delta, delta_unit=delta_unit, alignment=alignment, all_pairs=all_pairs,
                   pairs_from_reference=pairs_from_reference)
