@@ -41,6 +41,7 @@ from typing import Literal
 import numpy as np
 
 from metrics.align import Alignment, Similarity, align
+
 DeltaUnit = Literal["frames", "m"]
 
 

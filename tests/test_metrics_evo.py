@@ -106,6 +106,9 @@ def test_ate_equals_evo_ape(files, fmt, seed, alignment):
     if alignment == "sim3":
         np.testing.assert_allclose(ours.alignment.matrix(), res.np_arrays["alignment_transformation_sim3"],
                                    rtol=1e-9, atol=1e-9)
+    rot = main_ape.ape(copy.deepcopy(evo_ref), copy.deepcopy(evo_est), evo_metrics.PoseRelation.rotation_angle_deg,
+                       align=align, correct_scale=scale)
+    np.testing.assert_allclose(ours.rot_errors_deg, rot.np_arrays["error_array"], rtol=0, atol=TOL)
 
 
 RPE_SETTINGS = [(1, "frames", False), (5, "frames", False), (3, "frames", True), (2.0, "m", False),
