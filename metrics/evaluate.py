@@ -180,8 +180,15 @@ class ModelMetrics:
     n_rotation_jumps: int
     rotation_jump_frames: list[int]
     n_gt_matched: int = 0
-    ate: dict[str, float] | None = None
+    ate: dict[str, float] | None = None  # rmse, mean, median, std, min, max, sse, n
+    ate_rot_deg: float | None = None
     sim3_scale: float | None = None
+    rpe_trans: float | None = None
+    rpe_trans_mean: float | None = None
+    rpe_rot_deg: float | None = None
+    rpe_rot_mean_deg: float | None = None
+    scale_drift_pct: float | None = None
+    path_length: float | None = None
 
 
 @dataclass(kw_only=True)
@@ -354,10 +361,17 @@ def evaluate_models(models: list, *, n_frames: int | None, gt: "Trajectory | Non
                 except AlignmentError as exc:
                     m.notes.append(f"model {mm.index}: {exc}")
                 else:
-                    mm.ate, mm.sim3_scale = res.stats.to_dict(), res.alignment.s
+                    _model_accuracy(mm, cfg, res, gt_R_c2w[i_gt], gt_C[i_gt], m.notes)
                     sse_total, n_total = sse_total + res.stats.sse, n_total + res.stats.n
                     if k == 0:
-                        _largest_accuracy(m, cfg, res, gt_R_c2w[i_gt], gt_C[i_gt], penalty_error, len(gt))
+                        s = res.stats
+                        m.ate_rmse, m.ate_mean, m.ate_median, m.ate_max, m.ate_std = (s.rmse, s.mean, s.median,
+                                                                                       s.max, s.std)
+                        for key in ("ate_rot_deg", "sim3_scale", "rpe_trans", "rpe_trans_mean", "rpe_rot_deg",
+                                    "rpe_rot_mean_deg", "scale_drift_pct", "path_length"):
+                            setattr(m, key, getattr(mm, key))
+                        m.ate_rmse_pct_path = 100.0 * s.rmse / m.path_length if m.path_length else None
+                        m.ate_penalised = accuracy.penalised_ate(res.errors, len(gt), penalty_error)
         m.models.append(mm)
     largest = m.models[0]
     m.n_breaks, m.break_frames = largest.n_breaks, largest.break_frames
@@ -377,24 +391,20 @@ def evaluate_models(models: list, *, n_frames: int | None, gt: "Trajectory | Non
     return m
 
 
-def _largest_accuracy(m: RunMetrics, cfg: MetricsConfig, res: accuracy.AteResult, ref_R, ref_C,
-                      penalty_error: float, n_gt: int) -> None:
-    s = res.stats
-    m.ate_rmse, m.ate_mean, m.ate_median, m.ate_max, m.ate_std = s.rmse, s.mean, s.median, s.max, s.std
-    m.ate_rot_deg = float(np.sqrt(np.mean(res.rot_errors_deg ** 2)))
-    m.sim3_scale = res.alignment.s
-    m.path_length = float(np.linalg.norm(np.diff(ref_C, axis=0), axis=1).sum())
-    m.ate_rmse_pct_path = 100.0 * s.rmse / m.path_length if m.path_length > 0 else None
-    aligned = res.est_C
-    try:  # already aligned by the ATE's transform
-        r = accuracy.rpe(ref_R, ref_C, res.est_R, aligned, delta=cfg.rpe_delta, delta_unit=cfg.rpe_delta_unit,
+def _model_accuracy(mm: ModelMetrics, cfg: MetricsConfig, res: accuracy.AteResult, ref_R: np.ndarray,
+                    ref_C: np.ndarray, notes: list[str]) -> None:
+    """Fill one model's accuracy figures from its ATE result (RPE reuses the ATE's alignment)."""
+    mm.ate, mm.sim3_scale = res.stats.to_dict(), res.alignment.s
+    mm.ate_rot_deg = float(np.sqrt(np.mean(res.rot_errors_deg ** 2)))
+    mm.path_length = float(np.linalg.norm(np.diff(ref_C, axis=0), axis=1).sum())
+    try:
+        r = accuracy.rpe(ref_R, ref_C, res.est_R, res.est_C, delta=cfg.rpe_delta, delta_unit=cfg.rpe_delta_unit,
                          alignment="none", pairs_from_reference=True)
-        m.rpe_trans, m.rpe_trans_mean = r.trans_stats.rmse, r.trans_stats.mean
-        m.rpe_rot_deg, m.rpe_rot_mean_deg = r.rot_stats.rmse, r.rot_stats.mean
-    except (ValueError, AlignmentError) as exc:
-        m.notes.append(f"RPE: {exc}")
-    m.scale_drift_pct = accuracy.scale_drift_pct(ref_C, aligned, cfg.scale_window)
-    m.ate_penalised = accuracy.penalised_ate(res.errors, n_gt, penalty_error)
+        mm.rpe_trans, mm.rpe_trans_mean = r.trans_stats.rmse, r.trans_stats.mean
+        mm.rpe_rot_deg, mm.rpe_rot_mean_deg = r.rot_stats.rmse, r.rot_stats.mean
+    except ValueError as exc:
+        notes.append(f"model {mm.index} RPE: {exc}")
+    mm.scale_drift_pct = accuracy.scale_drift_pct(ref_C, res.est_C, cfg.scale_window)
 
 
 def _auc(models: list, gt, cfg: MetricsConfig) -> dict[float, float]:

@@ -68,7 +68,8 @@ def test_split_models(runs):
     m = evaluate_run(runs["split"][0])
     assert m.n_models == 2 and len(m.models) == 2 and sum(m.model_sizes) == m.n_registered_all == m.n_frames
     assert m.completeness == pytest.approx(m.model_sizes[0] / m.n_frames)
-    assert all(mm.ate is not None for mm in m.models) and m.ate_rmse_all_models is not None
+    assert all(mm.ate is not None and mm.rpe_trans is not None for mm in m.models)
+    assert m.ate_rmse_all_models is not None and m.rpe_trans == m.models[0].rpe_trans
     assert m.to_flat()["model_sizes"] == ";".join(map(str, m.model_sizes))
     clean = evaluate_run(runs["clean"][0])
     assert m.auc[5.0] < clean.auc[5.0]  # pairs across the models score 180 deg
