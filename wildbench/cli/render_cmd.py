@@ -1,0 +1,89 @@
+"""``wildbench datasets render PRESET ...``: render a synthetic ground-truth sequence (cached)."""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+import click
+
+from wildbench.errors import InputError
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``WxH`` to (width, height); raises :class:`InputError` on anything else."""
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", str(text))
+    if not m:
+        raise InputError(None, f"--size must look like WIDTHxHEIGHT (e.g. 512x288), got {text!r}")
+    w, h = int(m.group(1)), int(m.group(2))
+    if w <= 0 or h <= 0:
+        raise InputError(None, f"--size {text}: width and height must be positive")
+    return w, h
+
+
+def _number(text: str, kind: type, flag: str):
+    try:
+        return kind(text)
+    except (TypeError, ValueError):
+        raise InputError(None, f"{flag} must be {'an integer' if kind is int else 'a number'}, got {text!r}") from None
+
+
+def check_writable(out: Path) -> None:
+    """Raise :class:`InputError` unless ``out`` can be created or replaced."""
+    parent = out.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "--out exists and is not a folder")
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(out, f"--out is not writable ({parent} does not allow creating folders)")
+    if out.is_dir() and any(out.iterdir()) and not (out / "sequence.json").is_file():
+        raise InputError(out, "--out is a non-empty folder that is not a sequence folder; refusing to replace it")
+
+
+@click.command("render")
+@click.argument("preset")
+@click.option("--frames", default="300", show_default=True, help="number of frames (>= 2)")
+@click.option("--size", default="512x288", show_default=True, help="image size WIDTHxHEIGHT")
+@click.option("--fps", default="10", show_default=True, help="frames per second of the video timeline")
+@click.option("--seed", default="0", show_default=True, help="seed of world, path and actors")
+@click.option("--spp", default="4", show_default=True, help="samples per pixel")
+@click.option("--fov", default="70", show_default=True, help="horizontal field of view, degrees")
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="sequence folder to write (default: only the cache; its path is printed)")
+@click.option("--force", is_flag=True, help="render again even when cached")
+def render_command(preset: str, frames: str, size: str, fps: str, seed: str, spp: str, fov: str,
+                   out: Path | None, force: bool) -> None:
+    """Render PRESET of the synthetic mitsuba world as a sequence folder with full ground truth.
+
+    Presets: forward, rotation, crowd, textureless, loop, far, drone, tour.
+    Results are cached by (preset, seed, size, frames, fps, spp, fov, generator version).
+    """
+    import shutil
+
+    from wildbench.progress import PrintProgress
+    from wildbench.synth.generate import RenderConfig, cached_folder, copy_sequence, is_complete, render_cached
+
+    width, height = parse_size(size)
+    config = RenderConfig(preset=preset, frames=_number(frames, int, "--frames"), width=width, height=height,
+                          fps=_number(fps, float, "--fps"), seed=_number(seed, int, "--seed"),
+                          spp=_number(spp, int, "--spp"), fov=_number(fov, float, "--fov")).validate()
+    if out is not None:
+        out = out.expanduser().resolve()
+        check_writable(out)
+        if not force and is_complete(out, config):
+            click.echo(f"up to date: {out}")
+            return
+    if force:
+        shutil.rmtree(cached_folder(config), ignore_errors=True)
+    progress = PrintProgress(prefix=f"{preset}: ")
+    folder = render_cached(config, progress=progress)
+    if out is not None and out != folder:
+        copy_sequence(folder, out)
+        folder = out
+    click.echo(f"{config.spec()} -> {folder}")
+
+
+def register(group: click.Group) -> None:
+    group.add_command(render_command)

@@ -1,0 +1,160 @@
+"""Render a synthetic sequence folder, and the cache that makes a second request instant.
+
+Ground truth written per frame (``SequenceWriter``): RGB PNG, z-depth
+(float32 metres; sky = +inf), semantic labels, instance ids, keep-masks
+(dynamic classes and sky removed), the exact world-to-camera pose
+(``groundtruth.txt``) and pinhole intrinsics (``sequence.json``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from wildbench.errors import InputError
+from wildbench.labels import DEFAULT_MASKED_CLASSES, LABELS, keep_mask_from_labels
+from wildbench.progress import Progress, null_progress
+from wildbench.sequence import Sequence, SequenceWriter
+
+#: Bump when anything that changes rendered output changes (part of the cache key).
+GENERATOR_VERSION = 3
+MAX_PIXELS = 4096 * 4096
+
+
+@dataclass(kw_only=True, frozen=True)
+class RenderConfig:
+    """What to render; every field is part of the cache key."""
+
+    preset: str
+    frames: int = 300
+    width: int = 512
+    height: int = 288
+    fps: float = 10.0
+    seed: int = 0
+    spp: int = 4
+    fov: float = 70.0  # horizontal field of view, degrees
+
+    def validate(self) -> "RenderConfig":
+        """Raise :class:`InputError` (one clear line) for a bad value."""
+        from wildbench.synth.paths import PRESETS
+
+        if self.preset not in PRESETS:
+            raise InputError(None, f"unknown preset {self.preset!r}; known: {', '.join(PRESETS)}")
+        if int(self.frames) != self.frames or self.frames < 2:
+            raise InputError(None, f"frames must be an integer >= 2, got {self.frames}")
+        if self.width < 16 or self.height < 16 or self.width * self.height > MAX_PIXELS:
+            raise InputError(None, f"size {self.width}x{self.height} is invalid (each side >= 16 pixels, "
+                                   f"at most {MAX_PIXELS} pixels)")
+        if not (np.isfinite(self.fps) and self.fps > 0):
+            raise InputError(None, f"fps must be positive, got {self.fps}")
+        if self.spp < 1 or self.spp > 1024:
+            raise InputError(None, f"spp must be in 1..1024, got {self.spp}")
+        if not 10.0 <= self.fov <= 150.0:
+            raise InputError(None, f"fov must be in 10..150 degrees, got {self.fov}")
+        if self.seed < 0:
+            raise InputError(None, f"seed must be >= 0, got {self.seed}")
+        return self
+
+    def key(self) -> str:
+        """Cache key: hash of every field and :data:`GENERATOR_VERSION`."""
+        blob = json.dumps({**asdict(self), "version": GENERATOR_VERSION}, sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+    @property
+    def name(self) -> str:
+        return f"synth-{self.preset}-f{self.frames}-{self.width}x{self.height}-s{self.seed}"
+
+    def spec(self) -> str:
+        """The dataset name that resolves to this sequence (see :mod:`wildbench.synth.sources`)."""
+        return (f"synth:{self.preset}?frames={self.frames}&size={self.width}x{self.height}&fps={self.fps:g}"
+                f"&seed={self.seed}&spp={self.spp}" + ("" if self.fov == 70.0 else f"&fov={self.fov:g}"))
+
+
+def synth_cache_dir(root: Path | None = None) -> Path:
+    from wildbench.datasets import cache_dir
+
+    return Path(root) if root is not None else cache_dir() / "sequences" / "synth"
+
+
+def cached_folder(config: RenderConfig, root: Path | None = None) -> Path:
+    return synth_cache_dir(root) / f"{config.name}-{config.key()}"
+
+
+def is_complete(folder: Path, config: RenderConfig) -> bool:
+    """Whether ``folder`` holds a finished render of exactly ``config``."""
+    try:
+        info = json.loads((Path(folder) / "sequence.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return info.get("extra", {}).get("cache_key") == config.key() and len(info.get("frames", [])) == config.frames
+
+
+def render_cached(config: RenderConfig, *, root: Path | None = None, progress: Progress = null_progress) -> Path:
+    """The cached folder for ``config``, rendering it first if needed."""
+    config.validate()
+    folder = cached_folder(config, root)
+    if not is_complete(folder, config):
+        render_sequence(config, folder, progress=progress, overwrite=True)
+    return folder
+
+
+def render_sequence(config: RenderConfig, out: str | Path, *, progress: Progress = null_progress,
+                    overwrite: bool = False, markers: list | None = None) -> Sequence:
+    """Render ``config`` into the sequence folder ``out`` (written atomically by :class:`SequenceWriter`)."""
+    from wildbench.synth.paths import PRESETS, build_path, frame_poses
+    from wildbench.synth.renderer import load_mitsuba
+    from wildbench.synth.scene import SKY_DEPTH, SceneRenderer
+    from wildbench.synth.world import build_world
+
+    config.validate()
+    mi = load_mitsuba()
+    path = build_path(config.preset, frames=config.frames, fps=config.fps, seed=config.seed)
+    R, t, _ = frame_poses(path, config.frames, seed=config.seed)
+    progress("world", 0, 1)
+    world = build_world(path, config.seed, markers=markers)
+    renderer = SceneRenderer(world, config.width, config.height, fov_x_deg=config.fov, spp=config.spp)
+    progress("world", 1, 1)
+    extra = {
+        "generator": "wildbench.synth", "generator_version": GENERATOR_VERSION, "cache_key": config.key(),
+        "config": asdict(config), "spec": config.spec(), "mitsuba_variant": mi.variant(),
+        "preset_description": PRESETS[config.preset].description,
+        "path_length_m": round(path.length, 3), "path_duration_s": round(path.duration, 3),
+        "depth": {"kind": "z", "units": "m", "sky": "inf" if np.isinf(SKY_DEPTH) else SKY_DEPTH,
+                  "note": "z-depth along the optical axis from one ray per pixel centre; pixels that see "
+                          "the sky (label 'sky') hold +inf (non-finite = no depth)"},
+        "labels": {str(k): v for k, v in LABELS.items()},
+        "masks": {"keep": "nonzero", "removed_classes": list(DEFAULT_MASKED_CLASSES)},
+        "instances": "uint16 per object (buildings, trees, poles, pedestrians, vehicles); 0 = ground or sky",
+        "world": {"buildings": int(len(world.buildings)), "actors": len(world.actors),
+                  "sun_direction": world.sun_direction.round(4).tolist()},
+    }
+    writer = SequenceWriter(out, name=config.name, source=f"wildbench.synth {config.spec()}", fps=config.fps,
+                            width=config.width, height=config.height, intrinsics=renderer.intrinsics,
+                            extra=extra, overwrite=overwrite)
+    try:
+        for i in range(config.frames):
+            time = i / config.fps
+            renderer.set_frame(R[i], t[i], time)
+            rgb = renderer.render(seed=i)
+            truth = renderer.cast()
+            writer.add_frame(timestamp=time, image=rgb, pose_w2c=(R[i], t[i]), depth=truth.depth,
+                             semantics=truth.labels, instances=truth.instances,
+                             mask=keep_mask_from_labels(truth.labels))
+            progress("render", i + 1, config.frames)
+    except BaseException:
+        writer.abort()
+        raise
+    return writer.close()
+
+
+def copy_sequence(source: Path, target: Path) -> None:
+    """Copy a rendered folder to ``target`` atomically (a real copy: the cache stays untouched)."""
+    from wildbench.fsutil import staged_directory
+
+    with staged_directory(Path(target)) as stage:
+        shutil.copytree(source, stage, dirs_exist_ok=True)
