@@ -46,7 +46,7 @@ def _tiny_resolve(spec: str) -> Path | None:
 
 
 #: Modules that each define ``dataset_source() -> DatasetSource``; add yours here.
-SOURCE_MODULES: tuple[str, ...] = ("wildbench.ingest.manifest",)
+SOURCE_MODULES: tuple[str, ...] = ("wildbench.ingest.manifest", "wildbench.synth.sources")
 
 
 def sources() -> list[DatasetSource]:

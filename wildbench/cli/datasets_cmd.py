@@ -23,7 +23,7 @@ def list_command() -> None:
 
 
 #: Subcommands added by other modules (render, ingest, fetch ...): module names with ``register(datasets)``.
-SUBCOMMAND_MODULES: tuple[str, ...] = ("wildbench.cli.ingest_cmd",)
+SUBCOMMAND_MODULES: tuple[str, ...] = ("wildbench.cli.ingest_cmd", "wildbench.cli.render_cmd")
 
 
 def register(main: click.Group) -> None:
