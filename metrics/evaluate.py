@@ -150,7 +150,9 @@ class MetricsConfig:
             f"Breaks: per model, registered frames in frame order, step d_i = ||c_i+1 - c_i|| of camera centres; "
             f"local mean m_i = mean of the up to {2 * c.break_k} steps d_i-{c.break_k}..d_i+{c.break_k} excluding "
             f"d_i; a break when d_i / max(m_i, {c.break_floor:g} * mean step of the model) > {c.break_tau:g} "
-            "(the floor keeps a still camera's jitter from counting). Location: the last frame before the jump.",
+            "(the floor keeps a still camera's jitter from counting); repeated with steps already found to be "
+            "breaks left out of the local means, so nearby breaks do not hide each other. "
+            "Location: the last frame before the jump.",
             f"Rotation jumps: the same test on angles between consecutive orientations, floor {c.rot_floor_deg:g}°, "
             f"threshold {c.rot_tau:g}.",
             f"ATE: camera-centre error after {c.alignment} Umeyama alignment (evo's -a / -as); RMSE, mean, median, "

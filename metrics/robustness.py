@@ -17,8 +17,10 @@ Definitions (also printed by :meth:`metrics.evaluate.MetricsConfig.describe`):
   jitter into breaks (a second floor, ``1e-9`` times the largest centre
   coordinate, absorbs round-off of a perfectly still camera); everything is
   scale-free, so monocular models need no alignment.  A break's location is the frame index of ``c_i``, the last frame
-  before the jump.  Two breaks fewer than ``k`` steps apart inflate each other's
-  local scale, so only isolated breaks are guaranteed to be found.
+  before the jump.  Beyond the paper: the test is repeated with the steps already
+  found to be breaks left out of every local mean (until the set is stable, at
+  most ``MAX_PASSES`` times), so two breaks fewer than ``k`` steps apart do not
+  inflate each other's local scale and hide each other.
 * **Rotation jump**: the same test on the angles between consecutive
   orientations, ``theta_i = angle(R_{i+1} R_i^T)``, with an absolute floor
   ``rot_floor_deg`` (default 1°) instead of a relative one and threshold
@@ -53,10 +55,11 @@ class Jumps:
         return int(self.mask.sum())
 
 
-def neighbour_mean(values: np.ndarray, k: int) -> np.ndarray:
+def neighbour_mean(values: np.ndarray, k: int, weights: np.ndarray | None = None) -> np.ndarray:
     """Mean of ``values[i-k:i]`` and ``values[i+1:i+k+1]`` for each i (the value itself excluded).
 
-    Windows are clipped at the ends; NaN where a value has no neighbour.
+    Windows are clipped at the ends; ``weights`` (0 or 1) leave values out;
+    NaN where a value has no neighbour.
     """
     values = np.asarray(values, dtype=np.float64)
     n = len(values)
@@ -64,23 +67,43 @@ def neighbour_mean(values: np.ndarray, k: int) -> np.ndarray:
         raise ValueError(f"k={k} must be at least 1")
     if n == 0:
         return np.zeros(0)
-    padded = np.concatenate([np.zeros(k), values, np.zeros(k)])
-    valid = np.concatenate([np.zeros(k), np.ones(n), np.zeros(k)])
-    sums = sliding_window_view(padded, 2 * k + 1).sum(axis=1) - values
-    counts = sliding_window_view(valid, 2 * k + 1).sum(axis=1) - 1.0
+    w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64)
+    padded = np.concatenate([np.zeros(k), values * w, np.zeros(k)])
+    valid = np.concatenate([np.zeros(k), w, np.zeros(k)])
+    sums = sliding_window_view(padded, 2 * k + 1).sum(axis=1) - values * w
+    counts = sliding_window_view(valid, 2 * k + 1).sum(axis=1) - w
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(counts > 0, np.maximum(sums, 0.0) / np.maximum(counts, 1.0), np.nan)
 
 
-def _jump_test(values: np.ndarray, frames: np.ndarray, k: int, tau: float, floor_value: float) -> Jumps:
-    local = neighbour_mean(values, k)
+#: Passes of the break test in which steps already found to be breaks leave the local means.
+MAX_PASSES = 5
+
+
+def _ratios(values: np.ndarray, k: int, floor_value: float, weights: np.ndarray | None) -> np.ndarray:
+    local = neighbour_mean(values, k, weights)
     denom = np.maximum(np.nan_to_num(local, nan=0.0), floor_value)
     with np.errstate(invalid="ignore", divide="ignore"):
         ratios = np.where(values > 0, values / np.where(denom > 0, denom, 1.0), 0.0)
-    ratios = np.where((denom > 0) | (values <= 0), ratios, np.inf)
+    return np.where((denom > 0) | (values <= 0), ratios, np.inf)
+
+
+def _jump_test(values: np.ndarray, frames: np.ndarray, k: int, tau: float, floor_value: float) -> Jumps:
+    """The paper's ratio test; then, until stable, again with found breaks left out of the local means,
+    so that breaks closer than ``k`` steps do not hide each other."""
+    ratios = _ratios(values, k, floor_value, None)
     if len(values) < 2:  # a single step has no neighbours to compare with
         ratios = np.zeros_like(values)
     mask = ratios > tau
+    for _ in range(MAX_PASSES):
+        if not mask.any() or len(values) < 2:
+            break
+        again = _ratios(values, k, floor_value, (~mask).astype(np.float64))
+        new_mask = again > tau
+        ratios = again
+        if np.array_equal(new_mask, mask):
+            break
+        mask = new_mask
     return Jumps(values=values, ratios=ratios, mask=mask, frames=np.asarray(frames)[:-1][mask])
 
 

@@ -154,3 +154,16 @@ def test_tiny_models(n):
     C = np.arange(3 * n, dtype=float).reshape(n, 3)
     assert translation_breaks(C).count == 0
     assert rotation_jumps(np.tile(np.eye(3), (n, 1, 1))).count == 0
+
+
+@pytest.mark.parametrize("gap", [1, 2, 4, 7, 9])
+def test_breaks_closer_than_k_do_not_hide_each_other(gap):
+    """Beyond the paper's rule: found breaks leave the local means, so two nearby jumps are both found."""
+    from metrics.robustness import translation_breaks
+
+    rng = np.random.default_rng(gap)
+    centers = np.cumsum(np.column_stack([np.full(60, 0.1), rng.normal(0, 0.01, 60), np.zeros(60)]), axis=0)
+    first = 25
+    centers[first + 1:] += [0.0, 3.0, 0.0]
+    centers[first + gap + 1:] += [3.0, 0.0, 0.0]
+    assert translation_breaks(centers, k=10).frames.tolist() == [first, first + gap]
