@@ -111,15 +111,20 @@ def collect(results: CompareResults, plots_dir: Path | None = None) -> Report:
     return report
 
 
-def to_markdown(report: Report, image_links: bool = True) -> str:
-    parts = [f"# {report.title}", "", "## Methods", ""]
-    parts += [f"- **{m}**: {d}" for m, d in report.methods.items()]
+def _sections(report: Report):
+    """``(heading, tables with cells, metric specs)`` of every non-empty table section, in report order."""
     for heading, tables, specs in (("Robustness (the paper's Table II)", report.robustness, ROBUSTNESS),
                                    ("Accuracy against ground truth", report.accuracy, ACCURACY),
                                    ("Rendering (PSNR proxy)", report.psnr, PSNR)):
         shown = [t for t in tables if t.cells]
-        if not shown:
-            continue
+        if shown:
+            yield heading, shown, specs
+
+
+def to_markdown(report: Report, image_links: bool = True) -> str:
+    parts = [f"# {report.title}", "", "## Methods", ""]
+    parts += [f"- **{m}**: {d}" for m, d in report.methods.items()]
+    for heading, shown, specs in _sections(report):
         parts += ["", f"## {heading}"]
         for table in shown:
             frames = f" ({table.n_frames} frames)" if table.n_frames else ""
@@ -140,12 +145,7 @@ def to_html(report: Report) -> str:
     body = [f"<h1>{html.escape(report.title)}</h1>", "<h2>Methods</h2><ul>"]
     body += [f"<li><b>{html.escape(m)}</b>: {html.escape(d)}</li>" for m, d in report.methods.items()]
     body.append("</ul>")
-    for heading, tables, specs in (("Robustness (the paper's Table II)", report.robustness, ROBUSTNESS),
-                                   ("Accuracy against ground truth", report.accuracy, ACCURACY),
-                                   ("Rendering (PSNR proxy)", report.psnr, PSNR)):
-        shown = [t for t in tables if t.cells]
-        if not shown:
-            continue
+    for heading, shown, specs in _sections(report):
         body.append(f"<h2>{html.escape(heading)}</h2>")
         for table in shown:
             frames = f" ({table.n_frames} frames)" if table.n_frames else ""
