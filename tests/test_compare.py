@@ -157,13 +157,15 @@ def test_kill9_then_rerun_loses_and_redoes_nothing(slow_suite, reference_table, 
         time.sleep(0.05)
     os.killpg(compare.pid, signal.SIGKILL)  # the whole compare, at once
     compare.wait()
-    finished = {p.parent: (p.stat().st_mtime_ns, _result(p.parent)["started_at"])
-                for p in out.glob("runs/*/*/*/result.json")}
-    assert 3 <= len(finished) < 8, "the compare finished before it could be killed"
+    at_kill = set(p.parent for p in out.glob("runs/*/*/*/result.json"))
     deadline = time.monotonic() + 10
     while _workers_of(out) and time.monotonic() < deadline:  # orphaned workers notice and stop
         time.sleep(0.1)
     assert not _workers_of(out)
+    # a worker may still have published its run folder in the instant before it noticed
+    finished = {p.parent: (p.stat().st_mtime_ns, _result(p.parent)["started_at"])
+                for p in out.glob("runs/*/*/*/result.json")}
+    assert at_kill <= set(finished) and 3 <= len(finished) < 8, "the compare finished before it could be killed"
 
     proc = subprocess.run([WILDBENCH, "compare", "--suite", str(slow_suite), "--out", str(out), "--jobs", "2",
                            "--no-report"], capture_output=True, text=True, timeout=300)
@@ -202,3 +204,16 @@ def test_ctrl_c_stops_cleanly_and_says_what_finished(slow_suite, tmp_path):
     assert f"interrupted: {finished} run(s) finished in this compare" in stderr
     assert len(pd.read_parquet(out / "results.parquet")) == finished
     assert not _workers_of(out) and not any(p.name.startswith(".") for p in out.glob("runs/*/*/*"))
+
+
+def test_overwrite_redoes_finished_runs(two_sequences, tmp_path):
+    out = tmp_path / "cmp"
+    base = ["compare", "--sequences", str(two_sequences / "seq-a"), "--methods", "oracle", "--out", str(out),
+            "--no-report"]
+    assert run_cli(*base).returncode == 0
+    result = out / "runs" / "tiny" / "oracle" / "seed-0" / "result.json"
+    first = result.stat().st_mtime_ns
+    again = run_cli(*base, "--overwrite")
+    assert again.returncode == 0 and "0 finished before, 1 to run" in again.stderr
+    assert result.stat().st_mtime_ns != first
+    assert len(pd.read_parquet(out / "results.parquet")) == 1

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from tests.conftest import run_cli
-from wildbench.errors import InputError
+from wildbench.errors import InputError, WildbenchError
 from wildbench.runner.plan import make_plan
 from wildbench.runner.results import aggregate
 from wildbench.runner.suite import default_suite, load_suite, parse_suite
@@ -119,29 +119,47 @@ def test_malformed_suites_are_rejected_before_any_run(case, seq, tmp_path):
     assert proc.returncode == 2 and message in proc.stderr and not out.exists()
 
 
-def test_cli_rejects_bad_inputs_before_running(seq, tmp_path):
-    out = tmp_path / "out"
+def test_bad_command_lines_are_rejected_before_running(seq, tmp_path):
+    from wildbench.runner.suite import Suite, methods_from_names
+
     corrupt = tmp_path / "seqs" / "corrupt"
     shutil.copytree(seq, corrupt)
-    first = sorted((corrupt / "images").iterdir())[3]
-    first.write_bytes(b"not an image")
+    bad_image = sorted((corrupt / "images").iterdir())[3]
+    bad_image.write_bytes(b"not an image")
     cases = [
-        (["--sequences", str(seq), str(corrupt), "--methods", "oracle"], f"{first}: unreadable or corrupt image"),
-        (["--sequences", str(seq), "--methods", "oracle", "nosuch"], "unknown method 'nosuch'"),
-        (["--sequences", str(tmp_path / "missing"), "--methods", "oracle"], "no such sequence folder"),
-        (["--sequences", str(seq), "--methods", "oracle", "--timeout", "0"], "--timeout 0"),
-        (["--suite", str(tmp_path / "none.toml")], "no such suite file"),
+        ([str(seq), str(corrupt)], ["oracle"], {}, f"{bad_image}: unreadable or corrupt image"),
+        ([str(seq)], ["oracle", "nosuch"], {}, "unknown method 'nosuch'"),
+        ([str(tmp_path / "missing")], ["oracle"], {}, "no such sequence folder"),
+        ([str(seq)], ["oracle"], {"timeout": 0.0}, "--timeout 0"),
+        ([str(seq)], ["oracle"], {"memory_limit": -1.0}, "--memory-limit -1"),
     ]
-    for args, message in cases:
-        proc = run_cli("compare", *args, "--out", str(out))
-        assert proc.returncode == 2, (args, proc.stderr)
-        assert message in proc.stderr and proc.stderr.startswith("error:"), (args, proc.stderr)
-        assert not out.exists()
+    for sequences, methods, limits, message in cases:
+        with pytest.raises(WildbenchError) as info:
+            make_plan(Suite(sequences=sequences, methods=methods_from_names(methods)), tmp_path / "out", **limits)
+        assert message in str(info.value)
+    with pytest.raises(WildbenchError, match="oracle given twice"):
+        methods_from_names(["oracle", "oracle"])
+    out = tmp_path / "out"  # the command line: one error line, exit 2, nothing written
+    proc = run_cli("compare", "--sequences", str(seq), str(corrupt), "--methods", "oracle", "--out", str(out))
+    assert proc.returncode == 2 and proc.stderr.startswith("error:") and "unreadable or corrupt image" in proc.stderr
+    assert not out.exists()
     (tmp_path / "notcompare").mkdir()
     (tmp_path / "notcompare" / "precious.txt").write_text("keep")
     proc = run_cli("compare", "--sequences", str(seq), "--methods", "oracle", "--out", str(tmp_path / "notcompare"))
     assert proc.returncode == 2 and "is not a compare folder" in proc.stderr
     assert sorted(p.name for p in (tmp_path / "notcompare").iterdir()) == ["precious.txt"]
+
+
+def test_multi_value_options(seq, tmp_path):
+    from click.testing import CliRunner
+
+    from wildbench.cli import main
+
+    result = CliRunner().invoke(main, ["compare", "--sequences", str(seq), str(tmp_path / "nope"), "--methods",
+                                       "oracle", "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2 and "nope: no such sequence folder" in result.output
+    result = CliRunner().invoke(main, ["compare", "--sequences", "--methods", "oracle"])
+    assert result.exit_code == 2 and "--sequences needs at least one value" in result.output
 
 
 def test_default_suite_holds_every_builtin_but_command():
