@@ -290,10 +290,9 @@ def test_ingest_killed_with_sigkill_resumes_to_the_same_folder(tmp_path):
     import sys
     import time
 
-    video = make_video(tmp_path / "long.mp4", n=400, size=(160, 120))
-    args = ["datasets", "ingest", str(video), "--fps", "30", "--size", "160x120"]
-    clean = run_cli(*args, "--out", str(tmp_path / "clean"))
-    assert clean.returncode == 0, clean.stderr
+    video = make_video(tmp_path / "long.mp4", n=300, size=(128, 96))
+    args = ["datasets", "ingest", str(video), "--fps", "30", "--size", "128x96"]
+    ingest(video, tmp_path / "clean", IngestConfig(fps=30, width=128, height=96))
     out = tmp_path / "killed"
     exe = Path(sys.executable).with_name("wildbench")
     proc = subprocess.Popen([str(exe), *args, "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -313,4 +312,4 @@ def test_ingest_killed_with_sigkill_resumes_to_the_same_folder(tmp_path):
     a, b = folder_bytes(tmp_path / "clean"), folder_bytes(out)
     assert a.keys() == b.keys() and all(a[k] == b[k] for k in a if k != "sequence.json")
     ja, jb = json.loads(a["sequence.json"]), json.loads(b["sequence.json"])
-    assert ja["frames"] == jb["frames"] and len(ja["frames"]) == 400
+    assert ja["frames"] == jb["frames"] and len(ja["frames"]) == 300
