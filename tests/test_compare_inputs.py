@@ -207,3 +207,26 @@ def test_aggregate_over_seeds():
     assert agg.loc["s", "ate_rmse_mean"] == pytest.approx(0.2)  # failed runs have no ATE
     assert agg.loc["t", "n_registered_mean"] == 5 and pd.isna(agg.loc["t", "n_registered_std"])
     assert "machine_cores_mean" not in agg.columns and "seed_mean" not in agg.columns
+
+
+def test_code_version_follows_the_reconstructor_source(tmp_path, monkeypatch):
+    import importlib
+    import sys
+
+    from wildbench.runner.plan import code_version
+
+    pkg = tmp_path / "mymethods"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    body = "from reconstructors.oracle import OracleReconstructor\n\nclass Mine(OracleReconstructor):\n    name = 'mine'\n"
+    (pkg / "mine.py").write_text(body)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    first = code_version(importlib.import_module("mymethods.mine").Mine)
+    (pkg / "mine.py").write_text(body + "# a change\n")
+    del sys.modules["mymethods.mine"]
+    second = code_version(importlib.import_module("mymethods.mine").Mine)
+    assert first != second and first.startswith("wildbench-") and "+mine-src" in first
+    (pkg / "mine.py").write_text(body + "    version = '2.1'\n")
+    del sys.modules["mymethods.mine"]
+    assert code_version(importlib.import_module("mymethods.mine").Mine).endswith("+mine-2.1")
+    del sys.modules["mymethods.mine"], sys.modules["mymethods"]

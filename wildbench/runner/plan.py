@@ -1,7 +1,9 @@
 """From a suite to a list of runs: validation, run keys and run folder paths.
 
 A run is keyed by (sequence hash, method, config hash, seed, code version)
-(:func:`run_key`); a run folder whose ``result.json`` carries the same key
+(:func:`run_key`; the code version is wildbench's version plus the
+reconstructor's ``version`` attribute or, without one, a hash of its source
+files, :func:`code_version`); a run folder whose ``result.json`` carries the same key
 under ``details.compare.key`` is complete and is never redone.
 """
 
@@ -107,12 +109,31 @@ def config_hash(method: str, config: dict[str, Any]) -> str:
     return _hash({"method": method, "config": config}, 12)
 
 
+def source_hash(reconstructor_cls: type) -> str:
+    """Hash of the reconstructor's source: its package folder below the top level (``reconstructors/colmap/``),
+    or its module file when it sits at the top (``reconstructors/oracle.py``)."""
+    import sys
+
+    module = sys.modules.get(reconstructor_cls.__module__)
+    path = Path(getattr(module, "__file__", "") or "")
+    if not path.is_file():
+        return "unknown"
+    parts = reconstructor_cls.__module__.split(".")
+    files = sorted(path.parent.rglob("*.py")) if len(parts) > 2 or path.name == "__init__.py" else [path]
+    h = hashlib.sha256()
+    for file in files:
+        h.update(file.relative_to(path.parent).as_posix().encode())
+        h.update(file.read_bytes())
+    return h.hexdigest()[:12]
+
+
 def code_version(reconstructor_cls: type) -> str:
-    """wildbench's version, plus the reconstructor's own ``version`` attribute when it declares one."""
+    """wildbench's version plus the reconstructor's own ``version`` attribute, or without one its source hash."""
     from wildbench import __version__
 
     own = getattr(reconstructor_cls, "version", None)
-    return f"wildbench-{__version__}" + (f"+{reconstructor_cls.name}-{own}" if own else "")
+    tag = str(own) if own else f"src{source_hash(reconstructor_cls)}"
+    return f"wildbench-{__version__}+{reconstructor_cls.name}-{tag}"
 
 
 def run_key(sequence_hash: str, method: str, cfg_hash: str, seed: int, version: str) -> str:
