@@ -288,6 +288,10 @@ def run_compare(plan: Plan, *, jobs: int = 1, cluster: str | None = None, overwr
             summary.statuses[task.key] = state.status[task.key]
         view.close()
         summary.runs, summary.aggregate, summary.written = _tables(plan)
+        try:
+            (out / ".state").rmdir()  # only when empty: nothing is running any more
+        except OSError:
+            pass
     return summary
 
 

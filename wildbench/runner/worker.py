@@ -25,6 +25,9 @@ from wildbench.fsutil import atomic_write_json
 
 PROGRESS_FILE = "progress.json"
 PROGRESS_INTERVAL_S = 0.5
+#: Set to 0 to skip the address-space cap (CUDA reserves far more address space than it uses);
+#: the RSS watchdog of the parent still enforces the memory limit.
+RLIMIT_ENV = "WILDBENCH_RLIMIT_AS"
 
 
 class ProgressFile:
@@ -112,7 +115,7 @@ def main(argv: list[str]) -> int:
 
     reconstructor = registry.build(task.method, task.overrides)
     sequence = Sequence.load(task.sequence_path, check="none")
-    if spec.get("memory_limit_bytes"):
+    if spec.get("memory_limit_bytes") and os.environ.get(RLIMIT_ENV, "1") != "0":
         cap = _limit_address_space(int(spec["memory_limit_bytes"]))
         print(f"worker: address space limited to {cap / 2**30:.2f} GiB", flush=True)
     print(f"worker: {task.name}: {task.method} {task.overrides}", flush=True)
