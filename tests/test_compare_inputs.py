@@ -218,7 +218,8 @@ def test_code_version_follows_the_reconstructor_source(tmp_path, monkeypatch):
     pkg = tmp_path / "mymethods"
     pkg.mkdir()
     (pkg / "__init__.py").write_text("")
-    body = "from reconstructors.oracle import OracleReconstructor\n\nclass Mine(OracleReconstructor):\n    name = 'mine'\n"
+    body = ("from reconstructors.oracle import OracleReconstructor\n\n"
+            "class Mine(OracleReconstructor):\n    name = 'mine'\n")
     (pkg / "mine.py").write_text(body)
     monkeypatch.syspath_prepend(str(tmp_path))
     first = code_version(importlib.import_module("mymethods.mine").Mine)

@@ -154,8 +154,8 @@ def run_isolated(task: RunTask, should_stop: Callable[[], bool] = lambda: False,
     peak = 0
     reason: str | None = None
     with open(task.log_path, "wb") as log:
-        proc = subprocess.Popen([task.python or sys.executable, "-m", "wildbench.runner.worker", str(state / "task.json")],
-                                stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+        command = [sys.executable, "-m", "wildbench.runner.worker", str(state / "task.json")]
+        proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                                 start_new_session=True, close_fds=True)
         try:
             while proc.poll() is None:

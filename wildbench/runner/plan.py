@@ -50,7 +50,6 @@ class RunTask:
     out_dir: str  # the compare folder (absolute)
     timeout_s: float
     memory_limit_gb: float | None = None  # None: 80 % of the executing machine's memory
-    python: str = ""  # interpreter for the worker; empty: the executing process's own
 
     @property
     def rel_dir(self) -> str:

@@ -82,7 +82,10 @@ def base_row(task: "RunTask", result: dict[str, Any]) -> dict[str, Any]:
 
 
 def metrics_columns(run_dir: Path, sequence: "Sequence | None") -> dict[str, Any]:
-    """``evaluate_run(...).to_flat()``, also written as the run's ``metrics.json``; ``{}`` without the metrics package."""
+    """``evaluate_run(...).to_flat()``, also written as the run's ``metrics.json``.
+
+    ``{}`` when the metrics package is not installed.
+    """
     try:
         from metrics.evaluate import evaluate_run, write_metrics
     except ImportError:
