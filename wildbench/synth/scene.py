@@ -118,16 +118,18 @@ class SceneRenderer:
         mi = self.mi
 
         def bitmap(array: np.ndarray, wrap: str = "repeat") -> dict:
-            return {"type": "bitmap", "bitmap": mi.Bitmap(np.array(array, dtype=np.float32, order="C", copy=True)),
+            # uint8 in, raw (linear) values out: mitsuba scales by 1/255 and keeps them as reflectance
+            return {"type": "bitmap", "bitmap": mi.Bitmap(np.array(array, dtype=np.uint8, order="C", copy=True)),
                     "raw": True, "wrap_mode": wrap, "filter_type": "bilinear"}
 
-        out = {f"facade{p}": bitmap(tx.facade_page(self.world.seed, p), "clamp") for p in range(self.world.facade_pages)}
+        seed = tx.LIBRARY_SEED
+        out = {f"facade{p}": bitmap(tx.facade_page(seed, p), "clamp") for p in range(self.world.facade_pages)}
         for kind in tx.GROUND_KINDS:
             key = "roof" if kind == "roof" else f"ground_{kind}"
             if key in self.world.meshes:
-                out[key] = bitmap(tx.ground_texture(kind, self.world.seed))
+                out[key] = bitmap(tx.ground_texture(kind, seed))
         if "foliage" in self.world.meshes:
-            out["foliage"] = bitmap(tx.foliage_texture(self.world.seed))
+            out["foliage"] = bitmap(tx.foliage_texture(seed))
         return out
 
     def _mesh(self, name: str, arrays: dict[str, np.ndarray], texture: dict | None):

@@ -1,9 +1,13 @@
 """Seeded procedural textures (numpy), cached in memory and on disk.
 
-Every texture is a float32 (H, W, 3) array in [0, 1] (linear reflectance),
-reproducible from ``(kind, seed, index)`` and :data:`TEXTURE_VERSION`.
-Facade tiles are packed into atlas pages so that every building face gets
-its own texture without one mitsuba bitmap per face.
+Every texture is returned as a read-only uint8 (H, W, 3) array (linear
+reflectance x 255), reproducible from ``(kind, seed, index)`` and
+:data:`TEXTURE_VERSION`.  Facade tiles are packed into atlas pages so that
+every building face gets its own texture region without one mitsuba bitmap
+per face.  The texture library is generated with a fixed seed
+(:data:`LIBRARY_SEED`) and shared by all worlds (each world seed shuffles
+which tile, sub-window and orientation a face gets), so it is made once per
+cache.
 """
 
 from __future__ import annotations
@@ -13,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-TEXTURE_VERSION = 2
+TEXTURE_VERSION = 3
+LIBRARY_SEED = 0
 #: Facade tile: pixels wide/high and the metres they span.
 TILE_W, TILE_H = 256, 512
 TILE_M_W, TILE_M_H = 12.0, 24.0
@@ -47,8 +52,8 @@ def value_noise(rng: np.random.Generator, h: int, w: int, cells: tuple[int, ...]
         out += up.reshape(h, w, channels) / falloff ** octave
         total += 1.0 / falloff ** octave
     out /= total
-    lo, hi = np.percentile(out, 1), np.percentile(out, 99)
-    return np.clip((out - lo) / max(hi - lo, 1e-6), 0.0, 1.0)
+    lo, hi = float(out.min()), float(out.max())
+    return (out - lo) / max(hi - lo, 1e-6)
 
 
 def _cells(rng: np.random.Generator, h: int, w: int, n: int, jitter: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
@@ -123,40 +128,46 @@ def facade_tile(seed: int, index: int, textureless: bool = False) -> np.ndarray:
     """One facade, TILE_H x TILE_W: wall colour and grain, floors of windows, a ground floor with doors."""
     rng = np.random.default_rng(_seed("facade", seed, index))
     h, w = TILE_H, TILE_W
-    colour = _WALL_COLOURS[rng.integers(len(_WALL_COLOURS))] * rng.uniform(0.85, 1.1, 3).astype(np.float32)
+    colour = (_WALL_COLOURS[rng.integers(len(_WALL_COLOURS))] * rng.uniform(0.85, 1.1, 3)).astype(np.float32)
     if textureless:
         return np.broadcast_to(np.clip(colour, 0, 1), (h, w, 3)).astype(np.float32).copy()
     px_m = w / TILE_M_W  # pixels per metre
     grain = value_noise(rng, h, w, cells=(8, 32, 128), channels=1, falloff=1.4)
     wall = colour * (0.85 + 0.3 * grain)
-    y, x = np.mgrid[0:h, 0:w]
+    # 1-D coordinates broadcast against each other: masks are outer products, cheap to build
+    y = np.arange(h, dtype=np.float32)[:, None]
+    x = np.arange(w, dtype=np.float32)[None, :]
     if rng.random() < 0.35:  # brick courses
         course = int(0.25 * px_m)
-        bx = (x + ((y // course) % 2) * course) % (2 * course)
-        mortar = ((y % course) == 0) | (bx == 0)
-        wall = np.where(mortar[..., None], wall * 0.6 + 0.3, wall)
+        yi, xi = y.astype(np.int32), x.astype(np.int32)
+        bx = (xi + ((yi // course) % 2) * course) % (2 * course)
+        mortar = ((yi % course) == 0) | (bx == 0)
+        wall[mortar] = wall[mortar] * 0.6 + 0.3
     floor_h = rng.uniform(2.8, 3.8) * px_m
     bay_w = rng.uniform(2.2, 3.6) * px_m
     win_w, win_h = bay_w * rng.uniform(0.4, 0.7), floor_h * rng.uniform(0.4, 0.65)
-    yb = (h - 1 - y).astype(np.float32)  # height above the ground in pixels
+    yb = (h - 1) - y  # height above the ground in pixels
     floor = np.floor(yb / floor_h)
     fy = yb - floor * floor_h
     offset = rng.uniform(0, bay_w)
     bay = np.floor((x + offset) / bay_w)
     fx = (x + offset) - bay * bay_w
     sill = floor_h * 0.3
-    in_win = (np.abs(fx - bay_w / 2) < win_w / 2) & (fy > sill) & (fy < sill + win_h) & (floor >= 1)
-    frame = (np.abs(fx - bay_w / 2) < win_w / 2 + 3) & (fy > sill - 3) & (fy < sill + win_h + 3) & (floor >= 1)
+    col_in, col_frame = np.abs(fx - bay_w / 2) < win_w / 2, np.abs(fx - bay_w / 2) < win_w / 2 + 3
+    row_in = (fy > sill) & (fy < sill + win_h) & (floor >= 1)
+    row_frame = (fy > sill - 3) & (fy < sill + win_h + 3) & (floor >= 1)
+    in_win, frame = row_in & col_in, row_frame & col_frame
     glass_tone = rng.random(4096).astype(np.float32)[((floor * 64 + bay) % 4096).astype(np.int64)]
     lit = glass_tone > 0.85
     glass = np.stack([0.10 + 0.15 * glass_tone, 0.14 + 0.15 * glass_tone, 0.20 + 0.18 * glass_tone], -1)
-    glass = np.where(lit[..., None], np.array([0.75, 0.65, 0.35], np.float32), glass)
-    glass = glass + 0.15 * np.clip((fy - sill) / max(win_h, 1), 0, 1)[..., None]  # sky reflection gradient
-    frame_colour = np.clip(colour * 0.4 + rng.uniform(0.3, 0.6), 0, 1)
-    out = np.where(frame[..., None], frame_colour, wall)
-    out = np.where(in_win[..., None], glass, out)
-    cornice = (np.abs(fy - 0.0) < 2.5) & (floor >= 1)
-    out = np.where(cornice[..., None], out * 0.7, out)
+    glass[lit] = np.array([0.75, 0.65, 0.35], np.float32)
+    glass += (0.15 * np.clip((fy - sill) / max(win_h, 1), 0, 1))[..., None]  # sky reflection gradient
+    frame_colour = np.clip(colour * 0.4 + rng.uniform(0.3, 0.6), 0, 1).astype(np.float32)
+    out = wall
+    out[frame] = frame_colour
+    out[in_win] = glass[in_win]
+    cornice = ((np.abs(fy) < 2.5) & (floor >= 1)).ravel()
+    out[cornice] *= 0.7
     # ground floor: doors and shop windows
     door_w, door_h = 1.2 * px_m, 2.3 * px_m
     n_doors = rng.integers(1, 4)
@@ -166,12 +177,13 @@ def facade_tile(seed: int, index: int, textureless: bool = False) -> np.ndarray:
         d = (np.abs(x - cx) < dw / 2) & (yb < door_h)
         dcol = (np.array([0.15, 0.2, 0.25], np.float32) if kind < 0.4
                 else rng.uniform(0.1, 0.6, 3).astype(np.float32))
-        out = np.where(d[..., None], dcol, out)
+        out[d] = dcol
     if rng.random() < 0.5:  # shop sign band
-        band = (yb > 2.6 * px_m) & (yb < 3.1 * px_m)
-        out = np.where(band[..., None], rng.uniform(0.1, 0.9, 3).astype(np.float32), out)
+        band = ((yb > 2.6 * px_m) & (yb < 3.1 * px_m)).ravel()
+        out[band] = rng.uniform(0.1, 0.9, 3).astype(np.float32)
     stain = value_noise(rng, h, w, cells=(4, 8), channels=1)
-    return np.clip(out * (0.9 + 0.2 * stain), 0, 1).astype(np.float32)
+    out *= 0.9 + 0.2 * stain
+    return np.clip(out, 0, 1, out=out)
 
 
 def facade_page(seed: int, page: int, textureless_every: int = 0) -> np.ndarray:
@@ -204,7 +216,7 @@ def texture_cache_dir() -> Path:
 
 
 def _cached(kind: str, name: object, seed: int, make) -> np.ndarray:
-    """Memory, then disk (8-bit PNG), then ``make()``; returns a read-only float32 array."""
+    """Memory, then disk (8-bit PNG), then ``make()`` (float in [0, 1]); returns a read-only uint8 array."""
     import cv2
 
     key = f"{kind}-{name}-s{seed}-v{TEXTURE_VERSION}"
@@ -213,7 +225,7 @@ def _cached(kind: str, name: object, seed: int, make) -> np.ndarray:
     path = texture_cache_dir() / f"{key}.png"
     image = cv2.imread(str(path), cv2.IMREAD_COLOR) if path.is_file() else None
     if image is not None:
-        arr = image[:, :, ::-1].astype(np.float32) / 255.0
+        arr = np.ascontiguousarray(image[:, :, ::-1])
     else:
         arr = make()
         q = np.round(np.clip(arr, 0, 1) * 255).astype(np.uint8)
@@ -221,7 +233,7 @@ def _cached(kind: str, name: object, seed: int, make) -> np.ndarray:
         tmp = path.with_suffix(f".{np.random.default_rng().integers(1 << 30)}.tmp.png")
         if cv2.imwrite(str(tmp), np.ascontiguousarray(q[:, :, ::-1])):
             tmp.replace(path)
-        arr = q.astype(np.float32) / 255.0  # identical whether or not it came from disk
+        arr = q
     arr.setflags(write=False)
     if len(_MEM) > 32:
         _MEM.clear()
