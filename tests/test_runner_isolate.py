@@ -88,3 +88,13 @@ def test_wall_time_limit_kills_a_hanging_run_and_its_programs(tiny_sequence_dir,
     result = RunFolder(task.run_dir).result
     assert "exceeded the wall-time limit of 3 s" in result.error and "started" in result.error
     assert not [p for p in psutil.process_iter(["cmdline"]) if p.info["cmdline"] == ["sleep", "120"]]
+
+
+def test_a_crash_under_overwrite_replaces_the_older_run_folder(tiny_sequence_dir, tmp_path):
+    good = _task(tiny_sequence_dir, tmp_path, method="oracle")
+    assert run_isolated(good)["status"] == "ok"
+    crash = _task(tiny_sequence_dir, tmp_path, method="oracle")  # same key, as with --overwrite
+    assert crash.key == good.key
+    crash.timeout_s = 0.05  # killed while starting: the older, complete folder must not count as this run's
+    assert run_isolated(crash)["status"] == "timeout"
+    assert RunFolder(crash.run_dir).result.status == "timeout"

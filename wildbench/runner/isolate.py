@@ -150,6 +150,7 @@ def run_isolated(task: RunTask, should_stop: Callable[[], bool] = lambda: False,
     task.log_path.parent.mkdir(parents=True, exist_ok=True)
     _remove_partials(task.run_dir)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
+    before = _stamp(task)  # an older run folder (--overwrite) must not pass for this run's
     started_at, t0 = _now(), time.monotonic()
     peak = 0
     reason: str | None = None
@@ -179,7 +180,7 @@ def run_isolated(task: RunTask, should_stop: Callable[[], bool] = lambda: False,
             raise
         code = proc.wait()
     wall = time.monotonic() - t0
-    if is_done(task):  # the worker published its run folder (it may have been killed after that)
+    if is_done(task) and _stamp(task) != before:  # the worker published its run folder (maybe killed after)
         shutil.rmtree(state, ignore_errors=True)
         return {"key": task.key, "status": _status_of(task), "wall_s": wall}
     if reason == "interrupted":
@@ -205,6 +206,15 @@ def run_isolated(task: RunTask, should_stop: Callable[[], bool] = lambda: False,
                     exit_code=code, log=tail)
     shutil.rmtree(state, ignore_errors=True)
     return {"key": task.key, "status": status, "wall_s": wall}
+
+
+def _stamp(task: RunTask) -> tuple[int, int] | None:
+    """Identity of the run folder's ``result.json`` (inode, mtime), None without one."""
+    try:
+        st = (task.run_dir / "result.json").stat()
+    except OSError:
+        return None
+    return st.st_ino, st.st_mtime_ns
 
 
 def _status_of(task: RunTask) -> str:
