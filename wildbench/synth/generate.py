@@ -96,10 +96,18 @@ def is_complete(folder: Path, config: RenderConfig) -> bool:
 
 def render_cached(config: RenderConfig, *, root: Path | None = None, progress: Progress = null_progress) -> Path:
     """The cached folder for ``config``, rendering it first if needed."""
+    import fcntl
+
     config.validate()
     folder = cached_folder(config, root)
-    if not is_complete(folder, config):
-        render_sequence(config, folder, progress=progress, overwrite=True)
+    if is_complete(folder, config):
+        return folder
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    # one renderer per cache entry: parallel jobs asking for the same sequence wait for the first
+    with open(folder.parent / f".{folder.name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not is_complete(folder, config):
+            render_sequence(config, folder, progress=progress, overwrite=True)
     return folder
 
 
