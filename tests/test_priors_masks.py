@@ -106,6 +106,20 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
     return float((a & b).sum() / max(1, (a | b).sum()))
 
 
+#: One render configuration for every prior and calibration test on the synthetic world, so the
+#: session renders each preset once (the fixture caches by configuration).
+SYNTH_CONFIG = {"frames": 24, "size": (256, 144), "fps": 5.0}
+
+
+def synth_or_skip(request, preset: str) -> Sequence:
+    """The synthetic world's ``preset`` at :data:`SYNTH_CONFIG`, or a skip while its fixture is missing."""
+    try:
+        make = request.getfixturevalue("synth_sequence")
+    except pytest.FixtureLookupError:
+        pytest.skip("the synthetic world's synth_sequence fixture is not in tests/conftest.py yet")
+    return Sequence.load(make(preset, **SYNTH_CONFIG))
+
+
 # -- oracle -------------------------------------------------------------------
 def test_oracle_keeps_no_dynamic_or_sky_pixel(street):
     provider = make_mask_provider("oracle", street)
@@ -117,6 +131,21 @@ def test_oracle_keeps_no_dynamic_or_sky_pixel(street):
         assert dynamic.any()
         assert not keep[dynamic].any()
         assert keep[~dynamic].all()
+
+
+@pytest.mark.slow
+def test_oracle_masks_every_pedestrian_of_the_synthetic_crowd(request):
+    seq = synth_or_skip(request, "crowd")
+    provider = make_mask_provider("oracle", seq)
+    masked_people = 0
+    for i in range(len(seq)):
+        labels = seq.read_semantics(i)
+        keep = provider.keep_mask(i)
+        dynamic = np.isin(labels, [LABEL_IDS[c] for c in ("pedestrian", "rider", "vehicle", "animal", "sky")])
+        assert not keep[dynamic].any()
+        assert np.array_equal(keep, seq.read_mask(i))  # the world's own keep-masks agree
+        masked_people += int((labels == PEDESTRIAN).sum())
+    assert masked_people > 0
 
 
 def test_oracle_classes_are_configurable_and_dilation_grows_the_mask(street):
@@ -199,6 +228,22 @@ def test_sky_segmenter_finds_the_sky(street):
         scores.append(iou(segment_sky(street.read_image(i)), truth))
     print(f"classical sky IoU on {len(scores)} street frames: mean {np.mean(scores):.3f}, min {np.min(scores):.3f}")
     assert np.min(scores) > 0.9
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["forward", "crowd"])
+def test_sky_segmenter_on_the_synthetic_world(request, preset):
+    """Pooled IoU over all frames (the streets show little sky: per-frame IoU of a few pixels is noise)."""
+    seq = synth_or_skip(request, preset)
+    inter = union = 0
+    for i in range(len(seq)):
+        truth = seq.read_semantics(i) == SKY
+        pred = segment_sky(seq.read_image(i))
+        inter += int((truth & pred).sum())
+        union += int((truth | pred).sum())
+    score = inter / max(union, 1)
+    print(f"classical sky IoU on synthetic {preset} ({len(seq)} frames): pooled {score:.3f}")
+    assert union > 0 and score > 0.75
 
 
 def test_sky_segmenter_finds_no_sky_indoors(tiny_sequence_dir):
@@ -304,3 +349,43 @@ def test_learned_masks_with_saved_processor_and_bad_folders(street, tiny_segform
 def test_model_label_synonyms():
     ids = model_ids_for_classes({0: "Person", 1: "sky", 2: "truck", 3: "tree", 4: "dog"}, parse_classes(None))
     assert ids == {0: "pedestrian", 1: "sky", 2: "vehicle", 4: "animal"}
+
+
+def test_learned_masks_with_a_mask2former_model(street, tmp_path):
+    """Mask2Former's class and mask queries give the same labels as transformers' own post-processing."""
+    import torch
+    from transformers import (Mask2FormerConfig, Mask2FormerForUniversalSegmentation, Mask2FormerImageProcessor,
+                              SwinConfig)
+
+    from reconstructors.priors.masks import preprocess
+
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    labels = {0: "road", 1: "sky", 2: "person", 3: "car", 4: "building"}
+    backbone = SwinConfig(embed_dim=16, depths=[1, 1, 1, 1], num_heads=[1, 1, 1, 1], window_size=4, image_size=64,
+                          out_features=["stage1", "stage2", "stage3", "stage4"])
+    config = Mask2FormerConfig(backbone_config=backbone, hidden_dim=16, num_queries=8, encoder_layers=1,
+                               decoder_layers=2, encoder_feedforward_dim=32, dim_feedforward=32, mask_feature_size=16,
+                               num_attention_heads=2, num_labels=5, id2label=labels,
+                               label2id={v: k for k, v in labels.items()})
+    folder = tmp_path / "tiny-mask2former"
+    Mask2FormerForUniversalSegmentation(config).save_pretrained(folder)
+    provider = make_mask_provider("learned", street, model=folder, input_size=96)
+    assert type(provider.model).__name__ == "Mask2FormerForUniversalSegmentation"
+    image = street.read_image(0)
+    ours = provider.predict_labels(image)
+    with torch.inference_mode():
+        outputs = provider.model(pixel_values=preprocess(image, None, 96, 32))
+    theirs = Mask2FormerImageProcessor().post_process_semantic_segmentation(
+        outputs, target_sizes=[image.shape[:2]])[0].numpy()
+    assert ours.shape == theirs.shape
+    assert (ours == theirs).mean() > 0.9
+    present, counts = np.unique(ours, return_counts=True)
+    rare = int(present[np.argmin(counts)])  # mask one class the random model predicts
+    only = make_mask_provider("learned", street, model=folder, input_size=96, classes="pedestrian",
+                              id2class={rare: "person"})
+    if len(present) > 1:
+        assert np.array_equal(only.keep_mask(0, image), ours != rare)
+    else:  # the random model predicts one class everywhere: the frame is wholly masked
+        with pytest.raises(FrameUnusable):
+            only.keep_mask(0, image)

@@ -229,27 +229,55 @@ class FileMasks(MaskProvider):
 
 
 # -- classical ---------------------------------------------------------------
+def _enclosed_holes(region: np.ndarray, max_area: int) -> tuple[np.ndarray, np.ndarray]:
+    """Labels of the components of ~region that touch no border, and their areas (<= ``max_area``)."""
+    import cv2
+
+    _, holes, stats, _ = cv2.connectedComponentsWithStats((~region).astype(np.uint8), connectivity=4)
+    border = np.unique(np.concatenate([holes[0], holes[-1], holes[:, 0], holes[:, -1]]))
+    ids = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] <= max_area)
+    ids = np.setdiff1d(ids[ids > 0], border)
+    return holes, ids
+
+
 def segment_sky(image: np.ndarray, *, work_size: int = 256, min_brightness: float = 0.35,
                 max_texture: float = 0.035, max_saturation_grey: float = 0.18, min_brightness_grey: float = 0.55,
-                colour_tolerance: float = 0.08, min_area: float = 0.002, max_hole: float = 0.1) -> np.ndarray:
+                colour_tolerance: float = 0.08, min_area: float = 0.001, max_hole: float = 0.1,
+                min_top_run: float = 0.75, brighter_than: float = 0.9, min_width: float = 0.03,
+                texture_window: int = 3) -> np.ndarray:
     """Boolean sky mask (True = sky) of an RGB uint8 image, without a model.
 
-    Works on the image resized to ``work_size`` on its longer side, in three steps:
+    Works on the image resized to ``work_size`` on its longer side:
 
-    1. Seeds: bright (max channel >= ``min_brightness``), smooth (5x5 mean of
+    1. Seeds: bright (max channel >= ``min_brightness``), smooth (the mean of
        the Sobel gradient magnitude of the blurred grey image <= ``max_texture``
-       per pixel) and sky-coloured pixels: blue-dominant (b >= r, b >= g - 0.04)
+       per pixel; ``texture_window`` sets the window) and sky-coloured pixels:
+       blue-dominant (b >= r, b >= g - 0.04)
        or a bright grey/white overcast sky (saturation <= ``max_saturation_grey``,
-       brightness >= ``min_brightness_grey``).  After a 3x3 opening, the seed
-       components that touch the top border and cover ``min_area`` of the image.
-    2. Growth: a sky's colour varies smoothly with height, so a colour model
-       ``rgb(y) = a + b y`` is fitted to the seeds; sky is every pixel within
-       ``colour_tolerance`` (RGB distance, 0-1 units) of it and brightness
-       >= ``min_brightness``, in components connected to the seeds.  This
-       recovers the skyline that the texture test blurs, and drops facades of a
-       colour near but not equal to the sky's.
-    3. Holes enclosed by sky (clouds, birds, wires) up to ``max_hole`` of the
-       image are filled; the mask is resized back.
+       brightness >= ``min_brightness_grey``).  After a 3x3 opening, each
+       component of blue seeds and each of grey seeds (kept apart, so that a
+       pale facade cannot join a blue sky) that touches the top border and
+       covers ``min_area`` of the image is a sky candidate.
+    2. Growth, per candidate: a sky's colour varies smoothly with height, so a
+       colour model ``rgb(y) = a + b y`` is fitted to the candidate (refitted
+       once on its inliers); the region is every pixel within
+       ``colour_tolerance`` (RGB distance, 0-1 units) of the model and at least
+       ``min_brightness`` bright, connected to the inliers.  This recovers the
+       skyline that the texture test blurs and drops surfaces of a colour near
+       the sky's.
+    3. Holes and a check: enclosed holes up to ``max_hole`` of the image are
+       filled (clouds, birds, wires).  Sky lies above everything else, so in
+       each column the sky pixels form one run from the top border; a
+       candidate of which less than ``min_top_run`` of the pixels lie in their
+       column's run from the top is a surface with windows or other structure
+       (a pale facade), not sky, and is dropped; so is a candidate whose
+       median brightness is below the ``brighter_than`` quantile of the
+       brightness of the rest of the image (daylight sky outshines nearly all
+       else; pale walls do not), and one narrower on average than
+       ``min_width`` of the image width (a pale pole).
+
+    Known limit: indoors, a bright white wall or window touching the top
+    border can pass as an overcast sky; use ``sky=False`` there.
     """
     import cv2
 
@@ -264,38 +292,45 @@ def segment_sky(image: np.ndarray, *, work_size: int = 256, min_brightness: floa
     s = (v - rgb.min(axis=2)) / np.maximum(v, 1e-6)
     gray = cv2.GaussianBlur(rgb.mean(axis=2), (0, 0), 1.0)
     grad = np.hypot(cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)) / 8.0
-    texture = cv2.blur(grad, (5, 5))
-    colour = ((b >= r) & (b >= g - 0.04)) | ((s <= max_saturation_grey) & (v >= min_brightness_grey))
-    candidate = (v >= min_brightness) & (texture <= max_texture) & colour
-    candidate = cv2.morphologyEx(candidate.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    _, labels, stats, _ = cv2.connectedComponentsWithStats(candidate, connectivity=4)
-    top = np.unique(labels[0][labels[0] > 0])
-    seeds = np.isin(labels, top[stats[top, cv2.CC_STAT_AREA] >= min_area * labels.size])
-    if not seeds.any():
-        return np.zeros((H, W), bool)
-    # 2. colour model of the seeds, linear in the row; refitted once on the seeds that fit it
-    rows_of = np.arange(h, dtype=np.float32) / h
-    basis = np.stack([np.ones(h, np.float32), rows_of], axis=1)  # (h, 2)
-    ys = np.nonzero(seeds)[0]
-    inliers = seeds
-    for _ in range(2):
-        yi = np.nonzero(inliers)[0]
-        coef, *_ = np.linalg.lstsq(basis[yi], rgb[inliers], rcond=None)  # (2, 3)
-        residual = np.linalg.norm(rgb - (basis @ coef)[:, None, :], axis=2)
-        fitting = seeds & (residual <= colour_tolerance)
-        if fitting.sum() < 0.2 * len(ys):
-            break
-        inliers = fitting
-    close = ((residual <= colour_tolerance) & (v >= min_brightness)).astype(np.uint8)
-    _, labels, _, _ = cv2.connectedComponentsWithStats(close, connectivity=4)
-    keep_labels = np.unique(labels[inliers & (close > 0)])
-    sky = np.isin(labels, keep_labels[keep_labels > 0])
-    # 3. fill enclosed holes
-    _, holes, hstats, _ = cv2.connectedComponentsWithStats((~sky).astype(np.uint8), connectivity=4)
-    border = np.unique(np.concatenate([holes[0], holes[-1], holes[:, 0], holes[:, -1]]))
-    small_holes = np.flatnonzero(hstats[:, cv2.CC_STAT_AREA] <= max_hole * holes.size)
-    fill = np.setdiff1d(small_holes[small_holes > 0], border)
-    sky |= np.isin(holes, fill)
+    texture = cv2.blur(grad, (texture_window, texture_window))
+    smooth = (v >= min_brightness) & (texture <= max_texture)
+    grey = (s <= max_saturation_grey) & (v >= min_brightness_grey)
+    blue = (b >= r) & (b >= g - 0.04) & ~grey
+    kernel = np.ones((3, 3), np.uint8)
+    seed_sets = []  # blue and grey seeds form separate components, so a pale facade cannot join a blue sky
+    for colour in (blue, grey):
+        candidate = cv2.morphologyEx((smooth & colour).astype(np.uint8), cv2.MORPH_OPEN, kernel)
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(candidate, connectivity=4)
+        top = np.unique(labels[0][labels[0] > 0])
+        seed_sets += [labels == t for t in top[stats[top, cv2.CC_STAT_AREA] >= min_area * labels.size]]
+    basis = np.stack([np.ones(h, np.float32), np.arange(h, dtype=np.float32) / h], axis=1)  # (h, 2)
+    bright = v >= min_brightness
+    sky = np.zeros((h, w), bool)
+    for seeds in seed_sets:
+        inliers = seeds
+        for _ in range(2):
+            coef, *_ = np.linalg.lstsq(basis[np.nonzero(inliers)[0]], rgb[inliers], rcond=None)  # (2, 3)
+            residual = np.linalg.norm(rgb - (basis @ coef)[:, None, :], axis=2)
+            fitting = seeds & (residual <= colour_tolerance)
+            if fitting.sum() < 0.2 * seeds.sum():
+                break
+            inliers = fitting
+        close = ((residual <= colour_tolerance) & bright).astype(np.uint8)
+        _, grown, _, _ = cv2.connectedComponentsWithStats(close, connectivity=4)
+        ids = np.unique(grown[inliers & (close > 0)])
+        region = np.isin(grown, ids[ids > 0])
+        if not region.any():
+            continue
+        holes, hole_ids = _enclosed_holes(region, int(max_hole * h * w))
+        region |= np.isin(holes, hole_ids)
+        top_run = np.cumprod(region, axis=0, dtype=np.uint8).sum()
+        if top_run < min_top_run * region.sum():
+            continue  # structure inside: a facade, not sky
+        if region.all() or np.median(v[region]) < np.quantile(v[~region], brighter_than):
+            continue  # daylight sky is brighter than nearly everything else
+        if region.sum() < min_width * w * region.any(axis=1).sum():
+            continue  # thinner than min_width on average: a pole or a wall edge
+        sky |= region
     if scale < 1.0:
         sky = cv2.resize(sky.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR) >= 0.5
     return sky

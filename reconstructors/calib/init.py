@@ -1,0 +1,345 @@
+"""Intrinsics initialisation from the images (paper Sec. III-A).
+
+The camera of an in-the-wild video is unknown.  Following the paper, a short
+stretch at the start of the video is used to estimate it:
+
+1. **Frame selection** (:func:`select_init_frames`).  Frames are scanned in
+   order from the start (at most ``max_scan`` of them).  A frame is a
+   candidate when it is sharp: its variance of the Laplacian (on a grey image
+   resized to ``analysis_size`` on the longer side) is at least
+   ``sharpness_ratio`` times the median over the scanned frames.  A sharp
+   candidate is selected when the median optical-flow magnitude (OpenCV DIS,
+   or Farnebäck) from the previously selected frame is at least
+   ``min_flow`` (a fraction of the analysis image's longer side); the paper
+   uses RAFT for this.  Selection stops at ``n_init`` frames (paper code: 50).
+2. **GLOMAP** (``pycolmap.global_mapping``) on the selected frames, SIFT with
+   exhaustive matching, one shared ``SIMPLE_PINHOLE`` camera (the paper's
+   pinhole without distortion; ``SIMPLE_RADIAL`` on request) with the
+   principal point fixed at the image centre.  Focal priors come from the
+   fundamental matrices (``pycolmap.calibrate_view_graph``, starting from
+   COLMAP's ``1.2 * max(W, H)``), then GLOMAP's bundle adjustment refines the
+   focal length.  ``max_H_inlier_ratio`` is raised to 0.95 (planar-pair
+   pitfall, see the field notes).  On the synthetic presets at 256x144 the
+   distortion term of ``SIMPLE_RADIAL`` trades off against the focal length
+   (crowd: -9.3% with it, +0.1% without), hence the default.
+3. **Incremental mapping** (``pycolmap.incremental_mapping``) on the same
+   database when GLOMAP fails or registers too few frames.
+4. **Field-of-view prior** when both fail: ``f = (max(W, H) / 2) / tan(fov / 2)``
+   with ``fov_prior_deg`` = 65° on the longer side, about a phone's main camera
+   in landscape video (COLMAP's own default, 1.2 * max(W, H), is 45°).
+
+A mapper's answer is accepted when its largest model registers at least
+``min_registered`` frames and ``min_registered_ratio`` of the selected ones,
+and its focal length gives a field of view between ``min_fov_deg`` and
+``max_fov_deg``.  :class:`CalibResult` says which path was taken and why,
+with per-stage timing, ready for ``result.json``.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from wildbench.colmap_model import camera_to_intrinsics, image_name
+from wildbench.errors import ConfigError
+from wildbench.progress import Progress, null_progress
+from wildbench.sequence import Intrinsics, Sequence
+from wildbench.timing import StageTiming, Stopwatch
+
+CalibPath = Literal["given", "sequence", "glomap", "incremental", "fov_prior"]
+
+
+@dataclass(kw_only=True)
+class CalibConfig:
+    """Settings of the intrinsics initialisation (defaults follow the paper's code where it has one)."""
+
+    n_init: int = field(default=50, metadata={"help": "frames used for the initialisation (paper code: 50)"})
+    max_scan: int = field(default=600, metadata={"help": "frames scanned from the start to find them"})
+    analysis_size: int = field(default=256, metadata={"help": "longer image side for flow and sharpness"})
+    flow: Literal["dis", "farneback"] = field(default="dis", metadata={"help": "optical flow for parallax"})
+    min_flow: float = field(default=0.03, metadata={
+        "help": "median flow from the previous selected frame, as a fraction of the longer image side"})
+    sharpness_ratio: float = field(default=0.5, metadata={
+        "help": "a frame is sharp when its variance of Laplacian >= this times the median of the scanned frames"})
+    camera_model: Literal["SIMPLE_PINHOLE", "SIMPLE_RADIAL"] = field(default="SIMPLE_PINHOLE", metadata={
+        "help": "shared camera model estimated (principal point fixed at the centre); the paper assumes a pinhole "
+                "without distortion, SIMPLE_RADIAL adds one distortion term for real lenses"})
+    max_num_features: int = field(default=4096, metadata={"help": "SIFT features per image"})
+    max_image_size: int = field(default=1024, metadata={"help": "SIFT works on images at most this large"})
+    max_H_inlier_ratio: float = field(default=0.95, metadata={
+        "help": "two-view geometry: a pair is planar above this H inlier ratio (COLMAP default 0.8)"})
+    mappers: tuple[str, ...] = field(default=("glomap", "incremental"), metadata={
+        "help": "mappers tried in order before the field-of-view prior"})
+    min_registered: int = field(default=5, metadata={"help": "a model must register at least this many frames"})
+    min_registered_ratio: float = field(default=0.5, metadata={
+        "help": "... and at least this fraction of the selected frames"})
+    min_fov_deg: float = field(default=10.0, metadata={"help": "reject estimates with a narrower field of view"})
+    max_fov_deg: float = field(default=150.0, metadata={"help": "reject estimates with a wider field of view"})
+    fov_prior_deg: float = field(default=65.0, metadata={"help": "fallback field of view on the longer side"})
+    view_graph_calibration: bool = field(default=True, metadata={
+        "help": "estimate focal priors from fundamental matrices (pycolmap.calibrate_view_graph) before GLOMAP"})
+    num_threads: int = field(default=2, metadata={"help": "threads for SIFT, matching and mapping"})
+
+    def __post_init__(self) -> None:
+        if self.n_init < 2:
+            raise ValueError(f"n_init must be >= 2, got {self.n_init}")
+        if self.flow not in ("dis", "farneback"):
+            raise ValueError(f"flow must be dis or farneback, got {self.flow!r}")
+        unknown = set(self.mappers) - {"glomap", "incremental"}
+        if unknown:
+            raise ValueError(f"unknown mapper(s) {sorted(unknown)}; known: glomap, incremental")
+        if not 0.0 < self.fov_prior_deg < 180.0:
+            raise ValueError(f"fov_prior_deg must be in (0, 180), got {self.fov_prior_deg}")
+
+
+@dataclass(kw_only=True)
+class CalibResult:
+    """Outcome of :func:`resolve_intrinsics`: the camera, the path taken and why, with timing."""
+
+    intrinsics: Intrinsics
+    path: CalibPath
+    reason: str
+    frames: list[int] = field(default_factory=list)  # frames used by the mappers
+    n_registered: int = 0
+    attempts: list[dict[str, Any]] = field(default_factory=list)  # one entry per mapper tried
+    selection: dict[str, Any] = field(default_factory=dict)  # frame-selection statistics
+    stages: list[StageTiming] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary for ``result.json``."""
+        return {"path": self.path, "reason": self.reason, "intrinsics": self.intrinsics.to_dict(),
+                "focal": self.intrinsics.focal, "frames": list(self.frames), "n_registered": self.n_registered,
+                "attempts": list(self.attempts), "selection": dict(self.selection),
+                "stages": [asdict(s) for s in self.stages], "wall_s": self.wall_s}
+
+
+def sharpness(gray: np.ndarray) -> float:
+    """Variance of the Laplacian of a grey image (higher = sharper)."""
+    import cv2
+
+    return float(cv2.Laplacian(gray, cv2.CV_32F).var())
+
+
+def _median_flow(a: np.ndarray, b: np.ndarray, method: str) -> float:
+    """Median optical-flow magnitude (pixels) from grey image ``a`` to ``b``."""
+    import cv2
+
+    if method == "dis":
+        dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
+        flow = dis.calc(a, b, None)
+    else:
+        flow = cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 3, 15, 3, 5, 1.2, 0)
+    return float(np.median(np.linalg.norm(flow, axis=2)))
+
+
+def _analysis_image(sequence: Sequence, index: int, size: int) -> np.ndarray:
+    import cv2
+
+    gray = sequence.read_image(index, gray=True)
+    scale = size / max(gray.shape)
+    if scale < 1.0:
+        gray = cv2.resize(gray, (max(1, round(gray.shape[1] * scale)), max(1, round(gray.shape[0] * scale))),
+                          interpolation=cv2.INTER_AREA)
+    return gray
+
+
+def select_init_frames(sequence: Sequence, config: CalibConfig,
+                       progress: Progress = null_progress) -> tuple[list[int], dict[str, Any]]:
+    """Frames for the initialisation: sharp, and with enough flow to the previous one (see module doc).
+
+    Returns the selected frame indices (the first sharp frame, then each frame
+    whose median flow from the last selected one reaches ``min_flow``) and
+    statistics of the scan.
+    """
+    n_scan = min(len(sequence), config.max_scan)
+    images = [_analysis_image(sequence, i, config.analysis_size) for i in range(n_scan)]
+    sharp = np.array([sharpness(g) for g in images])
+    threshold = config.sharpness_ratio * float(np.median(sharp))
+    is_sharp = sharp >= threshold
+    min_flow_px = config.min_flow * max(images[0].shape)
+    selected: list[int] = []
+    flows: list[float] = []
+    for i in np.flatnonzero(is_sharp):
+        if not selected:
+            selected.append(int(i))
+            continue
+        flow = _median_flow(images[selected[-1]], images[i], config.flow)
+        if flow >= min_flow_px:
+            selected.append(int(i))
+            flows.append(flow / max(images[0].shape))
+            progress("calib.select", len(selected), config.n_init)
+            if len(selected) >= config.n_init:
+                break
+    stats = {"n_scanned": n_scan, "n_blurry": int(np.sum(~is_sharp)), "sharpness_threshold": threshold,
+             "min_flow_px": min_flow_px, "analysis_size": config.analysis_size, "flow": config.flow,
+             "median_selected_flow": float(np.median(flows)) if flows else 0.0, "n_selected": len(selected)}
+    return selected, stats
+
+
+def fov_prior_intrinsics(width: int, height: int, fov_deg: float, model: str = "SIMPLE_PINHOLE") -> Intrinsics:
+    """The documented fallback: ``f = (max(W, H) / 2) / tan(fov / 2)``, principal point at the centre."""
+    f = 0.5 * max(width, height) / math.tan(math.radians(fov_deg) / 2.0)
+    params = (f, width / 2.0, height / 2.0) + ((0.0,) if model == "SIMPLE_RADIAL" else ())
+    return Intrinsics(model=model, width=width, height=height, params=params)
+
+
+def _fov_deg(focal: float, width: int, height: int) -> float:
+    return math.degrees(2.0 * math.atan(0.5 * max(width, height) / focal))
+
+
+def _build_database(sequence: Sequence, frames: list[int], work: Path, config: CalibConfig, seed: int,
+                    mask_provider: Any | None) -> tuple[Path, Path]:
+    """SIFT + exhaustive matching of ``frames`` into ``work/database.db``; returns (database, image folder)."""
+    import cv2
+    import pycolmap
+
+    database = work / "database.db"
+    database.unlink(missing_ok=True)
+    names = [image_name(sequence, i) for i in frames]
+    image_root = sequence.root / "images"
+    reader = pycolmap.ImageReaderOptions(camera_model=config.camera_model, camera_params="")
+    if mask_provider is not None:
+        mask_dir = work / "masks"
+        shutil.rmtree(mask_dir, ignore_errors=True)
+        for i, name in zip(frames, names):
+            keep = mask_provider.keep_mask(i)
+            target = mask_dir / f"{name}.png"
+            target.parent.mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(target), keep.astype(np.uint8) * 255)
+        reader.mask_path = str(mask_dir)
+    extraction = pycolmap.FeatureExtractionOptions(num_threads=config.num_threads,
+                                                   max_image_size=config.max_image_size)
+    extraction.sift.max_num_features = config.max_num_features
+    pycolmap.extract_features(database, image_root, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
+                              reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
+    matching = pycolmap.FeatureMatchingOptions(num_threads=config.num_threads)
+    verification = pycolmap.TwoViewGeometryOptions(max_H_inlier_ratio=config.max_H_inlier_ratio)
+    verification.ransac.random_seed = seed
+    pycolmap.match_exhaustive(database, matching_options=matching, verification_options=verification,
+                              device=pycolmap.Device.cpu)
+    return database, image_root
+
+
+def _run_mapper(mapper: str, database: Path, image_root: Path, out: Path, config: CalibConfig, seed: int) -> dict:
+    import pycolmap
+
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir(parents=True)
+    if mapper == "glomap":
+        if config.view_graph_calibration:
+            calib = pycolmap.ViewGraphCalibrationOptions(random_seed=seed)
+            if not pycolmap.calibrate_view_graph(database, calib):
+                raise RuntimeError("view-graph calibration failed")
+        options = pycolmap.GlobalPipelineOptions(num_threads=config.num_threads, random_seed=seed)
+        options.mapper.num_threads = config.num_threads
+        options.mapper.random_seed = seed
+        return pycolmap.global_mapping(database, image_root, out, options)
+    options = pycolmap.IncrementalPipelineOptions(num_threads=config.num_threads, random_seed=seed)
+    options.min_model_size = config.min_registered
+    return pycolmap.incremental_mapping(database, image_root, out, options)
+
+
+def initialise_intrinsics(sequence: Sequence, workdir: str | Path, config: CalibConfig | None = None, *,
+                          seed: int = 0, progress: Progress = null_progress,
+                          mask_provider: Any | None = None) -> CalibResult:
+    """Estimate the shared camera from the images: selection, GLOMAP, incremental, field-of-view prior.
+
+    ``mask_provider`` (optional, a :class:`reconstructors.priors.masks.MaskProvider`)
+    keeps SIFT features off masked pixels (dynamic objects, sky).
+    Scratch files go to ``workdir / "calib"``.  Never raises for a failed
+    mapper: the fallback path and the reason are in the result.
+    """
+    config = config or CalibConfig()
+    t0 = time.perf_counter()
+    watch = Stopwatch()
+    work = Path(workdir) / "calib"
+    work.mkdir(parents=True, exist_ok=True)
+    W, H = sequence.width, sequence.height
+    with watch.stage("calib.select"):
+        frames, selection = select_init_frames(sequence, config, progress)
+    attempts: list[dict[str, Any]] = []
+    reasons: list[str] = []
+    if len(frames) < max(config.min_registered, 2):
+        reasons.append(f"only {len(frames)} frames with enough parallax and sharpness "
+                       f"(need {max(config.min_registered, 2)})")
+    else:
+        try:
+            with watch.stage("calib.features"):
+                database, image_root = _build_database(sequence, frames, work, config, seed, mask_provider)
+        except Exception as exc:  # pycolmap raises plain RuntimeErrors
+            reasons.append(f"feature extraction/matching failed: {exc}")
+            database = None
+        if database is not None:
+            need = max(config.min_registered, math.ceil(config.min_registered_ratio * len(frames)))
+            for mapper in config.mappers:
+                m0 = time.perf_counter()
+                attempt: dict[str, Any] = {"mapper": mapper, "ok": False}
+                try:
+                    with watch.stage(f"calib.{mapper}"):
+                        models = _run_mapper(mapper, database, image_root, work / mapper, config, seed)
+                except Exception as exc:
+                    models = {}
+                    attempt["reason"] = f"{mapper} raised: {exc}"
+                attempt["wall_s"] = time.perf_counter() - m0
+                attempt["n_models"] = len(models)
+                if models:
+                    best = max(models.values(), key=lambda r: r.num_reg_images())
+                    n_reg = int(best.num_reg_images())
+                    camera = camera_to_intrinsics(next(iter(best.cameras.values())))
+                    fov = _fov_deg(camera.focal, W, H)
+                    attempt.update(n_registered=n_reg, focal=camera.focal, fov_deg=fov,
+                                   intrinsics=camera.to_dict())
+                    if n_reg < need:
+                        attempt["reason"] = f"{mapper} registered {n_reg} of {len(frames)} frames (need {need})"
+                    elif not config.min_fov_deg <= fov <= config.max_fov_deg:
+                        attempt["reason"] = (f"{mapper} focal {camera.focal:.1f} px gives a {fov:.1f}° field of view, "
+                                             f"outside [{config.min_fov_deg}, {config.max_fov_deg}]")
+                    else:
+                        attempt["ok"] = True
+                        attempt["reason"] = f"{mapper} registered {n_reg} of {len(frames)} frames"
+                        attempts.append(attempt)
+                        why = "; ".join(reasons + [attempt["reason"]])
+                        return CalibResult(intrinsics=camera, path=mapper, reason=why, frames=frames,
+                                           n_registered=n_reg, attempts=attempts, selection=selection,
+                                           stages=watch.stages, wall_s=time.perf_counter() - t0)
+                elif "reason" not in attempt:
+                    attempt["reason"] = f"{mapper} produced no model"
+                attempts.append(attempt)
+                reasons.append(attempt["reason"])
+    prior = fov_prior_intrinsics(W, H, config.fov_prior_deg, config.camera_model)
+    reasons.append(f"using the {config.fov_prior_deg:g}° field-of-view prior (f = {prior.focal:.1f} px)")
+    return CalibResult(intrinsics=prior, path="fov_prior", reason="; ".join(reasons), frames=frames,
+                       attempts=attempts, selection=selection, stages=watch.stages, wall_s=time.perf_counter() - t0)
+
+
+def resolve_intrinsics(sequence: Sequence, workdir: str | Path, mode: Literal["auto", "sequence"] = "auto", *,
+                       given: Intrinsics | None = None, config: CalibConfig | None = None, seed: int = 0,
+                       progress: Progress = null_progress, mask_provider: Any | None = None) -> CalibResult:
+    """The camera a reconstructor should use (config key ``calib=auto|sequence``).
+
+    - ``given`` (intrinsics set explicitly, e.g. through ``--set``) wins in both modes: path ``given``.
+    - ``sequence``: the intrinsics in ``sequence.json`` (path ``sequence``); ConfigError when it has none.
+    - ``auto``: :func:`initialise_intrinsics` from the images, ignoring ``sequence.json``, as on an
+      in-the-wild video; this is what the ``calib`` ablation compares against ``sequence``.
+    """
+    if given is not None:
+        if (given.width, given.height) != (sequence.width, sequence.height):
+            raise ConfigError(f"given intrinsics are for {given.width}x{given.height}, "
+                              f"the sequence is {sequence.width}x{sequence.height}")
+        return CalibResult(intrinsics=given, path="given", reason="intrinsics given in the configuration")
+    if mode == "sequence":
+        if sequence.intrinsics is None:
+            raise ConfigError(f"calib=sequence but {sequence.root / 'sequence.json'} has no intrinsics; "
+                              f"use calib=auto")
+        return CalibResult(intrinsics=sequence.intrinsics, path="sequence", reason="intrinsics from sequence.json")
+    if mode != "auto":
+        raise ConfigError(f"calib={mode!r} is not one of auto, sequence")
+    return initialise_intrinsics(sequence, workdir, config, seed=seed, progress=progress,
+                                 mask_provider=mask_provider)

@@ -1,0 +1,157 @@
+"""Intrinsics initialisation: frame selection, GLOMAP focal accuracy, fallbacks, known intrinsics."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from reconstructors.calib import (
+    CalibConfig,
+    fov_prior_intrinsics,
+    initialise_intrinsics,
+    resolve_intrinsics,
+    select_init_frames,
+    sharpness,
+)
+from wildbench.errors import ConfigError
+from wildbench.sequence import Intrinsics, Sequence
+
+#: Focal accuracy required by issue 7.
+MAX_FOCAL_ERROR = 0.03
+
+
+@pytest.fixture(scope="module")
+def room(tmp_path_factory) -> Sequence:
+    """The tiny textured room at 320x240 with 40 frames (f = 288 px): enough parallax for SfM."""
+    from wildbench.tiny import make_tiny_sequence
+
+    return make_tiny_sequence(tmp_path_factory.mktemp("room") / "room", frames=40, width=320, height=240)
+
+
+def _focal_error(result, truth: float) -> float:
+    return abs(result.intrinsics.focal - truth) / truth
+
+
+@pytest.mark.slow
+def test_glomap_focal_within_3_percent_on_the_room(room, tmp_path):
+    result = initialise_intrinsics(room, tmp_path, CalibConfig(n_init=30), seed=0)
+    truth = room.intrinsics.focal
+    err = _focal_error(result, truth)
+    print(f"calib room 320x240: path {result.path}, focal {result.intrinsics.focal:.2f} vs {truth:.2f} "
+          f"({100 * err:.2f}%), {len(result.frames)} frames, {result.wall_s:.1f} s")
+    assert result.path == "glomap", result.reason
+    assert err < MAX_FOCAL_ERROR
+    assert result.intrinsics.model == "SIMPLE_PINHOLE"
+    assert result.intrinsics.params[1:3] == (160.0, 120.0)  # principal point fixed at the centre
+    assert result.n_registered >= 0.5 * len(result.frames)
+    record = json.loads(json.dumps(result.to_dict()))
+    assert record["path"] == "glomap" and record["attempts"][0]["ok"]
+    assert {s["name"] for s in record["stages"]} >= {"calib.select", "calib.features", "calib.glomap"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["forward", "tour", "crowd"])
+def test_glomap_focal_within_3_percent_on_synthetic_presets(request, preset, tmp_path):
+    from reconstructors.priors import make_mask_provider
+    from tests.test_priors_masks import SYNTH_CONFIG, synth_or_skip
+
+    seq = synth_or_skip(request, preset)
+    masks = make_mask_provider("oracle", seq)
+    result = initialise_intrinsics(seq, tmp_path, CalibConfig(), seed=0, mask_provider=masks)
+    truth = seq.intrinsics.focal
+    err = _focal_error(result, truth)
+    size = "x".join(map(str, SYNTH_CONFIG["size"]))
+    print(f"calib synth {preset} {size}: path {result.path}, focal {result.intrinsics.focal:.2f} vs {truth:.2f} "
+          f"({100 * err:.2f}%), {len(result.frames)} frames, {result.wall_s:.1f} s")
+    assert result.path == "glomap", result.reason
+    assert err < MAX_FOCAL_ERROR
+
+
+def test_frame_selection_needs_parallax_and_sharpness(room, tmp_path):
+    import cv2
+
+    frames, stats = select_init_frames(room, CalibConfig(n_init=50))
+    assert frames[0] == 0 and frames == sorted(frames) and stats["n_blurry"] == 0
+    assert 5 <= len(frames) < len(room)  # skips frames too close to the previous pick
+    assert stats["median_selected_flow"] >= CalibConfig().min_flow
+    # a higher flow threshold picks fewer frames; n_init caps the selection
+    fewer, _ = select_init_frames(room, CalibConfig(n_init=50, min_flow=0.08))
+    assert len(fewer) < len(frames)
+    assert len(select_init_frames(room, CalibConfig(n_init=4))[0]) == 4
+    farneback, _ = select_init_frames(room, CalibConfig(n_init=50, flow="farneback"))
+    assert abs(len(farneback) - len(frames)) <= 0.3 * len(frames)
+    # blur two frames: they are never selected
+    copy = tmp_path / "blurred"
+    shutil.copytree(room.root, copy)
+    seq = Sequence.load(copy)
+    for i in (5, 6):
+        path = seq.image_path(i)
+        cv2.imwrite(str(path), cv2.GaussianBlur(cv2.imread(str(path)), (0, 0), 4.0))
+    picked, stats = select_init_frames(seq, CalibConfig(n_init=50))
+    assert stats["n_blurry"] == 2 and 5 not in picked and 6 not in picked
+    gray = seq.read_image(4, gray=True)
+    assert sharpness(gray) > 2 * sharpness(seq.read_image(5, gray=True))
+
+
+def test_static_camera_falls_back_to_the_fov_prior(room, tmp_path):
+    """No parallax at all (one frame repeated): no mapper runs, the documented prior is used."""
+    import json as _json
+
+    copy = tmp_path / "static"
+    shutil.copytree(room.root, copy)
+    seq = Sequence.load(copy)
+    for i in range(1, len(seq)):
+        shutil.copyfile(seq.image_path(0), seq.image_path(i))
+    result = initialise_intrinsics(seq, tmp_path / "work", CalibConfig(fov_prior_deg=60.0))
+    assert result.path == "fov_prior" and result.attempts == []
+    assert "only 1 frames" in result.reason and "60° field-of-view prior" in result.reason
+    expected = 160.0 / np.tan(np.radians(30.0))
+    assert abs(result.intrinsics.focal - expected) < 1e-9
+    assert _json.dumps(result.to_dict())
+
+
+def test_failed_mappers_are_recorded_before_the_prior(room, tmp_path):
+    """Mappers whose answer is implausible are reported one by one, then the prior is used."""
+    config = CalibConfig(n_init=6, max_num_features=500, min_fov_deg=170.0, max_fov_deg=179.0)
+    result = initialise_intrinsics(room, tmp_path, config)
+    assert result.path == "fov_prior"
+    assert [a["mapper"] for a in result.attempts] == ["glomap", "incremental"]
+    assert all(not a["ok"] for a in result.attempts)
+    assert "glomap" in result.reason and "incremental" in result.reason and "prior" in result.reason
+    assert any("field of view" in a["reason"] for a in result.attempts)
+
+
+def test_known_intrinsics_skip_the_initialisation(room, tmp_path):
+    result = resolve_intrinsics(room, tmp_path, "sequence")
+    assert result.path == "sequence" and result.intrinsics == room.intrinsics and result.frames == []
+    given = Intrinsics.pinhole(fx=300, fy=300, cx=160, cy=120, width=320, height=240)
+    for mode in ("auto", "sequence"):
+        assert resolve_intrinsics(room, tmp_path, mode, given=given).path == "given"
+    assert not (tmp_path / "calib").exists()
+    with pytest.raises(ConfigError, match="320x240"):
+        resolve_intrinsics(room, tmp_path, given=Intrinsics.pinhole(fx=1, fy=1, cx=1, cy=1, width=2, height=2))
+    with pytest.raises(ConfigError, match="not one of"):
+        resolve_intrinsics(room, tmp_path, "magic")
+
+
+def test_calib_sequence_mode_needs_intrinsics(room, tmp_path):
+    copy = tmp_path / "nointr"
+    shutil.copytree(room.root, copy)
+    data = json.loads((copy / "sequence.json").read_text())
+    data["intrinsics"] = None
+    (copy / "sequence.json").write_text(json.dumps(data))
+    with pytest.raises(ConfigError, match="calib=auto"):
+        resolve_intrinsics(Sequence.load(copy), tmp_path, "sequence")
+
+
+def test_fov_prior_and_config_validation():
+    cam = fov_prior_intrinsics(640, 360, 90.0, "SIMPLE_PINHOLE")
+    assert cam.model == "SIMPLE_PINHOLE" and abs(cam.focal - 320.0) < 1e-9 and cam.params[1:] == (320.0, 180.0)
+    with pytest.raises(ValueError, match="mapper"):
+        CalibConfig(mappers=("glomap", "magic"))
+    with pytest.raises(ValueError, match="n_init"):
+        CalibConfig(n_init=1)
