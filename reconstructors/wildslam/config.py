@@ -42,7 +42,8 @@ class WildSlamConfig(ReconstructorConfig):
     # frontend
     estimator: str = field(default="klt", metadata=_h(
         "correspondence estimator (default klt: pyramidal Lucas-Kanade; DPVO uses its learned update operator)"))
-    klt_window: int = field(default=21, metadata=_h("LK window side in pixels (default 21, OpenCV's common choice)"))
+    klt_window: int = field(default=15, metadata=_h(
+        "LK window side in pixels (default 15: as accurate as 21 on the synthetic forward walk and ~1.5x cheaper)"))
     klt_levels: int = field(default=3, metadata=_h("LK pyramid levels above the base (default 3)"))
     klt_fb_max: float = field(default=1.0, metadata=_h("reject tracks with forward-backward error above this (px, default 1.0)"))
     klt_fb_sigma: float = field(default=0.5, metadata=_h("weight exp(-(fb/sigma)^2) of the forward-backward error (px, default 0.5)"))

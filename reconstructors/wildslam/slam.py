@@ -15,9 +15,10 @@ recorded in ``details["breaks"]``.
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 import cv2
 import numpy as np
@@ -37,6 +38,20 @@ from wildbench.timing import Stopwatch
 
 #: A mask provider: frame index -> boolean keep-mask (True = usable) or None.
 MaskProvider = Callable[[int], "np.ndarray | None"]
+
+
+class LightStopwatch(Stopwatch):
+    """A :class:`Stopwatch` whose stages read ``time.process_time`` (this process's CPU clock; the VO starts
+    no child processes) instead of two ``getrusage`` calls, which get slow on a loaded machine with many
+    OpenCV threads and are entered several times per frame here."""
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        try:
+            yield
+        finally:
+            self.add(name, time.perf_counter() - wall0, time.process_time() - cpu0)
 
 
 class TrackingLost(Exception):
@@ -66,7 +81,7 @@ class PatchVO:
         self.graph = PatchGraph(n_frames=n_frames, n_patches=cfg.n_patches, patch_size=cfg.patch_size,
                                 appearance_size=cfg.appearance_size, K=K, width=width, height=height)
         self.estimator = estimator
-        self.timer = timer or Stopwatch()
+        self.timer = timer or LightStopwatch()
         self.initialized = False
         self.stats = VOStats()
         self.border = max(cfg.appearance_size // 2 + 1, cfg.patch_size // 2 + 1, 4)
@@ -144,6 +159,9 @@ class PatchVO:
         n_fwd = self._track(Edges(patch=src, frame=np.full(len(src), f)))
         if n_fwd < cfg.min_tracked:
             raise TrackingLost(f, f"frame {f}: only {n_fwd} patches tracked into it (< min_tracked={cfg.min_tracked})")
+        if self.initialized:
+            with self.timer.stage("pose"):
+                self._localize(f)
         # backward edges: the new frame's patches into the last keyframes, nearest first (chained)
         new = g.patch_ids([f])
         for j in reversed(g.keyframes[-cfg.backward_edges - 1:-1]):
@@ -160,6 +178,35 @@ class PatchVO:
             self._cull_keyframe()
             g.retire_edges(cfg.removal_window)
         return True
+
+    def _localize(self, f: int, hosts_before: int | None = None) -> None:
+        """Refine the motion-model prediction of the new frame by robust PnP on its forward edges (patches
+        with their current depths as 3D points); the prediction stays when PnP finds too few inliers.
+        Edges PnP marks as outliers are dropped before the BA sees them."""
+        cfg, g = self.cfg, self.graph
+        sel = (g.e_frame == f) & (g.e_weight > 0)
+        if hosts_before is not None:
+            sel &= g.host(g.e_patch) < hosts_before
+        sel = np.flatnonzero(sel)
+        if len(sel) < max(cfg.min_tracked, 6):
+            return
+        p = g.e_patch[sel]
+        h = g.host(p)
+        Xc = g.bearing(p) / g.inv_depth[p][:, None]
+        Xw = np.einsum("nji,nj->ni", g.R[h], Xc - g.t[h])
+        rvec0 = cv2.Rodrigues(g.R[f])[0]
+        ok, rvec, tvec, inliers = cv2.solvePnPRansac(
+            Xw.astype(np.float64), g.e_target[sel].astype(np.float64), g.K, None, rvec=rvec0.copy(),
+            tvec=g.t[f].reshape(3, 1).copy(), useExtrinsicGuess=True, iterationsCount=100,
+            reprojectionError=cfg.outlier_px, confidence=0.99, flags=cv2.SOLVEPNP_ITERATIVE)
+        if not ok or inliers is None or len(inliers) < cfg.min_tracked:
+            return
+        g.R[f], g.t[f] = cv2.Rodrigues(rvec)[0], tvec.ravel()
+        drop = np.ones(len(sel), dtype=bool)
+        drop[inliers.ravel()] = False
+        keep = np.ones(len(g.e_patch), dtype=bool)
+        keep[sel[drop]] = False
+        g.keep_edges(keep)
 
     # -- initialisation ----------------------------------------------------
     def _initialize(self, f: int) -> None:
@@ -180,11 +227,17 @@ class PatchVO:
             if len(kf) >= cfg.init_max_frames:
                 raise TrackingLost(f, f"initialisation failed after {len(kf)} frames: {reason}")
             return
-        with self.timer.stage("ba"):
-            # depths first (poses fixed), then everything
-            self._optimize(5, poses=False)
-            self._optimize(cfg.init_iterations)
-            self._optimize(cfg.init_iterations)
+        # frames up to b: depths first (poses fixed), then everything; the kept frames after b are then
+        # resected one by one (PnP on the patches already reconstructed) and refined; outliers are
+        # judged only at the end
+        self._optimize(5, poses=False, reject=False, upto=b)
+        self._optimize(cfg.init_iterations, reject=False, upto=b)
+        for k in [k for k in kf if k > b]:
+            self._localize(k, hosts_before=k)
+            self._optimize(5, poses=False, reject=False, upto=k)
+            self._optimize(3, reject=False, upto=k)
+        self._optimize(cfg.init_iterations, reject=False)
+        self._optimize(cfg.init_iterations)
         res = self._residuals()
         if len(res) == 0 or np.median(res) > 1.0:
             self.stats.init_error = f"initial BA did not converge (median residual {np.median(res) if len(res) else np.inf:.2f} px)"
@@ -235,10 +288,17 @@ class PatchVO:
         return None
 
     # -- backend -----------------------------------------------------------
-    def _problem(self, poses: bool = True) -> tuple[ba.BAProblem, np.ndarray, np.ndarray, np.ndarray]:
+    def _problem(self, poses: bool = True, upto: int | None = None
+                 ) -> tuple[ba.BAProblem, np.ndarray, np.ndarray, np.ndarray]:
+        """The compact BA problem of the current window (only frames <= ``upto`` when given)."""
         g, cfg = self.graph, self.cfg
-        use = np.flatnonzero(g.e_weight > 0)
+        ok = g.e_weight > 0
+        if upto is not None:
+            ok &= (g.host(g.e_patch) <= upto) & (g.e_frame <= upto)
+        use = np.flatnonzero(ok)
         window = np.asarray(g.window(cfg.optimization_window if self.initialized else len(g.keyframes)))
+        if upto is not None:
+            window = window[window <= upto]
         window = window[window != g.keyframes[0]]
         if poses:
             # only patches seen by a free pose matter to the poses (the others' depths are decoupled)
@@ -253,6 +313,8 @@ class PatchVO:
         hosts = g.host(patches)
         frames, f_idx = np.unique(np.concatenate([hosts, ef]), return_inverse=True)
         free = np.isin(frames, window) if poses else np.zeros(len(frames), dtype=bool)
+        if free.all():  # no edge reaches a fixed pose any more: hold the oldest pose in the problem
+            free[0] = False
         anchor = None
         fixed = np.flatnonzero(~free)
         if poses and len(fixed) == 1 and free.any():
@@ -263,19 +325,23 @@ class PatchVO:
                           weight=g.e_weight[use], K=(g.K[0, 0], g.K[1, 1], g.K[0, 2], g.K[1, 2]), scale_anchor=anchor)
         return pb, use, patches, frames
 
-    def _optimize(self, iterations: int, poses: bool = True) -> None:
+    def _optimize(self, iterations: int, poses: bool = True, reject: bool = True, upto: int | None = None) -> None:
         g, cfg = self.graph, self.cfg
         if not np.any(g.e_weight > 0):
             return
         with self.timer.stage("ba"):
-            pb, use, patches, frames = self._problem(poses)
+            pb, use, patches, frames = self._problem(poses, upto)
+            if len(use) == 0:
+                return
             res = ba.solve(pb, ba.BAOptions(iterations=iterations, robust=cfg.robust_loss,
                                             robust_scale=cfg.robust_scale))
             g.R[frames[pb.free]], g.t[frames[pb.free]] = res.R[pb.free], res.t[pb.free]
             g.inv_depth[patches] = res.inv_depth
-            bad = np.zeros(len(g.e_weight), dtype=bool)
-            bad[use] = res.residual > cfg.outlier_px
-            g.keep_edges(~bad)
+            if reject:
+                bad = np.zeros(len(g.e_weight), dtype=bool)
+                # edges made for this frame are judged after one more frame of optimisation
+                bad[use] = (res.residual > cfg.outlier_px) & (g.e_created[use] < g.counter)
+                g.keep_edges(~bad)
 
     def _residuals(self) -> np.ndarray:
         g = self.graph
@@ -322,7 +388,7 @@ class WildSlamReconstructor(Reconstructor):
 
     def reconstruct(self, sequence: Sequence, workdir: Path, seed: int, progress: Progress) -> ReconstructionOutput:
         cfg: WildSlamConfig = self.config  # type: ignore[assignment]
-        timer = Stopwatch()
+        timer = LightStopwatch()
         intr = sequence.intrinsics
         if intr is None:
             raise ReconstructionFailed(f"{sequence.root}: wildslam needs intrinsics in sequence.json "

@@ -24,6 +24,7 @@ block and its gradient, so they enter without any change of structure.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -179,13 +180,16 @@ def normal_equations(pb: BAProblem, lin: _Linearisation, d: np.ndarray, opts: BA
     Hpd = np.zeros((m, 6, n_patches))
     if m:
         vh, vj = var[h], var[j]
-        WJh, WJj = w[:, None, None] * lin.Jh, w[:, None, None] * lin.Jj
         # per-edge blocks summed per (host, target) pair: one sort, then one 12x12 product per frame pair
         order = np.lexsort((j, h))
         key = (h * n_frames + j)[order]
         starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
         ends = np.r_[starts[1:], len(order)]
-        A = np.concatenate([lin.Jh, lin.Jj], axis=2)[order].reshape(-1, 12)  # two rows per edge
+        A = np.concatenate([lin.Jh, lin.Jj], axis=2)
+        presorted = bool(np.all(order[1:] > order[:-1]))  # solve() sorts the edges once
+        if not presorted:
+            A = A[order]
+        A = A.reshape(-1, 12)  # two rows per edge
         WA = A * np.repeat(w[order], 2)[:, None]
         vh_o, vj_o = vh[order], vj[order]
         H4 = Hpp
@@ -203,8 +207,9 @@ def normal_equations(pb: BAProblem, lin: _Linearisation, d: np.ndarray, opts: BA
                 H4[pj, ph] += B[6:, :6]
         gh = -(lin.Jh[:, 0] * Wr[:, :1] + lin.Jh[:, 1] * Wr[:, 1:])
         gj = -(lin.Jj[:, 0] * Wr[:, :1] + lin.Jj[:, 1] * Wr[:, 1:])
-        ch = WJh[:, 0] * lin.Jd[:, :1] + WJh[:, 1] * lin.Jd[:, 1:]
-        cj = WJj[:, 0] * lin.Jd[:, :1] + WJj[:, 1] * lin.Jd[:, 1:]
+        wJd = w[:, None] * lin.Jd
+        ch = lin.Jh[:, 0] * wJd[:, :1] + lin.Jh[:, 1] * wJd[:, 1:]
+        cj = lin.Jj[:, 0] * wJd[:, :1] + lin.Jj[:, 1] * wJd[:, 1:]
         cols = np.arange(6)
         for v, g, c in ((vh, gh, ch), (vj, gj, cj)):
             sel = v >= 0
@@ -259,6 +264,10 @@ def solve(pb: BAProblem, opts: BAOptions | None = None, prior: DepthPrior | None
     opts = opts or BAOptions()
     if pb.free.all():
         raise ValueError("gauge: at least one pose must be fixed")
+    # sort the edges once by (host, target) so that every iteration sums frame-pair blocks in place
+    perm = np.lexsort((pb.edge_frame, pb.host[pb.edge_patch]))
+    pb = dataclasses.replace(pb, edge_patch=pb.edge_patch[perm], edge_frame=pb.edge_frame[perm],
+                             target=pb.target[perm], weight=pb.weight[perm])
     R, t, d = pb.R.copy(), pb.t.copy(), pb.inv_depth.astype(np.float64).copy()
     var = np.full(len(R), -1, dtype=np.int64)
     var[pb.free] = np.arange(int(pb.free.sum()))
@@ -293,7 +302,9 @@ def solve(pb: BAProblem, opts: BAOptions | None = None, prior: DepthPrior | None
             lam = min(lam * 8.0, 1e6)
         result.costs.append(cost)
     result.R, result.t, result.inv_depth = R, t, d
-    result.residual = np.where(lin.valid, np.linalg.norm(lin.r, axis=1), np.inf)
+    residual = np.empty(len(perm))
+    residual[perm] = np.where(lin.valid, np.linalg.norm(lin.r, axis=1), np.inf)
+    result.residual = residual
     return result
 
 

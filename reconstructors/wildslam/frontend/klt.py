@@ -28,7 +28,7 @@ from reconstructors.wildslam.graph import Edges, PatchGraph
 
 @dataclass(kw_only=True)
 class KLTOptions:
-    window: int = 21
+    window: int = 15
     levels: int = 3
     iterations: int = 30
     fb_max: float = 1.0
