@@ -99,6 +99,8 @@ BAD_SUITES = {
     "bad_seeds": ('sequences = ["{seq}"]\nseeds = 0\n[methods.a]\nmethod = "oracle"\n', "need at least one seed"),
     "bad_timeout": ('sequences = ["{seq}"]\ntimeout = -1\n[methods.a]\nmethod = "oracle"\n', "timeout = -1"),
     "bad_label": ('sequences = ["{seq}"]\n[methods."a b"]\nmethod = "oracle"\n', "label 'a b'"),
+    "twice": ('sequences = ["{seq}", "{seq}"]\n[methods.a]\nmethod = "oracle"\n', "is listed twice"),
+    "twin": ('sequences = ["{seq}", "{seq}/."]\n[methods.a]\nmethod = "oracle"\n', "is the same sequence as"),
     "missing_seq": ('sequences = ["/nonexistent/seq"]\n[methods.a]\nmethod = "oracle"\n',
                     "no such sequence folder or dataset name"),
 }

@@ -159,7 +159,11 @@ def validate_sequences(specs: list[str], base_dir: Path | None) -> list[Sequence
         seen[spec] = spec
         path = _resolve_sequence(spec, base_dir)
         seq = Sequence.load(path, check="header")
-        refs.append(SequenceRef(spec=spec, name=seq.name, path=str(path), hash=seq.content_hash(), n_frames=len(seq)))
+        digest = seq.content_hash()
+        twin = next((r for r in refs if r.hash == digest), None)
+        if twin is not None:
+            raise InputError(path, f"sequence {spec!r} is the same sequence as {twin.spec!r} (same content hash)")
+        refs.append(SequenceRef(spec=spec, name=seq.name, path=str(path), hash=digest, n_frames=len(seq)))
     names = [r.name for r in refs]
     for ref in refs:  # two folders with the same sequence name: tell their run folders apart by hash
         if names.count(ref.name) > 1:
