@@ -50,7 +50,7 @@ def _raise_interrupt(signum: int, frame: object) -> None:
               help=f"compare folder (default {DEFAULT_OUT})")
 @click.option("--suite", type=click.Path(path_type=Path), default=None, help="suite TOML file")
 @click.option("--seeds", type=click.IntRange(min=1), default=None, help="K seeds 0..K-1 per sequence and method")
-@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="runs at a time")
+@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="runs at a time (the local pool, or the workers of --cluster local)")
 @click.option("--cluster", default=None, metavar="ADDRESS|local",
               help="Dask scheduler address (tcp://host:8786), or 'local' for a LocalCluster of --jobs workers")
 @click.option("--timeout", type=float, default=None, help="wall-time limit of one run, seconds")
