@@ -272,3 +272,6 @@ def test_sample_depth_uses_colmap_pixel_convention():
     out = sample_depth(D, np.array([[0.5, 0.5], [3.99, 2.99], [1.2, 1.7], [4.0, 0.0], [-0.1, 1.0], [0.0, 2.0]]))
     assert out[0] == 1 and out[1] == 12 and np.isnan(out[2]) and np.isnan(out[3]) and np.isnan(out[4])
     assert out[5] == 9
+    # OpenCV convention: integer coordinates are pixel centres
+    cv = sample_depth(D, np.array([[0.0, 0.0], [0.49, 0.0], [0.51, 0.0], [-0.51, 0.0], [3.0, 2.0]]), pixel_centre=0.0)
+    assert cv[0] == 1 and cv[1] == 1 and cv[2] == 2 and np.isnan(cv[3]) and cv[4] == 12

@@ -23,6 +23,7 @@ from reconstructors.priors.masks import (
     segment_sky,
 )
 from reconstructors.priors.scale import ScaleAlignment, align_scale_median, align_scale_pairs, sample_depth
+from reconstructors.priors.settings import PriorSettings, Priors, is_synthetic, resolve_priors
 
 __all__ = [
     "ORACLE_LEARNED_LIKE", "DepthProvider", "FileDepth", "LearnedDepth", "OracleDepth", "make_depth_provider",
@@ -30,4 +31,5 @@ __all__ = [
     "ClassicalMasks", "FileMasks", "LearnedMasks", "MaskProvider", "NoMask", "OracleMasks", "make_mask_provider",
     "patch_keep_mask", "sample_patch_centres", "segment_sky",
     "ScaleAlignment", "align_scale_median", "align_scale_pairs", "sample_depth",
+    "PriorSettings", "Priors", "is_synthetic", "resolve_priors",
 ]

@@ -94,13 +94,14 @@ def align_scale_pairs(prior_depths: np.ndarray, patch_inverse_depths: np.ndarray
     return ScaleAlignment(alpha=float(np.median(1.0 / (inv[ok] * D[ok]))), n_reconstruction=n, n_prior=n)
 
 
-def sample_depth(depth_map: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Depth at pixel positions ``xy`` (N, 2; x right, y down, pixel centres at integers + 0.5 as in
-    COLMAP, so pixel (0, 0) spans [0, 1)): nearest pixel, NaN outside the image or where unknown."""
+def sample_depth(depth_map: np.ndarray, xy: np.ndarray, *, pixel_centre: float = 0.5) -> np.ndarray:
+    """Depth at pixel positions ``xy`` (N, 2; x right, y down): nearest pixel, NaN outside the image or
+    where unknown.  ``pixel_centre`` is where pixel (0, 0)'s centre lies: 0.5 in COLMAP's convention
+    (pixel (0, 0) spans [0, 1), the default), 0.0 in OpenCV's (``cv2.remap``, LK tracks)."""
     D = np.asarray(depth_map)
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    col = np.floor(xy[:, 0]).astype(np.int64)
-    row = np.floor(xy[:, 1]).astype(np.int64)
+    col = np.floor(xy[:, 0] - pixel_centre + 0.5).astype(np.int64)
+    row = np.floor(xy[:, 1] - pixel_centre + 0.5).astype(np.int64)
     inside = (col >= 0) & (col < D.shape[1]) & (row >= 0) & (row < D.shape[0])
     out = np.full(len(xy), np.nan, np.float64)
     out[inside] = D[row[inside], col[inside]]

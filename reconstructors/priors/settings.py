@@ -1,0 +1,123 @@
+"""The prior switches of issue 7 as one config mixin, and their resolution for a sequence.
+
+A reconstructor's ``Config`` inherits :class:`PriorSettings` to get the
+contract keys (``--set mask=... depth=... depth_noise=... depth_scale_error=...
+calib=...``) and calls :func:`resolve_priors` once per run; the returned
+:class:`Priors` carries the providers and a record of what was used, which
+goes into ``result.json`` so no comparison hides that a method had a prior the
+others lacked.
+
+Defaults (``auto``):
+
+- synthetic sequences (``sequence.json`` ``extra.generator`` is
+  ``wildbench.synth`` or ``wildbench.tiny``): oracle masks when the sequence
+  has ``semantics/`` (else none), and oracle depth corrupted like a learned
+  model (:data:`~reconstructors.priors.depth.ORACLE_LEARNED_LIKE`: 10% smooth
+  noise, 5% per-frame scale jitter, 2% holes, global scale 25% off);
+- real sequences: classical masks (HOG people + sky), and file depth when the
+  sequence has ``depth/`` (e.g. 7-Scenes' sensor), else no depth prior.
+
+An oracle level left unset (``None``) takes the learned-like value; set it to
+0 for exact ground truth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from reconstructors.priors.depth import ORACLE_LEARNED_LIKE, DepthProvider, make_depth_provider
+from reconstructors.priors.masks import MaskProvider, make_mask_provider
+from wildbench.errors import ConfigError
+from wildbench.sequence import Sequence
+
+SYNTHETIC_GENERATORS = ("wildbench.synth", "wildbench.tiny")
+
+
+def _h(text: str) -> dict[str, str]:
+    return {"help": text}
+
+
+@dataclass(kw_only=True)
+class PriorSettings:
+    """Config fields for masks, depth priors and calibration (mix into a reconstructor's ``Config``)."""
+
+    mask: Literal["auto", "off", "oracle", "file", "classical", "learned"] = field(default="auto", metadata=_h(
+        "keep-masks: auto (synthetic: oracle; real: classical), off, oracle, file, classical, learned"))
+    mask_classes: str = field(default="", metadata=_h(
+        "masked classes, comma-separated (default pedestrian,rider,vehicle,animal,sky)"))
+    mask_dilate: int = field(default=0, metadata=_h("grow masked areas by this many pixels"))
+    mask_folder: str = field(default="", metadata=_h("mask=file: folder of PNGs (default: the sequence's masks/)"))
+    mask_model: str = field(default="", metadata=_h("mask=learned: local transformers segmentation model folder"))
+    depth: Literal["auto", "off", "oracle", "file", "learned"] = field(default="auto", metadata=_h(
+        "depth prior: auto (synthetic: corrupted oracle; real: file when depth/ exists, else off), off, oracle, "
+        "file, learned"))
+    depth_noise: float | None = field(default=None, metadata=_h(
+        "oracle: smooth multiplicative noise (relative std; unset = 0.10)"))
+    depth_scale_error: float | None = field(default=None, metadata=_h(
+        "oracle: global scale error (0.25 = 25% too far; unset = 0.25)"))
+    depth_scale_jitter: float | None = field(default=None, metadata=_h(
+        "oracle: per-frame log-scale std (unset = 0.05)"))
+    depth_holes: float | None = field(default=None, metadata=_h("oracle: fraction of pixels unknown (unset = 0.02)"))
+    depth_folder: str = field(default="", metadata=_h("depth=file: folder of depth files (default: depth/)"))
+    depth_model: str = field(default="", metadata=_h("depth=learned: local Depth Anything model folder"))
+    calib: Literal["auto", "sequence"] = field(default="auto", metadata=_h(
+        "intrinsics: auto (self-calibration from the images, paper Sec. III-A) or sequence (sequence.json)"))
+
+
+@dataclass(kw_only=True)
+class Priors:
+    """The providers for one run and what was used (``record`` goes into ``result.json``)."""
+
+    mask: MaskProvider
+    depth: DepthProvider | None
+    record: dict[str, Any]
+
+
+def is_synthetic(sequence: Sequence) -> bool:
+    """Whether the sequence comes from one of wildbench's generators (its ground truth is exact)."""
+    return str(sequence.info.extra.get("generator", "")) in SYNTHETIC_GENERATORS
+
+
+def resolve_priors(sequence: Sequence, settings: PriorSettings, *, seed: int = 0) -> Priors:
+    """The mask and depth providers ``settings`` ask for on ``sequence`` (``auto`` resolved, see module doc).
+
+    Raises ConfigError for inconsistent settings (e.g. ``mask=learned`` without
+    ``mask_model``) and InputError when the sequence lacks what a provider needs.
+    """
+    synthetic = is_synthetic(sequence)
+    mask = settings.mask
+    if mask == "auto":
+        mask = ("oracle" if sequence.has("semantics") else "off") if synthetic else "classical"
+    mask_options: dict[str, Any] = {"dilate": settings.mask_dilate}
+    if mask in ("oracle", "learned") and settings.mask_classes:
+        mask_options["classes"] = settings.mask_classes
+    if mask == "file" and settings.mask_folder:
+        mask_options["folder"] = settings.mask_folder
+    if mask == "learned":
+        if not settings.mask_model:
+            raise ConfigError("mask=learned needs mask_model=<local model folder>")
+        mask_options["model"] = settings.mask_model
+    mask_provider = make_mask_provider(mask, sequence, **mask_options)
+
+    depth = settings.depth
+    if depth == "auto":
+        depth = ("oracle" if synthetic else "file") if sequence.has("depth") else "off"
+    depth_options: dict[str, Any] = {}
+    if depth == "oracle":
+        levels = {"noise": settings.depth_noise, "scale_error": settings.depth_scale_error,
+                  "scale_jitter": settings.depth_scale_jitter, "holes": settings.depth_holes}
+        depth_options = {k: ORACLE_LEARNED_LIKE[k] if v is None else float(v) for k, v in levels.items()}
+        depth_options["seed"] = seed
+    elif depth == "file" and settings.depth_folder:
+        depth_options["folder"] = settings.depth_folder
+    elif depth == "learned":
+        if not settings.depth_model:
+            raise ConfigError("depth=learned needs depth_model=<local model folder>")
+        depth_options["model"] = settings.depth_model
+    depth_provider = make_depth_provider(depth, sequence, **depth_options)
+
+    record = {"synthetic": synthetic, "mask": mask_provider.describe(),
+              "depth": depth_provider.describe() if depth_provider is not None else {"depth": "off"},
+              "calib": settings.calib, "requested": {"mask": settings.mask, "depth": settings.depth}}
+    return Priors(mask=mask_provider, depth=depth_provider, record=record)
