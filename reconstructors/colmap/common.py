@@ -171,14 +171,24 @@ class ColmapLog:
         return "\n".join(self.text().splitlines()[-lines:])
 
 
+#: Informational COLMAP log messages that say why mapping stopped or failed.
+REASON_MARKERS = ("No good initial", "Discarding", "failed", "Failed", "Cannot", "not enough", "Not enough")
+
+
 def log_reason_lines(text: str, limit: int = 6) -> list[str]:
-    """The warning/error lines of a glog excerpt (``W``/``E`` prefixed), message part only."""
-    out = []
+    """Why COLMAP gave up, from a glog excerpt: warning/error lines and the informational lines
+    with a :data:`REASON_MARKERS` phrase, message part only, de-duplicated, the last ``limit``."""
+    out: list[str] = []
     for line in text.splitlines():
-        if line[:1] in ("W", "E", "F") and "]" in line and line[1:2].isdigit():
-            message = line.split("]", 1)[1].strip()
-            if message and message not in out:
-                out.append(message)
+        if not (line[:1] in ("I", "W", "E", "F") and line[1:2].isdigit() and "]" in line):
+            continue
+        message = line.split("]", 1)[1].strip().lstrip("=> ").strip()
+        if not message:
+            continue
+        if line[0] != "I" or any(marker in message for marker in REASON_MARKERS):
+            if message in out:
+                out.remove(message)
+            out.append(message)
     return out[-limit:]
 
 

@@ -97,6 +97,7 @@ class GlomapReconstructor(Reconstructor):
             reason = (f"GLOMAP global mapping produced no model ({pairs['verified']} verified pairs of "
                       f"{pairs['total']}, two-view types {details['two_view_configurations']})")
             reason += ": " + "; ".join(reasons) if reasons else ": the view graph had no usable component"
+            details["colmap_log_tail"] = log.tail(40)
             raise ReconstructionFailed(reason, details=details, stages=timer.stages)
         progress("map", reconstructions[0].num_reg_images(), n)
         return ReconstructionOutput(reconstructions=reconstructions, stages=timer.stages, details=details,

@@ -142,6 +142,7 @@ class ColmapReconstructor(Reconstructor):
                       f"{pairs['total']}, two-view types {details['two_view_configurations']})")
             reason += ": " + "; ".join(reasons) if reasons else (
                 ": no initial image pair with enough inliers and triangulation angle was found")
+            details["colmap_log_tail"] = log.tail(40)
             raise ReconstructionFailed(reason, details=details, stages=timer.stages)
         progress("map", max(r.num_reg_images() for r in reconstructions), n)
         return ReconstructionOutput(reconstructions=reconstructions, stages=timer.stages, details=details,
