@@ -137,12 +137,13 @@ class SceneRenderer:
         verts, faces = arrays["vertices"], arrays["faces"]
         mesh = mi.Mesh(name, len(verts), len(faces), has_vertex_normals=False, has_vertex_texcoords="uv" in arrays)
         p = mi.traverse(mesh)
-        p["vertex_positions"] = mi.Float(verts.ravel())
-        p["faces"] = mi.UInt32(faces.ravel())
+        floats, ints = type(p["vertex_positions"]), type(p["faces"])  # mi.Float/UInt32 (JIT) or scalar storage
+        p["vertex_positions"] = floats(verts.ravel())
+        p["faces"] = ints(faces.ravel())
         if "uv" in arrays:
-            p["vertex_texcoords"] = mi.Float(arrays["uv"].ravel())
+            p["vertex_texcoords"] = floats(arrays["uv"].ravel())
         if texture is None:
-            mesh.add_attribute("vertex_color", 3, mi.Float(arrays["colour"].ravel()))
+            mesh.add_attribute("vertex_color", 3, floats(arrays["colour"].ravel()))
             texture = {"type": "mesh_attribute", "name": "vertex_color"}
         p.update()
         mesh.set_bsdf(mi.load_dict({"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": texture}}))
@@ -184,12 +185,13 @@ class SceneRenderer:
         """Place the camera (OpenCV world-to-camera) and every actor at video ``time`` seconds."""
         mi = self.mi
         T = w2c_to_mitsuba_c2w(R_w2c, t_w2c)[0]
-        self.params["sensor.to_world"] = mi.ScalarTransform4f(T.tolist()) if not is_jit(mi) else mi.Transform4f(T.tolist())
+        self.params["sensor.to_world"] = mi.Transform4f(T.tolist())
         self.R_w2c = np.asarray(R_w2c, float).reshape(3, 3)
         self.camera_center = invert(R_w2c, t_w2c)[1][0]
         verts = self.world.actor_vertices(time, self.camera_center[:2])
         for kind, name in self._dynamic.items():
-            self.params[f"{name}.vertex_positions"] = mi.Float(verts[kind].ravel())
+            key = f"{name}.vertex_positions"
+            self.params[key] = type(self.params[key])(verts[kind].ravel())
         self.params.update()
 
     def set_marker_reflectance(self, index: int, value: float) -> None:
