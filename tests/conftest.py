@@ -47,17 +47,18 @@ def shared_real() -> Path:
 
 @pytest.fixture(scope="session")
 def synth_sequence(tmp_path_factory):
-    """Factory ``synth_sequence(preset, frames=12, size=(160, 90), seed=0, spp=4, fps=10.0) -> Path``.
+    """Factory ``synth_sequence(preset, frames=40, size=(160, 90), seed=0, spp=4, fps=10.0) -> Path``.
 
     Renders a synthetic mitsuba sequence (:mod:`wildbench.synth`) once per test session and
     returns its folder (read-only: copy before changing). Keep sizes small: about 0.05-0.3 s per frame.
+    Every preset path is >= 20 m, so few frames mean big steps (40 frames: about 0.5 m per frame).
     """
     from wildbench.synth.generate import RenderConfig, render_cached
 
     root = tmp_path_factory.getbasetemp() / "synth"
     made: dict[RenderConfig, Path] = {}
 
-    def make(preset: str, frames: int = 12, size: tuple[int, int] = (160, 90), seed: int = 0, spp: int = 4,
+    def make(preset: str, frames: int = 40, size: tuple[int, int] = (160, 90), seed: int = 0, spp: int = 4,
              fps: float = 10.0) -> Path:
         config = RenderConfig(preset=preset, frames=frames, width=size[0], height=size[1], seed=seed, spp=spp,
                               fps=fps)
