@@ -24,7 +24,7 @@ import cv2  # noqa: F401  - load before pycolmap (see reconstructors.colmap.comm
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor
 from reconstructors.colmap.common import (ColmapLog, SfmConfig, _seed, common_details, log_reason_lines,
-                                          models_summary, plain, prepare)
+                                          models_summary, plain, prepare, Prepared)
 from wildbench.progress import Progress
 from wildbench.sequence import Sequence
 from wildbench.timing import Stopwatch
@@ -67,8 +67,6 @@ class GlomapReconstructor(Reconstructor):
     Config = GlomapConfig
 
     def reconstruct(self, sequence: Sequence, workdir: Path, seed: int, progress: Progress) -> ReconstructionOutput:
-        import pycolmap
-
         cfg: GlomapConfig = self.config  # type: ignore[assignment]
         timer = Stopwatch()
         log = ColmapLog(workdir / "colmap.log")
@@ -79,11 +77,19 @@ class GlomapReconstructor(Reconstructor):
             exc.details = {**details, **exc.details}
             raise
         details.update(prepared.details)
+        return self.map_prepared(prepared, workdir, seed, progress, timer, log, details)
+
+    def map_prepared(self, prepared: Prepared, workdir: Path, seed: int, progress: Progress, timer: Stopwatch,
+                     log: ColmapLog, details: dict[str, Any]) -> ReconstructionOutput:
+        """The ``map`` stage on an extracted and matched database."""
+        import pycolmap
+
+        cfg: GlomapConfig = self.config  # type: ignore[assignment]
         options = global_options(cfg, seed, prepared.fixed_intrinsics)
         details["mapper_options"] = plain(options.todict())
         n = len(prepared.names)
         out = workdir / "sparse"
-        out.mkdir()
+        out.mkdir(exist_ok=True)
         progress("map", 0, n)  # global_mapping offers no per-image callback
         with timer.stage("map"), log.capture("map"):
             results = pycolmap.global_mapping(prepared.database, prepared.image_root, out, options)

@@ -43,7 +43,7 @@ import cv2  # noqa: F401  - load before pycolmap (see reconstructors.colmap.comm
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor
 from reconstructors.colmap.common import (ColmapLog, SfmConfig, _help, _seed, common_details, log_reason_lines,
-                                          models_summary, plain, prepare)
+                                          models_summary, plain, prepare, Prepared)
 from wildbench.progress import Progress
 from wildbench.sequence import Sequence
 from wildbench.timing import Stopwatch
@@ -104,8 +104,6 @@ class ColmapReconstructor(Reconstructor):
     Config = ColmapConfig
 
     def reconstruct(self, sequence: Sequence, workdir: Path, seed: int, progress: Progress) -> ReconstructionOutput:
-        import pycolmap
-
         cfg: ColmapConfig = self.config  # type: ignore[assignment]
         timer = Stopwatch()
         log = ColmapLog(workdir / "colmap.log")
@@ -116,6 +114,14 @@ class ColmapReconstructor(Reconstructor):
             exc.details = {**details, **exc.details}
             raise
         details.update(prepared.details)
+        return self.map_prepared(prepared, workdir, seed, progress, timer, log, details)
+
+    def map_prepared(self, prepared: Prepared, workdir: Path, seed: int, progress: Progress, timer: Stopwatch,
+                     log: ColmapLog, details: dict[str, Any]) -> ReconstructionOutput:
+        """The ``map`` stage on an extracted and matched database."""
+        import pycolmap
+
+        cfg: ColmapConfig = self.config  # type: ignore[assignment]
         options, changes = incremental_options(cfg, seed, prepared.fixed_intrinsics)
         details["profile_changes"] = changes
         details["mapper_options"] = plain(options.todict())
@@ -127,7 +133,7 @@ class ColmapReconstructor(Reconstructor):
             progress("map", registered[0], n)
 
         out = workdir / "sparse"
-        out.mkdir()
+        out.mkdir(exist_ok=True)
         progress("map", 0, n)
         with timer.stage("map"), log.capture("map"):
             results = pycolmap.incremental_mapping(prepared.database, prepared.image_root, out, options,
