@@ -37,6 +37,10 @@ def test_unwritable_out_is_an_input_error(tmp_path):
     assert len(proc.stderr.strip().splitlines()) == 1
     proc = run_cli("datasets", "render", "forward", "--out", str(blocker))
     assert proc.returncode == 2 and "not a folder" in proc.stderr
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("keep me")
+    proc = run_cli("datasets", "render", "forward", "--out", str(tmp_path / "mine"))
+    assert proc.returncode == 2 and "refusing" in proc.stderr and (tmp_path / "mine" / "notes.txt").is_file()
 
 
 def test_render_then_cached_second_call(tmp_path):

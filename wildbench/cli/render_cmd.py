@@ -38,8 +38,15 @@ def check_writable(out: Path) -> None:
         raise InputError(out, "--out exists and is not a folder")
     if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
         raise InputError(out, f"--out is not writable ({parent} does not allow creating folders)")
-    if out.is_dir() and any(out.iterdir()) and not (out / "sequence.json").is_file():
-        raise InputError(out, "--out is a non-empty folder that is not a sequence folder; refusing to replace it")
+    if out.is_dir() and any(out.iterdir()):
+        import json
+
+        try:
+            generator = json.loads((out / "sequence.json").read_text()).get("extra", {}).get("generator")
+        except (OSError, ValueError, AttributeError):
+            generator = None
+        if generator != "wildbench.synth":
+            raise InputError(out, "--out is a non-empty folder that is not a synthetic sequence; refusing to replace it")
 
 
 @click.command("render")

@@ -62,6 +62,7 @@ class PathBuilder:
         self.time = 0.0
         self.dist = 0.0
         self._chunks: list[dict[str, np.ndarray]] = []
+        self.start()
 
     @property
     def duration(self) -> float:
@@ -126,7 +127,7 @@ class PathBuilder:
                           attrs={k: c[k] for k in ATTRS})
 
     def start(self) -> "PathBuilder":
-        """Remember the current state as the path's first sample (called by :func:`build_path`)."""
+        """Remember the current state as the path's first sample (done on construction; call before any segment)."""
         self._x0, self._y0, self._z0 = self.x, self.y, self.z
         return self
 
@@ -200,24 +201,27 @@ def _drone(b: PathBuilder, rng: np.random.Generator, i: int, target: float) -> N
 
 
 def _tour(b: PathBuilder, rng: np.random.Generator, i: int, target: float) -> None:
+    """Shorter versions of every challenge, in turn; one round lasts about 100 s (1000 frames at 10 fps)."""
     kind = i % 7
-    if kind == 0:
-        _forward(b, rng, i, target)
+    if kind == 0:  # open plaza first, then walk well away: its 45 m clearance would clear any street nearby
+        for side in (1.0, -1.0):
+            pan = _sway(np.deg2rad(30), 1.0)
+            b.walk(6.0, speed=0.8, look=lambda u, s=side, p=pan: s * np.pi / 2 + p(u), clearance=45.0, far=1.0)
+        b.walk(30.0, curve=rng.uniform(-0.2, 0.2))
     elif kind == 1:
-        for j in range(2):
-            _rotation(b, rng, j, target)
+        b.walk(10.0, curve=rng.uniform(-0.2, 0.2), look=_sway(np.deg2rad(4), 1))
     elif kind == 2:
-        _crowd(b, rng, i, target)
+        _rotation(b, rng, i, target)
     elif kind == 3:
-        _textureless(b, rng, i, target)
+        b.walk(10.0, speed=1.1, look=_sway(np.deg2rad(12), 1), crowd=1.0)
     elif kind == 4:
-        _far(b, rng, i, target)
+        _textureless(b, rng, i, target)
     elif kind == 5:
-        _loop_lap(b, 40.0)
+        _loop_lap(b, 25.0)
     else:  # a drone hop over the street: climb, fly, come down
-        b.walk(25.0, speed=3.0, pitch=-0.5, height_to=18.0, walking=False)
-        b.walk(25.0, speed=4.0, pitch=-0.7, walking=False, look=_sway(np.deg2rad(20), 1))
-        b.walk(25.0, speed=3.0, pitch=-0.3, height_to=EYE_HEIGHT, walking=False)
+        b.walk(15.0, speed=3.0, pitch=-0.5, height_to=15.0, walking=False)
+        b.walk(20.0, speed=4.0, pitch=-0.7, walking=False, look=_sway(np.deg2rad(20), 1))
+        b.walk(15.0, speed=3.0, pitch=-0.3, height_to=EYE_HEIGHT, walking=False)
 
 
 @dataclass(frozen=True)
@@ -236,8 +240,8 @@ PRESETS: dict[str, Preset] = {
     "far": Preset(_far, "slow sideways pans across an open plaza, buildings >= 45 m away (low parallax)"),
     "drone": Preset(_drone, f"fly-over at {DRONE_ALTITUDE:.0f} m looking down, lawnmower turns",
                     start_height=DRONE_ALTITUDE),
-    "tour": Preset(_tour, "one long walk through every challenge (forward, turns, crowd, textureless, far, loop, "
-                          "drone hop)"),
+    "tour": Preset(_tour, "one long walk through every challenge in turn (far plaza, forward, turns, crowd, "
+                          "textureless, loop, drone hop; ~100 s a round)"),
 }
 
 

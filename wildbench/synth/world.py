@@ -237,12 +237,16 @@ def build_world(path: CameraPath, seed: int, *, markers: list[tuple[np.ndarray, 
     half_d = LOT / 2 - rng.uniform(0.2, 1.6, n)
     rects = np.stack([cx - half_w, cy - half_d, cx + half_w, cy + half_d], 1)
     dist = _rect_distance(xy, rects)
-    ok = np.all(dist > attrs["clearance"][None, :], axis=1) & (rng.random(n) > 0.08)
+    # a lot keeps the clearance of its nearest path sample (a plaza does not clear a street that passes by
+    # later), and never comes closer than 4 m to any sample (the clearance itself where that is smaller)
+    near = np.argmin(dist, axis=1)
+    safety = np.minimum(attrs["clearance"], 4.0)
+    ok = (dist[np.arange(n), near] > attrs["clearance"][near]) & np.all(dist > safety[None, :], axis=1)
+    ok &= rng.random(n) > 0.08
     cap = np.where(dist < 20.0, attrs["max_height"][None, :], np.inf).min(axis=1)
     heights = np.minimum(rng.uniform(6.0, 23.0, n), np.minimum(cap, tx.TILE_M_H))
     ok &= heights > 4.0
     # textureless walls: many where the path asks for them, a few elsewhere
-    near = np.argmin(dist, axis=1)
     textureless_p = np.where(attrs["textureless"][near] > 0, 0.85, 0.08)
     rects, heights, textureless_p = rects[ok], heights[ok], textureless_p[ok]
     n_faces = 4 * len(rects)
