@@ -91,6 +91,8 @@ class PatchGraph:
         self.images: dict[int, np.ndarray] = {}  # grey uint8 images of frames inside the window
         self.masks: dict[int, np.ndarray] = {}  # keep-masks (bool) of frames inside the window, when given
         self.counter = 0  # frames offered so far
+        #: whether poses and depths are estimates (after initialisation) that can predict correspondences
+        self.poses_valid = False
 
     # -- frames and patches --------------------------------------------------
     def add_frame(self, f: int, R: np.ndarray, t: np.ndarray, image: np.ndarray, centres: np.ndarray,

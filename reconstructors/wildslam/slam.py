@@ -245,6 +245,7 @@ class PatchVO:
                 raise TrackingLost(f, f"initialisation failed: {self.stats.init_error}")
             return
         self.initialized = True
+        g.poses_valid = True
 
     def _two_view(self, a: int, b: int, pa: np.ndarray, xb: np.ndarray) -> str | None:
         """Set poses of all init keyframes and depths of their patches from an essential matrix; returns an

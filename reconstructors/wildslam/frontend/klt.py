@@ -4,7 +4,10 @@ For every requested edge (patch -> target frame) the patch is tracked from
 its known position nearest to the target (the host centre, or the edge
 already measured in the frame just before, so long edges are chained
 through short gaps), starting from the current reprojection prediction
-(``OPTFLOW_USE_INITIAL_FLOW``).  All points of one (reference frame, target
+(``OPTFLOW_USE_INITIAL_FLOW``); before initialisation, or when fewer than
+``retry_below`` of a pair's tracks survive (a sudden turn the motion model
+did not predict), the seed is the global image shift from phase correlation
+instead.  All points of one (reference frame, target
 frame) pair go into one OpenCV call, and one more call tracks them back for
 the forward-backward check.  The weight is
 ``exp(-(fb / fb_sigma)^2) * ncc`` where ``fb`` is the forward-backward error
@@ -35,6 +38,7 @@ class KLTOptions:
     fb_sigma: float = 0.5
     ncc_min: float = 0.5
     border: float = 2.0
+    retry_below: float = 0.3  # retry a frame pair from the image shift when fewer tracks than this survive
 
 
 class KLTEstimator:
@@ -53,6 +57,24 @@ class KLTEstimator:
         self.calls += 1
         return nxt.reshape(-1, 2).astype(np.float64), status.reshape(-1).astype(bool)
 
+    def _track(self, a: np.ndarray, b: np.ndarray, pts: np.ndarray, seed: np.ndarray, inside
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Forward LK from ``seed``, backward check; returns positions, fb errors, accepted."""
+        fwd, ok_f = self._lk(a, b, pts, seed)
+        back, ok_b = self._lk(b, a, fwd, pts)
+        fb = np.linalg.norm(back - pts, axis=1)
+        return fwd, fb, ok_f & ok_b & (fb < self.o.fb_max) & inside(fwd, self.o.border)
+
+    def _shift(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Global translation from image ``a`` to ``b`` by phase correlation at 1/4 resolution."""
+        k = 4
+        size = (max(a.shape[1] // k, 8), max(a.shape[0] // k, 8))
+        sa = cv2.resize(a, size, interpolation=cv2.INTER_AREA).astype(np.float32)
+        sb = cv2.resize(b, size, interpolation=cv2.INTER_AREA).astype(np.float32)
+        window = cv2.createHanningWindow(size, cv2.CV_32F)
+        (dx, dy), _ = cv2.phaseCorrelate(sa, sb, window)
+        return np.array([dx * a.shape[1] / size[0], dy * a.shape[0] / size[1]])
+
     def estimate(self, graph: PatchGraph, edges: Edges) -> tuple[np.ndarray, np.ndarray]:
         n = len(edges)
         targets, weights = np.zeros((n, 2)), np.zeros(n)
@@ -67,10 +89,14 @@ class KLTEstimator:
         for key in np.unique(pair):  # one LK call (plus its backward check) per frame pair
             sel = np.flatnonzero(pair == key)
             a, b = graph.images[int(ref_frame[sel[0]])], graph.images[int(edges.frame[sel[0]])]
-            fwd, ok_f = self._lk(a, b, ref_pos[sel], seed[sel])
-            back, ok_b = self._lk(b, a, fwd, ref_pos[sel])
-            fb = np.linalg.norm(back - ref_pos[sel], axis=1)
-            ok = ok_f & ok_b & (fb < self.o.fb_max) & inside(fwd, self.o.border)
+            if not graph.poses_valid:  # before initialisation poses predict nothing: use the image shift
+                seed[sel] = ref_pos[sel] + self._shift(a, b)
+            fwd, fb, ok = self._track(a, b, ref_pos[sel], seed[sel], inside)
+            if graph.poses_valid and ok.mean() < self.o.retry_below:
+                # the prediction failed (e.g. a sudden turn): retry the lost tracks from the image shift
+                lost = np.flatnonzero(~ok)
+                fwd2, fb2, ok2 = self._track(a, b, ref_pos[sel][lost], ref_pos[sel][lost] + self._shift(a, b), inside)
+                fwd[lost], fb[lost], ok[lost] = fwd2, fb2, ok2
             targets[sel] = fwd
             weights[sel] = np.where(ok, np.exp(-(fb / self.o.fb_sigma) ** 2), 0.0)
         # appearance similarity against the host snippet (one remap per target frame)
