@@ -40,3 +40,15 @@ def test_scalar_fallback_matches_llvm(tmp_path):
         assert (a.read_instances(i) == b.read_instances(i)).mean() > 0.995
         # different sample sequences at 2 spp: compare typical pixels, not every edge
         assert np.median(np.abs(a.read_image(i).astype(int) - b.read_image(i).astype(int))) < 8
+
+
+def test_llvm_is_found_and_used():
+    import shutil
+
+    from wildbench.synth.renderer import find_libllvm, load_mitsuba
+
+    if shutil.which("dpkg") is None or subprocess.run(["dpkg", "-s", "libllvm19"], capture_output=True).returncode:
+        pytest.skip("Debian's libllvm19 is not installed here")
+    lib = find_libllvm()
+    assert lib is not None and lib.is_file() and "libLLVM" in lib.name
+    assert load_mitsuba().variant() == "llvm_ad_rgb"
