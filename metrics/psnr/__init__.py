@@ -8,8 +8,8 @@ for the radiance field.
 """
 
 from metrics.psnr.image_metrics import psnr, ssim
-from metrics.psnr.proxy import (PROXY_LABEL, FramePoses, PsnrConfig, PsnrResult, SegmentResult, fill_unregistered,
-                                holdout_mask, psnr_for_poses, psnr_for_run, run_frame_poses, segment_bounds)
+from metrics.psnr.protocol import FramePoses, Unregistered, fill_unregistered, holdout_mask, run_frame_poses, segment_bounds
+from metrics.psnr.proxy import PROXY_LABEL, PsnrConfig, PsnrResult, SegmentResult, psnr_for_poses, psnr_for_run
 
-__all__ = ["PROXY_LABEL", "FramePoses", "PsnrConfig", "PsnrResult", "SegmentResult", "fill_unregistered",
+__all__ = ["PROXY_LABEL", "FramePoses", "PsnrConfig", "PsnrResult", "SegmentResult", "Unregistered", "fill_unregistered",
            "holdout_mask", "psnr", "psnr_for_poses", "psnr_for_run", "run_frame_poses", "segment_bounds", "ssim"]

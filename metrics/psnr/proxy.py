@@ -28,22 +28,20 @@ import math
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
 
 from metrics.psnr.field import FieldSettings, Normalisation, fit_field, make_rays, render_rays
 from metrics.psnr.image_metrics import psnr, ssim
+from metrics.psnr.protocol import FramePoses, Unregistered, holdout_mask, run_frame_poses, segment_bounds
 from wildbench.errors import InputError
 from wildbench.progress import Progress, null_progress
-from wildbench.sequence import Intrinsics, Sequence
+from wildbench.sequence import Sequence
 
 #: Label that every report of these numbers must carry.
 PROXY_LABEL = "PSNR proxy (CPU voxel radiance field, reduced resolution; not Nerfacto)"
-
-Unregistered = Literal["identity", "first"]
-
 
 def _help(text: str) -> dict:
     return {"help": text}
@@ -61,13 +59,13 @@ class PsnrConfig:
     width: int = field(default=80, metadata=_help("training/rendering width in pixels (height keeps the aspect)"))
     grid_size: int = field(default=96, metadata=_help("voxels per axis of the contracted grid"))
     samples_per_ray: int = field(default=48, metadata=_help("samples along each ray"))
-    iterations: int = field(default=1500, metadata=_help("Adam steps per segment"))
+    iterations: int = field(default=1200, metadata=_help("Adam steps per segment"))
     rays_per_batch: int = field(default=1024, metadata=_help("rays per step"))
     lr: float = field(default=0.1, metadata=_help("initial learning rate (decays exponentially to lr_final)"))
     lr_final: float = field(default=0.01, metadata=_help("final learning rate"))
-    tv_weight: float = field(default=1e-4, metadata=_help("total-variation weight on the grid"))
+    tv_weight: float = field(default=0.0, metadata=_help("total-variation weight on the grid"))
     near: float = field(default=0.05, metadata=_help("near plane, in units of the camera extent"))
-    threads: int = field(default=2, metadata=_help("torch CPU threads"))
+    threads: int = field(default=1, metadata=_help("torch CPU threads"))
     seed: int = field(default=0, metadata=_help("random seed of ray sampling"))
 
     def __post_init__(self) -> None:
@@ -140,77 +138,6 @@ class PsnrResult:
         """Flat columns for results tables (names say ``proxy``)."""
         return {"psnr_proxy_avg": self.psnr_avg, "psnr_proxy_min": self.psnr_min,
                 "psnr_proxy_max": self.psnr_max, "ssim_proxy_avg": self.ssim_avg}
-
-
-@dataclass(kw_only=True)
-class FramePoses:
-    """A world-to-camera pose and camera for every frame of a sequence."""
-
-    R: np.ndarray  # (N, 3, 3)
-    t: np.ndarray  # (N, 3)
-    intrinsics: list[Intrinsics]  # one per frame
-    registered: np.ndarray  # (N,) bool
-
-
-def segment_bounds(n_frames: int, segment_frames: int = 500, min_segment_frames: int = 50) -> list[tuple[int, int]]:
-    """``[start, stop)`` of each segment; a short trailing remainder joins the previous segment."""
-    bounds = [(s, min(s + segment_frames, n_frames)) for s in range(0, n_frames, segment_frames)]
-    if len(bounds) > 1 and bounds[-1][1] - bounds[-1][0] < min_segment_frames:
-        last = bounds.pop()
-        bounds[-1] = (bounds[-1][0], last[1])
-    return bounds
-
-
-def holdout_mask(n_frames: int, eval_interval: int = 8) -> np.ndarray:
-    """nerfstudio's interval split: True for held-out (eval) frames, ``i % eval_interval == 0``."""
-    return np.arange(n_frames) % eval_interval == 0
-
-
-def fill_unregistered(n_frames: int, frame_indices: np.ndarray, R: np.ndarray, t: np.ndarray,
-                      intrinsics: list[Intrinsics], mode: Unregistered = "identity") -> FramePoses:
-    """Poses for all ``n_frames`` from the registered ones (``frame_indices`` sorted, with their cameras).
-
-    ``identity``: unregistered frames get ``R = I, t = 0``; ``first``: the first registered frame's pose.
-    Unregistered frames use the first registered frame's camera.
-    """
-    frame_indices = np.asarray(frame_indices, dtype=np.int64)
-    if len(frame_indices) == 0:
-        raise ValueError("no registered frame")
-    out_R = np.tile(np.eye(3), (n_frames, 1, 1))
-    out_t = np.zeros((n_frames, 3))
-    if mode == "first":
-        out_R[:], out_t[:] = R[0], t[0]
-    out_R[frame_indices], out_t[frame_indices] = R, t
-    cams = [intrinsics[0]] * n_frames
-    for k, i in enumerate(frame_indices):
-        cams[int(i)] = intrinsics[k]
-    registered = np.zeros(n_frames, dtype=bool)
-    registered[frame_indices] = True
-    return FramePoses(R=out_R, t=out_t, intrinsics=cams, registered=registered)
-
-
-def run_frame_poses(run_dir: str | Path, sequence: Sequence, mode: Unregistered = "identity") -> FramePoses | None:
-    """Per-frame poses of a run folder's largest model (None when nothing is registered)."""
-    from wildbench.colmap_model import camera_to_intrinsics, image_name, read_reconstruction
-    from wildbench.run import RunFolder
-
-    run = RunFolder(run_dir)
-    dirs = run.model_dirs()
-    if run.result.status != "ok" or not dirs:
-        return None
-    rec = read_reconstruction(dirs[0])
-    index_of = {image_name(sequence, i): i for i in range(len(sequence))}
-    rows = []
-    for image in rec.images.values():
-        if image.has_pose and image.name in index_of:
-            pose = image.cam_from_world()
-            rows.append((index_of[image.name], pose.rotation.matrix(), np.asarray(pose.translation),
-                         camera_to_intrinsics(rec.cameras[image.camera_id])))
-    if not rows:
-        return None
-    rows.sort(key=lambda r: r[0])
-    return fill_unregistered(len(sequence), np.array([r[0] for r in rows]), np.stack([r[1] for r in rows]),
-                             np.stack([r[2] for r in rows]), [r[3] for r in rows], mode)
 
 
 def _load_images(sequence: Sequence, indices: np.ndarray, width: int, height: int) -> torch.Tensor:
