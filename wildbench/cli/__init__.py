@@ -17,7 +17,7 @@ from wildbench import __version__
 from wildbench.errors import WildbenchError
 
 COMMAND_MODULES = ("wildbench.cli.datasets_cmd", "wildbench.cli.run_cmd", "wildbench.cli.report_cmd",
-                   "wildbench.cli.compare_cmd", "wildbench.cli.metrics_cmd")
+                   "wildbench.cli.compare_cmd", "wildbench.cli.metrics_cmd", "wildbench.cli.export_cmd")
 
 
 class _Group(click.Group):
