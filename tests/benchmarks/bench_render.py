@@ -15,6 +15,7 @@ import resource
 import time
 
 import psutil
+import pytest
 
 from wildbench.synth.generate import RenderConfig, render_sequence
 
@@ -33,12 +34,16 @@ class _Clock:
             self.times.append(time.perf_counter())
             self.cpu.append(time.process_time())
             self.rss.append(self.proc.memory_info().rss)
+            if done % 100 == 0:
+                print(f"  frame {done}/{total}: RSS {self.rss[-1] / 2 ** 20:.0f} MiB, "
+                      f"{time.perf_counter() - self.times[0]:.0f} s", flush=True)
 
 
 def _peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+@pytest.mark.timeout(3600)
 def test_render_speed_512x288(benchmark, tmp_path):
     from wildbench.synth.renderer import load_mitsuba
 
@@ -64,6 +69,7 @@ def test_render_speed_512x288(benchmark, tmp_path):
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
 
 
+@pytest.mark.timeout(7200)
 def test_tour_memory(benchmark, tmp_path):
     frames = int(os.environ.get("WILDBENCH_BENCH_TOUR_FRAMES", "1000"))
     config = RenderConfig(preset="tour", frames=frames, width=512, height=288, fps=10.0, seed=0, spp=4)
