@@ -70,7 +70,8 @@ class CalibConfig:
     camera_model: Literal["SIMPLE_PINHOLE", "SIMPLE_RADIAL"] = field(default="SIMPLE_PINHOLE", metadata={
         "help": "shared camera model estimated (principal point fixed at the centre); the paper assumes a pinhole "
                 "without distortion, SIMPLE_RADIAL adds one distortion term for real lenses"})
-    max_num_features: int = field(default=4096, metadata={"help": "SIFT features per image"})
+    max_num_features: int = field(default=2048, metadata={
+        "help": "SIFT features per image (exhaustive matching cost grows with its square)"})
     max_image_size: int = field(default=1024, metadata={"help": "SIFT works on images at most this large"})
     max_H_inlier_ratio: float = field(default=0.95, metadata={
         "help": "two-view geometry: a pair is planar above this H inlier ratio (COLMAP default 0.8)"})

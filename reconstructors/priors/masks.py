@@ -337,28 +337,31 @@ def segment_sky(image: np.ndarray, *, work_size: int = 256, min_brightness: floa
 
 
 def detect_people(image: np.ndarray, *, hog: Any | None = None, min_height: int = 64, min_weight: float = 0.3,
-                  win_stride: int = 8) -> tuple[np.ndarray, np.ndarray]:
+                  win_stride: int = 8, max_side: int = 1280) -> tuple[np.ndarray, np.ndarray]:
     """OpenCV HOG people detections of an RGB uint8 image: boxes (N, 4) as x0, y0, x1, y1 and weights (N,).
 
-    The detector's window is 64x128; the image is upscaled so that people
-    ``min_height`` pixels tall fill it.  Detections below ``min_weight`` are dropped.
+    The detector's window is 64x128; the image is rescaled so that people
+    ``min_height`` pixels tall fill it, but never beyond ``max_side`` pixels on
+    its longer side (cost), so on large frames the smallest people found are
+    taller than ``min_height``.  Detections below ``min_weight`` are dropped.
     """
     import cv2
 
     if hog is None:
         hog = cv2.HOGDescriptor()
         hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
-    up = max(1.0, 128.0 / min_height)
     gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
-    if up > 1.0:
-        gray = cv2.resize(gray, None, fx=up, fy=up, interpolation=cv2.INTER_LINEAR)
+    scale = min(128.0 / min_height, max_side / max(gray.shape))
+    if abs(scale - 1.0) > 1e-3:
+        gray = cv2.resize(gray, None, fx=scale, fy=scale,
+                          interpolation=cv2.INTER_LINEAR if scale > 1 else cv2.INTER_AREA)
     if gray.shape[0] < 128 or gray.shape[1] < 64:
         return np.zeros((0, 4)), np.zeros(0)
     rects, weights = hog.detectMultiScale(gray, winStride=(win_stride, win_stride), padding=(8, 8), scale=1.05)
     rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
     weights = np.asarray(weights, dtype=np.float64).reshape(-1)
     good = weights >= min_weight
-    boxes = rects[good] / up
+    boxes = rects[good] / scale
     boxes[:, 2:] += boxes[:, :2]
     return boxes, weights[good]
 
@@ -448,7 +451,8 @@ def preprocess(image: np.ndarray, processor: Any | None, size: int, multiple: in
         return processor(images=image, return_tensors="pt")["pixel_values"]
     H, W = image.shape[:2]
     s = size / max(H, W)
-    h, w = (max(multiple, int(round(H * s / multiple)) * multiple), max(multiple, int(round(W * s / multiple)) * multiple))
+    h = max(multiple, int(round(H * s / multiple)) * multiple)
+    w = max(multiple, int(round(W * s / multiple)) * multiple)
     x = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR).astype(np.float32)
     x = (x / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
     return torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1)))[None]
