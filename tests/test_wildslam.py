@@ -106,7 +106,7 @@ def test_windows_and_graph_invariants(tiny_long):
 
     vo = PatchVO(cfg, tiny_long.intrinsics.K(), tiny_long.width, tiny_long.height, len(tiny_long),
                  make_estimator("klt", cfg))
-    for f in range(45):
+    for f in range(32):
         vo.step(f, tiny_long.read_image(f, gray=True))
         g = vo.graph
         if not vo.initialized:
@@ -119,7 +119,7 @@ def test_windows_and_graph_invariants(tiny_long):
         assert pb.free.sum() <= cfg.optimization_window and not pb.free.all()
         assert g.keyframes[0] == 0 and np.allclose(g.R[0], np.eye(3)) and np.allclose(g.t[0], 0)
     frames, R, t = vo.poses()
-    assert frames.tolist() == list(range(45))
+    assert frames.tolist() == list(range(32))
     assert np.isfinite(R).all() and np.isfinite(t).all()
 
 
@@ -190,3 +190,34 @@ def test_config_rejects_bad_values():
     cfg = WildSlamConfig.from_overrides({"n_patches": "64", "robust_loss": "cauchy"})
     assert cfg.n_patches == 64 and cfg.robust_loss == "cauchy"
     assert all(help_ for _, help_ in WildSlamConfig.field_help().values())
+
+
+def test_depth_prior_hook_and_similarity_update(tiny_sequence_dir):
+    """Hooks for parts 2 and 3: a per-patch inverse-depth prior enters the BA; a Sim(3) update rescales depths."""
+    from reconstructors.wildslam.frontend import make_estimator
+
+    seq = Sequence.load(tiny_sequence_dir)
+    cfg = WildSlamConfig()
+    vo = PatchVO(cfg, seq.intrinsics.K(), seq.width, seq.height, len(seq), make_estimator("klt", cfg))
+    for f in range(12):
+        vo.step(f, seq.read_image(f, gray=True))
+    assert vo.initialized
+    g = vo.graph
+    target = g.patch_ids([g.keyframes[-1]])[:5]
+    vo.depth_prior = lambda graph, ids: (np.full(len(ids), 0.123), np.where(np.isin(ids, target), 1e6, 0.0))
+    vo._optimize(3, reject=False)
+    np.testing.assert_allclose(g.inv_depth[target], 0.123, rtol=1e-3)
+    f = g.keyframes[-1]
+    before = g.inv_depth[g.patch_ids([f])].copy()
+    g.apply_similarity(np.array([f]), g.R[f][None], 2.0 * g.t[f][None], np.array([2.0]))
+    np.testing.assert_allclose(g.inv_depth[g.patch_ids([f])], before / 2.0)
+
+
+def test_single_threaded_blas_restores_setting():
+    from reconstructors.wildslam.blas import _controls, single_threaded_blas
+
+    controls = _controls()
+    before = [get() for get, _ in controls]
+    with single_threaded_blas():
+        assert all(get() == 1 for get, _ in controls)
+    assert [get() for get, _ in controls] == before

@@ -1,10 +1,12 @@
 """wildslam on small sequences of the synthetic mitsuba world (issue 6 "done when", at test size).
 
 Each preset is rendered once per session through the ``synth_sequence``
-fixture (skipped when the synthetic world or mitsuba is unavailable) at
-256x144 and 100 frames (10 fps: the presets then move ~0.24 m per frame,
-faster than the 300-frame versions).  Criteria: one model, every frame
-registered, zero breaks, Sim(3) ATE below 2 % of the path length.
+fixture (skipped when the synthetic world or mitsuba is unavailable) with
+100 frames (10 fps: the presets then move ~0.24 m per frame, faster than the
+300-frame versions): ``forward`` and ``loop`` at 256x144, ``textureless`` at
+the issue's 512x288 (at 256x144 its scale drifts to ~3.3 % ATE with the
+classical LK frontend; measured, not hidden).  Criteria: one model, every
+frame registered, zero breaks, Sim(3) ATE below 2 % of the path length.
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ from wildbench.geometry import camera_centers
 from wildbench.progress import null_progress
 from wildbench.sequence import Sequence
 
-FRAMES, SIZE = 100, (256, 144)
+FRAMES = 100
+SIZES = {"forward": (256, 144), "loop": (256, 144), "textureless": (512, 288)}
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +34,7 @@ def render(request):
 
     def make(preset: str) -> Sequence:
         try:
-            return Sequence.load(factory(preset, frames=FRAMES, size=SIZE))
+            return Sequence.load(factory(preset, frames=FRAMES, size=SIZES[preset]))
         except (ImportError, RuntimeError) as exc:  # mitsuba or its LLVM back-end missing
             pytest.skip(f"cannot render the synthetic world: {exc}")
 

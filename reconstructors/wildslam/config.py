@@ -49,6 +49,12 @@ class WildSlamConfig(ReconstructorConfig):
     klt_fb_sigma: float = field(default=0.5, metadata=_h("weight exp(-(fb/sigma)^2) of the forward-backward error (px, default 0.5)"))
     klt_ncc_min: float = field(default=0.5, metadata=_h(
         "reject tracks whose appearance NCC with the host snippet is below this (default 0.5)"))
+    klt_retry_below: float = field(default=0.0, metadata=_h(
+        "after initialisation, retry a frame pair from the global image shift (phase correlation) when fewer "
+        "than this fraction of its tracks survive (default 0 = off: on the synthetic textureless walk the "
+        "retried tracks were wrong often enough to break the scale)"))
+    klt_refine_from_host: bool = field(default=False, metadata=_h(
+        "re-align chained tracks against the host image (default false: no measurable gain, extra LK calls)"))
     appearance_size: int = field(default=7, metadata=_h("side of the appearance snippet used for the NCC weight (px, default 7)"))
     # backend
     ba_iterations: int = field(default=2, metadata=_h("LM iterations per new frame (default 2; DPVO runs 2 BA iterations per update)"))
@@ -56,6 +62,9 @@ class WildSlamConfig(ReconstructorConfig):
         "robust loss on reprojection errors (default huber; DPVO relies on its learned weights instead)"))
     robust_scale: float = field(default=1.5, metadata=_h("robust loss scale in pixels (default 1.5)"))
     outlier_px: float = field(default=4.0, metadata=_h("edges whose residual after BA exceeds this are dropped (px, default 4)"))
+    pnp_min_observations: int = field(default=4, metadata=_h(
+        "a new frame's pose is refined by PnP on patches with at least this many edges (default 4; DPVO "
+        "has no PnP step, it starts BA from the motion model)"))
     # keyframes and motion
     keyframe_index: int = field(default=4, metadata=_h(
         "the keyframe this many from the newest is the culling candidate (default 4; DPVO KEYFRAME_INDEX 4)"))

@@ -25,6 +25,7 @@ import numpy as np
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor
 from reconstructors.wildslam.backend import ba
+from reconstructors.wildslam.blas import single_threaded_blas
 from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.frontend import make_estimator
 from reconstructors.wildslam.frontend.base import CorrespondenceEstimator
@@ -84,6 +85,9 @@ class PatchVO:
         self.timer = timer or LightStopwatch()
         self.initialized = False
         self.stats = VOStats()
+        #: Optional per-patch inverse-depth prior for the BA (part 2's depth-regularised BA, paper Eq. 2):
+        #: ``depth_prior(graph, patch_ids) -> (values, weights)``, weight 0 = no prior for that patch.
+        self.depth_prior: Callable[[PatchGraph, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
         self.border = max(cfg.appearance_size // 2 + 1, cfg.patch_size // 2 + 1, 4)
         self.min_distance = 0.5 * np.sqrt(width * height / cfg.n_patches)
 
@@ -187,6 +191,12 @@ class PatchVO:
         sel = (g.e_frame == f) & (g.e_weight > 0)
         if hosts_before is not None:
             sel &= g.host(g.e_patch) < hosts_before
+        # only patches whose depth rests on several observations: a fresh patch's depth is still close to
+        # its median initialisation and would bias the translation
+        n_obs = np.bincount(g.e_patch, minlength=len(g.inv_depth))
+        mature = sel & (n_obs[g.e_patch] >= cfg.pnp_min_observations)
+        if mature.sum() >= max(cfg.min_tracked, 6):
+            sel = mature
         sel = np.flatnonzero(sel)
         if len(sel) < max(cfg.min_tracked, 6):
             return
@@ -334,8 +344,13 @@ class PatchVO:
             pb, use, patches, frames = self._problem(poses, upto)
             if len(use) == 0:
                 return
+            prior = None
+            if self.depth_prior is not None:
+                values, weights = self.depth_prior(g, patches)
+                has = np.flatnonzero(np.asarray(weights) > 0)
+                prior = ba.DepthPrior(patch=has, value=np.asarray(values)[has], weight=np.asarray(weights)[has])
             res = ba.solve(pb, ba.BAOptions(iterations=iterations, robust=cfg.robust_loss,
-                                            robust_scale=cfg.robust_scale))
+                                            robust_scale=cfg.robust_scale), prior)
             g.R[frames[pb.free]], g.t[frames[pb.free]] = res.R[pb.free], res.t[pb.free]
             g.inv_depth[patches] = res.inv_depth
             if reject:
@@ -388,6 +403,10 @@ class WildSlamReconstructor(Reconstructor):
         self.mask_provider = mask_provider
 
     def reconstruct(self, sequence: Sequence, workdir: Path, seed: int, progress: Progress) -> ReconstructionOutput:
+        with single_threaded_blas():
+            return self._reconstruct(sequence, seed, progress)
+
+    def _reconstruct(self, sequence: Sequence, seed: int, progress: Progress) -> ReconstructionOutput:
         cfg: WildSlamConfig = self.config  # type: ignore[assignment]
         timer = LightStopwatch()
         intr = sequence.intrinsics

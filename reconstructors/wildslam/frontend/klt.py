@@ -38,7 +38,9 @@ class KLTOptions:
     fb_sigma: float = 0.5
     ncc_min: float = 0.5
     border: float = 2.0
-    retry_below: float = 0.3  # retry a frame pair from the image shift when fewer tracks than this survive
+    refine_from_host: bool = False
+    refine_max: float = 1.5  # px
+    retry_below: float = 0.0  # retry a frame pair from the image shift when fewer tracks than this survive
 
 
 class KLTEstimator:
@@ -64,6 +66,28 @@ class KLTEstimator:
         back, ok_b = self._lk(b, a, fwd, pts)
         fb = np.linalg.norm(back - pts, axis=1)
         return fwd, fb, ok_f & ok_b & (fb < self.o.fb_max) & inside(fwd, self.o.border)
+
+    def _refine(self, graph: PatchGraph, edges: Edges, ref_frame: np.ndarray, targets: np.ndarray,
+                weights: np.ndarray) -> None:
+        """Re-align chained tracks against the patch's host image (one fine-level LK call per host/target
+        pair, seeded by the chained result), so chaining errors do not accumulate along a track; a
+        refinement that moves more than ``refine_max`` px is not trusted and the chained target stays."""
+        host = graph.host(edges.patch)
+        todo = (weights > 0) & (ref_frame != host)
+        pair = host * (len(graph.added) + 1) + edges.frame
+        o = self.o
+        for key in np.unique(pair[todo]):  # one call per (host, target) pair
+            sel = np.flatnonzero(todo & (pair == key))
+            a, b = graph.images[int(host[sel[0]])], graph.images[int(edges.frame[sel[0]])]
+            nxt, st, _ = cv2.calcOpticalFlowPyrLK(
+                a, b, graph.centre[edges.patch[sel]].astype(np.float32).reshape(-1, 1, 2),
+                targets[sel].astype(np.float32).reshape(-1, 1, 2).copy(), winSize=(o.window, o.window), maxLevel=1,
+                flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+                criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, o.iterations, 0.01))
+            self.calls += 1
+            nxt = nxt.reshape(-1, 2).astype(np.float64)
+            good = st.reshape(-1).astype(bool) & (np.linalg.norm(nxt - targets[sel], axis=1) < o.refine_max)
+            targets[sel[good]] = nxt[good]
 
     def _shift(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Global translation from image ``a`` to ``b`` by phase correlation at 1/4 resolution."""
@@ -99,6 +123,8 @@ class KLTEstimator:
                 fwd[lost], fb[lost], ok[lost] = fwd2, fb2, ok2
             targets[sel] = fwd
             weights[sel] = np.where(ok, np.exp(-(fb / self.o.fb_sigma) ** 2), 0.0)
+        if self.o.refine_from_host:
+            self._refine(graph, edges, ref_frame, targets, weights)
         # appearance similarity against the host snippet (one remap per target frame)
         host_snip = graph.appearance(edges.patch)
         sim = np.zeros(n)
@@ -116,7 +142,8 @@ class KLTEstimator:
 
 def _factory(config: Any) -> KLTEstimator:
     return KLTEstimator(KLTOptions(window=config.klt_window, levels=config.klt_levels, fb_max=config.klt_fb_max,
-                                   fb_sigma=config.klt_fb_sigma, ncc_min=config.klt_ncc_min))
+                                   fb_sigma=config.klt_fb_sigma, ncc_min=config.klt_ncc_min,
+                                   retry_below=config.klt_retry_below, refine_from_host=config.klt_refine_from_host))
 
 
 ESTIMATORS["klt"] = _factory
