@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from metrics.psnr import (PROXY_LABEL, PsnrConfig, fill_unregistered, holdout_mask, psnr, psnr_for_run,
-                          segment_bounds, ssim)
+from metrics.psnr import (PROXY_LABEL, PsnrConfig, fill_unregistered, holdout_mask, psnr, psnr_for_run, read_psnr,
+                          segment_bounds, ssim, write_psnr)
 from reconstructors.oracle import OracleConfig, OracleReconstructor
 from wildbench import tiny
 from wildbench.colmap_model import build_reconstruction, image_name
@@ -20,7 +20,7 @@ from wildbench.run import RunResult, write_run
 from wildbench.sequence import Intrinsics, Sequence, SequenceWriter
 
 #: Small enough for the test suite (a few seconds per fit on one core).
-TEST_CONFIG = dict(width=64, grid_size=64, samples_per_ray=32, iterations=300, rays_per_batch=768, threads=1)
+TEST_CONFIG = dict(width=64, grid_size=64, samples_per_ray=32, iterations=200, rays_per_batch=768, threads=1)
 
 
 def make_revisit_sequence(out: Path, *, frames: int = 64, width: int = 64, height: int = 48,
@@ -121,12 +121,17 @@ def test_result_is_labelled_deterministic_and_counts_unregistered(revisit, tmp_p
     assert [(s.n_train, s.n_test) for s in first.segments] == [(35, 5), (21, 3)]
     other = psnr_for_run(tmp_path / "drop", revisit, PsnrConfig(**{**config.__dict__, "unregistered": "first"}))
     assert other.psnr_avg != first.psnr_avg
+    write_psnr(tmp_path / "drop", first)
+    assert read_psnr(tmp_path / "drop") == first
 
 
 def test_failed_run_gives_nan(revisit, tmp_path):
     write_run(tmp_path / "failed", RunResult(status="failed", method="x", config={}, seed=0, error="boom"))
     result = psnr_for_run(tmp_path / "failed", revisit, PsnrConfig(**TEST_CONFIG))
     assert math.isnan(result.psnr_avg) and result.segments == [] and "not evaluated" in result.note
+    write_psnr(tmp_path / "failed", result)
+    back = read_psnr(tmp_path / "failed")
+    assert math.isnan(back.psnr_avg) and back.note == result.note and read_psnr(tmp_path) is None
 
 
 def test_segments_and_holdout_follow_the_paper():
@@ -157,3 +162,21 @@ def test_image_metrics():
     mse = (noisy - x).pow(2).flatten(1).mean(1)
     assert torch.allclose(psnr(noisy, x), -10 * torch.log10(mse))
     assert (ssim(noisy, x) < 1).all() and (ssim(torch.rand(2, 20, 24, 3), x) < 0.2).all()
+
+
+def test_metrics_cli_psnr_writes_psnr_json(tiny_sequence_dir, tmp_path):
+    import json
+
+    from tests.conftest import run_cli
+
+    run = tmp_path / "run"
+    execute(OracleReconstructor(), Sequence.load(tiny_sequence_dir), run)
+    proc = run_cli("metrics", str(run), "--json", "--psnr", "--psnr-set", "iterations=20", "--psnr-set", "width=32",
+                   "--psnr-set", "grid_size=16", "--psnr-set", "samples_per_ray=8")
+    assert proc.returncode == 0, proc.stderr
+    flat = json.loads(proc.stdout)
+    stored = read_psnr(run)
+    assert flat["psnr_proxy_avg"] == stored.psnr_avg and stored.config["iterations"] == 20
+    assert set(stored.columns()) <= set(flat)
+    bad = run_cli("metrics", str(run), "--psnr", "--psnr-set", "grid=3")
+    assert bad.returncode == 2 and "unknown PSNR config key" in bad.stderr

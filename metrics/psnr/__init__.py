@@ -9,7 +9,9 @@ for the radiance field.
 
 from metrics.psnr.image_metrics import psnr, ssim
 from metrics.psnr.protocol import FramePoses, Unregistered, fill_unregistered, holdout_mask, run_frame_poses, segment_bounds
-from metrics.psnr.proxy import PROXY_LABEL, PsnrConfig, PsnrResult, SegmentResult, psnr_for_poses, psnr_for_run
+from metrics.psnr.proxy import (PROXY_LABEL, PSNR_FILE, PsnrConfig, PsnrResult, SegmentResult, psnr_for_poses,
+                               psnr_for_run, read_psnr, write_psnr)
 
-__all__ = ["PROXY_LABEL", "FramePoses", "PsnrConfig", "PsnrResult", "SegmentResult", "Unregistered", "fill_unregistered",
-           "holdout_mask", "psnr", "psnr_for_poses", "psnr_for_run", "run_frame_poses", "segment_bounds", "ssim"]
+__all__ = ["PROXY_LABEL", "PSNR_FILE", "FramePoses", "PsnrConfig", "PsnrResult", "SegmentResult", "Unregistered", "fill_unregistered",
+           "holdout_mask", "psnr", "psnr_for_poses", "psnr_for_run", "run_frame_poses", "read_psnr", "segment_bounds", "ssim",
+           "write_psnr"]

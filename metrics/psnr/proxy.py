@@ -91,6 +91,28 @@ class PsnrConfig:
         known = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in data.items() if k in known})
 
+    @classmethod
+    def from_overrides(cls, overrides: dict[str, Any] | None = None) -> "PsnrConfig":
+        """A config from ``key=value`` strings (``--set``); unknown keys and bad values raise ConfigError."""
+        import typing
+
+        from reconstructors.base import _coerce
+        from wildbench.errors import ConfigError
+
+        overrides = dict(overrides or {})
+        hints = typing.get_type_hints(cls)
+        unknown = sorted(set(overrides) - set(hints))
+        if unknown:
+            raise ConfigError(f"unknown PSNR config key(s) {', '.join(unknown)}; known: {', '.join(sorted(hints))}")
+        try:
+            return cls(**{k: _coerce(v, hints[k], k) for k, v in overrides.items()})
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"PsnrConfig: {exc}") from None
+
+
+#: File the metrics command writes into a run folder.
+PSNR_FILE = "psnr.json"
+
 
 @dataclass(kw_only=True)
 class SegmentResult:
@@ -131,6 +153,8 @@ class PsnrResult:
     def from_dict(cls, data: dict[str, Any]) -> "PsnrResult":
         data = dict(data)
         data["segments"] = [SegmentResult(**s) for s in data.get("segments", [])]
+        for key in ("psnr_avg", "psnr_min", "psnr_max", "ssim_avg"):  # JSON stores NaN as null
+            data[key] = math.nan if data.get(key) is None else float(data[key])
         known = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in data.items() if k in known})
 
@@ -240,3 +264,25 @@ def psnr_for_run(run_dir: str | Path, sequence: Sequence | str | Path | None = N
                           config=config.to_dict(), n_frames=len(sequence), n_registered=0,
                           note=f"run status {run.result.status!r} with no registered frame: not evaluated")
     return psnr_for_poses(sequence, poses, config, progress)
+
+
+def write_psnr(run_dir: str | Path, result: PsnrResult) -> Path:
+    """Write ``RUN_DIR/psnr.json`` (atomically)."""
+    from wildbench.fsutil import atomic_write_json
+
+    path = Path(run_dir) / PSNR_FILE
+    atomic_write_json(path, result.to_dict())
+    return path
+
+
+def read_psnr(run_dir: str | Path) -> PsnrResult | None:
+    """``RUN_DIR/psnr.json``, or None when the run has not been scored."""
+    import json
+
+    path = Path(run_dir) / PSNR_FILE
+    if not path.is_file():
+        return None
+    try:
+        return PsnrResult.from_dict(json.loads(path.read_text()))
+    except (json.JSONDecodeError, TypeError, KeyError) as exc:
+        raise InputError(path, f"malformed PSNR result ({exc})") from None

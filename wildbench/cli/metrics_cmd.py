@@ -33,8 +33,12 @@ def _table(rows: dict) -> str:
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="metrics config override (repeatable)")
 @click.option("--json", "as_json", is_flag=True, help="print the flat metrics as JSON instead of a table")
 @click.option("--describe", is_flag=True, help="also print the metric definitions")
+@click.option("--psnr", "with_psnr", is_flag=True,
+              help="also the PSNR proxy (metrics.psnr, about a minute per 500 frames); writes RUN_DIR/psnr.json")
+@click.option("--psnr-set", "psnr_overrides", multiple=True, metavar="KEY=VALUE",
+              help="PSNR proxy config override (repeatable), e.g. iterations=600")
 def metrics_command(run_dir: Path, sequence_dir: Path | None, overrides: tuple[str, ...], as_json: bool,
-                    describe: bool) -> None:
+                    describe: bool, with_psnr: bool = False, psnr_overrides: tuple[str, ...] = ()) -> None:
     """Score RUN_DIR, write RUN_DIR/metrics.json and print the figures."""
     from metrics.evaluate import MetricsConfig, evaluate_run, write_metrics
     from reconstructors.base import parse_set_options
@@ -45,13 +49,26 @@ def metrics_command(run_dir: Path, sequence_dir: Path | None, overrides: tuple[s
     result = evaluate_run(run_dir, sequence, config)
     path = write_metrics(run_dir, result, config)
     flat = result.to_flat()
+    # -- PSNR proxy (metrics.psnr, issue 11): its own file, its columns appended --------------------
+    psnr_path = None
+    if with_psnr:
+        from metrics.psnr import PROXY_LABEL, PsnrConfig, psnr_for_run, write_psnr
+        from wildbench.progress import PrintProgress
+
+        psnr_config = PsnrConfig.from_overrides(parse_set_options(psnr_overrides))
+        psnr_result = psnr_for_run(run_dir, sequence, psnr_config, progress=PrintProgress(prefix="[psnr] "))
+        psnr_path = write_psnr(run_dir, psnr_result)
+        flat = {**flat, **psnr_result.columns()}
+    # ---------------------------------------------------------------------------------------------
     if as_json:
         click.echo(json.dumps(flat, indent=2))
     else:
         click.echo(_table(flat))
         for note in result.notes:
             click.echo(f"note: {note}")
-        click.echo(f"-> {path}")
+        if psnr_path is not None:
+            click.echo(f"note: psnr_proxy_* / ssim_proxy_* are a {PROXY_LABEL}")
+        click.echo(f"-> {path}" + (f", {psnr_path}" if psnr_path is not None else ""))
     if describe:
         click.echo(config.describe())
 
