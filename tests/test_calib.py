@@ -50,6 +50,8 @@ def test_glomap_focal_within_3_percent_on_the_room(room, tmp_path):
     assert result.n_registered >= 0.5 * len(result.frames)
     record = json.loads(json.dumps(result.to_dict()))
     assert record["path"] == "glomap" and record["attempts"][0]["ok"]
+    assert set(record["attempts"][0]["registered"]) <= set(result.frames)
+    assert len(record["attempts"][0]["registered"]) == result.n_registered
     assert {s["name"] for s in record["stages"]} >= {"calib.select", "calib.features", "calib.glomap"}
 
 
@@ -59,13 +61,16 @@ def test_glomap_focal_within_3_percent_on_synthetic_presets(request, preset, tmp
     from reconstructors.priors import make_mask_provider
     from tests.test_priors_masks import SYNTH_CONFIG, synth_or_skip
 
-    seq = synth_or_skip(request, preset)
+    # the tour opens on a 15 s plaza (grass, buildings 45 m away) that GLOMAP cannot register: give the
+    # init 24 s of it at 2 fps, as its 600-frame scan would on the full video, so it reaches the street
+    config = {"frames": 48, "fps": 2.0} if preset == "tour" else {}
+    seq = synth_or_skip(request, preset, **config)
     masks = make_mask_provider("oracle", seq)
     result = initialise_intrinsics(seq, tmp_path, CalibConfig(), seed=0, mask_provider=masks)
     truth = seq.intrinsics.focal
     err = _focal_error(result, truth)
     size = "x".join(map(str, SYNTH_CONFIG["size"]))
-    print(f"calib synth {preset} {size}: path {result.path}, focal {result.intrinsics.focal:.2f} vs {truth:.2f} "
+    print(f"calib synth {preset} {size} ({len(seq)} frames): path {result.path}, focal {result.intrinsics.focal:.2f} vs {truth:.2f} "
           f"({100 * err:.2f}%), {len(result.frames)} frames, {result.wall_s:.1f} s")
     assert result.path == "glomap", result.reason
     assert err < MAX_FOCAL_ERROR
@@ -116,7 +121,7 @@ def test_static_camera_falls_back_to_the_fov_prior(room, tmp_path):
 
 def test_failed_mappers_are_recorded_before_the_prior(room, tmp_path):
     """Mappers whose answer is implausible are reported one by one, then the prior is used."""
-    config = CalibConfig(n_init=6, max_num_features=500, min_fov_deg=170.0, max_fov_deg=179.0)
+    config = CalibConfig(n_init=10, max_num_features=500, min_fov_deg=170.0, max_fov_deg=179.0)
     result = initialise_intrinsics(room, tmp_path, config)
     assert result.path == "fov_prior"
     assert [a["mapper"] for a in result.attempts] == ["glomap", "incremental"]

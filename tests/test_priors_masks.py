@@ -111,13 +111,14 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
 SYNTH_CONFIG = {"frames": 24, "size": (256, 144), "fps": 5.0}
 
 
-def synth_or_skip(request, preset: str) -> Sequence:
-    """The synthetic world's ``preset`` at :data:`SYNTH_CONFIG`, or a skip while its fixture is missing."""
+def synth_or_skip(request, preset: str, **config) -> Sequence:
+    """The synthetic world's ``preset`` at :data:`SYNTH_CONFIG` (updated by ``config``), or a skip while
+    its fixture is missing."""
     try:
         make = request.getfixturevalue("synth_sequence")
     except pytest.FixtureLookupError:
         pytest.skip("the synthetic world's synth_sequence fixture is not in tests/conftest.py yet")
-    return Sequence.load(make(preset, **SYNTH_CONFIG))
+    return Sequence.load(make(preset, **{**SYNTH_CONFIG, **config}))
 
 
 # -- oracle -------------------------------------------------------------------

@@ -77,8 +77,8 @@ class CalibConfig:
         "help": "two-view geometry: a pair is planar above this H inlier ratio (COLMAP default 0.8)"})
     mappers: tuple[str, ...] = field(default=("glomap", "incremental"), metadata={
         "help": "mappers tried in order before the field-of-view prior"})
-    min_registered: int = field(default=5, metadata={"help": "a model must register at least this many frames"})
-    min_registered_ratio: float = field(default=0.5, metadata={
+    min_registered: int = field(default=8, metadata={"help": "a model must register at least this many frames"})
+    min_registered_ratio: float = field(default=0.3, metadata={
         "help": "... and at least this fraction of the selected frames"})
     min_fov_deg: float = field(default=10.0, metadata={"help": "reject estimates with a narrower field of view"})
     max_fov_deg: float = field(default=150.0, metadata={"help": "reject estimates with a wider field of view"})
@@ -295,8 +295,11 @@ def initialise_intrinsics(sequence: Sequence, workdir: str | Path, config: Calib
                     n_reg = int(best.num_reg_images())
                     camera = camera_to_intrinsics(next(iter(best.cameras.values())))
                     fov = _fov_deg(camera.focal, W, H)
+                    index_of = {image_name(sequence, i): i for i in frames}
+                    registered = sorted(index_of[im.name] for im in best.images.values()
+                                        if im.has_pose and im.name in index_of)
                     attempt.update(n_registered=n_reg, focal=camera.focal, fov_deg=fov,
-                                   intrinsics=camera.to_dict())
+                                   intrinsics=camera.to_dict(), registered=registered)
                     if n_reg < need:
                         attempt["reason"] = f"{mapper} registered {n_reg} of {len(frames)} frames (need {need})"
                     elif not config.min_fov_deg <= fov <= config.max_fov_deg:
