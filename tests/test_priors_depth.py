@@ -19,6 +19,7 @@ from reconstructors.priors import (
     align_scale_median,
     align_scale_pairs,
     make_depth_provider,
+    prior_inverse_depths,
     sample_depth,
 )
 from reconstructors.priors.depth import clip_outliers, smooth_field
@@ -275,3 +276,13 @@ def test_sample_depth_uses_colmap_pixel_convention():
     # OpenCV convention: integer coordinates are pixel centres
     cv = sample_depth(D, np.array([[0.0, 0.0], [0.49, 0.0], [0.51, 0.0], [-0.51, 0.0], [3.0, 2.0]]), pixel_centre=0.0)
     assert cv[0] == 1 and cv[1] == 1 and cv[2] == 2 and np.isnan(cv[3]) and cv[4] == 12
+
+
+def test_prior_inverse_depths_initialise_new_patches():
+    D = np.full((4, 5), 2.0, np.float32)
+    D[1, 1] = np.nan
+    inv, has = prior_inverse_depths(D, np.array([[0.5, 0.5], [1.5, 1.5], [9.0, 9.0]]), alpha=0.5, fallback=0.3)
+    np.testing.assert_allclose(inv, [1.0, 0.3, 0.3])
+    assert has.tolist() == [True, False, False]
+    with pytest.raises(ValueError, match="alpha"):
+        prior_inverse_depths(D, np.zeros((1, 2)), alpha=float("nan"), fallback=1.0)

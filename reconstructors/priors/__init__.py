@@ -22,7 +22,13 @@ from reconstructors.priors.masks import (
     sample_patch_centres,
     segment_sky,
 )
-from reconstructors.priors.scale import ScaleAlignment, align_scale_median, align_scale_pairs, sample_depth
+from reconstructors.priors.scale import (
+    ScaleAlignment,
+    align_scale_median,
+    align_scale_pairs,
+    prior_inverse_depths,
+    sample_depth,
+)
 from reconstructors.priors.settings import PriorSettings, Priors, is_synthetic, resolve_priors
 
 __all__ = [
@@ -30,6 +36,6 @@ __all__ = [
     "FrameSkippedWarning", "FrameUnusable", "PriorFileError",
     "ClassicalMasks", "FileMasks", "LearnedMasks", "MaskProvider", "NoMask", "OracleMasks", "make_mask_provider",
     "patch_keep_mask", "sample_patch_centres", "segment_sky",
-    "ScaleAlignment", "align_scale_median", "align_scale_pairs", "sample_depth",
+    "ScaleAlignment", "align_scale_median", "align_scale_pairs", "prior_inverse_depths", "sample_depth",
     "PriorSettings", "Priors", "is_synthetic", "resolve_priors",
 ]

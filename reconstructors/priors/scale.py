@@ -107,3 +107,21 @@ def sample_depth(depth_map: np.ndarray, xy: np.ndarray, *, pixel_centre: float =
     out[inside] = D[row[inside], col[inside]]
     out[~(np.isfinite(out) & (out > 0))] = np.nan
     return out
+
+
+def prior_inverse_depths(depth_map: np.ndarray, xy: np.ndarray, alpha: float, *, fallback: float,
+                         pixel_centre: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Initial inverse depths of new patches at ``xy`` from an aligned prior: ``1 / (alpha * D(x))``.
+
+    Returns ``(inv_depth (N,), has_prior (N,) bool)``; patches without a valid
+    prior depth get ``fallback`` (e.g. the median inverse depth of the
+    latest keyframes, DPVO's initialisation) and ``has_prior`` False, so the
+    BA adds the prior residual only where it is True.
+    """
+    if not (np.isfinite(alpha) and alpha > 0):
+        raise ValueError(f"alpha must be a positive number, got {alpha}")
+    D = sample_depth(depth_map, xy, pixel_centre=pixel_centre)
+    has = np.isfinite(D)
+    inv = np.full(len(D), float(fallback), np.float64)
+    inv[has] = 1.0 / (alpha * D[has])
+    return inv, has
