@@ -221,3 +221,16 @@ def test_single_threaded_blas_restores_setting():
     with single_threaded_blas():
         assert all(get() == 1 for get, _ in controls)
     assert [get() for get, _ in controls] == before
+
+
+def test_tracking_loss_starts_a_new_model_and_says_why(tiny_long, tmp_path):
+    frames = [tiny_long.read_image(i) for i in range(40)]
+    frames[16] = np.zeros_like(frames[16])  # a black frame: nothing can be tracked into it
+    seq = _write(tmp_path, frames, name="gap")
+    out = _run(seq, tmp_path)
+    assert out.details["models"] == 2 and len(out.details["breaks"]) == 1, out.details
+    brk = out.details["breaks"][0]
+    assert brk["frame"] == 16 and "tracked" in brk["reason"]
+    first, second = (model_poses(r, seq).frame_indices.tolist() for r in out.reconstructions)
+    assert first == list(range(16))  # the lost frame is in neither model
+    assert 16 not in second and second[-1] == 39 and out.details["registered"] == 16 + len(second)

@@ -123,6 +123,16 @@ class PatchGraph:
         self.added[f] = True
         self._pending_dropped.append(f)
 
+    def forget(self, f: int) -> None:
+        """Take frame ``f`` out again (tracking was lost while adding it): no pose, patches or edges."""
+        if f in self.keyframes:
+            self.keyframes.remove(f)
+        self.added[f] = self.is_keyframe[f] = False
+        self.patch_valid[f * self.n_patches:(f + 1) * self.n_patches] = False
+        self.keep_edges((self.host(self.e_patch) != f) & (self.e_frame != f))
+        for store in (self.images, self.appearances, self.masks):
+            store.pop(f, None)
+
     def patch_ids(self, frames: np.ndarray | list[int]) -> np.ndarray:
         """Valid patch ids of ``frames``."""
         frames = np.asarray(frames, dtype=np.int64)

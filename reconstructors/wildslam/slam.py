@@ -439,11 +439,21 @@ class WildSlamReconstructor(Reconstructor):
                 vo.step(f, image, mask)
             except TrackingLost as lost:
                 last_error = lost.reason
-                if vo.initialized:  # a new model starts at the next frame
+                attempts.append(vo.stats)
+                if vo.initialized:  # the model ends before this frame; a new one starts with it
+                    vo.graph.forget(f)
                     breaks.append({"frame": lost.frame, "reason": lost.reason})
                     models.append(vo)
-                attempts.append(vo.stats)
-                vo = None
+                    vo = PatchVO(cfg, K, sequence.width, sequence.height, n, make_estimator(cfg.estimator, cfg),
+                                 timer)
+                    try:
+                        vo.step(f, image, mask)
+                    except TrackingLost as again:
+                        last_error = again.reason
+                        attempts.append(vo.stats)
+                        vo = None
+                else:
+                    vo = None
             elapsed = time.perf_counter() - t0
             progress("wildslam", f + 1, n, fps=round((f + 1) / max(elapsed, 1e-9), 1))
         if vo is not None:
