@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import cv2  # noqa: F401  - before pycolmap: the other order crashes cv2's PNG writer
 import numpy as np
 import pytest
 
-from reconstructors.colmap.common import (SfmConfig, camera_params, extract, log_reason_lines, sequential_pairs,
-                                          ColmapLog)
+from reconstructors.colmap.common import (ColmapLog, SfmConfig, camera_params, extract, log_reason_lines,
+                                          prepared_from_database, sequential_pairs)
 from reconstructors.colmap.incremental import FAST_PROFILE, ColmapConfig, incremental_options
 from reconstructors.colmap import incremental as incremental_module
 from wildbench import registry
@@ -19,6 +20,7 @@ from wildbench.execute import execute
 from wildbench.geometry import camera_centers
 from wildbench.run import RunFolder
 from wildbench.sequence import Intrinsics, Sequence, SequenceWriter
+from wildbench.timing import Stopwatch
 
 METHODS = ("colmap", "glomap")
 
@@ -278,35 +280,63 @@ def test_single_thread_runs_are_repeatable(method, tmp_path):
 # -- synthetic world ---------------------------------------------------------------------------------
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", METHODS)
-def test_forward_preset_one_model_accurate(method, synth_sequence, tmp_path):
+def test_forward_preset_one_model_accurate(synth_sequence, tmp_path):
+    """Both mappers: >= 95 % of the frames in one model, Sim(3) ATE < 1 % of the path length.
+
+    ``colmap`` runs end to end; ``glomap`` maps the same database (the same features and matches, as
+    the baselines share them) to save a second extraction and matching; its full run is covered by
+    the rotation test.
+    """
+    import shutil
+
     seq = Sequence.load(synth_sequence("forward", frames=100, size=(512, 288)))
     progress = Recorder()
-    result = execute(registry.build(method, {}), seq, tmp_path / "run", progress=progress)
-    assert result.status == "ok", result.error
-    _check_run_folder(tmp_path / "run", result, seq)
-    rec = RunFolder(tmp_path / "run").reconstructions()[0]
-    n_registered, ate_pct = ate_pct_of_path(rec, seq)
-    assert n_registered >= 0.95 * len(seq)
-    assert ate_pct < 1.0
-    assert progress.last("extract") == (len(seq), len(seq))
-    done, total = progress.last("match")
-    assert done == total == result.details["pairs"]["total"]
-    assert progress.last("map") == (n_registered, len(seq))
-    assert result.details["pairs"]["loop_candidates"] > 0  # retrieval ran and added non-sequential pairs
-    camera = rec.cameras[next(iter(rec.cameras))]
-    # known intrinsics stay fixed through mapping
-    assert list(camera.params) == pytest.approx(result.details["initial_camera"]["params"])
+    result = execute(registry.build("colmap", {}), seq, tmp_path / "run", progress=progress, keep_work=True)
+    workdir = Path(result.details["workdir"])
+    try:
+        assert result.status == "ok", result.error
+        _check_run_folder(tmp_path / "run", result, seq)
+        rec = RunFolder(tmp_path / "run").reconstructions()[0]
+        n_registered, ate_pct = ate_pct_of_path(rec, seq)
+        assert n_registered >= 0.95 * len(seq), "colmap"
+        assert ate_pct < 1.0, f"colmap: ATE {ate_pct:.2f} % of the path"
+        assert progress.last("extract") == (len(seq), len(seq))
+        done, total = progress.last("match")
+        assert done == total == result.details["pairs"]["total"]
+        assert progress.last("map") == (n_registered, len(seq))
+        assert result.details["pairs"]["loop_candidates"] > 0  # retrieval ran and added non-sequential pairs
+        camera = rec.cameras[next(iter(rec.cameras))]
+        assert list(camera.params) == pytest.approx(result.details["initial_camera"]["params"])  # kept fixed
+
+        prepared = prepared_from_database(seq, workdir / "database.db", result.details)
+        glomap = registry.build("glomap", {})
+        (tmp_path / "glomap").mkdir()
+        glomap_progress = Recorder()
+        out = glomap.map_prepared(prepared, tmp_path / "glomap", 0, glomap_progress, Stopwatch(),
+                                  ColmapLog(tmp_path / "glomap" / "log.txt"), dict(result.details))
+        largest = max(out.reconstructions, key=lambda r: r.num_reg_images())
+        n_registered, ate_pct = ate_pct_of_path(largest, seq)
+        assert n_registered >= 0.95 * len(seq), "glomap"
+        assert ate_pct < 1.0, f"glomap: ATE {ate_pct:.2f} % of the path"
+        assert glomap_progress.last("map") == (n_registered, len(seq))
+        assert [s.name for s in out.stages] == ["map"]
+        assert out.details["focal_prior"]["mapper_warning"] is None  # the sequence's focal is a prior
+        camera = largest.cameras[next(iter(largest.cameras))]
+        assert list(camera.params) == pytest.approx(result.details["initial_camera"]["params"])
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("method", METHODS)
 def test_rotation_preset_outputs_are_well_formed(method, synth_sequence, tmp_path):
-    seq = Sequence.load(synth_sequence("rotation", frames=48, size=(320, 180)))
+    seq = Sequence.load(synth_sequence("rotation", frames=40, size=(320, 180)))
     result = execute(registry.build(method, {"known_intrinsics": "false"}), seq, tmp_path / "run")
     assert result.status in ("ok", "failed")
     _check_run_folder(tmp_path / "run", result, seq)
     assert result.details["focal_prior"]["has_prior_focal_length"] is False
+    if method == "glomap" and result.status == "ok":
+        assert "prior focal" in result.details["focal_prior"]["mapper_warning"]  # GLOMAP's own warning, kept
     try:
         from metrics.evaluate import evaluate_run
     except ImportError:

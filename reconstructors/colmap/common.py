@@ -468,6 +468,19 @@ def prepare(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progre
                     image_ids=image_ids, fixed_intrinsics=bool(details["fixed_intrinsics"]), details=details)
 
 
+def prepared_from_database(sequence: Sequence, database: Path, details: dict[str, Any]) -> Prepared:
+    """A :class:`Prepared` for an existing database of ``sequence`` (e.g. a kept work folder), so another
+    mapper can run on exactly the same features and matches; ``details`` are the run's extraction details."""
+    import pycolmap
+
+    names = [image_name(sequence, i) for i in range(len(sequence))]
+    with pycolmap.Database.open(database) as db:
+        id_of = {im.name: im.image_id for im in db.read_all_images()}
+    return Prepared(database=Path(database), image_root=(sequence.root / "images").resolve(), names=names,
+                    image_ids=[int(id_of[n]) for n in names], fixed_intrinsics=bool(details["fixed_intrinsics"]),
+                    details=dict(details))
+
+
 def common_details(cfg: SfmConfig, seed: int) -> dict[str, Any]:
     """Version and determinism facts every baseline run records."""
     deterministic = cfg.threads == 1

@@ -11,7 +11,8 @@ needs it and it warns when fewer than half the cameras have one:
   focal, principal point and distortion fixed;
 * otherwise the focal starts at COLMAP's default ``1.2 max(W, H)`` *without*
   a prior flag and is refined (GLOMAP prints its warning; the run records
-  ``focal_prior.has_prior_focal_length = false`` and the final focal).
+  ``focal_prior.has_prior_focal_length = false``, GLOMAP's warning in
+  ``focal_prior.mapper_warning``, and the final focal in ``models``).
 """
 
 from __future__ import annotations
@@ -28,6 +29,10 @@ from reconstructors.colmap.common import (ColmapLog, SfmConfig, _seed, common_de
 from wildbench.progress import Progress
 from wildbench.sequence import Sequence
 from wildbench.timing import Stopwatch
+
+
+#: What GLOMAP logs when too few cameras have a focal-length prior.
+FOCAL_PRIOR_WARNING = "cameras have prior focal lengths"
 
 
 @dataclass(kw_only=True)
@@ -96,7 +101,8 @@ class GlomapReconstructor(Reconstructor):
         reconstructions = sorted(results.values(), key=lambda r: r.num_reg_images(), reverse=True)
         details["models"] = models_summary(reconstructions)
         map_log = log.text("map")
-        details["focal_prior"]["mapper_warned"] = "focal" in map_log.lower() and "prior" in map_log.lower()
+        details["focal_prior"]["mapper_warning"] = next(
+            (line.split("]", 1)[-1].strip() for line in map_log.splitlines() if FOCAL_PRIOR_WARNING in line), None)
         if not reconstructions or not any(r.num_reg_images() for r in reconstructions):
             reasons = log_reason_lines(map_log)
             pairs = details["pairs"]

@@ -51,6 +51,8 @@ def test_bench_stages(benchmark, synth_sequence, tmp_path, frames):
         for stage in timer.stages:
             report[f"{stage.name}_s"] = stage.wall_s
         report["pairs"] = prepared.details["pairs"]["total"]
+        print(f"\n[{frames} frames] extract {report['extract_s']:.1f} s, match {report['match_s']:.1f} s "
+              f"({report['pairs']} pairs)", flush=True)
         for name, make in MAPPERS.items():
             mapper = make()
             mapper_timer = Stopwatch()
@@ -61,6 +63,9 @@ def test_bench_stages(benchmark, synth_sequence, tmp_path, frames):
                                          {**common_details(cfg, 0), **prepared.details})
             report[f"map_{name}_s"] = time.perf_counter() - t0
             report[f"registered_{name}"] = max(r.num_reg_images() for r in result.reconstructions)
+            print(f"[{frames} frames] map {name} {report[f'map_{name}_s']:.1f} s, "
+                  f"{report[f'registered_{name}']} registered in the largest of "
+                  f"{len(result.reconstructions)} model(s)", flush=True)
 
     benchmark.pedantic(run, rounds=1, iterations=1)
     benchmark.extra_info.update(report)
