@@ -46,7 +46,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Literal
+from typing import Any, Iterable, Iterator, Literal
 
 import cv2  # noqa: F401  - must be loaded before pycolmap: the other order crashes cv2's PNG writer
 import numpy as np
@@ -250,13 +250,15 @@ def _seed(seed: int) -> int:
 
 
 def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progress: Progress,
-            log: ColmapLog) -> tuple[Path, dict[str, Any]]:
-    """SIFT extraction into a new database; returns it and the extraction details."""
+            log: ColmapLog, *, image_names: list[str] | None = None) -> tuple[Path, dict[str, Any]]:
+    """SIFT extraction into a new database; returns it and the extraction details.
+
+    ``image_names`` restricts extraction to those frames (COLMAP image names); default every frame."""
     import pycolmap
 
     database = workdir / "database.db"
     image_root = (sequence.root / "images").resolve()
-    names = [image_name(sequence, i) for i in range(len(sequence))]
+    names = list(image_names) if image_names is not None else [image_name(sequence, i) for i in range(len(sequence))]
     details: dict[str, Any] = {}
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = cfg.camera_model
@@ -372,8 +374,12 @@ def loop_candidate_pairs(database: Path, image_ids: list[int], cfg: SfmConfig, s
 
 
 def match(database: Path, names: list[str], image_ids: list[int], cfg: SfmConfig, seed: int, progress: Progress,
-          log: ColmapLog, workdir: Path, *, compute_relative_pose: bool = False) -> dict[str, Any]:
-    """Sequential + loop-candidate matching with geometric verification; returns the matching details."""
+          log: ColmapLog, workdir: Path, *, compute_relative_pose: bool = False,
+          extra_pairs: Iterable[tuple[int, int]] = ()) -> dict[str, Any]:
+    """Sequential + loop-candidate matching with geometric verification; returns the matching details.
+
+    ``extra_pairs`` (indices into ``names``, e.g. a SLAM's accepted loops) are matched as well; pairs
+    already sequential or retrieved are not matched twice."""
     import pycolmap
 
     n = len(names)
@@ -384,7 +390,8 @@ def match(database: Path, names: list[str], image_ids: list[int], cfg: SfmConfig
         loop, info = loop_candidate_pairs(database, image_ids, cfg, seed, exclude_within=cfg.overlap)
         retrieval.update(info)
     loop_pairs = sorted({(i, j) for i, j, _ in loop} - sequential)
-    pairs = sorted(sequential) + loop_pairs
+    extra = sorted({(min(i, j), max(i, j)) for i, j in extra_pairs if i != j} - sequential - set(loop_pairs))
+    pairs = sorted(sequential) + loop_pairs + extra
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = _threads(cfg)
     matching.use_gpu = False
@@ -407,9 +414,11 @@ def match(database: Path, names: list[str], image_ids: list[int], cfg: SfmConfig
         progress("match", start + len(chunk), len(pairs))
     verified, configurations = verified_pairs(database, image_ids, cfg.min_num_inliers)
     loop_verified = [p for p in loop_pairs if p in verified]
+    extra_verified = [p for p in extra if p in verified]
     return {
         "pairs": {"sequential": len(sequential), "loop_candidates": len(loop_pairs), "total": len(pairs),
-                  "verified": len(verified), "loop_verified": len(loop_verified)},
+                  "verified": len(verified), "loop_verified": len(loop_verified), "extra": len(extra),
+                  "extra_verified": len(extra_verified)},
         "two_view_configurations": configurations,
         "loop_verified_pairs": [[int(i), int(j)] for i, j in loop_verified[:200]],
         "retrieval": retrieval,
