@@ -77,7 +77,7 @@ def revisit(tmp_path_factory) -> Sequence:
 def scores(revisit, tmp_path_factory) -> dict[str, float]:
     """PSNR proxy of ground truth, breaks, three noise levels and random poses (printed for the report)."""
     root = tmp_path_factory.mktemp("psnr_runs")
-    runs = {"gt": {}, "break_translation": {"jumps": 1}, "break_rotation": {"rotation_jumps": 1,
+    runs = {"gt": {}, "gt_similarity": {"transform": True}, "break_translation": {"jumps": 1}, "break_rotation": {"rotation_jumps": 1,
                                                                            "rotation_jump_deg": 30.0},
             "noise_0.5": {"pose_noise": 0.5}, "noise_1": {"pose_noise": 1.0}, "noise_2": {"pose_noise": 2.0}}
     out = {}
@@ -98,6 +98,11 @@ def test_break_and_random_rank_below_ground_truth(scores):
     for name in ("break_translation", "break_rotation"):
         assert scores[name] > scores["random"] + 3.0
     assert scores["gt/ssim"] > scores["break_rotation/ssim"] > scores["random/ssim"]
+
+
+def test_gauge_does_not_matter(scores):
+    """A random similarity transform of the whole reconstruction leaves the proxy (nearly) unchanged."""
+    assert abs(scores["gt"] - scores["gt_similarity"]) < 0.2
 
 
 def test_psnr_falls_monotonically_with_pose_noise(scores):

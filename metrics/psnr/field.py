@@ -3,7 +3,8 @@
 The field is a ``(1 + 3)``-channel grid (density logit, RGB logits) over
 the cube ``[-2, 2]^3`` of nerfstudio's L-infinity scene contraction, read
 with trilinear interpolation (``grid_sample``).  Space is first normalised
-so that every camera centre of the segment lies in the unit cube; what
+(axes along the principal directions of the camera centres, one isotropic
+scale) so that every camera centre of the segment lies in the unit cube; what
 lies beyond (the rest of an unbounded outdoor scene) is squeezed into the
 shell ``1 < |x|_inf < 2``.  Samples along a ray follow nerfacto's
 piecewise spacing (half linear up to distance 1, half linear in disparity
@@ -46,19 +47,31 @@ class FieldSettings:
 
 @dataclass(kw_only=True)
 class Normalisation:
-    """World to normalised coordinates: ``x_n = (x - center) * scale``."""
+    """World to normalised coordinates: ``x_n = scale * rotation @ (x - center)``."""
 
     center: np.ndarray
     scale: float
+    rotation: np.ndarray  # (3, 3), rows are the principal axes of the camera centres
 
     @classmethod
     def from_centers(cls, centers: np.ndarray) -> "Normalisation":
-        """Fit the unit cube around camera centres (isotropic; degenerate extents get scale 1)."""
+        """Fit the unit cube around camera centres, axes along their principal directions.
+
+        Aligning the grid with the trajectory makes the proxy (nearly) independent of the
+        reconstruction's gauge; the scale is isotropic, and degenerate extents get scale 1.
+        """
         centers = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
-        lo, hi = centers.min(axis=0), centers.max(axis=0)
+        mean = centers.mean(axis=0)
+        rotation = np.eye(3)
+        if len(centers) >= 2 and np.all(np.isfinite(centers)):
+            _, _, vt = np.linalg.svd(centers - mean, full_matrices=True)
+            rotation = vt * np.where(vt.sum(axis=1, keepdims=True) < 0, -1.0, 1.0)  # a fixed sign per axis
+        local = (centers - mean) @ rotation.T
+        lo, hi = local.min(axis=0), local.max(axis=0)
         half = float(np.max(hi - lo)) / 2.0
         finite = np.isfinite(half) and half > 1e-9
-        return cls(center=(lo + hi) / 2.0, scale=1.0 / (1.1 * half) if finite else 1.0)
+        center = mean + ((lo + hi) / 2.0) @ rotation
+        return cls(center=center, scale=1.0 / (1.1 * half) if finite else 1.0, rotation=rotation)
 
 
 def make_rays(R_w2c: np.ndarray, t_w2c: np.ndarray, K: np.ndarray, width: int, height: int,
@@ -74,9 +87,9 @@ def make_rays(R_w2c: np.ndarray, t_w2c: np.ndarray, K: np.ndarray, width: int, h
     pix = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)  # (P, 3)
     cam = np.einsum("nij,pj->npi", np.linalg.inv(K), pix)  # (N, P, 3)
     R_c2w = np.transpose(R, (0, 2, 1))
-    dirs = np.einsum("nij,npj->npi", R_c2w, cam)
+    dirs = np.einsum("nij,npj->npi", norm.rotation @ R_c2w, cam)
     dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
-    origins = (-np.einsum("nij,nj->ni", R_c2w, t) - norm.center) * norm.scale  # (N, 3)
+    origins = (-np.einsum("nij,nj->ni", R_c2w, t) - norm.center) @ norm.rotation.T * norm.scale  # (N, 3)
     origins = np.broadcast_to(origins[:, None, :], dirs.shape)
     return (torch.from_numpy(np.ascontiguousarray(origins.reshape(-1, 3), dtype=np.float32)),
             torch.from_numpy(np.ascontiguousarray(dirs.reshape(-1, 3), dtype=np.float32)))
