@@ -10,7 +10,7 @@ shell ``1 < |x|_inf < 2``.  Samples along a ray follow nerfacto's
 piecewise spacing (half linear up to distance 1, half linear in disparity
 up to ``far``), and pixels are composited by standard volume rendering.
 Training is plain Adam on the grid with a coarse-to-fine schedule (the grid
-is upsampled once, DVGO/Plenoxels style) and a small total-variation term.
+is upsampled once, DVGO/Plenoxels style) and an optional total-variation term (off by default).
 
 Everything is vectorised torch: rays are processed in batches, never pixel
 by pixel.  Randomness comes from one ``torch.Generator``, so a fit is
