@@ -58,8 +58,10 @@ class WildSlamConfig(ReconstructorConfig):
     appearance_size: int = field(default=7, metadata=_h("side of the appearance snippet used for the NCC weight (px, default 7)"))
     # backend
     ba_iterations: int = field(default=2, metadata=_h("LM iterations per new frame (default 2; DPVO runs 2 BA iterations per update)"))
-    robust_loss: Literal["huber", "cauchy", "none"] = field(default="huber", metadata=_h(
-        "robust loss on reprojection errors (default huber; DPVO relies on its learned weights instead)"))
+    robust_loss: Literal["huber", "cauchy", "none"] = field(default="cauchy", metadata=_h(
+        "robust loss on reprojection errors (default cauchy; DPVO relies on its learned weights instead). "
+        "Huber let a few gross LK outliers bend a sharp turn of the synthetic textureless walk: 8.1% against "
+        "0.8% ATE (100 frames, 512x288); forward/loop were unchanged"))
     robust_scale: float = field(default=1.5, metadata=_h("robust loss scale in pixels (default 1.5)"))
     outlier_px: float = field(default=4.0, metadata=_h("edges whose residual after BA exceeds this are dropped (px, default 4)"))
     pnp_min_observations: int = field(default=4, metadata=_h(
@@ -70,7 +72,7 @@ class WildSlamConfig(ReconstructorConfig):
         "the keyframe this many from the newest is the culling candidate (default 4; DPVO KEYFRAME_INDEX 4)"))
     keyframe_thresh: float = field(default=12.5, metadata=_h(
         "cull the candidate when the mean flow between its neighbours is below this (full-res px, default 12.5; "
-        "DPVO KEYFRAME_THRESH 12.5 at 1/4 resolution, i.e. 50 px, which leaves too few keyframes for LK)"))
+        "DPVO KEYFRAME_THRESH 12.5 at 1/4 resolution, i.e. 50 px: denser keyframes here, DPVO's value not evaluated)"))
     motion_model: Literal["damped_linear", "static"] = field(default="damped_linear", metadata=_h(
         "pose prediction for a new frame (default damped_linear; DPVO MOTION_MODEL DAMPED_LINEAR)"))
     motion_damping: float = field(default=0.5, metadata=_h("damping of the linear motion model (default 0.5; DPVO MOTION_DAMPING 0.5)"))

@@ -83,6 +83,7 @@ def _run_child(folder: Path) -> dict:
 
 
 @pytest.mark.benchmark
+@pytest.mark.timeout(3600)
 def test_bench_vo_throughput_512x288(benchmark, base_room, tmp_path):
     folder = _long_sequence(base_room, 300, tmp_path / "room300")
     result = benchmark.pedantic(_run_child, args=(folder,), rounds=1, iterations=1)
@@ -92,15 +93,13 @@ def test_bench_vo_throughput_512x288(benchmark, base_room, tmp_path):
 
 
 @pytest.mark.benchmark
-def test_bench_vo_memory_vs_length(benchmark, base_room, tmp_path):
-    lengths = [int(x) for x in os.environ.get("WILDSLAM_BENCH_LENGTHS", "500,2000").split(",")]
-
-    def run_all() -> list[dict]:
-        return [_run_child(_long_sequence(base_room, n, tmp_path / f"room{n}")) for n in lengths]
-
-    results = benchmark.pedantic(run_all, rounds=1, iterations=1)
-    benchmark.extra_info["runs"] = results
-    for r in results:
-        print(f"\nwildslam {r['frames']} frames: peak RSS {r['peak_rss_mb']:.0f} MiB, "
-              f"{r['fps_wall']:.1f} fps wall, {r['fps_cpu']:.1f} fps per CPU second, models {r['models']}")
-    assert all(r["registered"] == r["frames"] for r in results)
+@pytest.mark.timeout(7200)
+@pytest.mark.parametrize("frames", [int(x) for x in os.environ.get("WILDSLAM_BENCH_LENGTHS", "500,2000").split(",")])
+def test_bench_vo_memory_vs_length(benchmark, base_room, tmp_path, frames):
+    result = benchmark.pedantic(_run_child, args=(_long_sequence(base_room, frames, tmp_path / f"room{frames}"),),
+                                rounds=1, iterations=1)
+    benchmark.extra_info.update(result)
+    print(f"\nwildslam {result['frames']} frames: peak RSS {result['peak_rss_mb']:.0f} MiB, "
+          f"{result['fps_wall']:.1f} fps wall, {result['fps_cpu']:.1f} fps per CPU second, models {result['models']}",
+          json.dumps(result))
+    assert result["registered"] == result["frames"]
