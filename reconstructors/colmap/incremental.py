@@ -23,10 +23,14 @@ bundle adjustment dominates).  The fast profile changes exactly these
 * ``ba_local_max_refinements`` 2 -> 1 (relaxed local BA): one local BA
   round per registered image instead of up to two.
 
-Values follow the community "fast mapper" recipe derived from that thread
-(the thread itself gives the option names, not one fixed set of numbers);
-``details.profile_changes`` records each changed option with its default so a
-run folder states exactly what ran.  Nothing is tuned per sequence.
+The paper cites the thread, not numbers, and the thread could not be
+consulted offline when this was written: the option names and directions
+(fewer BA iterations, larger global-BA intervals, fewer refinement rounds)
+are those COLMAP's maintainers recommend for large sequential data, and the
+values above are this project's choice within them (a widely used "fast
+mapper" command line uses the same iteration counts and ratios).
+``details.profile_changes`` records each changed option with its default, so
+a run folder states exactly what ran.  Nothing is tuned per sequence.
 
 Incremental mapping produces several models when registration breaks (for
 example on in-place turns); every model is returned, the harness writes them
