@@ -39,8 +39,13 @@ def _definitions() -> list[str]:
         return ["(metric definitions unavailable: the metrics package is not installed)"]
     text = MetricsConfig().describe()
     lines += [line for line in str(text).splitlines() if line.strip()]
-    lines.append("PSNR is a CPU radiance-field proxy of the paper's Nerfacto protocol (see metrics.psnr), "
-                 "not Nerfacto itself.")
+    try:
+        from metrics.psnr import PROXY_LABEL
+    except ImportError:
+        PROXY_LABEL = "PSNR proxy"
+    lines.append(f"PSNR: {PROXY_LABEL} — a CPU radiance-field proxy of the paper's Nerfacto protocol (metrics.psnr), "
+                 "not Nerfacto itself; the paper's published Nerfacto values are shown beside it, never ranked "
+                 "against it. Compute it with 'wildbench compare --psnr' or 'wildbench metrics --psnr'.")
     lines.append("Cells show the mean over successful seeds (± standard deviation when several); "
                  "a run that failed is shown as failed with its reason and never ranked.")
     lines.append("Ranks: the best three distinct values per sequence and metric (ties share a rank); "
@@ -85,10 +90,10 @@ def _published(sequences: list[str]) -> dict[str, dict[str, dict[str, float]]]:
             for key, (column, scale) in PUBLISHED_COLUMNS.items():
                 if values.get(key) is not None:
                     per_method.setdefault(method, {})[column] = float(values[key]) * scale
-        for method, values in numbers.get("psnr", {}).items():
+        for method, values in numbers.get("psnr", {}).items():  # Nerfacto PSNR, shown beside the proxy
             for key in ("avg", "min", "max"):
                 if values.get(key) is not None:
-                    per_method.setdefault(method, {})[f"psnr_{key}"] = float(values[key])
+                    per_method.setdefault(method, {})[f"psnr_proxy_{key}"] = float(values[key])
         if per_method:
             found[sequence] = per_method
     return found

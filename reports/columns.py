@@ -21,6 +21,9 @@ class MetricSpec:
     group: Literal["robustness", "accuracy", "psnr"] = "robustness"
     #: Multiplier applied before formatting (e.g. seconds to minutes).
     scale: float = 1.0
+    #: Whether the paper's published values take part in the ranking (not for the PSNR *proxy*, whose
+    #: published counterpart is Nerfacto's PSNR: shown beside it, never ranked against it).
+    rank_published: bool = True
 
 
 #: The paper's Table II rows, in its order.
@@ -41,9 +44,11 @@ ACCURACY = (
     MetricSpec(column="focal_error_pct", label="Focal error (%)", better="lower", fmt="{:.2f}", group="accuracy"),
 )
 PSNR = (
-    MetricSpec(column="psnr_avg", label="Avg", better="higher", fmt="{:.2f}", group="psnr"),
-    MetricSpec(column="psnr_min", label="min", better="higher", fmt="{:.2f}", group="psnr"),
-    MetricSpec(column="psnr_max", label="max", better="higher", fmt="{:.2f}", group="psnr"),
+    MetricSpec(column="psnr_proxy_avg", label="Avg", better="higher", fmt="{:.2f}", group="psnr", rank_published=False),
+    MetricSpec(column="psnr_proxy_min", label="min", better="higher", fmt="{:.2f}", group="psnr", rank_published=False),
+    MetricSpec(column="psnr_proxy_max", label="max", better="higher", fmt="{:.2f}", group="psnr", rank_published=False),
+    MetricSpec(column="ssim_proxy_avg", label="SSIM avg", better="higher", fmt="{:.3f}", group="psnr",
+               rank_published=False),
 )
 ALL = ROBUSTNESS + ACCURACY + PSNR
 BY_COLUMN = {spec.column: spec for spec in ALL}

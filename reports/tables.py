@@ -111,7 +111,8 @@ def build_tables(runs: pd.DataFrame, specs: tuple[MetricSpec, ...], methods: lis
                 row[name] = Cell(mean=value, n_ok=1 if value is not None else 0, n_runs=1, published=True)
             # rank what the reader sees: values rounded as displayed, so equal-looking cells tie
             ranks = dense_ranks({m: float(spec.fmt.format(c.mean * spec.scale)) for m, c in row.items()
-                                 if not c.failed and c.mean is not None}, spec.better)
+                                 if not c.failed and c.mean is not None and (spec.rank_published or not c.published)},
+                                spec.better)
             for m, rank in ranks.items():
                 row[m].rank = rank
             if any(c.mean is not None for c in row.values()):

@@ -54,12 +54,14 @@ def _raise_interrupt(signum: int, frame: object) -> None:
 @click.option("--cluster", default=None, metavar="ADDRESS|local",
               help="Dask scheduler address (tcp://host:8786), or 'local' for a LocalCluster of --jobs workers")
 @click.option("--timeout", type=float, default=None, help="wall-time limit of one run, seconds")
+@click.option("--psnr", is_flag=True, default=None,
+              help="also compute the CPU radiance-field PSNR proxy of every run (about a minute per 500 frames)")
 @click.option("--memory-limit", type=float, default=None, help="memory limit of one run, GB (GiB)")
 @click.option("--overwrite", is_flag=True, help="redo every run, also those finished before")
 @click.option("--no-report", is_flag=True, help="print the table only, write no report")
 def compare_command(sequences: tuple[str, ...], methods: tuple[str, ...], out: Path | None, suite: Path | None,
                     seeds: int | None, jobs: int, cluster: str | None, timeout: float | None,
-                    memory_limit: float | None, overwrite: bool, no_report: bool) -> None:
+                    memory_limit: float | None, overwrite: bool, no_report: bool, psnr: bool | None) -> None:
     """Run every method on every sequence (K seeds each), then write the results table.
 
     Without --suite, --sequences and --methods, runs the embedded default
@@ -85,7 +87,7 @@ def compare_command(sequences: tuple[str, ...], methods: tuple[str, ...], out: P
         click.echo(f"compare: the embedded default suite ({', '.join(base.sequences)} x "
                    f"{', '.join(m.label for m in base.methods)})", err=True)
     plan = make_plan(base, out or DEFAULT_OUT, timeout=timeout, memory_limit=memory_limit,
-                     seeds=list(range(seeds)) if seeds else None)
+                     seeds=list(range(seeds)) if seeds else None, psnr=psnr or None)
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         summary = run_compare(plan, jobs=jobs, cluster=cluster, overwrite=overwrite)

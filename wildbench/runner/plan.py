@@ -50,6 +50,8 @@ class RunTask:
     out_dir: str  # the compare folder (absolute)
     timeout_s: float
     memory_limit_gb: float | None = None  # None: 80 % of the executing machine's memory
+    #: Evaluate the PSNR proxy too (an evaluation option: not part of the run key).
+    psnr: bool = False
 
     @property
     def rel_dir(self) -> str:
@@ -175,7 +177,7 @@ def validate_sequences(specs: list[str], base_dir: Path | None) -> list[Sequence
 
 
 def make_plan(suite: Suite, out_dir: Path, *, timeout: float | None = None, memory_limit: float | None = None,
-              seeds: list[int] | None = None) -> Plan:
+              seeds: list[int] | None = None, psnr: bool | None = None) -> Plan:
     """Validate ``suite`` (methods, config keys and values, sequences) and list its runs.
 
     Nothing is run or written; every problem raises InputError/ConfigError.
@@ -211,7 +213,7 @@ def make_plan(suite: Suite, out_dir: Path, *, timeout: float | None = None, memo
                     sequence_spec=ref.spec, sequence_path=ref.path, sequence_hash=ref.hash, n_frames=ref.n_frames,
                     label=entry.label, method=entry.method, overrides=dict(entry.config), config=config,
                     config_hash=chash, seed=seed, code_version=version, out_dir=str(out_dir), timeout_s=limit_s,
-                    memory_limit_gb=limit_gb))
+                    memory_limit_gb=limit_gb, psnr=suite.psnr if psnr is None else psnr))
     return plan
 
 

@@ -81,8 +81,9 @@ def base_row(task: "RunTask", result: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
-def metrics_columns(run_dir: Path, sequence: "Sequence | None") -> dict[str, Any]:
-    """``evaluate_run(...).to_flat()``, also written as the run's ``metrics.json``.
+def metrics_columns(run_dir: Path, sequence: "Sequence | None", psnr: bool = False) -> dict[str, Any]:
+    """``evaluate_run(...).to_flat()``, also written as the run's ``metrics.json``, plus the PSNR proxy
+    columns of ``psnr.json`` (computed first when ``psnr`` is asked for and the file is missing).
 
     ``{}`` when the metrics package is not installed.
     """
@@ -92,7 +93,16 @@ def metrics_columns(run_dir: Path, sequence: "Sequence | None") -> dict[str, Any
         return {}
     metrics = evaluate_run(run_dir, sequence)
     write_metrics(run_dir, metrics)
-    return dict(metrics.to_flat())
+    flat = dict(metrics.to_flat())
+    from metrics.psnr import psnr_for_run, read_psnr, write_psnr
+
+    result = read_psnr(run_dir)
+    if result is None and psnr:
+        result = psnr_for_run(run_dir, sequence)
+        write_psnr(run_dir, result)
+    if result is not None:
+        flat.update(result.columns())
+    return flat
 
 
 def make_row(task: "RunTask", sequence: "Sequence | None") -> dict[str, Any]:
@@ -100,7 +110,7 @@ def make_row(task: "RunTask", sequence: "Sequence | None") -> dict[str, Any]:
     result = json.loads((task.run_dir / "result.json").read_text())
     row = base_row(task, result)
     try:
-        metrics = metrics_columns(task.run_dir, sequence)
+        metrics = metrics_columns(task.run_dir, sequence, psnr=task.psnr)
         row["metrics_error"] = None
     except Exception as exc:  # noqa: BLE001 - a metrics bug must not lose the run's row
         metrics = {}
@@ -120,6 +130,9 @@ def _row_path(task: "RunTask") -> Path:
 
 def _fingerprint(task: "RunTask") -> str:
     data = (task.run_dir / "result.json").read_bytes()
+    psnr_file = task.run_dir / "psnr.json"
+    if task.psnr or psnr_file.is_file():  # a row with PSNR columns is current only with the same psnr.json
+        data += b"psnr:" + (psnr_file.read_bytes() if psnr_file.is_file() else b"to compute")
     return hashlib.sha256(data).hexdigest()[:16] + "-" + metrics_fingerprint()
 
 

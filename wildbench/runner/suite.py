@@ -33,7 +33,7 @@ from wildbench.errors import ConfigError, InputError
 
 #: Defaults of the harness limits when neither the suite nor the command line sets them.
 DEFAULT_TIMEOUT_S = 7200.0
-TOP_LEVEL_KEYS = ("sequences", "seeds", "timeout", "memory_limit", "methods")
+TOP_LEVEL_KEYS = ("sequences", "seeds", "timeout", "memory_limit", "psnr", "methods")
 LABEL_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 DEFAULT_SUITE = "default.toml"
 #: Built-in reconstructors that the default suite does not add on its own: they need a program to run.
@@ -58,13 +58,15 @@ class Suite:
     seeds: list[int] = field(default_factory=lambda: [0])
     timeout: float | None = None
     memory_limit: float | None = None
+    #: Also compute the CPU radiance-field PSNR proxy (metrics.psnr) of every run.
+    psnr: bool = False
     #: Folder that relative sequence paths are relative to (the suite file's folder).
     base_dir: Path | None = None
     source: str = "<command line>"
 
     def to_dict(self) -> dict[str, Any]:
         return {"source": self.source, "sequences": list(self.sequences), "seeds": list(self.seeds),
-                "timeout": self.timeout, "memory_limit": self.memory_limit,
+                "timeout": self.timeout, "memory_limit": self.memory_limit, "psnr": self.psnr,
                 "methods": {m.label: {"method": m.method, **m.config} for m in self.methods}}
 
 
@@ -122,6 +124,10 @@ def parse_suite(text: str, source: str, base_dir: Path | None = None) -> Suite:
         suite.timeout = _positive(data["timeout"], "timeout", source)
     if "memory_limit" in data:
         suite.memory_limit = _positive(data["memory_limit"], "memory_limit", source)
+    if "psnr" in data:
+        if not isinstance(data["psnr"], bool):
+            raise InputError(source, f"psnr: {data['psnr']!r} is not true or false")
+        suite.psnr = data["psnr"]
     return suite
 
 
