@@ -79,7 +79,11 @@ class _GroundTruthEstimator:
     def estimate(self, graph: PatchGraph, edges: Edges):
         h = graph.host(edges.patch)
         c = graph.centre[edges.patch]
-        z = np.array([self.depth[int(f)][int(round(y)), int(round(x))] for f, (x, y) in zip(h, c)])  # test only
+        z = np.zeros(len(h))
+        ij = np.round(c).astype(int)
+        for f in np.unique(h):  # a loop over frames
+            sel = h == f
+            z[sel] = self.depth[int(f)][ij[sel, 1], ij[sel, 0]]
         ray = np.c_[c, np.ones(len(c))] @ np.linalg.inv(self.K).T * z[:, None]
         Xw = np.einsum("nji,nj->ni", self.R[h], ray - self.t[h])
         Xc = np.einsum("nij,nj->ni", self.R[edges.frame], Xw) + self.t[edges.frame]
