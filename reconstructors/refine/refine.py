@@ -1,0 +1,444 @@
+"""Post-refinement of a finished SLAM model (paper Sec. III-D), through pycolmap.
+
+Steps, each timed as a :class:`wildbench.timing.StageTiming`:
+
+1. ``extract``: SIFT on every registered frame of the model, through the
+   baselines' shared extraction (:func:`reconstructors.colmap.common.extract`),
+   into a new database in ``workdir``; the database camera has the model's
+   camera model.
+2. ``match``: sequential pairs (each frame with the ``overlap`` frames before
+   and after it, in frame order) plus the SLAM's accepted loop pairs, matched
+   and geometrically verified by the shared matching
+   (:func:`reconstructors.colmap.common.match`, ``extra_pairs``); no retrieval.
+3. ``triangulate``: the SLAM poses are copied into a new reconstruction whose
+   camera and image ids are the database's (images are mapped by name), and
+   ``pycolmap.triangulate_points(clear_points=True, refine_intrinsics=True)``
+   re-triangulates every track with the poses held fixed while bundle
+   adjustment refines the shared focal length (and, with
+   ``refine_extra_params``, the distortion; never the principal point).
+4. ``ba`` (``mode="ba"`` only, the paper's optional ``ba_adjuster``): a full
+   bundle adjustment of poses, points and the shared focal length with a
+   robust loss and COLMAP's gauge fixing, then observations reprojecting
+   further than ``max_reproj_error`` are removed; ``ba_rounds`` (2) rounds,
+   each after the first re-triangulating every track from the adjusted poses
+   (measured on the tiny room with noisy poses: one round left 4 cm ATE and a
+   5 % focal error on one seed, two rounds 3.5 mm and 0.4 %).
+
+With ``single_focal`` (default) a PINHOLE camera with ``fx = fy`` is refined
+with one focal length (as SIMPLE_PINHOLE) and handed back as PINHOLE: with
+fx and fy free, re-triangulation on noisy poses drove fy 33 % off.
+
+A frame whose image ends with fewer than ``min_observations`` triangulated
+observations is deregistered (its pose is not constrained by the refined
+map) and listed in :attr:`RefineResult.lost` with the reason; the paper lost
+2 frames this way on one sequence (Sec. IV-B).  Nothing is dropped silently:
+``registered_after == registered_before - len(lost)``.
+
+``mode="off"`` validates the input and returns a copy of it unchanged.
+
+Seeds and determinism: the run's seed goes into COLMAP's global PRNG, the
+RANSAC of the two-view verification and the triangulator; with
+``threads=1`` every stage runs single-threaded and repeats exactly, with more
+threads COLMAP's matching is not deterministic between identical runs.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Literal
+
+import cv2  # noqa: F401  - load before pycolmap (see reconstructors.colmap.common)
+
+from reconstructors.base import ReconstructionFailed, ReconstructorConfig
+from reconstructors.colmap.common import (ColmapLog, SfmConfig, _seed, extract, match, pycolmap_version,
+                                          verified_pairs)
+from wildbench.colmap_model import build_reconstruction, camera_to_intrinsics, image_name
+from wildbench.errors import InputError
+from wildbench.progress import Progress, null_progress
+from wildbench.sequence import CAMERA_MODELS, Intrinsics, Sequence
+from wildbench.timing import StageTiming, Stopwatch
+
+RefineMode = Literal["off", "triangulate", "ba"]
+REFINE_MODES: tuple[str, ...] = ("off", "triangulate", "ba")
+BaLoss = Literal["trivial", "soft_l1", "cauchy", "huber"]
+
+
+def _help(text: str) -> dict:
+    return {"help": text}
+
+
+@dataclass(kw_only=True)
+class RefineConfig(ReconstructorConfig):
+    """Options of the post-refinement; the defaults follow the paper (re-triangulation refining the focal)."""
+
+    mode: RefineMode = field(default="triangulate", metadata=_help(
+        "off: return the model unchanged; triangulate: re-triangulate with the SLAM poses fixed, refining the "
+        "shared focal length (the paper's default); ba: then a full bundle adjustment of poses, points and focal"))
+    overlap: int = field(default=20, metadata=_help(
+        "sequential matching: each frame is matched with this many frames before and after it"))
+    min_observations: int = field(default=15, metadata=_help(
+        "a frame with fewer triangulated observations after refinement is deregistered and reported as lost"))
+    max_num_features: int = field(default=8192, metadata=_help("SIFT features per image (COLMAP's default)"))
+    max_image_size: int = field(default=0, metadata=_help(
+        "longest image side for SIFT extraction, 0 = the sequence's size"))
+    threads: int = field(default=-1, metadata=_help(
+        "threads for every stage, -1 = all cores; 1 makes the refinement repeatable for a given seed"))
+    use_masks: bool = field(default=True, metadata=_help("ignore features outside the sequence's masks/ if present"))
+    min_num_inliers: int = field(default=15, metadata=_help("two-view geometry: inliers for a verified pair"))
+    max_H_inlier_ratio: float = field(default=0.95, metadata=_help(
+        "two-view geometry: above this H/F inlier ratio a pair counts as planar (as the colmap baseline)"))
+    single_focal: bool = field(default=True, metadata=_help(
+        "a PINHOLE camera with fx = fy is refined with one focal length (as SIMPLE_PINHOLE) and returned as PINHOLE "
+        "with fx = fy; false: fx and fy are refined separately"))
+    refine_extra_params: bool = field(default=True, metadata=_help(
+        "also refine the camera's distortion parameters (none for PINHOLE models); the principal point stays"))
+    ba_max_iterations: int = field(default=100, metadata=_help("full BA: Levenberg-Marquardt iterations (Ceres)"))
+    ba_rounds: int = field(default=2, metadata=_help(
+        "full BA: rounds of bundle adjustment; every round after the first re-triangulates all tracks from the "
+        "adjusted poses first (COLMAP's mapper iterates the same way)"))
+    ba_loss: BaLoss = field(default="soft_l1", metadata=_help(
+        "full BA: robust loss on reprojection errors, scale 1 px"))
+    max_reproj_error: float = field(default=4.0, metadata=_help(
+        "full BA: observations reprojecting further than this (px) afterwards are removed (COLMAP's 4 px)"))
+    match_chunk: int = field(default=400, metadata=_help("pairs per matching call (progress granularity)"))
+
+    def __post_init__(self) -> None:
+        if self.mode not in REFINE_MODES:
+            raise ValueError(f"mode={self.mode!r} must be one of {', '.join(REFINE_MODES)}")
+        if self.overlap < 1:
+            raise ValueError(f"overlap={self.overlap} must be positive")
+        if self.min_observations < 0:
+            raise ValueError(f"min_observations={self.min_observations} must be >= 0")
+        if self.threads == 0 or self.threads < -1:
+            raise ValueError(f"threads={self.threads} must be -1 (all cores) or positive")
+        if self.max_num_features < 1 or self.ba_max_iterations < 1 or self.ba_rounds < 1 or self.match_chunk < 1:
+            raise ValueError("max_num_features, ba_max_iterations, ba_rounds and match_chunk must be positive")
+        if self.max_image_size < 0 or self.min_num_inliers < 1:
+            raise ValueError("max_image_size must be >= 0 and min_num_inliers positive")
+        if not 0.0 < self.max_H_inlier_ratio <= 1.0:
+            raise ValueError(f"max_H_inlier_ratio={self.max_H_inlier_ratio} must be in (0, 1]")
+        if self.max_reproj_error <= 0:
+            raise ValueError(f"max_reproj_error={self.max_reproj_error} must be positive")
+
+    def sfm_config(self, camera_model: str) -> SfmConfig:
+        """The shared extraction/matching options for a camera of ``camera_model`` (no retrieval)."""
+        return SfmConfig(max_image_size=self.max_image_size, threads=self.threads,
+                         camera_model=camera_model,  # type: ignore[arg-type]
+                         known_intrinsics=False, use_masks=self.use_masks, max_num_features=self.max_num_features,
+                         overlap=self.overlap, quadratic_overlap=False, loop_candidates=0,
+                         max_H_inlier_ratio=self.max_H_inlier_ratio, min_num_inliers=self.min_num_inliers,
+                         match_chunk=self.match_chunk)
+
+
+@dataclass(kw_only=True)
+class LostFrame:
+    """A frame that was registered in the input but not after refinement."""
+
+    frame_index: int
+    name: str
+    stage: str  # extract | triangulate | ba: where it was lost
+    reason: str
+    keypoints: int = 0
+    observations: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"frame_index": self.frame_index, "name": self.name, "stage": self.stage, "reason": self.reason,
+                "keypoints": self.keypoints, "observations": self.observations}
+
+
+@dataclass(kw_only=True)
+class RefineResult:
+    """What :func:`refine_reconstruction` returns.
+
+    ``reconstruction`` is a new ``pycolmap.Reconstruction`` (the input is not modified): image names as in
+    the input, image and camera ids those of the refinement's database, lost frames present but unregistered.
+    """
+
+    reconstruction: Any  # pycolmap.Reconstruction
+    mode: str
+    focal_before: float
+    focal_after: float
+    camera_before: dict[str, Any]
+    camera_after: dict[str, Any]
+    registered_before: int
+    registered_after: int
+    lost: list[LostFrame]
+    stages: list[StageTiming]
+    details: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def lost_frames(self) -> list[int]:
+        """Frame indices of the lost frames, sorted."""
+        return sorted(f.frame_index for f in self.lost)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary for ``result.json`` (everything but the reconstruction itself)."""
+        change = (self.focal_after - self.focal_before) / self.focal_before if self.focal_before else 0.0
+        return {
+            "mode": self.mode,
+            "focal_before": self.focal_before,
+            "focal_after": self.focal_after,
+            "focal_change_rel": change,
+            "camera_before": self.camera_before,
+            "camera_after": self.camera_after,
+            "registered_before": self.registered_before,
+            "registered_after": self.registered_after,
+            "n_lost": len(self.lost),
+            "lost": [f.to_dict() for f in self.lost],
+            "stages": [{"name": s.name, "wall_s": s.wall_s, "cpu_s": s.cpu_s} for s in self.stages],
+            "details": self.details,
+        }
+
+
+def _camera_dict(camera) -> dict[str, Any]:
+    return {"model": camera.model.name, "width": int(camera.width), "height": int(camera.height),
+            "params": [float(p) for p in camera.params]}
+
+
+def _work_intrinsics(camera, single_focal: bool) -> Intrinsics:
+    """The camera the refinement works with: ``camera``, or one shared focal for a square-pixel PINHOLE."""
+    intrinsics = camera_to_intrinsics(camera)
+    fx, fy, cx, cy = (intrinsics.params + (0.0,) * 4)[:4]
+    if single_focal and intrinsics.model == "PINHOLE" and abs(fx - fy) <= 1e-9 * max(abs(fx), abs(fy)):
+        return Intrinsics(model="SIMPLE_PINHOLE", width=intrinsics.width, height=intrinsics.height,
+                          params=(fx, cx, cy))
+    return intrinsics
+
+
+def _restore_model(rec, model: str) -> None:
+    """Write a SIMPLE_PINHOLE working camera back as the input's PINHOLE (fx = fy)."""
+    import pycolmap
+
+    for camera in rec.cameras.values():
+        if model == "PINHOLE" and camera.model.name == "SIMPLE_PINHOLE":
+            f, cx, cy = (float(v) for v in camera.params)
+            camera.model = pycolmap.CameraModelId.PINHOLE
+            camera.params = [f, f, cx, cy]
+
+
+def _registered(rec) -> list:
+    return [image for image in rec.images.values() if image.has_pose]
+
+
+def _check_input(sequence: Sequence, rec, loop_pairs: Iterable[tuple[int, int]]
+                 ) -> tuple[list[int], Any, list[tuple[int, int]]]:
+    """Registered frame indices (sorted), the one shared camera, and the loop pairs; InputError if bad."""
+    images = _registered(rec)
+    if not images:
+        raise InputError(None, "post-refinement: the reconstruction has no registered images")
+    index_of = {image_name(sequence, i): i for i in range(len(sequence))}
+    unknown = sorted(im.name for im in images if im.name not in index_of)
+    if unknown:
+        raise InputError(sequence.root, f"post-refinement: {len(unknown)} registered image(s) of the reconstruction "
+                                        f"are not frames of this sequence, first {unknown[0]!r}")
+    camera_ids = sorted({im.camera_id for im in images})
+    if len(camera_ids) != 1:
+        raise InputError(None, f"post-refinement needs one camera shared by all frames, the reconstruction's "
+                               f"images use {len(camera_ids)} cameras ({camera_ids})")
+    camera = rec.cameras[camera_ids[0]]
+    if camera.model.name not in CAMERA_MODELS:
+        raise InputError(None, f"post-refinement: camera model {camera.model.name} is not one of "
+                               f"{', '.join(CAMERA_MODELS)}")
+    if (int(camera.width), int(camera.height)) != (sequence.width, sequence.height):
+        raise InputError(sequence.root, f"post-refinement: the reconstruction's camera is {camera.width}x"
+                                        f"{camera.height}, the sequence's frames {sequence.width}x{sequence.height}")
+    pairs = []
+    for pair in loop_pairs:
+        i, j = (int(v) for v in pair)
+        if not (0 <= i < len(sequence) and 0 <= j < len(sequence)) or i == j:
+            raise InputError(None, f"post-refinement: loop pair ({i}, {j}) is not a pair of two frames of the "
+                                   f"{len(sequence)}-frame sequence")
+        pairs.append((i, j))
+    return sorted(index_of[im.name] for im in images), camera, pairs
+
+
+def _observations(rec) -> dict[str, int]:
+    """Triangulated observations per registered image name."""
+    return {im.name: int(im.num_points3D) for im in _registered(rec)}
+
+
+def _deregister_weak(rec, cfg: RefineConfig, stage: str, index_of: dict[str, int], keypoints: dict[str, int],
+                     pair_counts: dict[str, int]) -> list[LostFrame]:
+    """Deregister the registered images with fewer than ``min_observations`` points; the lost frames."""
+    lost = []
+    for image in sorted(_registered(rec), key=lambda im: index_of[im.name]):
+        n = int(image.num_points3D)
+        if n >= cfg.min_observations:
+            continue
+        kp = keypoints.get(image.name, 0)
+        if kp == 0:
+            reason = "no SIFT features in the image (featureless or unreadable frame)"
+        elif pair_counts.get(image.name, 0) == 0:
+            reason = f"no verified image pair ({kp} keypoints): {n} triangulated observations"
+        else:
+            reason = (f"{n} triangulated observations < min_observations={cfg.min_observations} "
+                      f"({kp} keypoints, {pair_counts[image.name]} verified pairs)")
+            if stage == "ba":
+                reason += f" after bundle adjustment and filtering at {cfg.max_reproj_error:g} px"
+        lost.append(LostFrame(frame_index=index_of[image.name], name=image.name, stage=stage, reason=reason,
+                              keypoints=kp, observations=n))
+        rec.deregister_frame(image.frame_id)
+    return lost
+
+
+def _ba_options(cfg: RefineConfig):
+    import pycolmap
+
+    options = pycolmap.BundleAdjustmentOptions()
+    options.refine_focal_length = True
+    options.refine_principal_point = False
+    options.refine_extra_params = cfg.refine_extra_params
+    options.refine_rig_from_world = True
+    options.refine_sensor_from_rig = False
+    options.refine_points3D = True
+    options.print_summary = False
+    options.ceres.loss_function_type = getattr(pycolmap.LossFunctionType, cfg.ba_loss.upper())
+    options.ceres.loss_function_scale = 1.0
+    options.ceres.solver_options.max_num_iterations = cfg.ba_max_iterations
+    options.ceres.solver_options.num_threads = cfg.threads
+    return options
+
+
+def _triangulation_options(cfg: RefineConfig, seed: int):
+    import pycolmap
+
+    options = pycolmap.IncrementalPipelineOptions()
+    options.num_threads = cfg.threads
+    options.random_seed = _seed(seed)
+    options.mapper.random_seed = _seed(seed)
+    options.triangulation.random_seed = _seed(seed)
+    options.min_num_matches = cfg.min_num_inliers
+    options.ba_refine_focal_length = True
+    options.ba_refine_principal_point = False
+    options.ba_refine_extra_params = cfg.refine_extra_params
+    options.ba_use_gpu = False
+    options.extract_colors = False
+    return options
+
+
+def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Path, *,
+                          loop_pairs: Iterable[tuple[int, int]] = (), config: RefineConfig | None = None,
+                          seed: int = 0, progress: Progress = null_progress) -> RefineResult:
+    """Post-refine a SLAM model of ``sequence`` (see the module docs).
+
+    ``reconstruction``: a ``pycolmap.Reconstruction`` with the SLAM poses and one camera shared by every
+    registered image, named as :func:`wildbench.colmap_model.image_name` names frames (e.g. built with
+    :func:`wildbench.colmap_model.build_reconstruction`); it is not modified.  ``loop_pairs``: frame-index
+    pairs of accepted loops, matched besides the sequential pairs (pairs with a frame outside the model
+    are skipped and counted).  ``workdir``: scratch folder (``database.db``, ``refine.log``, ``sparse/``;
+    an old database there is replaced).  Bad input raises :class:`wildbench.errors.InputError`; a
+    refinement that cannot triangulate anything raises :class:`ReconstructionFailed`.
+    """
+    import pycolmap
+
+    cfg = config if config is not None else RefineConfig()
+    frames, camera, pairs = _check_input(sequence, reconstruction, loop_pairs)
+    timer = Stopwatch()
+    names = [image_name(sequence, i) for i in frames]
+    index_of = {name: i for name, i in zip(names, frames)}
+    before = _camera_dict(camera)
+    focal_before = float(camera.mean_focal_length())
+    details: dict[str, Any] = {"pycolmap_version": pycolmap_version(), "seed": seed, "config": cfg.to_dict(),
+                               "deterministic": cfg.threads == 1}
+
+    def result(rec, lost: list[LostFrame]) -> RefineResult:
+        cam = next(iter(rec.cameras.values()))
+        return RefineResult(reconstruction=rec, mode=cfg.mode, focal_before=focal_before,
+                            focal_after=float(cam.mean_focal_length()), camera_before=before,
+                            camera_after=_camera_dict(cam), registered_before=len(frames),
+                            registered_after=int(rec.num_reg_images()), lost=lost, stages=timer.stages,
+                            details=details)
+
+    if cfg.mode == "off":
+        return result(pycolmap.Reconstruction(reconstruction), [])
+
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    for stale in ("database.db", "database.db-wal", "database.db-shm"):
+        (workdir / stale).unlink(missing_ok=True)
+    log = ColmapLog(workdir / "refine.log")
+    details["log"] = str(log.path)
+    pycolmap.set_random_seed(_seed(seed))
+    working = _work_intrinsics(camera, cfg.single_focal)
+    details["working_camera_model"] = working.model
+    sfm = cfg.sfm_config(working.model)
+
+    with timer.stage("extract"):
+        database, extraction = extract(sequence, workdir, sfm, seed, progress, log, image_names=names)
+    with pycolmap.Database.open(database) as db:
+        id_of = {im.name: int(im.image_id) for im in db.read_all_images()}
+        db_cameras = db.read_all_cameras()
+        keypoints = {name: int(db.num_keypoints_for_image(id_of[name])) for name in names if name in id_of}
+    details["keypoints_per_image"] = extraction["keypoints_per_image"]
+    lost: list[LostFrame] = [LostFrame(frame_index=index_of[n], name=n, stage="extract",
+                                       reason="COLMAP could not read the image") for n in names if n not in id_of]
+    kept = [n for n in names if n in id_of]
+    if len(db_cameras) != 1 or int(db_cameras[0].camera_id) != 1:
+        raise RuntimeError(f"expected one database camera with id 1, found {[c.camera_id for c in db_cameras]}")
+    if not kept or max(keypoints.values()) == 0:
+        raise ReconstructionFailed("post-refinement: no SIFT features in any frame, nothing to triangulate",
+                                   details=details, stages=timer.stages)
+
+    position = {index_of[n]: k for k, n in enumerate(kept)}
+    extra = [(position[i], position[j]) for i, j in pairs if i in position and j in position]
+    details["loop_pairs"] = {"given": len(pairs), "used": len(extra), "skipped_outside_model": len(pairs) - len(extra)}
+    image_ids = [id_of[n] for n in kept]
+    with timer.stage("match"):
+        matching = match(database, kept, image_ids, sfm, seed, progress, log, workdir, extra_pairs=extra)
+    details["pairs"] = matching["pairs"]
+    details["two_view_configurations"] = matching["two_view_configurations"]
+    verified, _ = verified_pairs(database, image_ids, cfg.min_num_inliers)
+    pair_counts: dict[str, int] = {}
+    for i, j in verified:
+        pair_counts[kept[i]] = pair_counts.get(kept[i], 0) + 1
+        pair_counts[kept[j]] = pair_counts.get(kept[j], 0) + 1
+
+    poses = {im.name: im.cam_from_world() for im in _registered(reconstruction)}
+    R = [poses[n].rotation.matrix() for n in kept]
+    t = [poses[n].translation for n in kept]
+    rec = build_reconstruction(working, kept, R, t, image_ids=image_ids)
+    sparse = workdir / "sparse"
+    shutil.rmtree(sparse, ignore_errors=True)
+    sparse.mkdir()
+    progress("triangulate", 0, 1)
+    with timer.stage("triangulate"), log.capture("triangulate"):
+        rec = pycolmap.triangulate_points(rec, database, (sequence.root / "images").resolve(), sparse,
+                                          clear_points=True, options=_triangulation_options(cfg, seed),
+                                          refine_intrinsics=True)
+    progress("triangulate", 1, 1)
+    if rec.num_points3D() == 0:
+        details["log_tail"] = log.tail(40)
+        raise ReconstructionFailed(f"post-refinement: no 3D point could be triangulated from the SLAM poses "
+                                   f"({matching['pairs']['verified']} verified pairs of {matching['pairs']['total']})",
+                                   details=details, stages=timer.stages)
+    details["triangulation"] = {"points3D": int(rec.num_points3D()),
+                                "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error()),
+                                "focal": float(next(iter(rec.cameras.values())).mean_focal_length())}
+    lost += _deregister_weak(rec, cfg, "triangulate", index_of, keypoints, pair_counts)
+
+    if cfg.mode == "ba" and rec.num_reg_images() >= 2:
+        rounds = []
+        progress("ba", 0, cfg.ba_rounds)
+        for k in range(cfg.ba_rounds):
+            with timer.stage("ba"), log.capture(f"ba round {k + 1}"):
+                if k > 0:  # re-triangulate every track from the adjusted poses (held fixed here)
+                    rec = pycolmap.triangulate_points(rec, database, (sequence.root / "images").resolve(), sparse,
+                                                      clear_points=True, options=_triangulation_options(cfg, seed),
+                                                      refine_intrinsics=True)
+                pycolmap.bundle_adjustment(rec, _ba_options(cfg))
+                filtered = pycolmap.ObservationManager(rec).filter_all_points3D(cfg.max_reproj_error, 0.0)
+            progress("ba", k + 1, cfg.ba_rounds)
+            rounds.append({"points3D": int(rec.num_points3D()), "filtered_observations": int(filtered),
+                           "focal": float(next(iter(rec.cameras.values())).mean_focal_length()),
+                           "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error())})
+            lost += _deregister_weak(rec, cfg, "ba", index_of, keypoints, pair_counts)
+            if rec.num_reg_images() < 2:
+                break
+        details["ba"] = {**rounds[-1], "rounds": rounds}
+    details["observations_per_image"] = {"min": min(_observations(rec).values(), default=0),
+                                         "mean": float(rec.compute_mean_observations_per_reg_image())}
+    lost.sort(key=lambda f: f.frame_index)
+    _restore_model(rec, camera.model.name)
+    return result(rec, lost)

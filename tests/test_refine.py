@@ -1,0 +1,187 @@
+"""Post-refinement (``reconstructors.refine``): re-triangulation with known poses, optional full BA."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import cv2  # noqa: F401  - before pycolmap: the other order crashes cv2's PNG writer
+import numpy as np
+import pytest
+
+from metrics.accuracy import ate
+from reconstructors.base import ReconstructionFailed
+from reconstructors.colmap.common import sequential_pairs
+from reconstructors.oracle import OracleConfig, OracleReconstructor
+from reconstructors.refine import RefineConfig, refine_reconstruction
+from wildbench.colmap_model import build_reconstruction, image_name, model_poses
+from wildbench.errors import ConfigError, InputError
+from wildbench.geometry import invert
+from wildbench.progress import null_progress
+from wildbench.sequence import Intrinsics, Sequence
+
+FRAMES, SIZE = 30, (320, 240)
+#: Small but real settings for the 2-core CI: fewer features and a shorter sequential window.
+FAST = dict(overlap=10, max_num_features=1024, threads=2)
+
+
+@pytest.fixture(scope="module")
+def room(tmp_path_factory) -> Sequence:
+    """The tiny room at 320x240, 30 frames (read-only)."""
+    from wildbench.tiny import make_tiny_sequence
+
+    return make_tiny_sequence(tmp_path_factory.mktemp("refine") / "room", frames=FRAMES, width=SIZE[0],
+                              height=SIZE[1])
+
+
+def scaled(intrinsics: Intrinsics, factor: float) -> Intrinsics:
+    """``intrinsics`` with the focal length(s) times ``factor``."""
+    p = list(intrinsics.params)
+    p[:2] = [v * factor for v in p[:2]]  # PINHOLE fx, fy
+    return Intrinsics(model=intrinsics.model, width=intrinsics.width, height=intrinsics.height, params=tuple(p))
+
+
+def gt_model(sequence: Sequence, frames: list[int], focal_factor: float = 1.0):
+    gt = sequence.groundtruth()
+    return build_reconstruction(scaled(sequence.intrinsics, focal_factor), [image_name(sequence, i) for i in frames],
+                                gt.R[frames], gt.t[frames])
+
+
+def pose_errors(rec, sequence: Sequence) -> tuple[float, float]:
+    """Sim(3)-aligned ATE RMSE (m) and mean rotation error (deg) of ``rec`` against the ground truth."""
+    gt = sequence.groundtruth()
+    poses = model_poses(rec, sequence)
+    ref_R, ref_C = invert(gt.R[poses.frame_indices], gt.t[poses.frame_indices])
+    est_R, est_C = invert(poses.R, poses.t)
+    result = ate(ref_R, ref_C, est_R, est_C, "sim3")
+    return float(result.stats.rmse), float(np.mean(result.rot_errors_deg))
+
+
+def test_triangulate_refines_focal_and_reports_a_featureless_frame(room, tmp_path):
+    """5 % focal error, a model of frames 2..29 with frame 15 black: the focal comes back within 1 %,
+    frame 15 is lost with its reason, every other frame stays registered, the input is not modified."""
+    seq_dir = tmp_path / "seq"
+    shutil.copytree(room.root, seq_dir)
+    sequence = Sequence.load(seq_dir)
+    black = cv2.imread(str(sequence.image_path(15)))
+    assert cv2.imwrite(str(sequence.image_path(15)), np.zeros_like(black))
+    frames = list(range(2, FRAMES))
+    rec = gt_model(sequence, frames, 1.05)
+    true_f = sequence.intrinsics.params[0]
+    calls: list[tuple[str, int, int | None]] = []
+
+    result = refine_reconstruction(sequence, rec, tmp_path / "work", config=RefineConfig(**FAST), seed=0,
+                                   progress=lambda stage, done, total=None, **_: calls.append((stage, done, total)))
+
+    assert result.focal_before == pytest.approx(1.05 * true_f)
+    assert abs(result.focal_after - true_f) / true_f < 0.01
+    assert result.registered_before == len(frames) and result.registered_after == len(frames) - 1
+    assert result.lost_frames == [15]
+    lost = result.lost[0]
+    assert lost.name == image_name(sequence, 15) and lost.stage == "triangulate" and lost.keypoints == 0
+    assert "no SIFT features" in lost.reason
+    registered = model_poses(result.reconstruction, sequence).frame_indices.tolist()
+    assert registered == [i for i in frames if i != 15]
+    # only the model's frames were extracted and paired
+    assert result.details["pairs"]["sequential"] == len(sequential_pairs(len(frames), FAST["overlap"]))
+    assert [s.name for s in result.stages] == ["extract", "match", "triangulate"]
+    assert all(s.wall_s > 0 for s in result.stages)
+    assert {c[0] for c in calls} >= {"extract", "match", "triangulate"}
+    # triangulate mode keeps the SLAM poses exactly
+    gt = sequence.groundtruth()
+    poses = model_poses(result.reconstruction, sequence)
+    np.testing.assert_allclose(poses.R, gt.R[poses.frame_indices], atol=1e-9)
+    np.testing.assert_allclose(poses.t, gt.t[poses.frame_indices], atol=1e-9)
+    assert result.reconstruction.num_points3D() > 100
+    # the caller's model is untouched
+    assert rec.num_points3D() == 0 and rec.num_reg_images() == len(frames)
+    assert rec.cameras[1].params[0] == pytest.approx(1.05 * true_f)
+    summary = json.loads(json.dumps(result.to_dict()))
+    assert summary["n_lost"] == 1 and summary["lost"][0]["frame_index"] == 15
+    assert summary["registered_after"] == len(frames) - 1 and summary["mode"] == "triangulate"
+    assert {s["name"] for s in summary["stages"]} == {"extract", "match", "triangulate"}
+
+
+def test_ba_brings_noisy_poses_closer_to_the_truth(room, tmp_path):
+    """Oracle poses with noise and a 5 % focal error: mode=ba keeps every frame, corrects the focal and
+    reduces both the position and the rotation error; a loop pair outside the window is matched too."""
+    output = OracleReconstructor(OracleConfig(pose_noise=0.3, focal_error=0.05)).reconstruct(
+        room, tmp_path / "oracle", seed=3, progress=null_progress)
+    rec = output.reconstructions[0]
+    true_f = room.intrinsics.params[0]
+    ate_before, rot_before = pose_errors(rec, room)
+
+    result = refine_reconstruction(room, rec, tmp_path / "work", loop_pairs=[(0, FRAMES - 1)],
+                                   config=RefineConfig(mode="ba", **{**FAST, "threads": 1}), seed=0)
+
+    ate_after, rot_after = pose_errors(result.reconstruction, room)
+    assert result.registered_before == result.registered_after == FRAMES and result.lost == []
+    assert abs(result.focal_after - true_f) / true_f < 0.01 < abs(result.focal_before - true_f) / true_f
+    assert ate_after < 0.5 * ate_before, (ate_before, ate_after)
+    assert rot_after < 0.5 * rot_before, (rot_before, rot_after)
+    assert [s.name for s in result.stages] == ["extract", "match", "triangulate", "ba"]
+    assert result.details["loop_pairs"] == {"given": 1, "used": 1, "skipped_outside_model": 0}
+    assert result.details["pairs"]["extra"] == 1
+    assert result.details["ba"]["mean_reprojection_error_px"] < 1.0 and len(result.details["ba"]["rounds"]) == 2
+
+
+def test_mode_off_returns_an_unchanged_copy(room, tmp_path):
+    rec = gt_model(room, list(range(FRAMES)), 1.05)
+    result = refine_reconstruction(room, rec, tmp_path / "work", config=RefineConfig(mode="off"))
+    assert result.reconstruction is not rec
+    assert result.registered_after == result.registered_before == FRAMES
+    assert result.focal_after == result.focal_before and result.stages == [] and result.lost == []
+    assert not (tmp_path / "work").exists()
+
+
+def test_bad_input_gives_clear_errors(room, tmp_path):
+    import pycolmap
+
+    work = tmp_path / "work"
+    with pytest.raises(InputError, match="no registered images"):
+        refine_reconstruction(room, pycolmap.Reconstruction(), work)
+    gt = room.groundtruth()
+    foreign = build_reconstruction(room.intrinsics, ["elsewhere/000000.png", image_name(room, 1)], gt.R[:2], gt.t[:2])
+    with pytest.raises(InputError, match="not frames of this sequence.*elsewhere/000000.png"):
+        refine_reconstruction(room, foreign, work)
+    small = build_reconstruction(room.intrinsics.scaled(160, 120), [image_name(room, i) for i in range(2)],
+                                 gt.R[:2], gt.t[:2])
+    with pytest.raises(InputError, match="160x120"):
+        refine_reconstruction(room, small, work)
+    two_cameras = gt_model(room, [0, 1])
+    camera = pycolmap.Camera(model="PINHOLE", width=SIZE[0], height=SIZE[1], params=list(room.intrinsics.params),
+                             camera_id=2)
+    two_cameras.add_camera_with_trivial_rig(camera)
+    image = pycolmap.Image(name=image_name(room, 2), camera_id=2, image_id=3)
+    two_cameras.add_image_with_trivial_frame(image, pycolmap.Rigid3d(pycolmap.Rotation3d(gt.R[2]), gt.t[2]))
+    with pytest.raises(InputError, match="one camera"):
+        refine_reconstruction(room, two_cameras, work)
+    with pytest.raises(InputError, match=r"loop pair \(0, 99\)"):
+        refine_reconstruction(room, gt_model(room, [0, 1]), work, loop_pairs=[(0, 99)])
+    assert not (work / "database.db").exists()  # nothing ran
+
+
+def test_featureless_sequence_fails_with_a_reason(room, tmp_path):
+    seq_dir = tmp_path / "seq"
+    shutil.copytree(room.root, seq_dir)
+    sequence = Sequence.load(seq_dir)
+    frames = [0, 1, 2]
+    for i in frames:
+        image = cv2.imread(str(sequence.image_path(i)))
+        assert cv2.imwrite(str(sequence.image_path(i)), np.zeros_like(image))
+    with pytest.raises(ReconstructionFailed, match="no SIFT features"):
+        refine_reconstruction(sequence, gt_model(sequence, frames), tmp_path / "work", config=RefineConfig(**FAST))
+
+
+def test_config_validation_and_overrides():
+    assert RefineConfig().mode == "triangulate" and RefineConfig().overlap == 20
+    assert RefineConfig.from_overrides({"mode": "ba", "min_observations": "30"}) == RefineConfig(
+        mode="ba", min_observations=30)
+    with pytest.raises(ConfigError, match="mode"):
+        RefineConfig.from_overrides({"mode": "full"})
+    with pytest.raises(ValueError, match="overlap"):
+        RefineConfig(overlap=0)
+    with pytest.raises(TypeError):
+        RefineConfig("ba")  # type: ignore[misc]  - keyword-only
+    assert all(help_text for _, help_text in RefineConfig.field_help().values())
