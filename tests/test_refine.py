@@ -48,13 +48,13 @@ def gt_model(sequence: Sequence, frames: list[int], focal_factor: float = 1.0):
                                 gt.R[frames], gt.t[frames])
 
 
-def pose_errors(rec, sequence: Sequence) -> tuple[float, float]:
-    """Sim(3)-aligned ATE RMSE (m) and mean rotation error (deg) of ``rec`` against the ground truth."""
+def pose_errors(rec, sequence: Sequence, alignment: str = "sim3") -> tuple[float, float]:
+    """ATE RMSE (m) and mean rotation error (deg) of ``rec`` against the ground truth after ``alignment``."""
     gt = sequence.groundtruth()
     poses = model_poses(rec, sequence)
     ref_R, ref_C = invert(gt.R[poses.frame_indices], gt.t[poses.frame_indices])
     est_R, est_C = invert(poses.R, poses.t)
-    result = ate(ref_R, ref_C, est_R, est_C, "sim3")
+    result = ate(ref_R, ref_C, est_R, est_C, alignment)
     return float(result.stats.rmse), float(np.mean(result.rot_errors_deg))
 
 
@@ -105,21 +105,25 @@ def test_triangulate_refines_focal_and_reports_a_featureless_frame(room, tmp_pat
 
 def test_ba_brings_noisy_poses_closer_to_the_truth(room, tmp_path):
     """Oracle poses with noise and a 5 % focal error: mode=ba keeps every frame, corrects the focal and
-    reduces both the position and the rotation error; a loop pair outside the window is matched too."""
+    reduces the position and rotation errors, staying in the input's frame (pycolmap's BA alone moved the
+    scale 2x here); a loop pair outside the sequential window is matched too. threads=1: repeatable."""
     output = OracleReconstructor(OracleConfig(pose_noise=0.3, focal_error=0.05)).reconstruct(
         room, tmp_path / "oracle", seed=3, progress=null_progress)
     rec = output.reconstructions[0]
     true_f = room.intrinsics.params[0]
-    ate_before, rot_before = pose_errors(rec, room)
+    ate_before, _ = pose_errors(rec, room)
+    raw_before, rot_before = pose_errors(rec, room, "none")  # rotations unaligned: Sim(3) on centres adds roll
 
     result = refine_reconstruction(room, rec, tmp_path / "work", loop_pairs=[(0, FRAMES - 1)],
                                    config=RefineConfig(mode="ba", **{**FAST, "threads": 1}), seed=0)
 
-    ate_after, rot_after = pose_errors(result.reconstruction, room)
+    ate_after, _ = pose_errors(result.reconstruction, room)
+    raw_after, rot_after = pose_errors(result.reconstruction, room, "none")  # still in the input's frame
     assert result.registered_before == result.registered_after == FRAMES and result.lost == []
     assert abs(result.focal_after - true_f) / true_f < 0.01 < abs(result.focal_before - true_f) / true_f
     assert ate_after < 0.5 * ate_before, (ate_before, ate_after)
     assert rot_after < 0.5 * rot_before, (rot_before, rot_after)
+    assert raw_after < 0.5 * raw_before, (raw_before, raw_after)
     assert [s.name for s in result.stages] == ["extract", "match", "triangulate", "ba"]
     assert result.details["loop_pairs"] == {"given": 1, "used": 1, "skipped_outside_model": 0}
     assert result.details["pairs"]["extra"] == 1

@@ -22,7 +22,10 @@ Steps, each timed as a :class:`wildbench.timing.StageTiming`:
    further than ``max_reproj_error`` are removed; ``ba_rounds`` (2) rounds,
    each after the first re-triangulating every track from the adjusted poses
    (measured on the tiny room with noisy poses: one round left 4 cm ATE and a
-   5 % focal error on one seed, two rounds 3.5 mm and 0.4 %).
+   5 % focal error on one seed, two rounds 3.5 mm and 0.4 %).  COLMAP's
+   gauge lets the adjusted model drift in scale and position, so it is then
+   mapped back into the SLAM's frame by the similarity that best fits the
+   input poses (``details.ba.anchor_to_input``).
 
 With ``single_focal`` (default) a PINHOLE camera with ``fx = fy`` is refined
 with one focal length (as SIMPLE_PINHOLE) and handed back as PINHOLE: with
@@ -50,6 +53,7 @@ from pathlib import Path
 from typing import Any, Iterable, Literal
 
 import cv2  # noqa: F401  - load before pycolmap (see reconstructors.colmap.common)
+import numpy as np
 
 from reconstructors.base import ReconstructionFailed, ReconstructorConfig
 from reconstructors.colmap.common import (ColmapLog, SfmConfig, _seed, extract, match, pycolmap_version,
@@ -283,6 +287,34 @@ def _deregister_weak(rec, cfg: RefineConfig, stage: str, index_of: dict[str, int
     return lost
 
 
+def _anchor_to(rec, reference_poses: dict) -> dict[str, float]:
+    """Map ``rec`` into the frame of ``reference_poses`` (name -> cam_from_world) by the similarity that best
+    fits them: rotation from the camera orientations (chordal mean, well posed on straight paths where the
+    centres alone leave the roll about the path free), then scale and shift from the centres."""
+    import pycolmap
+
+    names = [im.name for im in _registered(rec) if im.name in reference_poses]
+    if not names:
+        return {}
+    R_new = np.stack([rec.find_image_with_name(n).cam_from_world().rotation.matrix() for n in names])
+    C_new = np.stack([rec.find_image_with_name(n).projection_center() for n in names])
+    R_ref = np.stack([reference_poses[n].rotation.matrix() for n in names])
+    C_ref = np.stack([reference_poses[n].inverse().translation for n in names])
+    # world_ref_from_world_new W with R_ref_c2w = W R_new_c2w, i.e. W = R_ref^T R_new for w2c rotations
+    u, _, vt = np.linalg.svd(np.einsum("nji,njk->ik", R_ref, R_new))
+    W = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+    a, b = C_new - C_new.mean(0), C_ref - C_ref.mean(0)
+    aw = a @ W.T
+    denominator = float(np.einsum("ni,ni->", aw, aw))
+    scale = float(np.einsum("ni,ni->", aw, b)) / denominator if denominator > 1e-12 else 1.0
+    if not np.isfinite(scale) or scale <= 0:
+        scale = 1.0
+    shift = C_ref.mean(0) - scale * W @ C_new.mean(0)
+    rec.transform(pycolmap.Sim3d(scale, pycolmap.Rotation3d(W), shift))
+    angle = float(np.degrees(np.arccos(np.clip((np.trace(W) - 1) / 2, -1.0, 1.0))))
+    return {"scale": scale, "rotation_deg": angle, "translation": float(np.linalg.norm(shift))}
+
+
 def _ba_options(cfg: RefineConfig):
     import pycolmap
 
@@ -436,7 +468,8 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
             lost += _deregister_weak(rec, cfg, "ba", index_of, keypoints, pair_counts)
             if rec.num_reg_images() < 2:
                 break
-        details["ba"] = {**rounds[-1], "rounds": rounds}
+        details["ba"] = {**rounds[-1], "rounds": rounds,
+                         "anchor_to_input": _anchor_to(rec, poses) if rec.num_reg_images() >= 2 else {}}
     details["observations_per_image"] = {"min": min(_observations(rec).values(), default=0),
                                          "mean": float(rec.compute_mean_observations_per_reg_image())}
     lost.sort(key=lambda f: f.frame_index)
