@@ -36,6 +36,7 @@ MAPPERS = {
 
 
 @pytest.mark.benchmark(group="colmap")
+@pytest.mark.timeout(3600)  # 300 frames take longer than the suite's 900 s per-test limit on 2 cores
 @pytest.mark.parametrize("frames", FRAMES)
 def test_bench_stages(benchmark, synth_sequence, tmp_path, frames):
     seq = Sequence.load(synth_sequence("forward", frames=frames, size=(512, 288)))
