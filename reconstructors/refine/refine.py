@@ -102,6 +102,14 @@ class RefineConfig(ReconstructorConfig):
     ba_rounds: int = field(default=2, metadata=_help(
         "full BA: rounds of bundle adjustment; every round after the first re-triangulates all tracks from the "
         "adjusted poses first (COLMAP's mapper iterates the same way)"))
+    ba_position_prior: float = field(default=1.0, metadata=_help(
+        "full BA: standard deviation of a prior tying every camera centre to its SLAM position, in median SLAM "
+        "steps between consecutive frames; 0 = no prior (model parts joined by few tracks then drift apart in "
+        "scale: on the synthetic tour with noisy poses one part grew 6x)"))
+    ba_min_shared_points: int = field(default=20, metadata=_help(
+        "full BA: frames sharing fewer 3D points than this are not linked; every part of the model linked this "
+        "way keeps its first frame at the SLAM pose, so a part joined to the rest by few tracks (e.g. after a "
+        "sharp turn) cannot rotate away"))
     ba_loss: BaLoss = field(default="soft_l1", metadata=_help(
         "full BA: robust loss on reprojection errors, scale 1 px"))
     max_reproj_error: float = field(default=4.0, metadata=_help(
@@ -123,6 +131,8 @@ class RefineConfig(ReconstructorConfig):
             raise ValueError("max_image_size must be >= 0 and min_num_inliers positive")
         if not 0.0 < self.max_H_inlier_ratio <= 1.0:
             raise ValueError(f"max_H_inlier_ratio={self.max_H_inlier_ratio} must be in (0, 1]")
+        if self.ba_position_prior < 0:
+            raise ValueError(f"ba_position_prior={self.ba_position_prior} must be >= 0")
         if self.max_reproj_error <= 0:
             raise ValueError(f"max_reproj_error={self.max_reproj_error} must be positive")
 
@@ -293,13 +303,13 @@ def _anchor_to(rec, reference_poses: dict) -> dict[str, float]:
     centres alone leave the roll about the path free), then scale and shift from the centres."""
     import pycolmap
 
-    names = [im.name for im in _registered(rec) if im.name in reference_poses]
-    if not names:
+    images = [im for im in _registered(rec) if im.name in reference_poses]
+    if not images:
         return {}
-    R_new = np.stack([rec.find_image_with_name(n).cam_from_world().rotation.matrix() for n in names])
-    C_new = np.stack([rec.find_image_with_name(n).projection_center() for n in names])
-    R_ref = np.stack([reference_poses[n].rotation.matrix() for n in names])
-    C_ref = np.stack([reference_poses[n].inverse().translation for n in names])
+    R_new = np.stack([im.cam_from_world().rotation.matrix() for im in images])
+    C_new = np.stack([im.projection_center() for im in images])
+    R_ref = np.stack([reference_poses[im.name].rotation.matrix() for im in images])
+    C_ref = np.stack([reference_poses[im.name].inverse().translation for im in images])
     # world_ref_from_world_new W with R_ref_c2w = W R_new_c2w, i.e. W = R_ref^T R_new for w2c rotations
     u, _, vt = np.linalg.svd(np.einsum("nji,njk->ik", R_ref, R_new))
     W = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
@@ -313,6 +323,75 @@ def _anchor_to(rec, reference_poses: dict) -> dict[str, float]:
     rec.transform(pycolmap.Sim3d(scale, pycolmap.Rotation3d(W), shift))
     angle = float(np.degrees(np.arccos(np.clip((np.trace(W) - 1) / 2, -1.0, 1.0))))
     return {"scale": scale, "rotation_deg": angle, "translation": float(np.linalg.norm(shift))}
+
+
+def _median_step(reference_poses: dict, names: list[str]) -> float:
+    """Median distance between consecutive camera centres (names in frame order); 1 when the camera is still."""
+    C = np.stack([reference_poses[n].inverse().translation for n in names]) if names else np.zeros((0, 3))
+    steps = np.linalg.norm(np.diff(C, axis=0), axis=1)
+    step = float(np.median(steps)) if len(steps) else 0.0
+    return step if step > 1e-12 else (float(steps.mean()) if len(steps) and steps.mean() > 1e-12 else 1.0)
+
+
+def _linked_parts(rec, min_shared: int, order: dict[str, int]) -> list[list]:
+    """Registered images grouped into parts linked by pairs sharing at least ``min_shared`` 3D points, each
+    part in frame order (``order``: name -> frame index)."""
+    from collections import Counter
+    from itertools import combinations
+
+    images = sorted(_registered(rec), key=lambda im: order[im.name])
+    counts: Counter = Counter()
+    for point in rec.points3D.values():
+        counts.update(combinations(sorted({el.image_id for el in point.track.elements}), 2))
+    parent = {im.image_id: im.image_id for im in images}
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for (a, b), n in counts.items():
+        if n >= min_shared and a in parent and b in parent:
+            parent[root(a)] = root(b)
+    parts: dict[int, list] = {}
+    for image in images:
+        parts.setdefault(root(image.image_id), []).append(image)
+    return sorted(parts.values(), key=lambda part: order[part[0].name])
+
+
+def _bundle_adjust(rec, cfg: RefineConfig, reference_poses: dict, sigma: float,
+                   order: dict[str, int]) -> dict[str, Any]:
+    """Full BA of ``rec``: the first frame of every linked part (:func:`_linked_parts`) stays at its SLAM
+    pose; with ``sigma > 0`` every camera centre also has a position prior (std ``sigma``) at its SLAM
+    position, which holds the scale of every part."""
+    import pycolmap
+
+    options = _ba_options(cfg)
+    config = pycolmap.BundleAdjustmentConfig()
+    parts = _linked_parts(rec, cfg.ba_min_shared_points, order)
+    for image in _registered(rec):
+        config.add_image(image.image_id)
+    for part in parts:
+        config.set_constant_rig_from_world_pose(part[0].frame_id)
+    info: dict[str, Any] = {"position_prior_std": sigma, "linked_parts": len(parts),
+                            "part_first_frames": [order[part[0].name] for part in parts][:50]}
+    if sigma <= 0:
+        summary = pycolmap.create_default_bundle_adjuster(options, config, rec).solve()
+        info["termination"] = getattr(getattr(summary, "termination_type", None), "name", "")
+        return info
+    priors = []
+    for image in _registered(rec):
+        priors.append(pycolmap.PosePrior(position=np.asarray(reference_poses[image.name].inverse().translation),
+                                         position_covariance=np.eye(3) * sigma ** 2,
+                                         coordinate_system=pycolmap.PosePriorCoordinateSystem.CARTESIAN,
+                                         corr_data_id=image.data_id))
+    prior_options = pycolmap.PosePriorBundleAdjustmentOptions()
+    prior_options.prior_position_fallback_stddev = sigma
+    adjuster = pycolmap.create_pose_prior_bundle_adjuster(options, prior_options, config, priors, rec)
+    summary = adjuster.solve()
+    info["termination"] = getattr(getattr(summary, "termination_type", None), "name", "")
+    return info
 
 
 def _ba_options(cfg: RefineConfig):
@@ -452,6 +531,7 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
 
     if cfg.mode == "ba" and rec.num_reg_images() >= 2:
         rounds = []
+        sigma = cfg.ba_position_prior * _median_step(poses, kept)
         progress("ba", 0, cfg.ba_rounds)
         for k in range(cfg.ba_rounds):
             with timer.stage("ba"), log.capture(f"ba round {k + 1}"):
@@ -459,10 +539,10 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
                     rec = pycolmap.triangulate_points(rec, database, (sequence.root / "images").resolve(), sparse,
                                                       clear_points=True, options=_triangulation_options(cfg, seed),
                                                       refine_intrinsics=True)
-                pycolmap.bundle_adjustment(rec, _ba_options(cfg))
+                solve = _bundle_adjust(rec, cfg, poses, sigma, index_of)
                 filtered = pycolmap.ObservationManager(rec).filter_all_points3D(cfg.max_reproj_error, 0.0)
             progress("ba", k + 1, cfg.ba_rounds)
-            rounds.append({"points3D": int(rec.num_points3D()), "filtered_observations": int(filtered),
+            rounds.append({**solve, "points3D": int(rec.num_points3D()), "filtered_observations": int(filtered),
                            "focal": float(next(iter(rec.cameras.values())).mean_focal_length()),
                            "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error())})
             lost += _deregister_weak(rec, cfg, "ba", index_of, keypoints, pair_counts)
