@@ -189,3 +189,33 @@ def test_config_validation_and_overrides():
     with pytest.raises(TypeError):
         RefineConfig("ba")  # type: ignore[misc]  - keyword-only
     assert all(help_text for _, help_text in RefineConfig.field_help().values())
+
+
+def test_linked_parts_split_where_few_points_are_shared():
+    """The full BA's gauge groups: frames 0-1 and 2-3 share 25 points each, 1-2 only 5."""
+    import pycolmap
+
+    from reconstructors.refine.refine import _linked_parts
+
+    rec = pycolmap.Reconstruction()
+    rec.add_camera_with_trivial_rig(pycolmap.Camera(model="SIMPLE_PINHOLE", width=100, height=100,
+                                                    params=[100.0, 50.0, 50.0], camera_id=1))
+    for i in range(4):
+        points = [pycolmap.Point2D(np.array([float(k), 1.0])) for k in range(30)]
+        image = pycolmap.Image(name=f"{i}.png", camera_id=1, image_id=i + 1, points2D=points)
+        rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d())
+
+    def link(a: int, b: int, n: int, first: int) -> None:
+        for k in range(first, first + n):
+            track = pycolmap.Track()
+            track.add_element(a + 1, k)
+            track.add_element(b + 1, k)
+            rec.add_point3D(np.array([0.0, 0.0, 1.0]), track)
+
+    link(0, 1, 25, 0)
+    link(2, 3, 25, 0)
+    link(1, 2, 5, 25)
+    order = {f"{i}.png": i for i in range(4)}
+    assert [[im.name for im in part] for part in _linked_parts(rec, 20, order)] == [["0.png", "1.png"],
+                                                                                   ["2.png", "3.png"]]
+    assert len(_linked_parts(rec, 5, order)) == 1

@@ -22,10 +22,16 @@ Steps, each timed as a :class:`wildbench.timing.StageTiming`:
    further than ``max_reproj_error`` are removed; ``ba_rounds`` (2) rounds,
    each after the first re-triangulating every track from the adjusted poses
    (measured on the tiny room with noisy poses: one round left 4 cm ATE and a
-   5 % focal error on one seed, two rounds 3.5 mm and 0.4 %).  COLMAP's
-   gauge lets the adjusted model drift in scale and position, so it is then
-   mapped back into the SLAM's frame by the similarity that best fits the
-   input poses (``details.ba.anchor_to_input``).
+   5 % focal error on one seed, two rounds 3.5 mm and 0.4 %).  The gauge is
+   the SLAM's: frames are grouped into parts linked by at least
+   ``ba_min_shared_points`` common 3D points, the first frame of every part
+   stays at its SLAM pose, and every camera centre has a position prior at
+   its SLAM position (std ``ba_position_prior`` median steps).  Without that,
+   pycolmap's BA let the whole tiny-room model shrink 2x, and on the synthetic
+   tour with noisy poses the three parts joined only through sharp turns
+   rotated and scaled apart (9.9 m ATE).  The result is finally mapped into
+   the SLAM's frame by the similarity that best fits the input poses
+   (``details.ba.anchor_to_input``, near identity with the priors).
 
 With ``single_focal`` (default) a PINHOLE camera with ``fx = fy`` is refined
 with one focal length (as SIMPLE_PINHOLE) and handed back as PINHOLE: with
@@ -131,6 +137,8 @@ class RefineConfig(ReconstructorConfig):
             raise ValueError("max_image_size must be >= 0 and min_num_inliers positive")
         if not 0.0 < self.max_H_inlier_ratio <= 1.0:
             raise ValueError(f"max_H_inlier_ratio={self.max_H_inlier_ratio} must be in (0, 1]")
+        if self.ba_min_shared_points < 1:
+            raise ValueError(f"ba_min_shared_points={self.ba_min_shared_points} must be positive")
         if self.ba_position_prior < 0:
             raise ValueError(f"ba_position_prior={self.ba_position_prior} must be >= 0")
         if self.max_reproj_error <= 0:
