@@ -6,7 +6,15 @@ sequence is the embedded tiny room rendered at 512x288 (100 distinct
 frames); longer sequences walk it back and forth (frame k shows image
 ``pingpong(k)``, as symlinks), which is a valid camera path that keeps the
 VO busy without rendering thousands of frames.  Each memory run is a fresh
-process, so its peak RSS is its own.
+process, so its peak RSS is its own.  ``test_bench_synthetic_300_frames_512x288``
+is the issue's acceptance check at full size (renders 3 x 300 frames).
+
+Measured 2026-12-13 on the shared 2-core machine (load average 5-15 from
+other sessions, so wall rates are pessimistic; CPU rates count OpenCV's
+two LK threads): throughput 300 frames 7.7 fps wall, 11.2 fps per CPU
+second; memory 500 frames 158 MiB, 2000 frames 163 MiB peak RSS (133 MiB
+of it is the imports); synthetic 300 frames: forward 0.31 %, loop 0.43 %,
+textureless 1.12 % Sim(3) ATE of the path, one model, no breaks.
 """
 
 from __future__ import annotations
@@ -103,3 +111,36 @@ def test_bench_vo_memory_vs_length(benchmark, base_room, tmp_path, frames):
           f"{result['fps_wall']:.1f} fps wall, {result['fps_cpu']:.1f} fps per CPU second, models {result['models']}",
           json.dumps(result))
     assert result["registered"] == result["frames"]
+
+
+@pytest.mark.benchmark
+@pytest.mark.timeout(7200)
+@pytest.mark.parametrize("preset", ["forward", "loop", "textureless"])
+def test_bench_synthetic_300_frames_512x288(benchmark, request, preset, tmp_path):
+    """Issue 6 "done when" at full size: one model, all frames, zero breaks, Sim(3) ATE < 2 % of the path."""
+    import numpy as np
+
+    from metrics.align import umeyama
+    from reconstructors.wildslam.slam import WildSlamReconstructor
+    from wildbench.colmap_model import model_poses
+    from wildbench.geometry import camera_centers
+    from wildbench.progress import null_progress
+    from wildbench.sequence import Sequence
+
+    seq = Sequence.load(request.getfixturevalue("synth_sequence")(preset, frames=300, size=SIZE))
+    wall, cpu = time.perf_counter(), time.process_time()
+    out = benchmark.pedantic(WildSlamReconstructor().reconstruct, args=(seq, tmp_path, 0, null_progress),
+                             rounds=1, iterations=1)
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    poses = model_poses(out.reconstructions[0], seq)
+    gt = seq.groundtruth()
+    C_gt = camera_centers(gt.R, gt.t)[poses.frame_indices]
+    err = np.linalg.norm(umeyama(poses.centers, C_gt, with_scale=True).apply_points(poses.centers) - C_gt, axis=1)
+    path = float(np.linalg.norm(np.diff(camera_centers(gt.R, gt.t), axis=0), axis=1).sum())
+    ate_pct = 100 * float(np.sqrt(np.mean(err**2))) / path
+    info = {"preset": preset, "ate_pct": round(ate_pct, 3), "path_m": round(path, 2), "models": out.details["models"],
+            "registered": out.details["registered"], "breaks": len(out.details["breaks"]),
+            "fps_wall": round(len(seq) / wall, 2), "fps_cpu": round(len(seq) / cpu, 2)}
+    benchmark.extra_info.update(info)
+    print("\nwildslam synthetic 300 frames 512x288:", json.dumps(info))
+    assert info["models"] == 1 and info["breaks"] == 0 and info["registered"] == len(seq) and ate_pct < 2.0
