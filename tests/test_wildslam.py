@@ -35,6 +35,7 @@ def _ate_pct(rec, seq: Sequence) -> tuple[float, int]:
 
 
 def _run(seq: Sequence, tmp_path, **cfg):
+    cfg.setdefault("refine", "off")  # the post-refinement has its own tests (test_wildslam_integration)
     return WildSlamReconstructor(WildSlamConfig(**cfg)).reconstruct(seq, tmp_path, 0, null_progress)
 
 
@@ -174,8 +175,9 @@ def test_too_few_frames_and_missing_intrinsics(tiny_sequence_dir, tmp_path):
     few = [seq.read_image(i) for i in range(5)]
     with pytest.raises(ReconstructionFailed, match="fewer than init_frames"):
         _run(_write(tmp_path, few, name="few"), tmp_path)
-    with pytest.raises(ReconstructionFailed, match="intrinsics"):
-        _run(_write(tmp_path, few, intrinsics=False, name="nointr"), tmp_path)
+    enough = [seq.read_image(i) for i in range(12)]
+    with pytest.raises(ReconstructionFailed, match="intrinsics"):  # calib=auto would self-calibrate instead
+        _run(_write(tmp_path, enough, intrinsics=False, name="nointr"), tmp_path, calib="sequence")
 
 
 def test_failure_becomes_a_failed_run_folder(tmp_path):

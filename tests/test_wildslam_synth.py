@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from metrics.align import umeyama
+from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.slam import WildSlamReconstructor
 from wildbench.colmap_model import model_poses
 from wildbench.geometry import camera_centers
@@ -45,7 +46,7 @@ def render(request):
 @pytest.mark.parametrize("preset", ["forward", "loop", "textureless"])
 def test_synthetic_preset_one_model_low_ate(render, preset, tmp_path):
     seq = render(preset)
-    out = WildSlamReconstructor().reconstruct(seq, tmp_path, 0, null_progress)
+    out = WildSlamReconstructor(WildSlamConfig(refine="off")).reconstruct(seq, tmp_path, 0, null_progress)
     assert len(out.reconstructions) == 1 and out.details["breaks"] == [], out.details
     poses = model_poses(out.reconstructions[0], seq)
     assert poses.frame_indices.tolist() == list(range(len(seq)))

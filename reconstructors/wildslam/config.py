@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from reconstructors.base import ReconstructorConfig
+from reconstructors.priors.settings import PriorSettings
 
 
 def _h(text: str) -> dict:
@@ -20,7 +21,19 @@ def _h(text: str) -> dict:
 
 
 @dataclass(kw_only=True)
-class WildSlamConfig(ReconstructorConfig):
+class WildSlamConfig(ReconstructorConfig, PriorSettings):
+    """All ``--set`` keys of wildslam; the prior keys (``mask*``, ``depth*``) come from :class:`PriorSettings`.
+
+    ``calib`` rule (issue 7: "known intrinsics skip it"): ``auto`` uses the sequence's intrinsics when
+    ``sequence.json`` has them and self-calibrates from the images (paper Sec. III-A) only when it has none;
+    ``sequence`` requires them; ``images`` always self-calibrates, ignoring known intrinsics (the ``calib``
+    ablation on sequences that know their camera, e.g. every synthetic one).
+    """
+
+    # overrides PriorSettings.calib (same contract values plus ``images``, see the class doc)
+    calib: Literal["auto", "sequence", "images"] = field(default="auto", metadata=_h(
+        "intrinsics: auto (sequence.json when it has them, else self-calibration from the images, paper "
+        "Sec. III-A), sequence (sequence.json, required), images (always self-calibrate: the ablation)"))
     # patch graph
     n_patches: int = field(default=96, metadata=_h(
         "patches per frame (default 96; DPVO PATCHES_PER_FRAME 80-96, the paper's code 80-384)"))
@@ -91,6 +104,13 @@ class WildSlamConfig(ReconstructorConfig):
         "tracking is lost when fewer edges than this reach a new frame; a new model then starts (default 15)"))
     min_patches: int = field(default=20, metadata=_h(
         "a frame with fewer trackable patches than this cannot start a model (default 20)"))
+
+    # post-refinement (issue 8, paper Sec. III-D)
+    refine: Literal["off", "triangulate", "ba"] = field(default="triangulate", metadata=_h(
+        "post-refinement of every model: off; triangulate (default, the paper's: SIFT through pycolmap, "
+        "sequential +/-20 and loop pairs, re-triangulation with the SLAM poses refining the shared focal); "
+        "ba: then a full bundle adjustment.  A model that cannot be refined is kept unrefined (reason in "
+        "details.refine); frames the refinement loses are listed there, never hidden"))
 
     def __post_init__(self) -> None:
         for key in ("n_patches", "patch_lifetime", "removal_window", "optimization_window", "init_frames",

@@ -18,12 +18,15 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Any, Callable, Iterator
 
 import cv2
 import numpy as np
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor
+from reconstructors.calib import CalibConfig, CalibResult, resolve_intrinsics
+from reconstructors.priors.settings import resolve_priors
+from reconstructors.refine import RefineConfig, refine_reconstruction
 from reconstructors.wildslam.backend import ba
 from reconstructors.wildslam.blas import single_threaded_blas
 from reconstructors.wildslam.config import WildSlamConfig
@@ -35,6 +38,7 @@ from reconstructors.wildslam.lie import relative, se3_exp, se3_log, so3_exp, so3
 from wildbench.colmap_model import build_reconstruction, image_name
 from wildbench.progress import Progress
 from wildbench.sequence import Sequence
+from wildbench.errors import ConfigError, InputError
 from wildbench.timing import Stopwatch
 
 #: A mask provider: frame index -> boolean keep-mask (True = usable) or None.
@@ -404,25 +408,55 @@ class WildSlamReconstructor(Reconstructor):
 
     def reconstruct(self, sequence: Sequence, workdir: Path, seed: int, progress: Progress) -> ReconstructionOutput:
         with single_threaded_blas():
-            return self._reconstruct(sequence, seed, progress)
+            return self._reconstruct(sequence, Path(workdir), seed, progress)
 
-    def _reconstruct(self, sequence: Sequence, seed: int, progress: Progress) -> ReconstructionOutput:
+    def _calibrate(self, sequence: Sequence, workdir: Path, seed: int, progress: Progress,
+                   mask_provider: Any) -> CalibResult:
+        """The camera (config ``calib``, rule in :class:`WildSlamConfig`): known intrinsics skip the init."""
+        cfg: WildSlamConfig = self.config  # type: ignore[assignment]
+        mode = cfg.calib
+        if mode == "auto":
+            mode = "sequence" if sequence.intrinsics is not None else "auto"
+        elif mode == "images":
+            mode = "auto"  # resolve_intrinsics' "auto" always self-calibrates
+        elif sequence.intrinsics is None:
+            raise ReconstructionFailed(f"calib=sequence but {sequence.root / 'sequence.json'} has no intrinsics; "
+                                       "use calib=auto or calib=images")
+        try:
+            return resolve_intrinsics(sequence, workdir / "calib", mode=mode, config=CalibConfig(), seed=seed,
+                                      progress=progress, mask_provider=mask_provider)
+        except ConfigError as exc:
+            raise ReconstructionFailed(f"intrinsics: {exc}") from exc
+
+    def _reconstruct(self, sequence: Sequence, workdir: Path, seed: int, progress: Progress) -> ReconstructionOutput:
         cfg: WildSlamConfig = self.config  # type: ignore[assignment]
         timer = LightStopwatch()
-        intr = sequence.intrinsics
-        if intr is None:
-            raise ReconstructionFailed(f"{sequence.root}: wildslam needs intrinsics in sequence.json "
-                                       "(self-calibration is part 2)")
-        if intr.model not in ("PINHOLE", "SIMPLE_PINHOLE"):
-            raise ReconstructionFailed(f"wildslam part 1 handles pinhole cameras only, not {intr.model}")
         n = len(sequence)
         if n < cfg.init_frames:
             raise ReconstructionFailed(f"the sequence has {n} frames, fewer than init_frames={cfg.init_frames} "
                                        "that initialisation needs")
+        with timer.stage("priors"):
+            try:
+                priors = resolve_priors(sequence, cfg, seed=seed)
+            except (ConfigError, InputError) as exc:
+                raise ReconstructionFailed(f"priors: {exc}") from exc
+        # masks: an explicit provider (constructor) wins; else the resolved prior (``mask=``), where
+        # ``mask=off`` means no mask at all and ``use_masks=false`` ignores every mask
+        masks: MaskProvider | None = None
+        prior_masks = False
+        if self.mask_provider is not None:
+            masks = self.mask_provider
+        elif cfg.use_masks and priors.mask.name != "off":
+            masks, prior_masks = priors.mask.keep_mask_or_none, True
+        calib = self._calibrate(sequence, workdir, seed, progress, masks if prior_masks else None)
+        for st in calib.stages:
+            timer.add(f"calib/{st.name}", st.wall_s, st.cpu_s)
+        intr = calib.intrinsics
+        if intr.model not in ("PINHOLE", "SIMPLE_PINHOLE"):
+            raise ReconstructionFailed(f"wildslam handles pinhole cameras only, not {intr.model}")
         cv2.setRNGSeed(seed)
-        masks = self.mask_provider if self.mask_provider is not None else (
-            sequence_mask_provider(sequence) if cfg.use_masks else None)
         K = intr.K()
+        skipped: list[dict] = []
         models: list[PatchVO] = []
         breaks: list[dict] = []
         attempts: list[VOStats] = []
@@ -433,6 +467,10 @@ class WildSlamReconstructor(Reconstructor):
             with timer.stage("read"):
                 image = sequence.read_image(f, gray=True)
                 mask = masks(f) if masks is not None else None
+            if mask is None and prior_masks:  # all-masked frame: skipped (the provider warned)
+                skipped.append({"frame": f, "reason": "mask keeps no pixel"})
+                progress("wildslam", f + 1, n)
+                continue
             if vo is None:
                 vo = PatchVO(cfg, K, sequence.width, sequence.height, n, make_estimator(cfg.estimator, cfg), timer)
             try:
@@ -469,6 +507,21 @@ class WildSlamReconstructor(Reconstructor):
                 names = [image_name(sequence, int(i)) for i in frames]
                 reconstructions.append(build_reconstruction(intr, names, R, t, image_ids=[int(i) + 1 for i in frames]))
                 sizes.append(len(frames))
+        refine_records: list[dict] = []
+        loop_pairs: list[tuple[int, int]] = []
+        if cfg.refine != "off":
+            for k, rec in enumerate(reconstructions):
+                try:
+                    res = refine_reconstruction(sequence, rec, workdir / "refine" / str(k), loop_pairs=loop_pairs,
+                                                config=RefineConfig(mode=cfg.refine), seed=seed, progress=progress)
+                except ReconstructionFailed as exc:
+                    refine_records.append({"model": k, "refined": False, "reason": f"kept unrefined: {exc}"})
+                    continue
+                reconstructions[k] = res.reconstruction
+                sizes[k] = int(res.registered_after)
+                refine_records.append({"model": k, "refined": True, **res.to_dict()})
+                for st in res.stages:
+                    timer.add(f"refine/{st.name}", st.wall_s, st.cpu_s)
         registered = int(sum(sizes))
         details = {
             "models": len(models), "frames_per_model": sizes, "registered": registered, "frames": n,
@@ -477,6 +530,9 @@ class WildSlamReconstructor(Reconstructor):
             "frames_dropped_before_init": [m.stats.frames_dropped_before_init for m in models],
             "fps": round(n / max(time.perf_counter() - t0, 1e-9), 2),
             "estimator": cfg.estimator,
+            "priors": priors.record, "calib": calib.to_dict(), "skipped_frames": skipped,
+            "refine": {"mode": cfg.refine, "models": refine_records,
+                       "lost_frames": sorted(f["frame_index"] for r in refine_records for f in r.get("lost", []))},
         }
         if registered < n:
             details["unregistered_reason"] = last_error or "frames before a model could initialise"

@@ -1,0 +1,96 @@
+"""wildslam with the building blocks of issues 7 and 8 wired in: priors, calibration, refinement, depth BA, loops.
+
+Small runs on the tiny room (32 frames, 160x120); the acceptance checks of the issues need longer sequences.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import cv2
+import numpy as np
+import pytest
+
+from reconstructors.base import ReconstructionFailed
+from reconstructors.wildslam.config import WildSlamConfig
+from reconstructors.wildslam.slam import WildSlamReconstructor
+from wildbench.progress import null_progress
+from wildbench.sequence import Sequence
+
+
+def _run(seq: Sequence, tmp_path, **cfg):
+    cfg.setdefault("refine", "off")  # the product default is triangulate; only the refine tests pay for it
+    return WildSlamReconstructor(WildSlamConfig(**cfg)).reconstruct(seq, tmp_path, 0, null_progress)
+
+
+def _ate_pct(rec, seq: Sequence) -> float:
+    from tests.test_wildslam import _ate_pct as ate
+
+    return ate(rec, seq)[0]
+
+
+def test_priors_and_calib_are_recorded(tiny_sequence_dir, tmp_path):
+    seq = Sequence.load(tiny_sequence_dir)
+    out = _run(seq, tmp_path)
+    d = out.details
+    assert d["priors"]["synthetic"] is True
+    assert d["priors"]["requested"] == {"mask": "auto", "depth": "auto"}
+    assert d["priors"]["depth"]["depth"] == "oracle"  # tiny room has depth/: corrupted oracle by default
+    assert d["calib"]["path"] == "sequence"  # known intrinsics skip the self-calibration
+    assert d["skipped_frames"] == []
+
+
+def test_all_masked_frame_is_skipped_with_a_warning(tiny_copy, tmp_path):
+    seq = Sequence.load(tiny_copy)
+    folder = tmp_path / "masks"
+    folder.mkdir()
+    for i, frame in enumerate(seq.frames):
+        keep = np.full((seq.height, seq.width), 0 if i == 20 else 255, np.uint8)
+        cv2.imwrite(str(folder / f"{frame.stem}.png"), keep)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = _run(seq, tmp_path, mask="file", mask_folder=str(folder), depth="off")
+    assert [s["frame"] for s in out.details["skipped_frames"]] == [20]
+    assert any("skipping" in str(w.message) for w in caught)
+    assert out.details["registered"] == len(seq) - 1
+    assert out.details["priors"]["mask"]["mask"] == "file"
+
+
+def test_calib_sequence_without_intrinsics_fails_clearly(tiny_copy, tmp_path):
+    import json
+
+    meta = tiny_copy / "sequence.json"
+    info = json.loads(meta.read_text())
+    info["intrinsics"] = None
+    meta.write_text(json.dumps(info))
+    seq = Sequence.load(tiny_copy)
+    assert seq.intrinsics is None
+    with pytest.raises(ReconstructionFailed, match="intrinsics"):
+        _run(seq, tmp_path, calib="sequence")
+
+
+def test_refine_triangulate_is_recorded_and_keeps_frames(tiny_sequence_dir, tmp_path):
+    seq = Sequence.load(tiny_sequence_dir)
+    out = _run(seq, tmp_path, depth="off", refine="triangulate")
+    r = out.details["refine"]
+    assert r["mode"] == "triangulate" and len(r["models"]) == out.details["models"]
+    model = r["models"][0]
+    assert model["refined"] is True and model["registered_after"] == model["registered_before"] - model["n_lost"]
+    assert r["lost_frames"] == [f["frame_index"] for f in model["lost"]]
+    assert abs(model["focal_after"] - seq.intrinsics.focal) / seq.intrinsics.focal < 0.03
+    assert out.details["registered"] == sum(m["registered_after"] for m in r["models"])
+    assert any(s.name.startswith("refine/") for s in out.stages)
+
+
+def test_refine_failure_keeps_the_unrefined_model(tiny_sequence_dir, tmp_path, monkeypatch):
+    import reconstructors.wildslam.slam as slam
+
+    def fail(*args, **kwargs):
+        raise ReconstructionFailed("nothing could be triangulated")
+
+    monkeypatch.setattr(slam, "refine_reconstruction", fail)
+    seq = Sequence.load(tiny_sequence_dir)
+    out = _run(seq, tmp_path, depth="off", refine="triangulate")
+    model = out.details["refine"]["models"][0]
+    assert model["refined"] is False and "nothing could be triangulated" in model["reason"]
+    assert out.details["registered"] == len(seq)
