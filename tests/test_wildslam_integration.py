@@ -94,3 +94,41 @@ def test_refine_failure_keeps_the_unrefined_model(tiny_sequence_dir, tmp_path, m
     model = out.details["refine"]["models"][0]
     assert model["refined"] is False and "nothing could be triangulated" in model["reason"]
     assert out.details["registered"] == len(seq)
+
+
+def test_depth_prior_on_the_tiny_room(tiny_sequence_dir, tmp_path):
+    seq = Sequence.load(tiny_sequence_dir)
+    off = _run(seq, tmp_path / "off", depth="off")
+    assert off.details["depth_prior"]["used"] is False and off.details["depth_prior"]["patches_with_prior"] == [0]
+    on = _run(seq, tmp_path / "on", depth="oracle")  # learned-like corruption: 10% noise, 25% scale error
+    dp = on.details["depth_prior"]
+    assert dp["used"] is True and dp["weight"] == 2.0
+    assert dp["frames_aligned"][0] >= len(seq) // 2 and dp["patches_with_prior"][0] > 0
+    assert on.details["models"] == 1 and on.details["registered"] == len(seq)
+    assert _ate_pct(on.reconstructions[0], seq) < 2.0
+
+
+def test_depth_prior_initialises_and_pulls_patch_depths(tiny_sequence_dir):
+    """With exact depth, patches of a frame added after initialisation start at the aligned prior."""
+    from reconstructors.priors.scale import sample_depth
+    from reconstructors.wildslam.frontend import make_estimator
+    from reconstructors.wildslam.slam import PatchVO
+
+    seq = Sequence.load(tiny_sequence_dir)
+    cfg = WildSlamConfig(depth_weight=0.0)
+    vo = PatchVO(cfg, seq.intrinsics.K(), seq.width, seq.height, len(seq), make_estimator("klt", cfg))
+    vo.enable_depth_prior()
+    assert vo.depth_prior is None  # mu = 0: initialisation only
+    f = 0
+    while not vo.initialized:
+        vo.step(f, seq.read_image(f, gray=True), None, seq.read_depth(f))
+        f += 1
+    assert vo.depth_alpha  # frames kept before initialisation were aligned after it
+    D = seq.read_depth(f)
+    vo.step(f, seq.read_image(f, gray=True), None, D)
+    ids = vo.graph.patch_ids([f])
+    has = vo.prior_has[ids]
+    assert has.mean() > 0.9 and f in vo.depth_alpha
+    z = 1.0 / vo.prior_inv[ids[has]]
+    np.testing.assert_allclose(z, vo.depth_alpha[f] * sample_depth(D, vo.graph.centre[ids[has]], pixel_centre=0.0),
+                               rtol=1e-9)

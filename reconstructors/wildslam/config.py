@@ -105,6 +105,19 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     min_patches: int = field(default=20, metadata=_h(
         "a frame with fewer trackable patches than this cannot start a model (default 20)"))
 
+    # depth prior (issue 7, paper Eq. 2)
+    depth_weight: float = field(default=2.0, metadata=_h(
+        "mu of the BA's depth-prior residual mu * (P[d] - v) / v with v = 1 / (alpha_i * D_ik) the aligned prior "
+        "inverse depth at the patch: relative, so mu means the same whatever the reconstruction's scale "
+        "(default 2.0, the paper code's value; 0 = depth only initialises new patches)"))
+    depth_robust: float = field(default=0.1, metadata=_h(
+        "Cauchy scale of the relative depth-prior residual (default 0.1 = 10%; weights recomputed at each BA "
+        "call; 0 = plain least squares).  Without it mu=2 with exact oracle depth raised the synthetic forward "
+        "ATE from 0.22% to 1.24%: patches on depth edges get the wrong side's prior"))
+    depth_realign: bool = field(default=True, metadata=_h(
+        "re-estimate each frame's alpha_i in every BA from its patches' current depths (median ratio), so the "
+        "prior constrains the shape of a frame's depths, not their scale (default true); false: alpha_i frozen "
+        "when the frame is added, as in the paper"))
     # post-refinement (issue 8, paper Sec. III-D)
     refine: Literal["off", "triangulate", "ba"] = field(default="triangulate", metadata=_h(
         "post-refinement of every model: off; triangulate (default, the paper's: SIFT through pycolmap, "
@@ -123,5 +136,7 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
             raise ValueError("init_frames must be >= 2")
         if self.optimization_window > self.removal_window:
             raise ValueError("optimization_window must not exceed removal_window")
+        if self.depth_weight < 0:
+            raise ValueError("depth_weight must be >= 0")
         if not 0.0 <= self.motion_damping <= 1.0:
             raise ValueError("motion_damping must be in [0, 1]")

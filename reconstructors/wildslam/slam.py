@@ -25,6 +25,7 @@ import numpy as np
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor
 from reconstructors.calib import CalibConfig, CalibResult, resolve_intrinsics
+from reconstructors.priors.scale import align_scale_median, align_scale_pairs, prior_inverse_depths, sample_depth
 from reconstructors.priors.settings import resolve_priors
 from reconstructors.refine import RefineConfig, refine_reconstruction
 from reconstructors.wildslam.backend import ba
@@ -93,7 +94,106 @@ class PatchVO:
         #: ``depth_prior(graph, patch_ids) -> (values, weights)``, weight 0 = no prior for that patch.
         self.depth_prior: Callable[[PatchGraph, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
         self.border = max(cfg.appearance_size // 2 + 1, cfg.patch_size // 2 + 1, 4)
+        # depth prior state (see :meth:`enable_depth_prior`)
+        self.prior_inv = np.zeros(len(self.graph.inv_depth))  # aligned prior inverse depth per patch
+        self.prior_has = np.zeros(len(self.graph.inv_depth), dtype=bool)
+        self.depth_alpha: dict[int, float] = {}  # frame -> alpha_i (z ~= alpha_i * D_i)
+        self._pending_depth: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}  # before initialisation
+        self._prior_enabled = False
+        #: Loop closure of this model (:class:`~reconstructors.wildslam.loops.LoopCloser`), when ``loop=on``.
+        self.loops: Any = None
         self.min_distance = 0.5 * np.sqrt(width * height / cfg.n_patches)
+
+    # -- depth prior (issue 7, paper Sec. III-B.3, Eq. 2) --------------------
+    def enable_depth_prior(self) -> None:
+        """Use the depth maps given to :meth:`step`: per-frame alignment, patch initialisation, BA prior.
+
+        Each new frame's map ``D_i`` is aligned once its pose is localised: ``alpha_i = median_k(z_k /
+        D_i(x_k))`` over the earlier keyframes' patches tracked into it (``z_k`` their depth in frame i,
+        ``x_k`` their tracked pixel; :func:`~reconstructors.priors.scale.align_scale_pairs`), falling back to
+        the paper's ``median(1 / P[d]) / median(D_i)`` over the last 3 keyframes' patches and the kept
+        pixels (:func:`align_scale_median`; it biased each new frame's depths by the difference between
+        patch and whole-image depth statistics and drifted the scale).  Its patches start at ``1 / (alpha_i *
+        D_i(x))`` (nearest pixel, OpenCV pixel centres), the others at DPVO's median.  Frames kept before
+        initialisation are aligned after it, per patch (:func:`align_scale_pairs`), without changing their
+        depths.  The BA adds ``mu * (P[d] - v) / v`` per patch with a prior ``v`` (``depth_weight`` = mu).
+        """
+        self._prior_enabled = True
+        mu = float(self.cfg.depth_weight)
+
+        def prior(graph: PatchGraph, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            v = self.prior_inv[ids].copy()
+            has = self.prior_has[ids] & (v > 0)
+            if self.cfg.depth_realign:
+                # alpha of each host frame re-estimated from its patches' current depths (per-patch pairs)
+                hosts = graph.host(ids)
+                for h in np.unique(hosts[has]):
+                    sel = has & (hosts == h)
+                    ratio = np.median(graph.inv_depth[ids[sel]] / v[sel])
+                    v[sel] *= ratio
+            w = np.zeros(len(ids))
+            w[has] = (mu / v[has]) ** 2
+            c = self.cfg.depth_robust
+            if c > 0:  # Cauchy IRLS weight of the relative residual at the current depths (once per BA call)
+                r = (graph.inv_depth[ids[has]] - v[has]) / v[has]
+                w[has] /= 1.0 + (r / c) ** 2
+            return v, w
+
+        if mu > 0:
+            self.depth_prior = prior
+
+    def _attach_depth(self, f: int, depth: np.ndarray | None, mask: np.ndarray | None) -> None:
+        if not self._prior_enabled or depth is None:
+            return
+        g = self.graph
+        if not self.initialized:
+            self._pending_depth[f] = (depth, mask)
+            return
+        # alpha_f from the tracked patches of earlier keyframes: their depth in frame f (localised pose)
+        # against D_f at their tracked pixels (per-pair median); the paper's whole-image median as fallback
+        sel = np.flatnonzero((g.e_frame == f) & (g.e_weight > 0) & (g.host(g.e_patch) != f))
+        p = g.e_patch[sel]
+        h = g.host(p)
+        R_fh, t_fh = relative(np.repeat(g.R[f][None], len(p), 0), np.repeat(g.t[f][None], len(p), 0), g.R[h], g.t[h])
+        P = np.einsum("nij,nj->ni", R_fh, g.bearing(p)) + t_fh * g.inv_depth[p][:, None]
+        inv_f = np.where(P[:, 2] > 1e-9, g.inv_depth[p] / np.maximum(P[:, 2], 1e-9), np.nan)
+        al = align_scale_pairs(sample_depth(depth, g.e_target[sel], pixel_centre=0.0), inv_f)
+        if not al.ok:
+            recent = g.patch_ids(g.keyframes[-4:-1])
+            al = align_scale_median(depth, g.inv_depth[recent], keep=mask)
+        if not al.ok:
+            return
+        ids = g.patch_ids([f])
+        fallback = float(g.inv_depth[ids[0]]) if len(ids) else 1.0
+        inv, has = prior_inverse_depths(depth, g.centre[ids], al.alpha, fallback=fallback, pixel_centre=0.0)
+        g.inv_depth[ids] = inv
+        self.prior_inv[ids], self.prior_has[ids] = inv, has
+        self.depth_alpha[f] = float(al.alpha)
+
+    def _align_pending_depth(self) -> None:
+        """After initialisation: priors for the kept frames, aligned per patch to the initial BA's depths."""
+        g = self.graph
+        for k, (depth, _mask) in self._pending_depth.items():
+            if not g.is_keyframe[k]:
+                continue
+            ids = g.patch_ids([k])
+            D = sample_depth(depth, g.centre[ids], pixel_centre=0.0)
+            al = align_scale_pairs(D, g.inv_depth[ids])
+            if not al.ok:
+                continue
+            has = np.isfinite(D)
+            self.prior_inv[ids[has]] = 1.0 / (al.alpha * D[has])
+            self.prior_has[ids[has]] = True
+            self.depth_alpha[k] = float(al.alpha)
+        self._pending_depth.clear()
+
+    def scale_depth_prior(self, frames: np.ndarray, scale: np.ndarray) -> None:
+        """Keep the prior consistent with :meth:`PatchGraph.apply_similarity` (depths of frame i times s_i)."""
+        n = self.graph.n_patches
+        for f, s in zip(np.asarray(frames).tolist(), np.asarray(scale, dtype=np.float64).tolist()):
+            self.prior_inv[f * n:(f + 1) * n] /= s
+            if f in self.depth_alpha:
+                self.depth_alpha[f] *= s
 
     # -- helpers -----------------------------------------------------------
     def _patches(self, image: np.ndarray, mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -123,8 +223,10 @@ class PatchVO:
         return int(ok.sum())
 
     # -- per frame ---------------------------------------------------------
-    def step(self, f: int, image: np.ndarray, mask: np.ndarray | None = None) -> bool:
-        """Offer frame ``f``; returns whether it entered the graph.  Raises :class:`TrackingLost`."""
+    def step(self, f: int, image: np.ndarray, mask: np.ndarray | None = None,
+             depth: np.ndarray | None = None) -> bool:
+        """Offer frame ``f`` (with its prior depth map when :meth:`enable_depth_prior` was called); returns
+        whether it entered the graph.  Raises :class:`TrackingLost`."""
         cfg, g = self.cfg, self.graph
         g.counter += 1
         self.stats.frames_offered += 1
@@ -136,6 +238,7 @@ class PatchVO:
                 raise TrackingLost(f, f"frame {f} has {len(centres)} trackable patches (< min_patches="
                                       f"{cfg.min_patches}): black, flat or fully masked image")
             g.add_frame(f, np.eye(3), np.zeros(3), image, centres, 1.0, snippets, mask)
+            self._attach_depth(f, depth, mask)
             return True
         prev = g.keyframes[-1]
         if not self.initialized:
@@ -161,6 +264,8 @@ class PatchVO:
             recent = g.patch_ids(g.window(3))
             depth0 = float(np.median(g.inv_depth[recent])) if len(recent) else 1.0
         g.add_frame(f, R, t, image, centres, depth0, snippets, mask)
+        if not self.initialized:
+            self._attach_depth(f, depth, mask)
         # forward edges: live patches of the last keyframes into the new frame
         window = g.keyframes[:-1] if not self.initialized else g.keyframes[-cfg.patch_lifetime - 1:-1]
         src = g.patch_ids(window)
@@ -170,6 +275,7 @@ class PatchVO:
         if self.initialized:
             with self.timer.stage("pose"):
                 self._localize(f)
+            self._attach_depth(f, depth, mask)
         # backward edges: the new frame's patches into the last keyframes, nearest first (chained)
         new = g.patch_ids([f])
         for j in reversed(g.keyframes[-cfg.backward_edges - 1:-1]):
@@ -260,6 +366,8 @@ class PatchVO:
             return
         self.initialized = True
         g.poses_valid = True
+        if self._prior_enabled:
+            self._align_pending_depth()
 
     def _two_view(self, a: int, b: int, pa: np.ndarray, xb: np.ndarray) -> str | None:
         """Set poses of all init keyframes and depths of their patches from an essential matrix; returns an
@@ -462,6 +570,20 @@ class WildSlamReconstructor(Reconstructor):
         attempts: list[VOStats] = []
         vo: PatchVO | None = None
         last_error = ""
+        depth_source = priors.depth
+        frames_without_depth: list[int] = []
+
+        def new_vo() -> PatchVO:
+            v = PatchVO(cfg, K, sequence.width, sequence.height, n, make_estimator(cfg.estimator, cfg), timer)
+            if depth_source is not None:
+                v.enable_depth_prior()
+            return v
+
+        def offer(v: PatchVO, f: int, image: np.ndarray, mask: np.ndarray | None, depth: np.ndarray | None) -> None:
+            if v.step(f, image, mask, depth) and v.loops is not None:
+                with timer.stage("loop"):
+                    v.loops.after_step(f, image, depth)
+
         t0 = time.perf_counter()
         for f in range(n):
             with timer.stage("read"):
@@ -471,10 +593,16 @@ class WildSlamReconstructor(Reconstructor):
                 skipped.append({"frame": f, "reason": "mask keeps no pixel"})
                 progress("wildslam", f + 1, n)
                 continue
+            depth = None
+            if depth_source is not None:
+                with timer.stage("depth_prior"):
+                    depth = depth_source.depth_or_none(f, intr)
+                if depth is None:
+                    frames_without_depth.append(f)
             if vo is None:
-                vo = PatchVO(cfg, K, sequence.width, sequence.height, n, make_estimator(cfg.estimator, cfg), timer)
+                vo = new_vo()
             try:
-                vo.step(f, image, mask)
+                offer(vo, f, image, mask, depth)
             except TrackingLost as lost:
                 last_error = lost.reason
                 attempts.append(vo.stats)
@@ -482,10 +610,9 @@ class WildSlamReconstructor(Reconstructor):
                     vo.graph.forget(f)
                     breaks.append({"frame": lost.frame, "reason": lost.reason})
                     models.append(vo)
-                    vo = PatchVO(cfg, K, sequence.width, sequence.height, n, make_estimator(cfg.estimator, cfg),
-                                 timer)
+                    vo = new_vo()
                     try:
-                        vo.step(f, image, mask)
+                        offer(vo, f, image, mask, depth)
                     except TrackingLost as again:
                         last_error = again.reason
                         attempts.append(vo.stats)
@@ -531,6 +658,12 @@ class WildSlamReconstructor(Reconstructor):
             "fps": round(n / max(time.perf_counter() - t0, 1e-9), 2),
             "estimator": cfg.estimator,
             "priors": priors.record, "calib": calib.to_dict(), "skipped_frames": skipped,
+            "depth_prior": {
+                "used": depth_source is not None, "weight": cfg.depth_weight if depth_source is not None else 0.0,
+                "residual": "mu * (P[d] - v) / v on inverse depth, v = 1 / (alpha_i * D_ik)",
+                "frames_aligned": [len(m.depth_alpha) for m in models],
+                "patches_with_prior": [int(m.prior_has.sum()) for m in models],
+                "frames_without_depth": frames_without_depth},
             "refine": {"mode": cfg.refine, "models": refine_records,
                        "lost_frames": sorted(f["frame_index"] for r in refine_records for f in r.get("lost", []))},
         }
