@@ -196,6 +196,7 @@ def aggregate(runs: "pd.DataFrame") -> "pd.DataFrame":
     if numeric:
         stats = grouped[numeric].agg(["mean", "std", "min", "max"])
         stats.columns = [f"{col}_{stat}" for col, stat in stats.columns]
+        stats = stats.copy()  # one block: reset_index on the many-block frame of agg() warns and is slow
         out = out.merge(stats.reset_index(), on=GROUP_COLUMNS, how="left")
     return out
 
