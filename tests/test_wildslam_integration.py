@@ -132,3 +132,82 @@ def test_depth_prior_initialises_and_pulls_patch_depths(tiny_sequence_dir):
     z = 1.0 / vo.prior_inv[ids[has]]
     np.testing.assert_allclose(z, vo.depth_alpha[f] * sample_depth(D, vo.graph.centre[ids[has]], pixel_centre=0.0),
                                rtol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def tiny_long(tmp_path_factory) -> Sequence:
+    from wildbench.tiny import make_tiny_sequence
+
+    return make_tiny_sequence(tmp_path_factory.mktemp("tiny_long_int") / "seq", frames=60, width=160, height=120)
+
+
+def test_loop_off_and_on_run_and_are_recorded(tiny_long, tmp_path):
+    off = _run(tiny_long, tmp_path / "off", loop="off", depth="off")
+    assert off.details["loops"]["enabled"] is False and off.details["loops"]["models"] == []
+    on = _run(tiny_long, tmp_path / "on", loop="on", depth="oracle", loop_skip=15, loop_vocab_frames=10)
+    loops = on.details["loops"]
+    assert loops["enabled"] is True and len(loops["models"]) == on.details["models"] == 1
+    m = loops["models"][0]
+    assert m["vocabulary"]["fitted"] and m["described"] >= 10
+    assert loops["accepted"] == len(m["accepted"]) and loops["rejected"] == len(m["rejected"])
+    assert on.details["registered"] == len(tiny_long)
+    assert _ate_pct(on.reconstructions[0], tiny_long) < 2.0
+
+
+def test_loop_pgo_with_a_consistent_edge_changes_nothing(tiny_sequence_dir):
+    """A loop edge equal to the current relative pose: the PGO and the pose/depth update are a no-op."""
+    from reconstructors.loop.pgo import relative
+    from reconstructors.loop.sim3 import Sim3
+    from reconstructors.wildslam.frontend import make_estimator
+    from reconstructors.wildslam.loops import LoopCloser
+    from reconstructors.wildslam.slam import PatchVO
+
+    seq = Sequence.load(tiny_sequence_dir)
+    cfg = WildSlamConfig()
+    vo = PatchVO(cfg, seq.intrinsics.K(), seq.width, seq.height, len(seq), make_estimator("klt", cfg))
+    for f in range(len(seq)):
+        vo.step(f, seq.read_image(f, gray=True))
+    g = vo.graph
+    closer = LoopCloser(vo)
+    q, m = g.keyframes[-1], g.keyframes[0]
+    poses = Sim3.from_se3(g.R[[q, m]], g.t[[q, m]])
+    closer.edges.append((q, m, relative(poses, np.array([0]), np.array([1]))))
+    frames0, R0, t0 = g.all_poses()
+    inv0 = g.inv_depth.copy()
+    closer._optimize()
+    frames1, R1, t1 = g.all_poses()
+    np.testing.assert_array_equal(frames0, frames1)
+    np.testing.assert_allclose(R1, R0, atol=1e-6)
+    np.testing.assert_allclose(t1, t0, atol=1e-6)
+    np.testing.assert_allclose(g.inv_depth, inv0, rtol=1e-6)
+    assert closer.pgo and closer.pgo[0]["loop_edges"] == 1
+
+
+def test_loop_pgo_scale_update_is_consistent(tiny_sequence_dir):
+    """A loop edge asking for a different scale: poses become (R, t/s), depths of frame i times 1/s_i, and the
+    patches still reproject where they did before into their own frames' neighbours (local consistency)."""
+    from reconstructors.loop.pgo import relative
+    from reconstructors.loop.sim3 import Sim3
+    from reconstructors.wildslam.frontend import make_estimator
+    from reconstructors.wildslam.loops import LoopCloser
+    from reconstructors.wildslam.slam import PatchVO
+
+    seq = Sequence.load(tiny_sequence_dir)
+    cfg = WildSlamConfig()
+    vo = PatchVO(cfg, seq.intrinsics.K(), seq.width, seq.height, len(seq), make_estimator("klt", cfg))
+    for f in range(len(seq)):
+        vo.step(f, seq.read_image(f, gray=True))
+    g = vo.graph
+    q, m = g.keyframes[-1], g.keyframes[0]
+    poses = Sim3.from_se3(g.R[[q, m]], g.t[[q, m]])
+    D = relative(poses, np.array([0]), np.array([1]))
+    D = Sim3(s=D.s * 1.5, R=D.R, t=D.t * 1.5)  # the match side looks 1.5x bigger
+    closer = LoopCloser(vo)
+    closer.edges.append((q, m, D))
+    ok = g.e_weight > 0
+    uv0, _ = g.reproject(g.e_patch[ok], g.e_frame[ok])
+    closer._optimize()
+    uv1, _ = g.reproject(g.e_patch[ok], g.e_frame[ok])
+    assert closer.pgo[0]["scale_range"][1] / closer.pgo[0]["scale_range"][0] > 1.2
+    # edges between neighbouring keyframes reproject almost as before: the correction is spread smoothly
+    assert np.median(np.linalg.norm(uv1 - uv0, axis=1)) < 1.0

@@ -118,6 +118,21 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "re-estimate each frame's alpha_i in every BA from its patches' current depths (median ratio), so the "
         "prior constrains the shape of a frame's depths, not their scale (default true); false: alpha_i frozen "
         "when the frame is added, as in the paper"))
+    # loop closure (issue 8, paper Sec. III-C; see reconstructors/wildslam/loops.py)
+    loop: Literal["on", "off"] = field(default="on", metadata=_h(
+        "loop closure: place recognition (SIFT + VLAD on the model's own keyframes), Sim(3) verification, "
+        "Sim(3) pose-graph optimisation (default on)"))
+    loop_skip: int = field(default=50, metadata=_h("match only keyframes at least this many frames older (paper code: 50)"))
+    loop_min_score: float = field(default=0.1, metadata=_h(
+        "minimum cosine similarity of the top-1 VLAD match (default 0.1: on the synthetic loop preset, 100 "
+        "frames at 256x144, the true revisits scored 0.10-0.18 and the best wrong matches up to 0.13; the "
+        "detector's 3-consecutive rule and the geometric check guard against the rest)"))
+    loop_words: int = field(default=32, metadata=_h("VLAD vocabulary size (default 32)"))
+    loop_vocab_frames: int = field(default=30, metadata=_h(
+        "the vocabulary is trained once, on the model's first N described keyframes (default 30)"))
+    loop_features: int = field(default=500, metadata=_h("SIFT keypoints per keyframe for the descriptor (default 500)"))
+    loop_odometry_weight: float = field(default=1.0, metadata=_h(
+        "information of the PGO's odometry edges relative to loop edges (default 1)"))
     # post-refinement (issue 8, paper Sec. III-D)
     refine: Literal["off", "triangulate", "ba"] = field(default="triangulate", metadata=_h(
         "post-refinement of every model: off; triangulate (default, the paper's: SIFT through pycolmap, "

@@ -35,6 +35,7 @@ from reconstructors.wildslam.frontend import make_estimator
 from reconstructors.wildslam.frontend.base import CorrespondenceEstimator
 from reconstructors.wildslam.frontend.patches import sample_patches, select_patches
 from reconstructors.wildslam.graph import Edges, PatchGraph
+from reconstructors.wildslam.loops import LoopCloser
 from reconstructors.wildslam.lie import relative, se3_exp, se3_log, so3_exp, so3_log
 from wildbench.colmap_model import build_reconstruction, image_name
 from wildbench.progress import Progress
@@ -577,6 +578,8 @@ class WildSlamReconstructor(Reconstructor):
             v = PatchVO(cfg, K, sequence.width, sequence.height, n, make_estimator(cfg.estimator, cfg), timer)
             if depth_source is not None:
                 v.enable_depth_prior()
+            if cfg.loop == "on":
+                v.loops = LoopCloser(v, seed)
             return v
 
         def offer(v: PatchVO, f: int, image: np.ndarray, mask: np.ndarray | None, depth: np.ndarray | None) -> None:
@@ -635,7 +638,7 @@ class WildSlamReconstructor(Reconstructor):
                 reconstructions.append(build_reconstruction(intr, names, R, t, image_ids=[int(i) + 1 for i in frames]))
                 sizes.append(len(frames))
         refine_records: list[dict] = []
-        loop_pairs: list[tuple[int, int]] = []
+        loop_pairs = [(a["query"], a["match"]) for m in models if m.loops is not None for a in m.loops.accepted]
         if cfg.refine != "off":
             for k, rec in enumerate(reconstructions):
                 try:
@@ -664,6 +667,10 @@ class WildSlamReconstructor(Reconstructor):
                 "frames_aligned": [len(m.depth_alpha) for m in models],
                 "patches_with_prior": [int(m.prior_has.sum()) for m in models],
                 "frames_without_depth": frames_without_depth},
+            "loops": {"enabled": cfg.loop == "on",
+                      "accepted": sum(len(m.loops.accepted) for m in models if m.loops is not None),
+                      "rejected": sum(len(m.loops.rejected) for m in models if m.loops is not None),
+                      "models": [m.loops.summary() for m in models if m.loops is not None]},
             "refine": {"mode": cfg.refine, "models": refine_records,
                        "lost_frames": sorted(f["frame_index"] for r in refine_records for f in r.get("lost", []))},
         }

@@ -1,0 +1,178 @@
+"""Loop closure of one wildslam model (issue 8, paper Sec. III-C): place recognition, Sim(3) check, PGO.
+
+Per model, a :class:`LoopCloser` sees every frame the VO accepted.  A keyframe is described once it can no
+longer be culled (older than the culling candidate, ``keyframe_index``): OpenCV SIFT (at most
+``loop_features`` keypoints) on its grey image, then a VLAD vector (:mod:`reconstructors.retrieval`,
+RootSIFT input, ``loop_words`` words).  The vocabulary is trained once, on the model's own first
+``loop_vocab_frames`` described keyframes (nothing is downloaded or shipped); those keyframes are then
+described with it and every later one as it comes.  The vectors go to
+:class:`~reconstructors.loop.detect.LoopDetector` (skip window, score threshold, 3 consecutive queries with
+consistent matches, suppression of nearby loops).
+
+A candidate is verified by :func:`~reconstructors.loop.verify.relative_sim3` between the query and the
+matched keyframe.  Depths on both sides, in the reconstruction's current scale: the frame's depth prior
+``alpha * D`` when the run has one (``alpha`` re-estimated at that moment from the frame's patches, median
+ratio), else the frame's patch depths linearly interpolated between patch centres (NaN outside their convex
+hull).  An accepted loop adds the edge ``query <- match`` (the measured ``A_from_B``), then a Sim(3) pose
+graph over all the model's current keyframes is optimised: odometry edges from the current poses between
+consecutive keyframes (information ``loop_odometry_weight``), every accepted loop edge (information 1), the
+**first keyframe fixed** (the model's origin; the paper's code fixes the current frame instead: here the
+gauge stays where the VO put it and the recent window moves with its patches).  Poses and patch depths are
+then updated consistently: rigid pose ``(R, t / s)``, patch depths of the frame times ``1 / s``
+(:meth:`PatchGraph.apply_similarity`), the depth prior likewise, and culled frames' stored relative
+translations by the scale of the keyframe they hang on.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+
+from reconstructors.loop.detect import LoopCandidate, LoopDetector, LoopDetectorConfig
+from reconstructors.loop.pgo import PoseGraph, odometry_edges, optimize, se3_from_sim3
+from reconstructors.loop.sim3 import Sim3
+from reconstructors.loop.verify import VerifyConfig, relative_sim3
+from reconstructors.priors.scale import align_scale_pairs, sample_depth
+from reconstructors.retrieval import make_descriptor
+
+
+class LoopCloser:
+    """Place recognition and Sim(3) loop closure for one :class:`~reconstructors.wildslam.slam.PatchVO`."""
+
+    def __init__(self, vo: Any, seed: int = 0):
+        cfg = vo.cfg
+        self.vo, self.cfg, self.seed = vo, cfg, seed
+        self.detector = LoopDetector(LoopDetectorConfig(skip=cfg.loop_skip, min_score=cfg.loop_min_score))
+        self.sift = cv2.SIFT_create(nfeatures=cfg.loop_features)
+        self.vocab = make_descriptor("vlad", cfg.loop_words, input_norm="rootsift")
+        self.fitted = False
+        self._backlog: list[tuple[int, np.ndarray]] = []
+        self._gray: dict[int, np.ndarray] = {}
+        self._depth: dict[int, np.ndarray] = {}
+        self._described = -1  # newest described keyframe
+        self.edges: list[tuple[int, int, Sim3]] = []
+        self.accepted: list[dict] = []
+        self.rejected: list[dict] = []
+        self.pgo: list[dict] = []
+
+    # -- per frame ------------------------------------------------------------
+    def after_step(self, f: int, image: np.ndarray, depth: np.ndarray | None) -> None:
+        """Call after frame ``f`` entered the VO's graph (initialised or not)."""
+        g = self.vo.graph
+        self._gray[f] = image
+        if depth is not None:
+            self._depth[f] = depth
+        for k in [k for k in self._gray if not g.is_keyframe[k]]:  # culled: never described
+            self._gray.pop(k)
+            self._depth.pop(k, None)
+        if not self.vo.initialized:
+            return
+        permanent = g.keyframes[:max(len(g.keyframes) - self.cfg.keyframe_index - 1, 0)]
+        for k in permanent:
+            if k > self._described:
+                self._describe(k)
+                self._described = k
+
+    def _describe(self, k: int) -> None:
+        _kp, des = self.sift.detectAndCompute(self._gray[k], None)
+        des = np.zeros((0, 128), np.float32) if des is None else des
+        if self.fitted:
+            self._add(k, des)
+            return
+        self._backlog.append((k, des))
+        if len(self._backlog) >= self.cfg.loop_vocab_frames:
+            self.vocab.fit([d for _, d in self._backlog], seed=self.seed)
+            self.fitted = True
+            backlog, self._backlog = self._backlog, []
+            for kk, dd in backlog:
+                self._add(kk, dd)
+
+    def _add(self, k: int, des: np.ndarray) -> None:
+        vec = self.vocab.describe(des) if len(des) else np.zeros(self.vocab.dim, np.float32)
+        candidate = self.detector.add(k, vec)
+        if candidate is not None:
+            self._close(candidate)
+
+    # -- verification and PGO -------------------------------------------------
+    def _lookup(self, f: int):
+        """z-depth lookup of keyframe ``f`` in the current reconstruction scale (see the module doc)."""
+        g = self.vo.graph
+        ids = g.patch_ids([f])
+        z_patch = 1.0 / g.inv_depth[ids]
+        D = self._depth.get(f)
+        if D is not None:
+            al = align_scale_pairs(sample_depth(D, g.centre[ids], pixel_centre=0.0), g.inv_depth[ids])
+            if al.ok:
+                alpha = al.alpha
+
+                def dense(pixels: np.ndarray) -> np.ndarray:
+                    return alpha * sample_depth(D, pixels, pixel_centre=0.0)
+
+                return dense, "prior"
+        from scipy.interpolate import LinearNDInterpolator
+
+        interp = LinearNDInterpolator(g.centre[ids], z_patch) if len(ids) >= 3 else None
+
+        def patches(pixels: np.ndarray) -> np.ndarray:
+            if interp is None:
+                return np.full(len(pixels), np.nan)
+            return np.asarray(interp(pixels), dtype=np.float64).reshape(-1)
+
+        return patches, "patches"
+
+    def _close(self, c: LoopCandidate) -> None:
+        g = self.vo.graph
+        q, m = c.query_frame, c.match_frame
+        record: dict[str, Any] = {"query": q, "match": m, "score": round(c.score, 4), "support": list(c.support)}
+        if q not in self._gray or m not in self._gray or not (g.is_keyframe[q] and g.is_keyframe[m]):
+            self.rejected.append({**record, "reason": "a frame of the pair is no longer a keyframe"})
+            return
+        look_q, src_q = self._lookup(q)
+        look_m, src_m = self._lookup(m)
+        ver = relative_sim3(self._gray[q], self._gray[m], look_q, look_m, g.K, VerifyConfig(), seed=self.seed)
+        record.update({"depth": [src_q, src_m], "reason": ver.reason, "matches": ver.n_matches,
+                       "lifted": ver.n_lifted, "inliers": ver.n_inliers})
+        if not ver.accepted or ver.a_from_b is None:
+            self.rejected.append(record)
+            return
+        self.detector.mark_accepted(c)
+        record["scale"] = float(ver.a_from_b.s[0])
+        self.accepted.append(record)
+        self.edges.append((q, m, ver.a_from_b))
+        self._optimize()
+
+    def _optimize(self) -> None:
+        g = self.vo.graph
+        kf = np.asarray(sorted(g.keyframes))
+        index = {int(k): i for i, k in enumerate(kf)}
+        edges = [(index[q], index[m], S) for q, m, S in self.edges if q in index and m in index]
+        poses = Sim3.from_se3(g.R[kf], g.t[kf])
+        odo = odometry_edges(poses, weight=self.cfg.loop_odometry_weight)
+        loops = PoseGraph(i=np.array([e[0] for e in edges]), j=np.array([e[1] for e in edges]),
+                          measurement=Sim3(s=np.concatenate([e[2].s for e in edges]),
+                                           R=np.concatenate([e[2].R for e in edges]),
+                                           t=np.concatenate([e[2].t for e in edges])),
+                          information=np.ones(len(edges)), is_loop=np.ones(len(edges), dtype=bool))
+        res = optimize(poses, PoseGraph.concat([odo, loops]), fixed=[0])
+        R, t, depth_scale = se3_from_sim3(res.poses)
+        # culled frames hang on a keyframe (possibly through other culled frames): scale their translations
+        scale_of = {int(k): float(s) for k, s in zip(kf, depth_scale)}
+        frames = np.flatnonzero(g.added)
+        for f in frames[~g.is_keyframe[frames]]:
+            if g.ref[f] >= 0 and g.interp_next[f] < 0:
+                s = scale_of.get(int(g.ref[f]), 1.0)
+                scale_of[int(f)] = s
+                g.rel_t[f] = g.rel_t[f] * s
+        g.apply_similarity(kf, R, t, depth_scale)
+        self.vo.scale_depth_prior(kf, depth_scale)
+        self.pgo.append({"keyframes": len(kf), "loop_edges": len(edges), "initial_cost": res.initial_cost,
+                         "final_cost": res.final_cost, "iterations": res.iterations, "converged": res.converged,
+                         "scale_range": [float(depth_scale.min()), float(depth_scale.max())]})
+
+    def summary(self) -> dict[str, Any]:
+        return {"vocabulary": {**self.vocab.info(), "trained_on_keyframes": self.cfg.loop_vocab_frames,
+                               "fitted": self.fitted},
+                "described": len(self.detector), "accepted": self.accepted, "rejected": self.rejected,
+                "pgo": self.pgo}
