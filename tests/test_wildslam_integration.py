@@ -211,3 +211,26 @@ def test_loop_pgo_scale_update_is_consistent(tiny_sequence_dir):
     assert closer.pgo[0]["scale_range"][1] / closer.pgo[0]["scale_range"][0] > 1.2
     # edges between neighbouring keyframes reproject almost as before: the correction is spread smoothly
     assert np.median(np.linalg.norm(uv1 - uv0, axis=1)) < 1.0
+
+
+@pytest.mark.parametrize("calib,has_intrinsics,mode", [("auto", True, "sequence"), ("auto", False, "auto"),
+                                                        ("images", True, "auto"), ("sequence", True, "sequence")])
+def test_calib_rule(tiny_sequence_dir, tmp_path, monkeypatch, calib, has_intrinsics, mode):
+    """calib=auto: known intrinsics skip the self-calibration; images forces it (resolve_intrinsics' auto)."""
+    import reconstructors.wildslam.slam as slam
+    from reconstructors.calib import CalibResult
+
+    seq = Sequence.load(tiny_sequence_dir)
+    asked = {}
+
+    def fake(sequence, workdir, mode="auto", **kw):
+        asked["mode"] = mode
+        return CalibResult(intrinsics=seq.intrinsics, path="sequence" if mode == "sequence" else "glomap",
+                           reason="test")
+
+    monkeypatch.setattr(slam, "resolve_intrinsics", fake)
+    if not has_intrinsics:
+        monkeypatch.setattr(type(seq), "intrinsics", property(lambda self: None))
+    recon = WildSlamReconstructor(WildSlamConfig(calib=calib))
+    recon._calibrate(seq, tmp_path, 0, null_progress, None)
+    assert asked["mode"] == mode
