@@ -62,8 +62,8 @@ class LoopCloser:
         """Call after frame ``f`` entered the VO's graph (initialised or not)."""
         g = self.vo.graph
         self._gray[f] = image
-        if depth is not None:
-            self._depth[f] = depth
+        if depth is not None:  # half precision: kept for every keyframe of the model (memory grows with it)
+            self._depth[f] = depth.astype(np.float16)
         for k in [k for k in self._gray if not g.is_keyframe[k]]:  # culled: never described
             self._gray.pop(k)
             self._depth.pop(k, None)
