@@ -234,3 +234,32 @@ def test_calib_rule(tiny_sequence_dir, tmp_path, monkeypatch, calib, has_intrins
     recon = WildSlamReconstructor(WildSlamConfig(calib=calib))
     recon._calibrate(seq, tmp_path, 0, null_progress, None)
     assert asked["mode"] == mode
+
+
+@pytest.mark.parametrize("with_depth", [True, False])
+def test_loop_candidate_is_verified_and_recorded(tiny_sequence_dir, with_depth):
+    """The verification path of a (forced) candidate: depth from the prior or from interpolated patch depths."""
+    from reconstructors.loop.detect import LoopCandidate
+    from reconstructors.wildslam.frontend import make_estimator
+    from reconstructors.wildslam.loops import LoopCloser
+    from reconstructors.wildslam.slam import PatchVO
+
+    seq = Sequence.load(tiny_sequence_dir)
+    cfg = WildSlamConfig(loop_vocab_frames=5)
+    vo = PatchVO(cfg, seq.intrinsics.K(), seq.width, seq.height, len(seq), make_estimator("klt", cfg))
+    if with_depth:
+        vo.enable_depth_prior()
+    closer = LoopCloser(vo)
+    for f in range(len(seq)):
+        image, depth = seq.read_image(f, gray=True), seq.read_depth(f) if with_depth else None
+        if vo.step(f, image, None, depth):
+            closer.after_step(f, image, depth)
+    assert closer.fitted and len(closer.detector) > 5
+    kf = [k for k in vo.graph.keyframes if k <= closer._described]
+    q, m = kf[-1], kf[-3]  # neighbours: the same place seen twice, so the check should pass
+    closer._close(LoopCandidate(query_frame=q, match_frame=m, score=1.0, support=((q, m),)))
+    records = closer.accepted + closer.rejected
+    assert len(records) == 1 and records[0]["depth"] == (["prior"] * 2 if with_depth else ["patches"] * 2)
+    assert closer.accepted, closer.rejected  # 50/53 (prior) and 32/51 (patches) inliers when written
+    assert closer.pgo and closer.pgo[0]["loop_edges"] == 1 and closer.pgo[0]["converged"]
+    assert 0.9 < closer.accepted[0]["scale"] < 1.1  # neighbours: about the same scale (0.97, 0.98 measured)
