@@ -48,7 +48,8 @@ def _definitions() -> list[str]:
                  "against it. Compute it with 'wildbench compare --psnr' or 'wildbench metrics --psnr'.")
     lines.append("Cells show the mean over successful seeds (± standard deviation when several); "
                  "a run that failed is shown as failed with its reason and never ranked.")
-    lines.append("Ranks: the best three distinct values per sequence and metric (ties share a rank); "
+    lines.append("Ranks: the best three distinct values per sequence and metric (ties share a rank; reference "
+                 "runs such as the oracle are shown but not ranked); "
                  "published values from the paper take part in the ranking and are marked as published.")
     return lines
 

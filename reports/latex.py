@@ -78,8 +78,9 @@ def robustness_table(tables: list[SequenceTable], specs: tuple[MetricSpec, ...],
         from reports.tables import dense_ranks
 
         averages = {m: float(np.mean(v)) if v else None for m, v in time_means.items()}
+        references = set().union(*(t.references for t in tables)) if tables else set()
         ranks = dense_ranks({m: float(time_spec.fmt.format(a * time_spec.scale)) for m, a in averages.items()
-                             if a is not None}, "lower")
+                             if a is not None and m not in references}, "lower")
         cells = [(RANK_MACRO.get(ranks.get(m, 0), "") + time_spec.fmt.format(averages[m] * time_spec.scale))
                  if averages[m] is not None else "--" for m in methods]
         lines.append(r"\textbf{Time Average} (min) & & & " + " & ".join(cells) + r" \\")

@@ -57,6 +57,8 @@ class SequenceTable:
     n_frames: int | None
     methods: list[str]
     cells: dict[str, dict[str, Cell]] = field(default_factory=dict)
+    #: Methods that are references (ground truth): shown, never ranked.
+    references: set[str] = field(default_factory=set)
 
 
 def first_failure(errors: pd.Series) -> str | None:
@@ -83,12 +85,16 @@ def build_tables(runs: pd.DataFrame, specs: tuple[MetricSpec, ...], methods: lis
     methods named ``"<method> (published)"``.
     """
     methods = methods or list(dict.fromkeys(runs["method"]))
+    # references (the oracle: ground truth) are shown but never ranked against methods
+    references = set(runs.loc[pd.to_numeric(runs["reference"], errors="coerce").fillna(0) > 0, "method"]) \
+        if "reference" in runs else set()
     tables = []
     for sequence, group in runs.groupby("sequence", sort=False):
         ok = group[group["status"] == "ok"]
         n_frames = int(group["n_frames"].dropna().iloc[0]) if "n_frames" in group and group["n_frames"].notna().any() \
             else None
-        table = SequenceTable(sequence=str(sequence), n_frames=n_frames, methods=list(methods))
+        table = SequenceTable(sequence=str(sequence), n_frames=n_frames, methods=list(methods),
+                              references=set(references))
         pub = (published or {}).get(str(sequence), {})
         pub_methods = [f"{m} (published)" for m in pub]
         table.methods = list(methods) + pub_methods
@@ -111,7 +117,8 @@ def build_tables(runs: pd.DataFrame, specs: tuple[MetricSpec, ...], methods: lis
                 row[name] = Cell(mean=value, n_ok=1 if value is not None else 0, n_runs=1, published=True)
             # rank what the reader sees: values rounded as displayed, so equal-looking cells tie
             ranks = dense_ranks({m: float(spec.fmt.format(c.mean * spec.scale)) for m, c in row.items()
-                                 if not c.failed and c.mean is not None and (spec.rank_published or not c.published)},
+                                 if not c.failed and c.mean is not None and m not in references
+                                 and (spec.rank_published or not c.published)},
                                 spec.better)
             for m, rank in ranks.items():
                 row[m].rank = rank
@@ -123,7 +130,8 @@ def build_tables(runs: pd.DataFrame, specs: tuple[MetricSpec, ...], methods: lis
 
 def markdown_table(table: SequenceTable, specs: tuple[MetricSpec, ...]) -> str:
     """A GitHub-markdown table: metrics as rows, methods as columns; the best value bold and the
-    best three marked with superscripts ¹ ² ³ (ties share a rank). Failure reasons are listed
+    best three marked with superscripts ¹ ² ³ (ties share a rank; references such as the oracle are not
+    ranked). Failure reasons are listed
     separately (see :mod:`reports.build`)."""
     marks = {1: "**{}**¹", 2: "{}²", 3: "{}³"}
     header = "| Metric | " + " | ".join(table.methods) + " |"

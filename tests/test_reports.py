@@ -130,14 +130,15 @@ def test_report_of_a_compare_shows_breaks_and_models(tmp_path):
     md = (out / "report" / "report.md").read_text()
     rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
             for line in md.splitlines() if line.startswith("| #")}
-    # columns: clean, breaks, split
-    assert rows["# Breaks"][0].startswith("**0**") and rows["# Breaks"][1].startswith("1")
-    assert rows["# Models"][0].startswith("**1**") and rows["# Models"][2].startswith("2")
-    assert rows["# Registered"][0].startswith("**24**") and rows["# Registered"][2].startswith("12")
+    # columns: clean, breaks, split; all three are references (oracle), so shown but never ranked
+    assert rows["# Breaks"][:2] == ["0", "1"]
+    assert rows["# Models"][0] == "1" and rows["# Models"][2] == "2"
+    assert rows["# Registered"][0] == "24" and rows["# Registered"][2] == "12"
+    assert "¹" not in "".join(c for r in rows.values() for c in r)
     plots = sorted(p.name for p in (out / "report" / "plots").iterdir())
     assert "trajectory_tiny.png" in plots and "time_per_stage.png" in plots
     html = (out / "report" / "report.html").read_text()
     assert html.count("data:image/png;base64,") == len(plots)
     assert "Breaks: per model" in md and "Penalised ATE" in md  # the definitions are printed
     tex = (out / "report" / "tables.tex").read_text()
-    assert r"\fs 1" in tex and r"\textbf{Time Average}" in tex
+    assert r"\textbf{Time Average}" in tex and r"\fs" not in tex.split(r"\begin{document}")[1]
