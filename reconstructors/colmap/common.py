@@ -42,6 +42,7 @@ output repeatable; ``details.deterministic`` records which case a run is.
 from __future__ import annotations
 
 import contextlib
+from abc import abstractmethod
 import os
 import time
 from dataclasses import dataclass, field
@@ -51,7 +52,7 @@ from typing import Any, Iterable, Iterator, Literal
 import cv2  # noqa: F401  - must be loaded before pycolmap: the other order crashes cv2's PNG writer
 import numpy as np
 
-from reconstructors.base import ReconstructionFailed, ReconstructorConfig
+from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor, ReconstructorConfig
 from reconstructors.retrieval import make_descriptor, top_k_pairs
 from wildbench.colmap_model import image_name
 from wildbench.progress import Progress
@@ -514,3 +515,29 @@ def models_summary(reconstructions: list) -> list[dict[str, Any]]:
         out.append({"n_images": int(rec.num_reg_images()), "n_points": int(rec.num_points3D()), "cameras": cams})
     return out
 
+
+
+class SfmReconstructor(Reconstructor):
+    """What the pycolmap mappers share: extraction and matching (``prepare``), then ``map_prepared``."""
+
+    @abstractmethod
+    def mapper_details(self) -> dict[str, Any]:
+        """Facts about the mapper recorded first in the run's details."""
+
+    @abstractmethod
+    def map_prepared(self, prepared: Prepared, workdir: Path, seed: int, progress: Progress, timer: Stopwatch,
+                     log: ColmapLog, details: dict[str, Any]) -> ReconstructionOutput:
+        """The ``map`` stage on an extracted and matched database."""
+
+    def reconstruct(self, sequence: Sequence, workdir: Path, seed: int, progress: Progress) -> ReconstructionOutput:
+        cfg: SfmConfig = self.config  # type: ignore[assignment]
+        timer = Stopwatch()
+        log = ColmapLog(workdir / "colmap.log")
+        details: dict[str, Any] = {**self.mapper_details(), **common_details(cfg, seed)}
+        try:
+            prepared = prepare(sequence, workdir, cfg, seed, progress, timer, log)
+        except ReconstructionFailed as exc:
+            exc.details = {**details, **exc.details}
+            raise
+        details.update(prepared.details)
+        return self.map_prepared(prepared, workdir, seed, progress, timer, log, details)

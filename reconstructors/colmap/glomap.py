@@ -23,11 +23,10 @@ from typing import Any
 
 import cv2  # noqa: F401  - load before pycolmap (see reconstructors.colmap.common)
 
-from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor
-from reconstructors.colmap.common import (ColmapLog, SfmConfig, _seed, common_details, log_reason_lines,
-                                          models_summary, plain, prepare, Prepared)
+from reconstructors.base import ReconstructionFailed, ReconstructionOutput
+from reconstructors.colmap.common import (ColmapLog, SfmConfig, _seed, log_reason_lines,
+                                          models_summary, plain, Prepared, SfmReconstructor)
 from wildbench.progress import Progress
-from wildbench.sequence import Sequence
 from wildbench.timing import Stopwatch
 
 
@@ -65,24 +64,14 @@ def global_options(cfg: GlomapConfig, seed: int, fixed_intrinsics: bool):
     return options
 
 
-class GlomapReconstructor(Reconstructor):
+class GlomapReconstructor(SfmReconstructor):
     """GLOMAP global SfM (pycolmap 4), the paper's second baseline."""
 
     name = "glomap"
     Config = GlomapConfig
 
-    def reconstruct(self, sequence: Sequence, workdir: Path, seed: int, progress: Progress) -> ReconstructionOutput:
-        cfg: GlomapConfig = self.config  # type: ignore[assignment]
-        timer = Stopwatch()
-        log = ColmapLog(workdir / "colmap.log")
-        details: dict[str, Any] = {"mapper": "global", **common_details(cfg, seed)}
-        try:
-            prepared = prepare(sequence, workdir, cfg, seed, progress, timer, log)
-        except ReconstructionFailed as exc:
-            exc.details = {**details, **exc.details}
-            raise
-        details.update(prepared.details)
-        return self.map_prepared(prepared, workdir, seed, progress, timer, log, details)
+    def mapper_details(self) -> dict[str, Any]:
+        return {"mapper": "global"}
 
     def map_prepared(self, prepared: Prepared, workdir: Path, seed: int, progress: Progress, timer: Stopwatch,
                      log: ColmapLog, details: dict[str, Any]) -> ReconstructionOutput:

@@ -45,11 +45,10 @@ from typing import Any, Literal
 
 import cv2  # noqa: F401  - load before pycolmap (see reconstructors.colmap.common)
 
-from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor
-from reconstructors.colmap.common import (ColmapLog, SfmConfig, _help, _seed, common_details, log_reason_lines,
-                                          models_summary, plain, prepare, Prepared)
+from reconstructors.base import ReconstructionFailed, ReconstructionOutput
+from reconstructors.colmap.common import (ColmapLog, SfmConfig, _help, _seed, log_reason_lines,
+                                          models_summary, plain, Prepared, SfmReconstructor)
 from wildbench.progress import Progress
-from wildbench.sequence import Sequence
 from wildbench.timing import Stopwatch
 
 #: The ``fast`` profile: option -> (value, why).  Defaults are read from pycolmap at run time.
@@ -101,24 +100,15 @@ def incremental_options(cfg: ColmapConfig, seed: int, fixed_intrinsics: bool):
     return options, changes
 
 
-class ColmapReconstructor(Reconstructor):
+class ColmapReconstructor(SfmReconstructor):
     """COLMAP incremental SfM (pycolmap), the paper's first baseline."""
 
     name = "colmap"
     Config = ColmapConfig
 
-    def reconstruct(self, sequence: Sequence, workdir: Path, seed: int, progress: Progress) -> ReconstructionOutput:
+    def mapper_details(self) -> dict[str, Any]:
         cfg: ColmapConfig = self.config  # type: ignore[assignment]
-        timer = Stopwatch()
-        log = ColmapLog(workdir / "colmap.log")
-        details: dict[str, Any] = {"mapper": "incremental", "profile": cfg.profile, **common_details(cfg, seed)}
-        try:
-            prepared = prepare(sequence, workdir, cfg, seed, progress, timer, log)
-        except ReconstructionFailed as exc:
-            exc.details = {**details, **exc.details}
-            raise
-        details.update(prepared.details)
-        return self.map_prepared(prepared, workdir, seed, progress, timer, log, details)
+        return {"mapper": "incremental", "profile": cfg.profile}
 
     def map_prepared(self, prepared: Prepared, workdir: Path, seed: int, progress: Progress, timer: Stopwatch,
                      log: ColmapLog, details: dict[str, Any]) -> ReconstructionOutput:
