@@ -148,6 +148,16 @@ def look_at_w2c(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0,
     return invert(R_c2w, eye)
 
 
+def hat(w: np.ndarray) -> np.ndarray:
+    """Skew-symmetric matrices (N, 3, 3) of vectors (N, 3): ``hat(w) @ x == cross(w, x)``."""
+    w = np.asarray(w, dtype=np.float64).reshape(-1, 3)
+    K = np.zeros((len(w), 3, 3))
+    K[:, 0, 1], K[:, 0, 2] = -w[:, 2], w[:, 1]
+    K[:, 1, 0], K[:, 1, 2] = w[:, 2], -w[:, 0]
+    K[:, 2, 0], K[:, 2, 1] = -w[:, 1], w[:, 0]
+    return K
+
+
 def rotation_angle(R: np.ndarray) -> np.ndarray:
     """Rotation angle in radians of each matrix in (N, 3, 3)."""
     R = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)

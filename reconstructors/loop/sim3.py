@@ -14,17 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from wildbench.geometry import hat
+
 _EPS = 1e-8
-
-
-def hat(w: np.ndarray) -> np.ndarray:
-    """Skew-symmetric matrices (N, 3, 3) of vectors (N, 3)."""
-    w = np.asarray(w, dtype=np.float64).reshape(-1, 3)
-    K = np.zeros((len(w), 3, 3))
-    K[:, 0, 1], K[:, 0, 2] = -w[:, 2], w[:, 1]
-    K[:, 1, 0], K[:, 1, 2] = w[:, 2], -w[:, 0]
-    K[:, 2, 0], K[:, 2, 1] = -w[:, 1], w[:, 0]
-    return K
 
 
 def _w_coefficients(theta: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

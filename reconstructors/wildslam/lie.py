@@ -9,15 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def hat(w: np.ndarray) -> np.ndarray:
-    """Skew matrices (N, 3, 3) of vectors (N, 3)."""
-    w = np.asarray(w, dtype=np.float64).reshape(-1, 3)
-    out = np.zeros((len(w), 3, 3))
-    out[:, 0, 1], out[:, 0, 2] = -w[:, 2], w[:, 1]
-    out[:, 1, 0], out[:, 1, 2] = w[:, 2], -w[:, 0]
-    out[:, 2, 0], out[:, 2, 1] = -w[:, 1], w[:, 0]
-    return out
+from wildbench.geometry import hat
 
 
 def so3_exp(w: np.ndarray) -> np.ndarray:
