@@ -9,9 +9,10 @@ Columns of a row:
   (relative to the compare folder);
 * the run: ``status``, ``error``, ``reference``, ``n_models``,
   ``n_registered``, timings ``wall_s``, ``cpu_s``, ``peak_rss_mb``,
-  ``stage_<name>_wall_s`` / ``_cpu_s``, ``started_at``, ``finished_at``;
+  ``started_at``, ``finished_at``;
 * every column of ``metrics.evaluate.evaluate_run(run_dir, sequence).to_flat()``
-  (they take precedence over the run columns of the same name);
+  (they take precedence over the run columns of the same name), per-stage
+  timings ``time_<stage>_s`` / ``cpu_<stage>_s`` among them;
 * ``machine_<key>`` (where the run ran) and ``version_<package>``.
 
 Rows are cached in ``.rows/<key>.json`` beside the run folders, keyed by the
@@ -75,9 +76,6 @@ def base_row(task: "RunTask", result: dict[str, Any]) -> dict[str, Any]:
         "wall_s": result.get("wall_s"), "cpu_s": result.get("cpu_s"), "peak_rss_mb": result.get("peak_rss_mb"),
         "started_at": result.get("started_at"), "finished_at": result.get("finished_at"),
     }
-    for stage in result.get("stages") or []:
-        row[f"stage_{stage['name']}_wall_s"] = stage.get("wall_s")
-        row[f"stage_{stage['name']}_cpu_s"] = stage.get("cpu_s")
     return row
 
 
@@ -175,7 +173,11 @@ def collect(plan: "Plan") -> "pd.DataFrame":
 def _column_order(rows: list[dict[str, Any]]) -> list[str]:
     """Identity and run columns first, then metrics, stages, machine and versions (first-seen order within each)."""
     seen = list(dict.fromkeys(k for row in rows for k in row))
-    rank = [lambda c: not c.startswith(("stage_", "machine_", "version_")), lambda c: c.startswith("stage_"),
+
+    def is_stage(c: str) -> bool:  # metrics.evaluate's per-stage timings
+        return c.startswith(("time_", "cpu_")) and c != "cpu_s"
+
+    rank = [lambda c: not is_stage(c) and not c.startswith(("machine_", "version_")), is_stage,
             lambda c: c.startswith("machine_"), lambda c: c.startswith("version_")]
     return [c for test in rank for c in seen if test(c)]
 
