@@ -52,6 +52,16 @@ def test_loop_returns_to_start_every_lap():
     assert rotation_angle(R[-1] @ R[0].T)[0] < np.deg2rad(5)
 
 
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+def test_presets_have_no_cut(preset):
+    """The view never jumps between two frames (a cut no tracker can follow): at about 10 frames/s of path
+    time the camera turns less than 15 degrees per frame, segment joins included."""
+    for frames in (300, 1000):
+        _, R, _ = _poses(preset, frames)
+        step = rotation_angle(np.einsum("nij,nkj->nik", R[1:], R[:-1]))
+        assert np.degrees(step).max() < 15.0, (frames, int(np.argmax(step)))
+
+
 def test_drone_and_far_presets():
     path, R, t = _poses("drone", 200)
     assert camera_centers(R, t)[:, 2].min() > 25.0

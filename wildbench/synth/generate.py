@@ -22,7 +22,7 @@ from wildbench.progress import Progress, null_progress
 from wildbench.sequence import Sequence, SequenceWriter
 
 #: Bump when anything that changes rendered output changes (part of the cache key).
-GENERATOR_VERSION = 4
+GENERATOR_VERSION = 5
 MAX_PIXELS = 4096 * 4096
 
 

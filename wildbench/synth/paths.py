@@ -27,6 +27,9 @@ DT = 0.05  # seconds between dense samples
 EYE_HEIGHT = 1.6
 WALK_SPEED = 1.4
 TURN_RATE = np.deg2rad(45.0)  # rad/s, in-place turns
+#: A segment whose view starts elsewhere than the last one ended (a new look-around phase, pitch) eases from
+#: the old view at most this fast, so no preset has a cut (a jump of the view between two frames).
+BLEND_RATE = np.deg2rad(30.0)  # rad/s
 ATTRS = ("clearance", "crowd", "textureless", "max_height", "far")
 DEFAULT_ATTRS = {"clearance": 8.0, "crowd": 0.0, "textureless": 0.0, "max_height": np.inf, "far": 0.0}
 
@@ -62,6 +65,7 @@ class PathBuilder:
         self.time = 0.0
         self.dist = 0.0
         self._chunks: list[dict[str, np.ndarray]] = []
+        self._view: tuple[float, float] | None = None  # (yaw, pitch) at the end of the last segment
         self.start()
 
     @property
@@ -72,7 +76,22 @@ class PathBuilder:
     def length(self) -> float:
         return self.dist
 
+    def _blend_view(self, dt: float, yaw: np.ndarray, pitch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Ease the segment's view from where the last one ended (at most :data:`BLEND_RATE`)."""
+        yaw, pitch = np.asarray(yaw, dtype=np.float64), np.asarray(pitch, dtype=np.float64)
+        if self._view is None:
+            return yaw, pitch
+        d_yaw = (self._view[0] - yaw[0] + np.pi) % (2 * np.pi) - np.pi
+        d_pitch = self._view[1] - pitch[0]
+        span = max(abs(d_yaw), abs(d_pitch)) / BLEND_RATE * 1.5  # smoothstep peaks at 1.5x the mean rate
+        if span < 1e-9:
+            return yaw, pitch
+        u = np.clip(dt * np.arange(1, len(yaw) + 1) / span, 0.0, 1.0)
+        w = 1.0 - (3 * u ** 2 - 2 * u ** 3)
+        return yaw + d_yaw * w, pitch + d_pitch * w
+
     def _append(self, n: int, dt: float, x, y, z, heading, yaw, pitch, walking: bool, dist, attrs) -> None:
+        yaw, pitch = self._blend_view(dt, yaw, pitch)
         chunk = {"t": self.time + dt * np.arange(1, n + 1), "x": x, "y": y, "z": z, "heading": heading,
                  "yaw": yaw, "pitch": pitch, "walking": np.full(n, walking), "dist": dist}
         for key in ATTRS:
@@ -81,6 +100,7 @@ class PathBuilder:
         self.time += dt * n
         self.x, self.y, self.z = float(x[-1]), float(y[-1]), float(z[-1])
         self.heading, self.dist = float(heading[-1]), float(dist[-1])
+        self._view = (float(yaw[-1]), float(pitch[-1]))
 
     def walk(self, length: float, *, speed: float = WALK_SPEED, curve: float = 0.0,
              look: Callable[[np.ndarray], np.ndarray] | None = None, pitch: float = -0.06,
@@ -167,10 +187,11 @@ def _textureless(b: PathBuilder, rng: np.random.Generator, i: int, target: float
 
 
 def _far(b: PathBuilder, rng: np.random.Generator, i: int, target: float) -> None:
-    # an open plaza: buildings >= 45 m away, the camera pans slowly while looking sideways
-    for side in (1.0, -1.0):
-        pan = _sway(np.deg2rad(30), 1.5)
-        b.walk(12.0, speed=0.8, look=lambda u, s=side, p=pan: s * np.pi / 2 + p(u), clearance=45.0, far=1.0)
+    # an open plaza: buildings >= 45 m away; the camera looks sideways and pans slowly while the walk curves
+    # gently left and right, so the view sweeps across the plaza (the pan is 0 at both ends: no cut)
+    pan = _sway(np.deg2rad(30), 1.5)
+    b.walk(12.0, speed=0.8, curve=(0.5 if i % 2 == 0 else -0.5), look=lambda u: np.pi / 2 + pan(u),
+           clearance=45.0, far=1.0)
 
 
 def _loop_lap(b: PathBuilder, perimeter: float, **attrs: float) -> None:
@@ -204,9 +225,8 @@ def _tour(b: PathBuilder, rng: np.random.Generator, i: int, target: float) -> No
     """Shorter versions of every challenge, in turn; one round lasts about 100 s (1000 frames at 10 fps)."""
     kind = i % 7
     if kind == 0:  # open plaza first, then walk well away: its 45 m clearance would clear any street nearby
-        for side in (1.0, -1.0):
-            pan = _sway(np.deg2rad(30), 1.0)
-            b.walk(6.0, speed=0.8, look=lambda u, s=side, p=pan: s * np.pi / 2 + p(u), clearance=45.0, far=1.0)
+        pan = _sway(np.deg2rad(30), 1.0)
+        b.walk(10.0, speed=0.8, curve=0.5, look=lambda u: np.pi / 2 + pan(u), clearance=45.0, far=1.0)
         b.walk(30.0, curve=rng.uniform(-0.2, 0.2))
     elif kind == 1:
         b.walk(10.0, curve=rng.uniform(-0.2, 0.2), look=_sway(np.deg2rad(4), 1))
@@ -237,7 +257,7 @@ PRESETS: dict[str, Preset] = {
     "crowd": Preset(_crowd, "slow walk through dense moving pedestrians and traffic"),
     "textureless": Preset(_textureless, "narrow street of mostly textureless walls; the view turns to face them"),
     "loop": Preset(_loop, "laps of one closed loop that return to the start (loop closure)"),
-    "far": Preset(_far, "slow sideways pans across an open plaza, buildings >= 45 m away (low parallax)"),
+    "far": Preset(_far, "slow sideways-looking walk and pans across an open plaza, buildings >= 45 m away (low parallax)"),
     "drone": Preset(_drone, f"fly-over at {DRONE_ALTITUDE:.0f} m looking down, lawnmower turns",
                     start_height=DRONE_ALTITUDE),
     "tour": Preset(_tour, "one long walk through every challenge in turn (far plaza, forward, turns, crowd, "
