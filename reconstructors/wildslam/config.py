@@ -141,6 +141,15 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "details.refine); frames the refinement loses are listed there, never hidden"))
 
     def __post_init__(self) -> None:
+    loop_scale_from: Literal["patches", "depth"] = field(default="patches", metadata=_h(
+        "where a loop edge's relative scale comes from: patches (the frames' own patch depths, interpolated) or "
+        "depth (the aligned depth prior the matches are lifted with)"))
+    loop_retarget: int = field(default=15, metadata=_h(
+        "after a loop verifies, re-verify it against the matched keyframe's neighbour (within this many frames) "
+        "nearest to the query and keep that edge when it verifies (0 = off).  On the synthetic loop (600 "
+        "frames) the first loop matched a keyframe 1.5 m away and its translation was 0.16 m off"))
+    loop_scale_weight: float = field(default=1.0, metadata=_h(
+        "information of a loop edge's log-scale in the PGO, relative to its translation/rotation (default 1)"))
         for key in ("n_patches", "patch_lifetime", "removal_window", "optimization_window", "init_frames",
                     "ba_iterations", "patch_size", "appearance_size", "klt_window"):
             if getattr(self, key) < 1:
