@@ -53,6 +53,11 @@ class LoopDetector:
     def __len__(self) -> int:
         return len(self._frames)
 
+    @property
+    def frames(self) -> list[int]:
+        """Frame indices of the keyframes described so far, in order."""
+        return list(self._frames)
+
     def query(self, frame: int, descriptor: np.ndarray) -> tuple[int, float] | None:
         """Top-1 older keyframe ``(frame, score)`` for a descriptor, or None."""
         if not self._frames:

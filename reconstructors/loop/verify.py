@@ -28,11 +28,19 @@ DepthLookup = Callable[[np.ndarray], np.ndarray]
 @dataclass(kw_only=True)
 class VerifyConfig:
     max_keypoints: int = field(default=2000, metadata={"help": "SIFT keypoints per frame"})
+    min_side: int = field(default=288, metadata={"help": (
+        "frames whose shorter side is below this are upsampled (bilinear, by an integer factor) before SIFT: "
+        "at 256x144 a frame has ~190 SIFT keypoints and true revisits only 15-98 matches, at 2x 19-158 "
+        "(synthetic loop, 12 GT revisits)")})
     ratio: float = field(default=0.8, metadata={"help": "Lowe ratio test"})
     min_matches: int = field(default=30, metadata={"help": "matches with depth on both sides needed to try"})
     max_error: float = field(default=0.05, metadata={"help": "RANSAC 3D error, relative to the median depth"})
     min_inliers: int = field(default=25, metadata={"help": "inliers needed to accept the loop"})
     min_inlier_ratio: float = field(default=0.3, metadata={"help": "inlier fraction needed to accept"})
+    refine: bool = field(default=True, metadata={"help": (
+        "refine the RANSAC Sim(3) by reprojection (PnP of B's points in A's pixels, then the scale from the "
+        "depth ratio): noisy depths on both sides bias a 3D-3D fit, reprojection does not at small baselines")})
+    max_reprojection: float = field(default=2.0, metadata={"help": "reprojection inlier threshold, pixels of the frame"})
 
 
 @dataclass(kw_only=True)
@@ -45,14 +53,30 @@ class LoopVerification:
     n_inliers: int = 0
 
 
+def upsampling(shape: tuple[int, ...], config: VerifyConfig) -> int:
+    """Integer factor a frame of ``shape`` is upsampled by before SIFT (``min_side``)."""
+    return max(1, int(np.ceil(config.min_side / max(min(shape[:2]), 1))))
+
+
+def sift_features(gray: np.ndarray, config: VerifyConfig) -> tuple[np.ndarray, np.ndarray | None]:
+    """SIFT keypoints (pixel coordinates of ``gray``, (N, 2)) and descriptors, upsampled per ``min_side``."""
+    import cv2
+
+    f = upsampling(gray.shape, config)
+    img = cv2.resize(gray, None, fx=f, fy=f, interpolation=cv2.INTER_LINEAR) if f > 1 else gray
+    kp, des = cv2.SIFT_create(nfeatures=config.max_keypoints).detectAndCompute(img, None)
+    # pixel centres: upsampled x' + 0.5 = f (x + 0.5)
+    pts = (np.array([k.pt for k in kp], np.float64).reshape(-1, 2) + 0.5) / f - 0.5
+    return pts, des
+
+
 def sift_matches(gray_a: np.ndarray, gray_b: np.ndarray, config: VerifyConfig) -> tuple[np.ndarray, np.ndarray]:
     """Pixel coordinates (M, 2) of mutual ratio-test SIFT matches in A and B."""
     import cv2
 
-    sift = cv2.SIFT_create(nfeatures=config.max_keypoints)
-    kp_a, des_a = sift.detectAndCompute(gray_a, None)
-    kp_b, des_b = sift.detectAndCompute(gray_b, None)
-    if des_a is None or des_b is None or len(kp_a) < 2 or len(kp_b) < 2:
+    pts_a, des_a = sift_features(gray_a, config)
+    pts_b, des_b = sift_features(gray_b, config)
+    if des_a is None or des_b is None or len(pts_a) < 2 or len(pts_b) < 2:
         return np.zeros((0, 2)), np.zeros((0, 2))
     matcher = cv2.BFMatcher(cv2.NORM_L2)
     ab = matcher.knnMatch(des_a, des_b, k=2)
@@ -63,9 +87,51 @@ def sift_matches(gray_a: np.ndarray, gray_b: np.ndarray, config: VerifyConfig) -
     if not pairs:
         return np.zeros((0, 2)), np.zeros((0, 2))
     ia, ib = np.array(pairs).T
-    pa = np.array([kp.pt for kp in kp_a])[ia]
-    pb = np.array([kp.pt for kp in kp_b])[ib]
-    return pa, pb
+    return pts_a[ia], pts_b[ib]
+
+
+def refine_by_reprojection(Xb: np.ndarray, pa: np.ndarray, za: np.ndarray, K: np.ndarray, init: Sim3,
+                           max_error: float, rounds: int = 3, scale_points: tuple[np.ndarray, np.ndarray] | None = None
+                           ) -> tuple[Sim3, np.ndarray] | None:
+    """``A_from_B`` refined on reprojection: PnP of B's points ``Xb`` in A's pixels ``pa``, scale from depths.
+
+    ``x_a ~ K (s R X_b + t) = K s (R X_b + t / s)``: the pixel positions fix ``R`` and ``t' = t / s``
+    (Levenberg-Marquardt from ``init``, inliers re-chosen at ``max_error`` pixels each round), the depths
+    ``za`` of A fix ``s = median(za / z(R X_b + t'))``.  None when fewer than 6 inliers remain.
+    ``scale_points = (Xb2, za2)``: other depths of the same matches (NaN where unknown) to take the scale
+    from instead (e.g. the reconstruction's own patch depths, when ``Xb``/``za`` come from a noisier prior).
+    """
+    import cv2
+
+    R, tp = init.R[0], init.t[0] / init.s[0]
+    inliers = np.ones(len(Xb), dtype=bool)
+    for _ in range(rounds):
+        cam = Xb @ R.T + tp
+        front = cam[:, 2] > 1e-9
+        uv = cam[:, :2] / np.where(front, cam[:, 2], 1.0)[:, None] * np.diag(K)[:2] + K[:2, 2]
+        inliers = front & (np.linalg.norm(uv - pa, axis=1) < max_error)
+        if inliers.sum() < 6:
+            return None
+        rvec, _ = cv2.Rodrigues(R)
+        rvec, tvec = cv2.solvePnPRefineLM(Xb[inliers].astype(np.float64), pa[inliers].astype(np.float64),
+                                          K.astype(np.float64), None, rvec.astype(np.float64),
+                                          tp.reshape(3, 1).astype(np.float64))
+        R, tp = cv2.Rodrigues(rvec)[0], tvec.reshape(3)
+    cam = Xb @ R.T + tp
+    front = cam[:, 2] > 1e-9
+    uv = cam[:, :2] / np.where(front, cam[:, 2], 1.0)[:, None] * np.diag(K)[:2] + K[:2, 2]
+    inliers = front & (np.linalg.norm(uv - pa, axis=1) < max_error)
+    if inliers.sum() < 6:
+        return None
+    ratio = za[inliers] / cam[inliers, 2]
+    if scale_points is not None:
+        cam2 = scale_points[0] @ R.T + tp
+        ratio2 = scale_points[1] / cam2[:, 2]
+        ratio2 = ratio2[inliers & np.isfinite(ratio2) & (ratio2 > 0)]
+        if len(ratio2) >= 6:
+            ratio = ratio2
+    s = float(np.median(ratio))
+    return Sim3(s=[s], R=R[None], t=(s * tp)[None]), inliers
 
 
 def backproject(pixels: np.ndarray, depth: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -76,8 +142,13 @@ def backproject(pixels: np.ndarray, depth: np.ndarray, K: np.ndarray) -> np.ndar
 
 
 def relative_sim3(gray_a: np.ndarray, gray_b: np.ndarray, depth_a: DepthLookup, depth_b: DepthLookup,
-                  K: np.ndarray, config: VerifyConfig | None = None, seed: int = 0) -> LoopVerification:
-    """Verify a loop between frames A and B and estimate ``A_from_B``."""
+                  K: np.ndarray, config: VerifyConfig | None = None, seed: int = 0,
+                  scale_depths: tuple[DepthLookup, DepthLookup] | None = None) -> LoopVerification:
+    """Verify a loop between frames A and B and estimate ``A_from_B``.
+
+    ``scale_depths``: lookups of A and B whose depths the refined transform takes its scale from (see
+    :func:`refine_by_reprojection`); default ``depth_a``, ``depth_b``.
+    """
     import pycolmap
 
     from metrics.align import umeyama
@@ -107,12 +178,30 @@ def relative_sim3(gray_a: np.ndarray, gray_b: np.ndarray, depth_a: DepthLookup, 
                                 n_lifted=n_lifted)
     inliers = np.asarray(estimate["inlier_mask"], dtype=bool)
     n_inliers = int(inliers.sum())
-    if n_inliers < config.min_inliers or n_inliers < config.min_inlier_ratio * n_lifted:
+    if n_inliers < 6 or (not config.refine and (n_inliers < config.min_inliers
+                                                 or n_inliers < config.min_inlier_ratio * n_lifted)):
         return LoopVerification(accepted=False, reason=f"{n_inliers}/{n_lifted} Sim(3) inliers",
                                 n_matches=n_matches, n_lifted=n_lifted, n_inliers=n_inliers)
     refined = umeyama(Xb[inliers], Xa[inliers], with_scale=True)
     a_from_b = Sim3(s=[refined.s], R=refined.R[None], t=refined.t[None])
-    return LoopVerification(accepted=True, reason=f"{n_inliers}/{n_lifted} Sim(3) inliers", a_from_b=a_from_b,
+    reason = f"{n_inliers}/{n_lifted} Sim(3) inliers"
+    if config.refine:
+        scale_points = None
+        if scale_depths is not None:
+            za2, zb2 = scale_depths[0](pa[lifted]), scale_depths[1](pb[lifted])
+            scale_points = (backproject(pb[lifted], zb2, K), za2)
+        out = refine_by_reprojection(Xb, pa[lifted], za[lifted], K, a_from_b, config.max_reprojection,
+                                     scale_points=scale_points)
+        if out is None:
+            return LoopVerification(accepted=False, reason=reason + ", reprojection refinement failed",
+                                    n_matches=n_matches, n_lifted=n_lifted, n_inliers=n_inliers)
+        a_from_b, reproj = out
+        n_inliers = int(reproj.sum())
+        reason = f"{n_inliers}/{n_lifted} reprojection inliers (3D RANSAC {int(inliers.sum())})"
+        if n_inliers < config.min_inliers or n_inliers < config.min_inlier_ratio * n_lifted:
+            return LoopVerification(accepted=False, reason=reason, n_matches=n_matches, n_lifted=n_lifted,
+                                    n_inliers=n_inliers)
+    return LoopVerification(accepted=True, reason=reason, a_from_b=a_from_b,
                             n_matches=n_matches, n_lifted=n_lifted, n_inliers=n_inliers)
 
 

@@ -97,10 +97,23 @@ class LoopCloser:
 
     # -- verification and PGO -------------------------------------------------
     def _lookup(self, f: int):
-        """z-depth lookup of keyframe ``f`` in the current reconstruction scale (see the module doc)."""
+        """z-depth lookups of keyframe ``f`` in the current reconstruction scale (see the module doc).
+
+        Returns ``(dense, source, patches)``: the lookup matches are lifted with (the scaled depth prior, or
+        the patch interpolation when there is no prior), its name, and the patch interpolation itself.
+        """
+        from scipy.interpolate import LinearNDInterpolator
+
         g = self.vo.graph
         ids = g.patch_ids([f])
         z_patch = 1.0 / g.inv_depth[ids]
+        interp = LinearNDInterpolator(g.centre[ids], z_patch) if len(ids) >= 3 else None
+
+        def patches(pixels: np.ndarray) -> np.ndarray:
+            if interp is None:
+                return np.full(len(pixels), np.nan)
+            return np.asarray(interp(pixels), dtype=np.float64).reshape(-1)
+
         D = self._depth.get(f)
         if D is not None:
             al = align_scale_pairs(sample_depth(D, g.centre[ids], pixel_centre=0.0), g.inv_depth[ids])
@@ -110,17 +123,8 @@ class LoopCloser:
                 def dense(pixels: np.ndarray) -> np.ndarray:
                     return alpha * sample_depth(D, pixels, pixel_centre=0.0)
 
-                return dense, "prior"
-        from scipy.interpolate import LinearNDInterpolator
-
-        interp = LinearNDInterpolator(g.centre[ids], z_patch) if len(ids) >= 3 else None
-
-        def patches(pixels: np.ndarray) -> np.ndarray:
-            if interp is None:
-                return np.full(len(pixels), np.nan)
-            return np.asarray(interp(pixels), dtype=np.float64).reshape(-1)
-
-        return patches, "patches"
+                return dense, "prior", patches
+        return patches, "patches", patches
 
     def _close(self, c: LoopCandidate) -> None:
         g = self.vo.graph
@@ -129,19 +133,53 @@ class LoopCloser:
         if q not in self._gray or m not in self._gray or not (g.is_keyframe[q] and g.is_keyframe[m]):
             self.rejected.append({**record, "reason": "a frame of the pair is no longer a keyframe"})
             return
-        look_q, src_q = self._lookup(q)
-        look_m, src_m = self._lookup(m)
-        ver = relative_sim3(self._gray[q], self._gray[m], look_q, look_m, g.K, VerifyConfig(), seed=self.seed)
-        record.update({"depth": [src_q, src_m], "reason": ver.reason, "matches": ver.n_matches,
+        ver, src = self._verify(q, m)
+        record.update({"depth": src, "reason": ver.reason, "matches": ver.n_matches,
                        "lifted": ver.n_lifted, "inliers": ver.n_inliers})
         if not ver.accepted or ver.a_from_b is None:
             self.rejected.append(record)
             return
+        # the matched keyframe is the most *similar* one, not necessarily the *nearest*: the edge's
+        # translation comes from the noisy depths and its error grows with the baseline (1.5 m baseline:
+        # 0.16 m error on the synthetic loop).  Retarget to the match's neighbour nearest to the query
+        # (positions from the verified edge and the VO's local poses) and keep that edge when it verifies.
+        near = self._nearest_neighbour(q, m, ver.a_from_b)
+        if near is not None:
+            ver2, src2 = self._verify(q, near)
+            if ver2.accepted and ver2.a_from_b is not None:
+                record.update({"retargeted_from": m, "match": near, "depth": src2, "reason": ver2.reason,
+                               "matches": ver2.n_matches, "lifted": ver2.n_lifted, "inliers": ver2.n_inliers})
+                m, ver = near, ver2
         self.detector.mark_accepted(c)
         record["scale"] = float(ver.a_from_b.s[0])
+        record["baseline"] = float(np.linalg.norm(ver.a_from_b.inverse().t[0]))
         self.accepted.append(record)
         self.edges.append((q, m, ver.a_from_b))
         self._optimize()
+
+    def _verify(self, q: int, m: int):
+        g = self.vo.graph
+        look_q, src_q, patch_q = self._lookup(q)
+        look_m, src_m, patch_m = self._lookup(m)
+        scale_depths = (patch_q, patch_m) if self.cfg.loop_scale_from == "patches" else None
+        ver = relative_sim3(self._gray[q], self._gray[m], look_q, look_m, g.K, VerifyConfig(), seed=self.seed,
+                            scale_depths=scale_depths)
+        return ver, [src_q, src_m]
+
+    def _nearest_neighbour(self, q: int, m: int, q_from_m: Sim3) -> int | None:
+        """The described keyframe within ``loop_retarget`` frames of ``m`` nearest to query ``q``, if not ``m``."""
+        g, w = self.vo.graph, self.cfg.loop_retarget
+        if w <= 0:
+            return None
+        cands = [k for k in self.detector.frames if abs(k - m) <= w and k in self._gray and g.is_keyframe[k]
+                 and k <= q - self.cfg.loop_skip]
+        if len(cands) < 2:
+            return None
+        centre_q = q_from_m.inverse().t[0]  # query camera centre in m's camera frame
+        C = -np.einsum("nji,nj->ni", g.R[cands], g.t[cands])  # world centres
+        in_m = C @ g.R[m].T + g.t[m]
+        best = int(np.asarray(cands)[np.argmin(np.linalg.norm(in_m - centre_q, axis=1))])
+        return None if best == m else best
 
     def _optimize(self) -> None:
         g = self.vo.graph
@@ -154,9 +192,19 @@ class LoopCloser:
                           measurement=Sim3(s=np.concatenate([e[2].s for e in edges]),
                                            R=np.concatenate([e[2].R for e in edges]),
                                            t=np.concatenate([e[2].t for e in edges])),
-                          information=np.ones(len(edges)), is_loop=np.ones(len(edges), dtype=bool))
+                          information=np.broadcast_to(self._loop_information(), (len(edges), 7, 7)).copy(),
+                          is_loop=np.ones(len(edges), dtype=bool))
         res = optimize(poses, PoseGraph.concat([odo, loops]), fixed=[0])
         R, t, depth_scale = se3_from_sim3(res.poses)
+        # the graph's keyframes now live at their own new scales (camera-frame points x_i / s_i): re-express
+        # every loop measurement in them, x_q / s_q = (s s_m / s_q) R (x_m / s_m) + t / s_q, so that a satisfied
+        # edge reads as the identity next time (kept in the old units, the next PGO would apply its scale
+        # again: each PGO shrank the whole map by the loops' scale ratios, 25% over 7 loops)
+        s_new = res.poses.s
+        for k, (q, m, S) in enumerate(self.edges):
+            if q in index and m in index:
+                sq, sm = float(s_new[index[q]]), float(s_new[index[m]])
+                self.edges[k] = (q, m, Sim3(s=S.s * sm / sq, R=S.R, t=S.t / sq))
         # culled frames hang on a keyframe (possibly through other culled frames): scale their translations
         scale_of = {int(k): float(s) for k, s in zip(kf, depth_scale)}
         frames = np.flatnonzero(g.added)
@@ -170,6 +218,12 @@ class LoopCloser:
         self.pgo.append({"keyframes": len(kf), "loop_edges": len(edges), "initial_cost": res.initial_cost,
                          "final_cost": res.final_cost, "iterations": res.iterations, "converged": res.converged,
                          "scale_range": [float(depth_scale.min()), float(depth_scale.max())]})
+
+    def _loop_information(self) -> np.ndarray:
+        """7x7 information of a loop edge (tangent ``[v, w, sigma]``): 1, the log-scale ``loop_scale_weight``."""
+        info = np.eye(7)
+        info[6, 6] = self.cfg.loop_scale_weight
+        return info
 
     def summary(self) -> dict[str, Any]:
         return {"vocabulary": {**self.vocab.info(), "trained_on_keyframes": self.cfg.loop_vocab_frames,
