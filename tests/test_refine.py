@@ -219,3 +219,39 @@ def test_linked_parts_split_where_few_points_are_shared():
     assert [[im.name for im in part] for part in _linked_parts(rec, 20, order)] == [["0.png", "1.png"],
                                                                                    ["2.png", "3.png"]]
     assert len(_linked_parts(rec, 5, order)) == 1
+
+
+def test_a_frame_with_a_bad_slam_pose_is_re_posed_not_lost(room, tmp_path):
+    """Frame 20 of a ground-truth model gets a pose 15 deg off (as the SLAM's pose jumps in a turn with a wrong
+    focal): its features then do not triangulate and re-triangulation alone deregisters it; with
+    ``resect_weak`` (default) it is re-posed by PnP on the refined map, close to the truth, and stays
+    registered.  The other frames keep their poses exactly (triangulate mode)."""
+    from scipy.spatial.transform import Rotation
+
+    frames = list(range(FRAMES))
+    gt = room.groundtruth()
+    R, t = gt.R.copy(), gt.t.copy()
+    bad, axis = 20, np.array([1.0, -0.2, 0.4]) / np.linalg.norm([1.0, -0.2, 0.4])
+    C = -R[bad].T @ t[bad]
+    R[bad] = Rotation.from_rotvec(np.deg2rad(15.0) * axis).as_matrix() @ R[bad]
+    t[bad] = -R[bad] @ C
+    rec = build_reconstruction(room.intrinsics, [image_name(room, i) for i in frames], R[frames], t[frames])
+
+    plain = refine_reconstruction(room, rec, tmp_path / "plain", config=RefineConfig(resect_weak=False, **FAST))
+    assert plain.lost_frames == [bad], plain.lost_frames
+    assert plain.details["resection"] == []
+
+    result = refine_reconstruction(room, rec, tmp_path / "work", config=RefineConfig(**FAST))
+    assert result.lost == [] and result.registered_after == FRAMES
+    resection = result.details["resection"][0]
+    assert resection["pass"] == 1 and resection["weak"] == [bad]
+    assert [r["frame"] for r in resection["resected"]] == [bad]
+    assert 13.0 < resection["resected"][0]["rotation_change_deg"] < 17.0
+    assert resection["observations_after"][bad] >= RefineConfig().min_observations
+    poses = model_poses(result.reconstruction, room)
+    for k, Rk, tk in zip(poses.frame_indices, poses.R, poses.t):
+        err = np.degrees(np.linalg.norm(Rotation.from_matrix(Rk @ gt.R[k].T).as_rotvec()))
+        assert err < (0.3 if k == bad else 1e-6), (k, err)
+        if k != bad:
+            np.testing.assert_allclose(tk, gt.t[k], atol=1e-9)
+    assert abs(result.focal_after - room.intrinsics.params[0]) / room.intrinsics.params[0] < 0.01

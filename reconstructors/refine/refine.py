@@ -16,6 +16,10 @@ Steps, each timed as a :class:`wildbench.timing.StageTiming`:
    re-triangulates every track with the poses held fixed while bundle
    adjustment refines the shared focal length (and, with
    ``refine_extra_params``, the distortion; never the principal point).
+   Fixed poses cannot correct a focal error the SLAM poses absorbed (a turn
+   seen with a too-long focal is tracked as a smaller rotation, which the
+   re-triangulation then confirms): on the tour above the focal moved from
+   +7.3 % to +7.8 % (init +9.9 %: to +9.3 %); only ``ba`` reduces it.
 4. ``ba`` (``mode="ba"`` only, the paper's optional ``ba_adjuster``): a full
    bundle adjustment of poses, points and the shared focal length with a
    robust loss and COLMAP's gauge fixing, then observations reprojecting
@@ -38,9 +42,20 @@ with one focal length (as SIMPLE_PINHOLE) and handed back as PINHOLE: with
 fx and fy free, re-triangulation on noisy poses drove fy 33 % off.
 
 A frame whose image ends with fewer than ``min_observations`` triangulated
-observations is deregistered (its pose is not constrained by the refined
-map) and listed in :attr:`RefineResult.lost` with the reason; the paper lost
-2 frames this way on one sequence (Sec. IV-B).  Nothing is dropped silently:
+observations has a SLAM pose the refined map contradicts (or no features).
+With ``resect_weak`` (default) it is re-posed first: PnP (LO-RANSAC at
+``max_reproj_error``, the focal held) on the 2D-3D correspondences its
+verified matches give into the well-observed frames, then the tracks are
+re-triangulated with the new pose (``details.resection``, one entry per
+pass, with how far each pose moved).  Measured on the synthetic tour (300
+frames, 256x144, ``calib=images``): with the init focal 7 % (GLOMAP) or 10 %
+(field-of-view prior) off, the SLAM poses of a turn are 2-13 deg off and
+jump between consecutive frames; re-triangulation alone lost 18 resp. 6
+frames (1-14 observations each), with the re-posing all 300 stay registered
+(20 frames re-posed).  A frame that still has too few observations is
+deregistered (its pose is not constrained by the refined map) and listed in
+:attr:`RefineResult.lost` with the reason; the paper lost 2 frames this way
+on one sequence (Sec. IV-B).  Nothing is dropped silently:
 ``registered_after == registered_before - len(lost)``.
 
 ``mode="off"`` validates the input and returns a copy of it unchanged.
@@ -90,6 +105,10 @@ class RefineConfig(ReconstructorConfig):
         "sequential matching: each frame is matched with this many frames before and after it"))
     min_observations: int = field(default=15, metadata=_help(
         "a frame with fewer triangulated observations after refinement is deregistered and reported as lost"))
+    resect_weak: bool = field(default=True, metadata=_help(
+        "a frame left with fewer than min_observations triangulated observations is first re-posed by PnP on its "
+        "2D-3D matches to the refined map (verified matches into the well-observed frames) and the tracks are "
+        "re-triangulated; only a frame that still has too few is deregistered.  false: deregister at once"))
     max_num_features: int = field(default=8192, metadata=_help("SIFT features per image (COLMAP's default)"))
     max_image_size: int = field(default=0, metadata=_help(
         "longest image side for SIFT extraction, 0 = the sequence's size"))
@@ -303,6 +322,90 @@ def _deregister_weak(rec, cfg: RefineConfig, stage: str, index_of: dict[str, int
                               keypoints=kp, observations=n))
         rec.deregister_frame(image.frame_id)
     return lost
+
+
+def _resect_weak(rec, database: Path, cfg: RefineConfig, index_of: dict[str, int]) -> dict[str, Any]:
+    """Re-pose every registered image of ``rec`` with fewer than ``min_observations`` triangulated observations
+    by PnP on its 2D-3D correspondences: its inlier matches (database two-view geometries) to keypoints of the
+    well-observed images that carry a 3D point.  Poses are changed in place; returns what was done."""
+    import pycolmap
+
+    registered = _registered(rec)
+    weak = sorted((im for im in registered if im.num_points3D < cfg.min_observations),
+                  key=lambda im: index_of[im.name])
+    info: dict[str, Any] = {"weak": [index_of[im.name] for im in weak], "resected": [], "failed": {}}
+    if not weak:
+        return info
+    strong = [im.image_id for im in registered if im.num_points3D >= cfg.min_observations]
+    estimation = pycolmap.AbsolutePoseEstimationOptions()
+    estimation.estimate_focal_length = False
+    estimation.ransac.max_error = cfg.max_reproj_error
+    refinement = pycolmap.AbsolutePoseRefinementOptions()
+    refinement.refine_focal_length = False
+    refinement.refine_extra_params = False
+    with pycolmap.Database.open(database) as db:
+        for image in weak:
+            frame = index_of[image.name]
+            points2D = image.points2D
+            xy: dict[int, np.ndarray] = {}
+            xyz: dict[int, np.ndarray] = {}
+            for other_id in strong:
+                if not db.exists_two_view_geometry(image.image_id, other_id):
+                    continue
+                matches = np.asarray(db.read_two_view_geometry(image.image_id, other_id).inlier_matches)
+                other = rec.images[other_id]
+                for a, b in matches.reshape(-1, 2).tolist():
+                    if a in xyz or a >= len(points2D) or b >= other.num_points2D():
+                        continue
+                    p = other.point2D(b)
+                    if p.has_point3D():
+                        xy[a] = points2D[a].xy
+                        xyz[a] = rec.points3D[p.point3D_id].xyz
+            if len(xyz) < max(cfg.min_observations, 6):
+                info["failed"][frame] = f"{len(xyz)} 2D-3D correspondences"
+                continue
+            keys = list(xyz)
+            answer = pycolmap.estimate_and_refine_absolute_pose(
+                np.array([xy[k] for k in keys], dtype=np.float64), np.array([xyz[k] for k in keys], dtype=np.float64),
+                image.camera, estimation, refinement)
+            inliers = int(answer["num_inliers"]) if answer else 0
+            if inliers < cfg.min_observations:
+                info["failed"][frame] = f"PnP: {inliers} inliers of {len(keys)} 2D-3D correspondences"
+                continue
+            old = image.cam_from_world()
+            new = answer["cam_from_world"]
+            rec.frame(image.frame_id).set_cam_from_world(image.camera_id, new)
+            dR = new.rotation.matrix() @ old.rotation.matrix().T
+            angle = float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1.0, 1.0))))
+            moved = float(np.linalg.norm(np.asarray(new.inverse().translation) - np.asarray(old.inverse().translation)))
+            info["resected"].append({"frame": frame, "correspondences": len(keys), "inliers": inliers,
+                                     "rotation_change_deg": angle, "position_change": moved})
+    return info
+
+
+def _rescue_weak(rec, database: Path, image_root: Path, sparse: Path, cfg: RefineConfig, seed: int,
+                 index_of: dict[str, int], log: ColmapLog, records: list, passes: int = 3) -> Any:
+    """:func:`_resect_weak`, then (when a pose changed) the tracks triangulated again with every pose fixed,
+    keeping the points already there; repeated while frames are weak (the re-triangulation's bundle adjustment
+    and filtering can leave another frame under ``min_observations``: 7 frames of the 300-frame tour once),
+    at most ``passes`` times.  ``records`` gets one summary per pass.  Returns the reconstruction to go on with."""
+    import pycolmap
+
+    if not cfg.resect_weak:
+        return rec
+    for k in range(passes):
+        info = _resect_weak(rec, database, cfg, index_of)
+        if not info["weak"]:
+            break
+        records.append({"pass": k + 1, **info})
+        if not info["resected"]:
+            break
+        with log.capture("triangulate after resection"):
+            rec = pycolmap.triangulate_points(rec, database, image_root, sparse, clear_points=False,
+                                              options=_triangulation_options(cfg, seed), refine_intrinsics=True)
+        records[-1]["observations_after"] = {index_of[im.name]: int(im.num_points3D) for im in _registered(rec)
+                                             if index_of[im.name] in info["weak"]}
+    return rec
 
 
 def _anchor_to(rec, reference_poses: dict) -> dict[str, float]:
@@ -535,6 +638,11 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     details["triangulation"] = {"points3D": int(rec.num_points3D()),
                                 "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error()),
                                 "focal": float(next(iter(rec.cameras.values())).mean_focal_length())}
+    image_root = (sequence.root / "images").resolve()
+    resections: list[dict[str, Any]] = []
+    details["resection"] = resections
+    with timer.stage("triangulate"):
+        rec = _rescue_weak(rec, database, image_root, sparse, cfg, seed, index_of, log, resections)
     lost += _deregister_weak(rec, cfg, "triangulate", index_of, keypoints, pair_counts)
 
     if cfg.mode == "ba" and rec.num_reg_images() >= 2:
@@ -549,6 +657,7 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
                                                       refine_intrinsics=True)
                 solve = _bundle_adjust(rec, cfg, poses, sigma, index_of)
                 filtered = pycolmap.ObservationManager(rec).filter_all_points3D(cfg.max_reproj_error, 0.0)
+                rec = _rescue_weak(rec, database, image_root, sparse, cfg, seed, index_of, log, resections)
             progress("ba", k + 1, cfg.ba_rounds)
             rounds.append({**solve, "points3D": int(rec.num_points3D()), "filtered_observations": int(filtered),
                            "focal": float(next(iter(rec.cameras.values())).mean_focal_length()),
