@@ -118,7 +118,8 @@ def test_crowd_masks_keep_patches_off_dynamic_objects_and_sky(crowd, tmp_path, m
     assert on.details["models"] >= 1 and on.details["registered"] > 0.8 * len(seq), on.details
     stats = {}
     for name, added in (("on", added_on), ("off", added_off)):
-        stats[name] = {"grid": classify(seq, added, cfg.patch_size), "snippet": classify(seq, added, cfg.appearance_size)}
+        stats[name] = {"grid": classify(seq, added, cfg.patch_size),
+                       "snippet": classify(seq, added, cfg.appearance_size)}
     stats["on"]["edges"], stats["off"]["edges"] = edges_on, edges_off
     print(stats)
     assert stats["on"]["grid"]["total"] > 1000
