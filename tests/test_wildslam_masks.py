@@ -132,3 +132,28 @@ def test_crowd_masks_keep_patches_off_dynamic_objects_and_sky(crowd, tmp_path, m
     dynamic_off = sum(off_grid["per_class"][c] for c in DYNAMIC)
     assert dynamic_off > 50 and off_grid["dynamic_instances"] >= 3, stats["off"]
     assert edges_off["on_masked"] > 100, edges_off
+
+
+@pytest.mark.xfail(strict=True, reason="slam.py hands calib the bound method priors.mask.keep_mask_or_none instead of "
+                   "the MaskProvider (priors.mask): calib=images then fails in feature extraction ('function' object "
+                   "has no attribute 'keep_mask') and falls back to the 65 deg field-of-view prior")
+def test_calib_from_images_gets_a_mask_provider(crowd, tmp_path, monkeypatch):
+    """With masks on, ``calib=images`` must give the self-calibration a MaskProvider (it calls ``keep_mask``)."""
+    import reconstructors.wildslam.slam as slam
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def capture(sequence, workdir, mode="auto", *, mask_provider=None, **kwargs):
+        seen["provider"] = mask_provider
+        raise Stop
+
+    monkeypatch.setattr(slam, "resolve_intrinsics", capture)
+    with pytest.raises(Stop):
+        WildSlamReconstructor(WildSlamConfig(calib="images", mask="oracle", refine="off")).reconstruct(
+            crowd, tmp_path, 0, null_progress)
+    provider = seen["provider"]
+    assert provider is not None and hasattr(provider, "keep_mask"), provider
+    assert provider.keep_mask(0).shape == (crowd.height, crowd.width)
