@@ -151,6 +151,16 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     loop_scale_weight: float = field(default=1.0, metadata=_h(
         "information of a loop edge's log-scale in the PGO, relative to its translation/rotation (default 1)"))
         for key in ("n_patches", "patch_lifetime", "removal_window", "optimization_window", "init_frames",
+    loop_max_baseline: float = field(default=0.25, metadata=_h(
+        "a loop must be a revisit: reject a verified loop whose query camera is farther from the matched one "
+        "than this fraction of the path the VO travelled between them (default 0.25).  Synthetic loop (600 "
+        "frames): true loops <= 2.3%; look-alike street (600 frames, 14 candidates): the 7 that verified were "
+        "real forward co-visibility down the straight street (their relative pose agreed with the VO to "
+        "3-19%), baseline 82-101% of the path"))
+    loop_max_correction: float = field(default=0.25, metadata=_h(
+        "reject a verified loop that moves the query camera, against the VO, by more than this fraction of the "
+        "path the VO travelled since the matched keyframe (default 0.25; guards against repeated geometry that "
+        "verifies at the wrong place).  Synthetic loop: true loops needed 0.14-1.1%"))
                     "ba_iterations", "patch_size", "appearance_size", "klt_window"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key}={getattr(self, key)} must be >= 1")
