@@ -1,15 +1,22 @@
 """Geometric verification of a loop candidate and its relative Sim(3) (paper Sec. III-C).
 
-1. SIFT keypoints on both frames (OpenCV), mutual nearest neighbours that
-   pass Lowe's ratio test;
-2. each match is lifted to 3D on both sides with the reconstruction's depth
-   (a lookup the caller provides: scaled depth prior, or patch depths);
-3. ``A_from_B`` is estimated robustly with pycolmap's LO-RANSAC Sim(3)
-   (``estimate_sim3d_robust``, seeded), with coordinates normalised by the
-   median depth of frame A so that ``max_error`` is relative to scene depth;
-4. accepted when at least ``min_inliers`` (default 25) matches and a fraction
-   ``min_inlier_ratio`` (0.3) of the lifted matches are inliers; the transform
-   is refined by Umeyama on the inliers.
+1. SIFT keypoints on both frames (OpenCV, at most ``max_keypoints``), frames whose shorter side is below
+   ``min_side`` upsampled by an integer factor first (256x144 -> 2x: ~190 -> ~400 keypoints; true revisits
+   of the synthetic loop went from 15-98 to 19-158 matches); mutual nearest neighbours that pass Lowe's
+   ratio test (0.8);
+2. each match is lifted to 3D on both sides with the reconstruction's depth (a lookup the caller provides:
+   scaled depth prior, or patch depths);
+3. ``A_from_B`` is estimated robustly with pycolmap's LO-RANSAC Sim(3) (``estimate_sim3d_robust``: Umeyama
+   on minimal samples, seeded), with coordinates normalised by the median depth of frame A so that
+   ``max_error`` is relative to scene depth;
+4. refinement by reprojection (``refine``, default): PnP (Levenberg-Marquardt) of B's 3D points in A's
+   pixels from the RANSAC transform, inliers re-chosen at ``max_reprojection`` px, then the scale from the
+   depth ratio.  With the oracle prior's 10% smooth depth noise a 3D-3D fit is biased: on 12 true revisits
+   of the synthetic loop the RANSAC Sim(3) was 0.15-2.6 deg and 0.12-0.81 m off, refined 0.02-0.16 deg and
+   0.00-0.04 m;
+5. accepted when at least ``min_inliers`` (25) and a fraction ``min_inlier_ratio`` (0.3) of the lifted
+   matches are (reprojection) inliers.  Measured on the synthetic loop (600 frames, 256x144): true
+   revisits 32-133 inliers, 12 random pairs > 8 m apart at most 4 (RANSAC) and none refined.
 """
 
 from __future__ import annotations

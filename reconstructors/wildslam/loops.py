@@ -10,7 +10,13 @@ described with it and every later one as it comes.  The vectors go to
 consistent matches, suppression of nearby loops).
 
 A candidate is verified by :func:`~reconstructors.loop.verify.relative_sim3` between the query and the
-matched keyframe.  Depths on both sides, in the reconstruction's current scale: the frame's depth prior
+matched keyframe (SIFT at 2x for small frames, RANSAC Sim(3), reprojection refinement; the edge's scale from
+the two frames' patch depths, ``loop_scale_from``), then re-verified against the match's neighbour nearest to
+the query (``loop_retarget``: the translation error grows with the baseline).  Two plausibility rules follow
+(:class:`~reconstructors.wildslam.config.WildSlamConfig` documents the measurements that chose them): a loop
+must be a *revisit* (``loop_max_baseline``: query-to-match distance small against the path travelled between
+them; forward co-visibility down a straight street is not a loop), and must agree with the VO up to a
+plausible drift (``loop_max_correction``).  Depths on both sides, in the reconstruction's current scale: the frame's depth prior
 ``alpha * D`` when the run has one (``alpha`` re-estimated at that moment from the frame's patches, median
 ratio), else the frame's patch depths linearly interpolated between patch centres (NaN outside their convex
 hull).  An accepted loop adds the edge ``query <- match`` (the measured ``A_from_B``), then a Sim(3) pose
@@ -20,7 +26,9 @@ consecutive keyframes (information ``loop_odometry_weight``), every accepted loo
 gauge stays where the VO put it and the recent window moves with its patches).  Poses and patch depths are
 then updated consistently: rigid pose ``(R, t / s)``, patch depths of the frame times ``1 / s``
 (:meth:`PatchGraph.apply_similarity`), the depth prior likewise, and culled frames' stored relative
-translations by the scale of the keyframe they hang on.
+translations by the scale of the keyframe they hang on.  Every stored loop measurement is then re-expressed
+in the keyframes' new scales (otherwise the next PGO applies its scale once more: on the synthetic loop the
+map shrank 25% over 7 loops).
 """
 
 from __future__ import annotations
@@ -150,12 +158,41 @@ class LoopCloser:
                 record.update({"retargeted_from": m, "match": near, "depth": src2, "reason": ver2.reason,
                                "matches": ver2.n_matches, "lifted": ver2.n_lifted, "inliers": ver2.n_inliers})
                 m, ver = near, ver2
-        self.detector.mark_accepted(c)
         record["scale"] = float(ver.a_from_b.s[0])
         record["baseline"] = float(np.linalg.norm(ver.a_from_b.inverse().t[0]))
+        correction, travelled = self._correction(q, m, ver.a_from_b)
+        record["correction"] = round(correction / max(travelled, 1e-12), 4)
+        record["revisit"] = round(record["baseline"] / max(travelled, 1e-12), 4)
+        if record["baseline"] > self.cfg.loop_max_baseline * travelled:
+            record["reason"] += (f"; rejected: not a revisit, the query is {record['baseline']:.3g} from the match "
+                                 f"after {travelled:.3g} travelled ({100 * record['revisit']:.0f}%, "
+                                 f"loop_max_baseline {self.cfg.loop_max_baseline:g})")
+            self.rejected.append(record)
+            return
+        if correction > self.cfg.loop_max_correction * travelled:
+            record["reason"] += (f"; rejected: moves the query {correction:.3g} against the VO, "
+                                 f"{100 * record['correction']:.0f}% of the {travelled:.3g} travelled since the match "
+                                 f"(loop_max_correction {self.cfg.loop_max_correction:g})")
+            self.rejected.append(record)
+            return
+        self.detector.mark_accepted(c)
         self.accepted.append(record)
         self.edges.append((q, m, ver.a_from_b))
         self._optimize()
+
+    def _correction(self, q: int, m: int, q_from_m: Sim3) -> tuple[float, float]:
+        """How far the loop moves the query against the VO, and the path the VO travelled from ``m`` to ``q``.
+
+        Both in the match's camera units: the query centre the edge predicts (in ``m``'s camera frame) against
+        the one the VO's poses give, and the length of the keyframe path between them.
+        """
+        g = self.vo.graph
+        kf = [k for k in sorted(g.keyframes) if m <= k <= q]
+        C = -np.einsum("nji,nj->ni", g.R[kf], g.t[kf])
+        in_m = C @ g.R[m].T + g.t[m]
+        travelled = float(np.linalg.norm(np.diff(in_m, axis=0), axis=1).sum())
+        predicted = q_from_m.inverse().t[0]
+        return float(np.linalg.norm(in_m[-1] - predicted)), travelled
 
     def _verify(self, q: int, m: int):
         g = self.vo.graph
