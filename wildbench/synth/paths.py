@@ -30,8 +30,9 @@ TURN_RATE = np.deg2rad(45.0)  # rad/s, in-place turns
 #: A segment whose view starts elsewhere than the last one ended (a new look-around phase, pitch) eases from
 #: the old view at most this fast, so no preset has a cut (a jump of the view between two frames).
 BLEND_RATE = np.deg2rad(30.0)  # rad/s
-ATTRS = ("clearance", "crowd", "textureless", "max_height", "far")
-DEFAULT_ATTRS = {"clearance": 8.0, "crowd": 0.0, "textureless": 0.0, "max_height": np.inf, "far": 0.0}
+ATTRS = ("clearance", "crowd", "textureless", "max_height", "far", "lookalike")
+DEFAULT_ATTRS = {"clearance": 8.0, "crowd": 0.0, "textureless": 0.0, "max_height": np.inf, "far": 0.0,
+                 "lookalike": 0.0}
 
 
 @dataclass(kw_only=True)
@@ -211,6 +212,12 @@ def _loop(b: PathBuilder, rng: np.random.Generator, i: int, target: float) -> No
     _loop_lap(b, max(MIN_LENGTH, target / laps))
 
 
+def _lookalike(b: PathBuilder, rng: np.random.Generator, i: int, target: float) -> None:
+    # a straight street whose buildings all wear the same two facade designs: places look alike but none is
+    # ever revisited (the loop-closure false-positive test)
+    b.walk(15.0, look=_sway(np.deg2rad(4), 1, rng.uniform(0, 6)), lookalike=1.0)
+
+
 DRONE_ALTITUDE = 30.0
 
 
@@ -262,6 +269,8 @@ PRESETS: dict[str, Preset] = {
                     start_height=DRONE_ALTITUDE),
     "tour": Preset(_tour, "one long walk through every challenge in turn (far plaza, forward, turns, crowd, "
                           "textureless, loop, drone hop; ~100 s a round)"),
+    "lookalike": Preset(_lookalike, "straight walk down a street of look-alike buildings (two facade designs "
+                                    "repeated), never revisiting a place (loop-closure false positives)"),
 }
 
 

@@ -248,7 +248,10 @@ def build_world(path: CameraPath, seed: int, *, markers: list[tuple[np.ndarray, 
     ok &= heights > 4.0
     # textureless walls: many where the path asks for them, a few elsewhere
     textureless_p = np.where(attrs["textureless"][near] > 0, 0.85, 0.08)
-    rects, heights, textureless_p = rects[ok], heights[ok], textureless_p[ok]
+    # look-alike lots: every facade shows one of two designs (no textureless wall), see the face loop
+    lookalike = attrs["lookalike"][near] > 0
+    textureless_p = np.where(lookalike, 0.0, textureless_p)
+    rects, heights, textureless_p, lookalike = rects[ok], heights[ok], textureless_p[ok], lookalike[ok]
     n_faces = 4 * len(rects)
     n_tiles = min(max(1, n_faces), 4 * tx.TILES_PER_PAGE)
     pages = int(np.ceil(n_tiles / tx.TILES_PER_PAGE))
@@ -256,7 +259,7 @@ def build_world(path: CameraPath, seed: int, *, markers: list[tuple[np.ndarray, 
     order = rng.permutation(n_tiles)
     face_k = 0
     inset_u, inset_v = 2.0 / (tx.TILE_W * tx.PAGE_COLS), 2.0 / (tx.TILE_H * tx.PAGE_ROWS)
-    for (x0, y0, x1, y1), h, p_tl in zip(rects, heights, textureless_p):
+    for b_index, ((x0, y0, x1, y1), h, p_tl) in enumerate(zip(rects, heights, textureless_p)):
         inst = new_instance()
         corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])  # counter-clockwise from above
         for e in range(4):
@@ -269,6 +272,8 @@ def build_world(path: CameraPath, seed: int, *, markers: list[tuple[np.ndarray, 
             width = float(np.linalg.norm(b - a))
             tile = order[face_k % n_tiles]
             mirrored = (face_k // n_tiles) % 2 == 1
+            if lookalike[b_index]:  # the same design on every face of a building, two designs in all
+                tile, mirrored = order[b_index % 2], False
             face_k += 1
             page, k = divmod(int(tile), tx.TILES_PER_PAGE)
             row, col = divmod(k, tx.PAGE_COLS)
