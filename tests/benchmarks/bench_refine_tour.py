@@ -1,0 +1,83 @@
+"""Post-refinement on the synthetic tour with self-calibration (issue 8's "done when" at full size).
+
+Run with ``.venv/bin/python -m pytest tests/benchmarks/bench_refine_tour.py --benchmark-enable -s``
+(``REFINE_BENCH_TOUR=300x256x144`` sets frames x width x height).  Each mode runs wildslam end to end with
+``calib=images`` (GLOMAP on the first 50 selected frames) and ``refine=<mode>`` in a fresh process and
+records: the calibration path and focal, SLAM's registered frames, registered before/after refinement, the
+lost frames, the focal error of the init and of the refined camera against the rendered intrinsics, the
+frames the refinement re-posed, and the stage timings.  The numbers go to ``benchmark.extra_info`` and are
+printed.
+
+Caveat found on 2026-12-13: with masks on (every synthetic sequence), ``slam.py`` hands the calibration a
+bound method instead of the mask provider, the GLOMAP extraction fails and the 65 deg field-of-view prior is
+used (``calib.path == "fov_prior"``, +9.9 % on the tour); the record shows it, see
+``tests/test_wildslam_masks.py::test_calib_from_images_gets_a_mask_provider``.
+
+Measured 2026-12-13, 300 frames 256x144, shared 2-core machine (load 3-5), calib bug worked around (GLOMAP
+init +7.1 to +7.3 %): triangulate: 300/300 SLAM, 300 -> 300 after refinement (20 frames of a turn re-posed,
+2-13 deg), focal error +7.3 % -> +7.8 %, extract 7-13 s, match 25-40 s, triangulate 9-13 s; ba: 300 -> 300,
++7.3 % -> +3.5 % (+7.1 % -> +4.4 % on another run), ba 43-47 s.  With the FOV-prior init (+9.9 %) and
+without re-posing: 6 (triangulate) and 7 (ba) frames lost, focal +9.3 % resp. +5.2 %.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+FRAMES, WIDTH, HEIGHT = (int(v) for v in os.environ.get("REFINE_BENCH_TOUR", "300x256x144").split("x"))
+
+_CHILD = r"""
+import json, sys
+from pathlib import Path
+import cv2  # noqa: F401
+from reconstructors.wildslam.config import WildSlamConfig
+from reconstructors.wildslam.slam import WildSlamReconstructor
+from wildbench.progress import null_progress
+from wildbench.sequence import Sequence
+from wildbench.synth.generate import RenderConfig, render_cached
+
+frames, width, height, mode, work = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4], sys.argv[5]
+seq = Sequence.load(render_cached(RenderConfig(preset="tour", frames=frames, width=width, height=height, seed=0,
+                                               spp=4, fps=10.0)))
+f_gt = float(seq.intrinsics.params[0])
+out = WildSlamReconstructor(WildSlamConfig(calib="images", refine=mode)).reconstruct(seq, Path(work), 0,
+                                                                                      null_progress)
+d = out.details
+models = []
+for m in d["refine"]["models"]:
+    if not m.get("refined"):
+        models.append(m)
+        continue
+    models.append({"registered_before": m["registered_before"], "registered_after": m["registered_after"],
+                   "lost": [f["frame_index"] for f in m["lost"]],
+                   "focal_error_after_pct": 100 * (m["focal_after"] - f_gt) / f_gt,
+                   "reposed": [r["frame"] for p in m["details"].get("resection", []) for r in p["resected"]],
+                   "stages": {s["name"]: round(s["wall_s"], 1) for s in m["stages"]}})
+print(json.dumps({"calib_path": d["calib"]["path"], "calib_reason": d["calib"]["reason"][:200],
+                  "focal_error_init_pct": 100 * (d["calib"]["focal"] - f_gt) / f_gt,
+                  "slam_frames_per_model": d["frames_per_model"], "slam_breaks": len(d["breaks"]),
+                  "registered": d["registered"], "lost_frames": d["refine"]["lost_frames"], "models": models,
+                  "stages": {s.name: round(s.wall_s, 1) for s in out.stages}}))
+"""
+
+
+@pytest.mark.benchmark
+@pytest.mark.timeout(7200)
+@pytest.mark.parametrize("mode", ["triangulate", "ba"])
+def test_bench_refine_tour(benchmark, mode, tmp_path):
+    def run() -> dict:
+        proc = subprocess.run([sys.executable, "-c", _CHILD, str(FRAMES), str(WIDTH), str(HEIGHT), mode,
+                               str(tmp_path / "work")], capture_output=True, text=True, timeout=7200,
+                              cwd=Path(__file__).resolve().parents[2])
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        return json.loads(proc.stdout.strip().splitlines()[-1])
+
+    result = benchmark.pedantic(run, rounds=1, iterations=1)
+    benchmark.extra_info.update(result)
+    print(f"tour {FRAMES} frames {WIDTH}x{HEIGHT} refine={mode}: {json.dumps(result)}")
