@@ -1,0 +1,86 @@
+"""wildslam loop closure on rendered synthetic sequences (issue 8 "done when" 1 and 2, at test size).
+
+* ``loop`` (160 frames, 256x144: two laps of a 20 m loop, 0.25 m a frame; at 100 frames a lap is as
+  long as the 50-frame skip window and only one candidate came up): a loop must be found and accepted,
+  and the end-to-start drift (:mod:`metrics.drift`) with ``loop=on`` must be at most half of
+  ``loop=off``'s (measured: 3 loops, drift 0.97 -> 0.31 m, Sim(3) ATE 0.28 -> 0.11 m).  The issue's full-size check (>= 600 frames) is ``tests/benchmarks/bench_loop.py``.
+* ``lookalike`` (100 frames, 256x144, 30 m: a straight street whose buildings all wear the same two facade
+  designs, never revisiting a place): the place recognition does propose candidates (the test is not
+  vacuous) but no loop may be accepted.
+
+Rendered once per session by the ``synth_sequence`` fixture (skipped without mitsuba).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from metrics.accuracy import ate
+from metrics.drift import end_to_start_drift
+from reconstructors.wildslam.config import WildSlamConfig
+from reconstructors.wildslam.slam import WildSlamReconstructor
+from wildbench.colmap_model import model_poses
+from wildbench.geometry import invert
+from wildbench.progress import null_progress
+from wildbench.sequence import Sequence
+
+FRAMES = {"loop": 160, "lookalike": 100}
+SIZE = (256, 144)
+
+
+@pytest.fixture(scope="module")
+def render(request):
+    try:
+        factory = request.getfixturevalue("synth_sequence")
+    except pytest.FixtureLookupError:
+        pytest.skip("the synth_sequence fixture (synthetic world) is not available")
+
+    def make(preset: str) -> Sequence:
+        try:
+            return Sequence.load(factory(preset, frames=FRAMES[preset], size=SIZE))
+        except (ImportError, RuntimeError) as exc:  # mitsuba or its LLVM back-end missing
+            pytest.skip(f"cannot render the synthetic world: {exc}")
+
+    return make
+
+
+def _run(seq: Sequence, workdir, **overrides):
+    out = WildSlamReconstructor(WildSlamConfig(refine="off", **overrides)).reconstruct(seq, workdir, 0,
+                                                                                      null_progress)
+    assert len(out.reconstructions) == 1, out.details
+    poses = model_poses(out.reconstructions[0], seq)
+    assert poses.frame_indices.tolist() == list(range(len(seq)))
+    gt = seq.groundtruth()
+    ref_R, ref_C = invert(gt.R, gt.t)
+    est_R, est_C = invert(poses.R, poses.t)
+    return out.details, end_to_start_drift(ref_R, ref_C, est_R, est_C), ate(ref_R, ref_C, est_R, est_C)
+
+
+@pytest.mark.slow
+def test_synthetic_loop_is_closed_and_drift_drops(render, tmp_path):
+    seq = render("loop")
+    off, drift_off, ate_off = _run(seq, tmp_path / "off", loop="off")
+    on, drift_on, ate_on = _run(seq, tmp_path / "on")
+    loops = on["loops"]
+    print(f"loop off: drift {drift_off.error_m:.3f} m ({drift_off.error_pct:.2f}%), ATE {ate_off.stats.rmse:.3f} m; "
+          f"loop on: drift {drift_on.error_m:.3f} m ({drift_on.error_pct:.2f}%), ATE {ate_on.stats.rmse:.3f} m, "
+          f"{loops['accepted']} accepted, {loops['rejected']} rejected")
+    assert off["loops"]["accepted"] == 0
+    assert loops["accepted"] >= 1, loops
+    for a in loops["models"][0]["accepted"]:
+        assert a["query"] - a["match"] >= 40  # a true revisit: the second lap onto the first
+    assert loops["models"][0]["pgo"] and all(p["converged"] for p in loops["models"][0]["pgo"])
+    assert drift_on.error_m < 0.5 * drift_off.error_m
+    assert ate_on.stats.rmse < ate_off.stats.rmse
+
+
+@pytest.mark.slow
+def test_lookalike_street_accepts_no_loop(render, tmp_path):
+    seq = render("lookalike")
+    details, _drift, _ate = _run(seq, tmp_path / "on")
+    loops = details["loops"]
+    print(f"lookalike: {loops['accepted']} accepted, {loops['rejected']} rejected: "
+          + "; ".join(f"{r['query']}->{r['match']} {r['reason']}" for r in loops["models"][0]["rejected"]))
+    assert loops["rejected"] >= 1, "no candidate was proposed: the test would pass vacuously"
+    assert loops["accepted"] == 0, loops["models"][0]["accepted"]
