@@ -124,9 +124,11 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "Sim(3) pose-graph optimisation (default on)"))
     loop_skip: int = field(default=50, metadata=_h("match only keyframes at least this many frames older (paper code: 50)"))
     loop_min_score: float = field(default=0.1, metadata=_h(
-        "minimum cosine similarity of the top-1 VLAD match (default 0.1: on the synthetic loop preset, 100 "
-        "frames at 256x144, the true revisits scored 0.10-0.18 and the best wrong matches up to 0.13; the "
-        "detector's 3-consecutive rule and the geometric check guard against the rest)"))
+        "minimum cosine similarity of the top-1 VLAD match (default 0.1).  Synthetic loop, 600 frames at "
+        "256x144, every 4th frame against GT overlap: the top-1 was a true revisit for 76 of 78 revisiting "
+        "queries, scores p10 0.23 / median 0.28, while queries with no revisit scored up to 0.21 (p90 0.18): "
+        "no threshold separates them, so 0.1 only drops hopeless matches and the 3-consecutive rule, the "
+        "geometric check and the revisit/VO gates decide (600-frame loop: 7 accepted, 33 rejected)"))
     loop_words: int = field(default=32, metadata=_h("VLAD vocabulary size (default 32)"))
     loop_vocab_frames: int = field(default=30, metadata=_h(
         "the vocabulary is trained once, on the model's first N described keyframes (default 30)"))
