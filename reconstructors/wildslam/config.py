@@ -135,14 +135,6 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     loop_features: int = field(default=500, metadata=_h("SIFT keypoints per keyframe for the descriptor (default 500)"))
     loop_odometry_weight: float = field(default=1.0, metadata=_h(
         "information of the PGO's odometry edges relative to loop edges (default 1)"))
-    # post-refinement (issue 8, paper Sec. III-D)
-    refine: Literal["off", "triangulate", "ba"] = field(default="triangulate", metadata=_h(
-        "post-refinement of every model: off; triangulate (default, the paper's: SIFT through pycolmap, "
-        "sequential +/-20 and loop pairs, re-triangulation with the SLAM poses refining the shared focal); "
-        "ba: then a full bundle adjustment.  A model that cannot be refined is kept unrefined (reason in "
-        "details.refine); frames the refinement loses are listed there, never hidden"))
-
-    def __post_init__(self) -> None:
     loop_scale_from: Literal["patches", "depth"] = field(default="patches", metadata=_h(
         "where a loop edge's relative scale comes from: patches (the frames' own patch depths, interpolated) or "
         "depth (the aligned depth prior the matches are lifted with)"))
@@ -150,9 +142,6 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "after a loop verifies, re-verify it against the matched keyframe's neighbour (within this many frames) "
         "nearest to the query and keep that edge when it verifies (0 = off).  On the synthetic loop (600 "
         "frames) the first loop matched a keyframe 1.5 m away and its translation was 0.16 m off"))
-    loop_scale_weight: float = field(default=1.0, metadata=_h(
-        "information of a loop edge's log-scale in the PGO, relative to its translation/rotation (default 1)"))
-        for key in ("n_patches", "patch_lifetime", "removal_window", "optimization_window", "init_frames",
     loop_max_baseline: float = field(default=0.25, metadata=_h(
         "a loop must be a revisit: reject a verified loop whose query camera is farther from the matched one "
         "than this fraction of the path the VO travelled between them (default 0.25).  Synthetic loop (600 "
@@ -163,6 +152,17 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "reject a verified loop that moves the query camera, against the VO, by more than this fraction of the "
         "path the VO travelled since the matched keyframe (default 0.25; guards against repeated geometry that "
         "verifies at the wrong place).  Synthetic loop: true loops needed 0.14-1.1%"))
+    loop_scale_weight: float = field(default=1.0, metadata=_h(
+        "information of a loop edge's log-scale in the PGO, relative to its translation/rotation (default 1)"))
+    # post-refinement (issue 8, paper Sec. III-D)
+    refine: Literal["off", "triangulate", "ba"] = field(default="triangulate", metadata=_h(
+        "post-refinement of every model: off; triangulate (default, the paper's: SIFT through pycolmap, "
+        "sequential +/-20 and loop pairs, re-triangulation with the SLAM poses refining the shared focal); "
+        "ba: then a full bundle adjustment.  A model that cannot be refined is kept unrefined (reason in "
+        "details.refine); frames the refinement loses are listed there, never hidden"))
+
+    def __post_init__(self) -> None:
+        for key in ("n_patches", "patch_lifetime", "removal_window", "optimization_window", "init_frames",
                     "ba_iterations", "patch_size", "appearance_size", "klt_window"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key}={getattr(self, key)} must be >= 1")
