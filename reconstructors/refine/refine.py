@@ -48,11 +48,12 @@ With ``resect_weak`` (default) it is re-posed first: PnP (LO-RANSAC at
 verified matches give into the well-observed frames, then the tracks are
 re-triangulated with the new pose (``details.resection``, one entry per
 pass, with how far each pose moved).  Measured on the synthetic tour (300
-frames, 256x144, ``calib=images``): with the init focal 7 % (GLOMAP) or 10 %
-(field-of-view prior) off, the SLAM poses of a turn are 2-13 deg off and
-jump between consecutive frames; re-triangulation alone lost 18 resp. 6
-frames (1-14 observations each), with the re-posing all 300 stay registered
-(20 frames re-posed).  A frame that still has too few observations is
+frames, 256x144, ``calib=images``, GLOMAP init +7.3 %): the SLAM poses of a
+turn were 2-13 deg off and jumped between consecutive frames; on that one
+SLAM model re-triangulation alone lost 21 frames (279 of 300 kept), with the
+re-posing none (20 frames re-posed, 300 kept).  Other SLAM runs lost 18
+(init +6.8 %) and 6 frames (field-of-view prior init, +9.9 %) without it.
+A frame that still has too few observations is
 deregistered (its pose is not constrained by the refined map) and listed in
 :attr:`RefineResult.lost` with the reason; the paper lost 2 frames this way
 on one sequence (Sec. IV-B).  Nothing is dropped silently:
