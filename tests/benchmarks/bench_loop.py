@@ -1,0 +1,106 @@
+"""wildslam loop closure at the issue's size (issue 8 "done when" 1 and 2): >= 600 frames.
+
+Run with ``.venv/bin/python -m pytest tests/benchmarks/bench_loop.py -s`` (renders into the user cache,
+~1-2 min per sequence the first time; each wildslam run ~1.5 min on the shared 2-core machine).
+
+* ``loop`` 600 frames at 256x144 (two laps of a 42 m loop; the last frame is back at the start): loop on
+  must accept a loop and cut the end-to-start drift (:mod:`metrics.drift`) at least 5x against loop off.
+* ``lookalike`` 600 frames at 256x144 (84 m straight street, two facade designs on every building, lot
+  pitch 11 m): no loop may be accepted.
+
+The same figures from the command line::
+
+    wildbench run wildslam "synth:loop?frames=600&size=256x144" --out /tmp/loop_on --set refine=off
+    wildbench run wildslam "synth:loop?frames=600&size=256x144" --out /tmp/loop_off --set refine=off --set loop=off
+    python tests/benchmarks/bench_loop.py /tmp/loop_on /tmp/loop_off
+
+Measured 2026-12-13 with ``pytest tests/benchmarks/bench_loop.py -s`` (shared 2-core machine, load 5-7,
+7.4 min in all; seed 0, 256x144, refine=off, default depth prior = corrupted oracle):
+
+* loop, loop=off: end-to-start drift 0.630 m (0.74 % of the 85.1 m path), Sim(3) ATE 0.350 m (0.41 %);
+* loop, loop=on: 7 loops accepted, 33 candidates rejected; drift 0.063 m (0.074 %), 10.0x lower;
+  ATE 0.060 m (0.070 %);
+* lookalike, loop=on: 14 candidates, 0 accepted (7 failed the geometric check, 7 verified - real forward
+  co-visibility down the straight street - and were rejected as no revisit, baseline 82-101 % of the path
+  travelled between the frames).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+FRAMES = 600
+SIZE = (256, 144)
+
+
+def evaluate(run_dir: str | Path) -> dict:
+    """Drift, ATE and loop counts of a wildslam run folder (its largest model)."""
+    from metrics.accuracy import ate
+    from metrics.drift import end_to_start_drift
+    from metrics.io import read_models
+    from wildbench.geometry import invert
+    from wildbench.sequence import Sequence
+
+    run_dir = Path(run_dir)
+    result = json.loads((run_dir / "result.json").read_text())
+    seq = Sequence.load(result["sequence"]["path"])
+    model = max(read_models(run_dir, seq), key=lambda m: len(m.frame_indices))
+    gt = seq.groundtruth()
+    ref_R, ref_C = invert(gt.R[model.frame_indices], gt.t[model.frame_indices])
+    est_R, est_C = invert(model.R, model.t)
+    drift = end_to_start_drift(ref_R, ref_C, est_R, est_C)
+    a = ate(ref_R, ref_C, est_R, est_C)
+    loops = result["details"].get("loops", {})
+    return {"frames": int(len(model.frame_indices)), "of": len(seq), "drift_m": drift.error_m,
+            "drift_pct": drift.error_pct, "drift_rot_deg": drift.rot_error_deg, "ate_m": a.stats.rmse,
+            "ate_pct": 100 * a.stats.rmse / drift.path_length, "accepted": loops.get("accepted"),
+            "rejected": loops.get("rejected")}
+
+
+def _reconstruct(preset: str, workdir: Path, **overrides):
+    from reconstructors.wildslam.config import WildSlamConfig
+    from reconstructors.wildslam.slam import WildSlamReconstructor
+    from wildbench.colmap_model import model_poses
+    from wildbench.progress import null_progress
+    from wildbench.sequence import Sequence
+    from wildbench.synth.generate import RenderConfig, render_cached
+
+    from metrics.accuracy import ate
+    from metrics.drift import end_to_start_drift
+    from wildbench.geometry import invert
+
+    seq = Sequence.load(render_cached(RenderConfig(preset=preset, frames=FRAMES, width=SIZE[0], height=SIZE[1])))
+    out = WildSlamReconstructor(WildSlamConfig(refine="off", **overrides)).reconstruct(seq, workdir, 0,
+                                                                                      null_progress)
+    model = max((model_poses(r, seq) for r in out.reconstructions), key=lambda m: len(m.frame_indices))
+    gt = seq.groundtruth()
+    ref_R, ref_C = invert(gt.R[model.frame_indices], gt.t[model.frame_indices])
+    est_R, est_C = invert(model.R, model.t)
+    drift = end_to_start_drift(ref_R, ref_C, est_R, est_C)
+    a = ate(ref_R, ref_C, est_R, est_C)
+    return {"frames": int(len(model.frame_indices)), "drift_m": drift.error_m, "drift_pct": drift.error_pct,
+            "ate_m": a.stats.rmse, "ate_pct": 100 * a.stats.rmse / drift.path_length,
+            "accepted": out.details["loops"]["accepted"], "rejected": out.details["loops"]["rejected"]}
+
+
+def test_bench_loop_600_frames_drift_drops_5x(tmp_path):
+    off = _reconstruct("loop", tmp_path / "off", loop="off")
+    on = _reconstruct("loop", tmp_path / "on")
+    print(f"\nloop {FRAMES} frames {SIZE[0]}x{SIZE[1]}: off {off}\n  on {on}\n  drift ratio "
+          f"{off['drift_m'] / max(on['drift_m'], 1e-12):.1f}x")
+    assert on["accepted"] >= 1
+    assert on["drift_m"] * 5 <= off["drift_m"]
+
+
+def test_bench_lookalike_600_frames_no_loop(tmp_path):
+    on = _reconstruct("lookalike", tmp_path / "on")
+    print(f"\nlookalike {FRAMES} frames {SIZE[0]}x{SIZE[1]}: {on}")
+    assert on["rejected"] >= 1 and on["accepted"] == 0
+
+
+if __name__ == "__main__":
+    for run in sys.argv[1:]:
+        print(run, {k: (round(v, 4) if isinstance(v, float) else v) for k, v in evaluate(run).items()})
