@@ -40,14 +40,19 @@ class VerifyConfig:
         "at 256x144 a frame has ~190 SIFT keypoints and true revisits only 15-98 matches, at 2x 19-158 "
         "(synthetic loop, 12 GT revisits)")})
     ratio: float = field(default=0.8, metadata={"help": "Lowe ratio test"})
-    min_matches: int = field(default=30, metadata={"help": "matches with depth on both sides needed to try"})
+    min_matches: int = field(default=30, metadata={"help": (
+        "matches (and then matches with depth on both sides) needed to try; synthetic loop at 2x: true "
+        "revisits 19-158 matches (1 of 12 below 30), random pairs > 8 m apart 2-34")})
     max_error: float = field(default=0.05, metadata={"help": "RANSAC 3D error, relative to the median depth"})
     min_inliers: int = field(default=25, metadata={"help": "inliers needed to accept the loop"})
     min_inlier_ratio: float = field(default=0.3, metadata={"help": "inlier fraction needed to accept"})
     refine: bool = field(default=True, metadata={"help": (
         "refine the RANSAC Sim(3) by reprojection (PnP of B's points in A's pixels, then the scale from the "
         "depth ratio): noisy depths on both sides bias a 3D-3D fit, reprojection does not at small baselines")})
-    max_reprojection: float = field(default=2.0, metadata={"help": "reprojection inlier threshold, pixels of the frame"})
+    max_reprojection: float = field(default=2.0, metadata={"help": (
+        "reprojection inlier threshold, pixels of the frame.  12 true revisits of the synthetic loop (256x144, "
+        "oracle prior with 10% noise): 1 px accepted 9 (pose errors <= 0.21 deg / 0.09 m), 2 px 10 "
+        "(<= 0.16 deg / 0.04 m), 3 px 11 (<= 0.16 deg / 0.06 m); 12 random pairs > 8 m apart: none at any")})
 
 
 @dataclass(kw_only=True)
