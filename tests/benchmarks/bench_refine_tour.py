@@ -13,11 +13,13 @@ bound method instead of the mask provider, the GLOMAP extraction fails and the 6
 used (``calib.path == "fov_prior"``, +9.9 % on the tour); the record shows it, see
 ``tests/test_wildslam_masks.py::test_calib_from_images_gets_a_mask_provider``.
 
-Measured 2026-12-13, 300 frames 256x144, shared 2-core machine (load 3-5), calib bug worked around (GLOMAP
-init +7.1 to +7.3 %): triangulate: 300/300 SLAM, 300 -> 300 after refinement (20 frames of a turn re-posed,
-2-13 deg), focal error +7.3 % -> +7.8 %, extract 7-13 s, match 25-40 s, triangulate 9-13 s; ba: 300 -> 300,
-+7.3 % -> +3.5 % (+7.1 % -> +4.4 % on another run), ba 43-47 s.  With the FOV-prior init (+9.9 %) and
-without re-posing: 6 (triangulate) and 7 (ba) frames lost, focal +9.3 % resp. +5.2 %.
+Measured 2026-12-13, 300 frames 256x144, shared 2-core machine (load 3-5), SLAM of the working tree at
+10:00 (300/300 registered, one model, no breaks, ATE 2.3-3.0 %):
+- GLOMAP init (calib bug worked around), +7.5 %: triangulate 300 -> 300, focal +7.5 % -> +7.0 %, extract 18 s,
+  match 36 s, triangulate 9 s; ba 300 -> 300, +7.5 % -> +1.6 %, ba 93 s.
+- FOV-prior init (the bug), +9.9 %: triangulate 300 -> 300, +9.4 %; ba 300 -> 300, +1.8 %, ba 49 s.
+An earlier SLAM (09:20, pose errors of 2-13 deg in a turn) lost 21 frames of one model to re-triangulation
+without re-posing, none with it (20 re-posed); focal +7.3 % -> +7.8 % (triangulate), +3.5 % (ba).
 """
 
 from __future__ import annotations
