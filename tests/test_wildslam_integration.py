@@ -236,6 +236,22 @@ def test_calib_rule(tiny_sequence_dir, tmp_path, monkeypatch, calib, has_intrins
     assert asked["mode"] == mode
 
 
+@pytest.mark.parametrize("calib", ["auto", "sequence", "images"])
+def test_intrinsics_key_wins_over_every_calib_mode(tiny_sequence_dir, tmp_path, calib):
+    """``--set intrinsics=`` (issue 7: "known intrinsics from the sequence or --set skip it")."""
+    seq = Sequence.load(tiny_sequence_dir)
+    recon = WildSlamReconstructor(WildSlamConfig.from_overrides({"calib": calib, "intrinsics": "100"}))
+    res = recon._calibrate(seq, tmp_path, 0, null_progress, None)
+    assert res.path == "given"
+    assert res.intrinsics.params == (100.0, 100.0, seq.width / 2, seq.height / 2)
+    full = WildSlamReconstructor(WildSlamConfig(intrinsics="90, 95, 80.5, 60"))._calibrate(
+        seq, tmp_path, 0, null_progress, None)
+    assert full.intrinsics.params == (90.0, 95.0, 80.5, 60.0)
+    for bad in ("abc", "1,2,3", "-5"):
+        with pytest.raises(ReconstructionFailed, match="intrinsics="):
+            WildSlamReconstructor(WildSlamConfig(intrinsics=bad))._calibrate(seq, tmp_path, 0, null_progress, None)
+
+
 @pytest.mark.parametrize("with_depth", [True, False])
 def test_loop_candidate_is_verified_and_recorded(tiny_sequence_dir, with_depth):
     """The verification path of a (forced) candidate: depth from the prior or from interpolated patch depths."""

@@ -23,7 +23,8 @@ from wildbench.progress import null_progress
 from wildbench.sequence import Sequence
 
 FRAMES = 100
-SIZES = {"forward": (256, 144), "loop": (256, 144), "textureless": (512, 288)}
+SIZES = {"forward": (256, 144), "loop": (256, 144), "textureless": (512, 288), "rotation": (256, 144),
+         "far": (256, 144)}
 
 
 @pytest.fixture(scope="module")
@@ -50,10 +51,37 @@ def test_synthetic_preset_one_model_low_ate(render, preset, tmp_path):
     assert len(out.reconstructions) == 1 and out.details["breaks"] == [], out.details
     poses = model_poses(out.reconstructions[0], seq)
     assert poses.frame_indices.tolist() == list(range(len(seq)))
-    gt = seq.groundtruth()
-    C_gt = camera_centers(gt.R, gt.t)
-    err = np.linalg.norm(umeyama(poses.centers, C_gt, with_scale=True).apply_points(poses.centers) - C_gt, axis=1)
-    path = np.linalg.norm(np.diff(C_gt, axis=0), axis=1).sum()
-    ate_pct = 100 * float(np.sqrt(np.mean(err**2))) / path
+    ate_pct, path = _ate_pct_of_path(poses, seq)
     print(f"{preset}: ATE {ate_pct:.2f}% of {path:.1f} m")
     assert ate_pct < 2.0, f"{preset}: Sim(3) ATE {ate_pct:.2f}% of the path length"
+
+
+def _ate_pct_of_path(poses, seq: Sequence) -> tuple[float, float]:
+    """Sim(3) ATE RMSE of the registered frames as % of the ground-truth path length, and that length."""
+    gt = seq.groundtruth()
+    C_gt = camera_centers(gt.R, gt.t)
+    ref = C_gt[poses.frame_indices]
+    err = np.linalg.norm(umeyama(poses.centers, ref, with_scale=True).apply_points(poses.centers) - ref, axis=1)
+    path = np.linalg.norm(np.diff(C_gt, axis=0), axis=1).sum()
+    return 100 * float(np.sqrt(np.mean(err**2))) / path, float(path)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["rotation", "far"])
+def test_depth_prior_keeps_rotation_and_low_parallax_in_one_model(render, preset, tmp_path):
+    """Issue 7: with the oracle depth prior at 10 % smooth noise (plus the default learned-like scale error,
+    jitter and holes), pure rotation and low parallax give one model, zero breaks, every frame, ATE < 2 %,
+    clearly better than with ``depth=off`` (worse ATE by 1.5x or frames lost)."""
+    seq = render(preset)
+    results = {}
+    for depth in ("oracle", "off"):
+        cfg = WildSlamConfig.from_overrides({"refine": "off", "depth": depth, "depth_noise": "0.1"})
+        out = WildSlamReconstructor(cfg).reconstruct(seq, tmp_path / depth, 0, null_progress)
+        poses = model_poses(out.reconstructions[0], seq)
+        results[depth] = (out, len(poses), _ate_pct_of_path(poses, seq)[0])
+    out, n, ate = results["oracle"]
+    _, n_off, ate_off = results["off"]
+    print(f"{preset}: depth prior {n}/{len(seq)} frames ATE {ate:.2f}%; depth off {n_off} frames ATE {ate_off:.2f}%")
+    assert len(out.reconstructions) == 1 and out.details["breaks"] == [], out.details["breaks"]
+    assert n == len(seq) and ate < 2.0
+    assert n_off < n or ate_off > 1.5 * ate

@@ -5,10 +5,12 @@ from reconstructors.calib.init import (
     CalibResult,
     fov_prior_intrinsics,
     initialise_intrinsics,
+    parse_intrinsics,
     resolve_intrinsics,
     select_init_frames,
     sharpness,
 )
 
-__all__ = ["CalibConfig", "CalibResult", "fov_prior_intrinsics", "initialise_intrinsics", "resolve_intrinsics",
+__all__ = ["CalibConfig", "CalibResult", "fov_prior_intrinsics", "initialise_intrinsics", "parse_intrinsics",
+           "resolve_intrinsics",
            "select_init_frames", "sharpness"]

@@ -323,6 +323,21 @@ def initialise_intrinsics(sequence: Sequence, workdir: str | Path, config: Calib
                        attempts=attempts, selection=selection, stages=watch.stages, wall_s=time.perf_counter() - t0)
 
 
+def parse_intrinsics(text: str, width: int, height: int) -> Intrinsics:
+    """Intrinsics from the ``intrinsics=`` config value: ``"f"`` or ``"fx,fy,cx,cy"`` (pixels); ConfigError
+    naming the value otherwise."""
+    try:
+        values = [float(v) for v in str(text).replace(" ", "").split(",") if v != ""]
+    except ValueError:
+        values = []
+    if len(values) == 1:
+        values = [values[0], values[0], width / 2.0, height / 2.0]
+    if len(values) != 4 or not all(np.isfinite(values)) or values[0] <= 0 or values[1] <= 0:
+        raise ConfigError(f"intrinsics={text!r}: expected 'f' or 'fx,fy,cx,cy' with positive focal lengths (pixels)")
+    fx, fy, cx, cy = values
+    return Intrinsics.pinhole(fx=fx, fy=fy, cx=cx, cy=cy, width=width, height=height)
+
+
 def resolve_intrinsics(sequence: Sequence, workdir: str | Path, mode: Literal["auto", "sequence"] = "auto", *,
                        given: Intrinsics | None = None, config: CalibConfig | None = None, seed: int = 0,
                        progress: Progress = null_progress, mask_provider: Any | None = None) -> CalibResult:

@@ -63,6 +63,9 @@ class PriorSettings:
     depth_model: str = field(default="", metadata=_h("depth=learned: local Depth Anything model folder"))
     calib: Literal["auto", "sequence"] = field(default="auto", metadata=_h(
         "intrinsics: auto (self-calibration from the images, paper Sec. III-A) or sequence (sequence.json)"))
+    intrinsics: str = field(default="", metadata=_h(
+        "known camera, skipping self-calibration whatever calib says: 'f' (focal in pixels, principal point at "
+        "the image centre) or 'fx,fy,cx,cy' (pixels, OpenCV pixel centres as in COLMAP's PINHOLE)"))
 
 
 @dataclass(kw_only=True)

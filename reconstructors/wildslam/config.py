@@ -50,6 +50,14 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     min_texture: float = field(default=0.05, metadata=_h(
         "minimum weakest-direction RMS gradient (Shi-Tomasi) at a patch centre, grey levels per pixel "
         "(default 0.05; DPVO samples patches at random)"))
+    patch_grid: int = field(default=24, metadata=_h(
+        "spread each frame's patches over about this many grid cells of the image (each first gets its share "
+        "of the strongest corners, the rest go to the strongest left; 0 or 1 = the strongest corners anywhere, "
+        "as in session 1).  Default 24: on the synthetic far plaza (300 frames 256x144, seeds 0-2) the "
+        "strongest corners crowd on the distant facades and the translation is lost in the pans (Sim(3) ATE "
+        "3.7/15.3/6.3 % of the path); spread over 24 cells the weaker ground corners make it observable "
+        "(0.58/0.86/0.58 %).  forward/loop/crowd/drone/rotation (100 frames) and textureless (512x288) moved "
+        "by less than 0.4 points either way (DPVO samples patches uniformly at random)"))
     use_masks: bool = field(default=True, metadata=_h(
         "never place patches on pixels the sequence's masks/ (or a mask provider) exclude (default true)"))
     # frontend
@@ -90,6 +98,10 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "pose prediction for a new frame (default damped_linear; DPVO MOTION_MODEL DAMPED_LINEAR)"))
     motion_damping: float = field(default=0.5, metadata=_h("damping of the linear motion model (default 0.5; DPVO MOTION_DAMPING 0.5)"))
     # initialisation and failure
+    init: Literal["auto", "two_view", "depth"] = field(default="auto", metadata=_h(
+        "how a model starts: auto (two-view essential matrix; when that fails for lack of parallax and the run "
+        "has a depth prior, from the depth maps: PnP on the first frame's prior depths, no parallax needed), "
+        "two_view (never from depth), depth (always from depth; needs a depth prior)"))
     init_frames: int = field(default=10, metadata=_h(
         "frames with enough motion before initialising (default 10 as in the paper's code; DPVO 8)"))
     init_motion_px: float = field(default=2.0, metadata=_h(
@@ -129,6 +141,12 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "queries, scores p10 0.23 / median 0.28, while queries with no revisit scored up to 0.21 (p90 0.18): "
         "no threshold separates them, so 0.1 only drops hopeless matches and the 3-consecutive rule, the "
         "geometric check and the revisit/VO gates decide (600-frame loop: 7 accepted, 33 rejected)"))
+    loop_suppress: int = field(default=30, metadata=_h(
+        "non-maximum suppression: after an accepted loop, no other loop whose query and match both lie within "
+        "this many frames of it (default 30)"))
+    loop_lift: Literal["prior", "patches"] = field(default="prior", metadata=_h(
+        "depths a candidate's matches are lifted to 3D with: prior (the aligned depth prior when the run has "
+        "one, else the patches) or patches (the frames' own patch depths, interpolated)"))
     loop_words: int = field(default=32, metadata=_h("VLAD vocabulary size (default 32)"))
     loop_vocab_frames: int = field(default=30, metadata=_h(
         "the vocabulary is trained once, on the model's first N described keyframes (default 30)"))

@@ -6,7 +6,8 @@ keyframes (frontend), add the new patches, run a few LM iterations of the
 window BA (backend), drop outlier edges, cull a redundant keyframe and
 retire old edges.  Before that, frames are collected until the camera has
 moved (median flow) and ``init_frames`` are kept; a two-view essential-matrix
-start then seeds the poses and depths of the initial BA.  At the end every
+start then seeds the poses and depths of the initial BA (with a depth prior and
+too little parallax for it, the depth maps seed them instead: ``init``).  At the end every
 frame gets a pose (non-keyframes through their stored relative poses).
 Tracking loss ends the current model and starts a new one; the reason is
 recorded in ``details["breaks"]``.
@@ -24,7 +25,7 @@ import cv2
 import numpy as np
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor
-from reconstructors.calib import CalibConfig, CalibResult, resolve_intrinsics
+from reconstructors.calib import CalibConfig, CalibResult, parse_intrinsics, resolve_intrinsics
 from reconstructors.priors.scale import align_scale_median, align_scale_pairs, prior_inverse_depths, sample_depth
 from reconstructors.priors.settings import resolve_priors
 from reconstructors.refine import RefineConfig, refine_reconstruction
@@ -101,9 +102,19 @@ class PatchVO:
         self.depth_alpha: dict[int, float] = {}  # frame -> alpha_i (z ~= alpha_i * D_i)
         self._pending_depth: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}  # before initialisation
         self._prior_enabled = False
+        #: Frame whose prior keeps its alpha (1) in every BA: it carries the scale of a model started from the
+        #: depth prior (:meth:`_initialize_from_depth`); None for a two-view start.
+        self._scale_frame: int | None = None
+        #: How the model started: "two_view" or "depth" (see :meth:`_initialize`).
+        self.init_method = ""
         #: Loop closure of this model (:class:`~reconstructors.wildslam.loops.LoopCloser`), when ``loop=on``.
         self.loops: Any = None
         self.min_distance = 0.5 * np.sqrt(width * height / cfg.n_patches)
+        #: Cells of the patch selection grid (``patch_grid`` cells of about equal area, image aspect).
+        self.patch_grid: tuple[int, int] | None = None
+        if cfg.patch_grid > 1:
+            cols = max(1, int(round(np.sqrt(cfg.patch_grid * width / height))))
+            self.patch_grid = (cols, max(1, int(round(cfg.patch_grid / cols))))
 
     # -- depth prior (issue 7, paper Sec. III-B.3, Eq. 2) --------------------
     def enable_depth_prior(self) -> None:
@@ -129,6 +140,8 @@ class PatchVO:
                 # alpha of each host frame re-estimated from its patches' current depths (per-patch pairs)
                 hosts = graph.host(ids)
                 for h in np.unique(hosts[has]):
+                    if h == self._scale_frame:
+                        continue
                     sel = has & (hosts == h)
                     ratio = np.median(graph.inv_depth[ids[sel]] / v[sel])
                     v[sel] *= ratio
@@ -150,9 +163,16 @@ class PatchVO:
         if not self.initialized:
             self._pending_depth[f] = (depth, mask)
             return
+        self._align_frame_depth(f, depth, mask)
+
+    def _align_frame_depth(self, f: int, depth: np.ndarray, mask: np.ndarray | None) -> bool:
+        """Align ``D_f`` to the localised frame ``f`` and initialise its patches from it (see
+        :meth:`enable_depth_prior`); False when neither alignment has enough samples."""
+        g = self.graph
         # alpha_f from the tracked patches of earlier keyframes: their depth in frame f (localised pose)
         # against D_f at their tracked pixels (per-pair median); the paper's whole-image median as fallback
-        sel = np.flatnonzero((g.e_frame == f) & (g.e_weight > 0) & (g.host(g.e_patch) != f))
+        # (earlier hosts only: before initialisation, later kept frames also have edges into f)
+        sel = np.flatnonzero((g.e_frame == f) & (g.e_weight > 0) & (g.host(g.e_patch) < f))
         p = g.e_patch[sel]
         h = g.host(p)
         R_fh, t_fh = relative(np.repeat(g.R[f][None], len(p), 0), np.repeat(g.t[f][None], len(p), 0), g.R[h], g.t[h])
@@ -163,13 +183,15 @@ class PatchVO:
             recent = g.patch_ids(g.keyframes[-4:-1])
             al = align_scale_median(depth, g.inv_depth[recent], keep=mask)
         if not al.ok:
-            return
+            return False
+        alpha = float(al.alpha)
         ids = g.patch_ids([f])
         fallback = float(g.inv_depth[ids[0]]) if len(ids) else 1.0
-        inv, has = prior_inverse_depths(depth, g.centre[ids], al.alpha, fallback=fallback, pixel_centre=0.0)
+        inv, has = prior_inverse_depths(depth, g.centre[ids], alpha, fallback=fallback, pixel_centre=0.0)
         g.inv_depth[ids] = inv
         self.prior_inv[ids], self.prior_has[ids] = inv, has
-        self.depth_alpha[f] = float(al.alpha)
+        self.depth_alpha[f] = alpha
+        return True
 
     def _align_pending_depth(self) -> None:
         """After initialisation: priors for the kept frames, aligned per patch to the initial BA's depths."""
@@ -200,7 +222,8 @@ class PatchVO:
     def _patches(self, image: np.ndarray, mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.cfg
         centres = select_patches(image, cfg.n_patches, border=self.border, min_distance=self.min_distance,
-                                 min_texture=cfg.min_texture, keep=mask if cfg.use_masks else None)
+                                 min_texture=cfg.min_texture, keep=mask if cfg.use_masks else None,
+                                 grid=self.patch_grid)
         return centres, sample_patches(image, centres, cfg.appearance_size)
 
     def _predict(self) -> tuple[np.ndarray, np.ndarray]:
@@ -294,10 +317,10 @@ class PatchVO:
             g.retire_edges(cfg.removal_window)
         return True
 
-    def _localize(self, f: int, hosts_before: int | None = None) -> None:
+    def _localize(self, f: int, hosts_before: int | None = None) -> bool:
         """Refine the motion-model prediction of the new frame by robust PnP on its forward edges (patches
         with their current depths as 3D points); the prediction stays when PnP finds too few inliers.
-        Edges PnP marks as outliers are dropped before the BA sees them."""
+        Edges PnP marks as outliers are dropped before the BA sees them.  Returns whether PnP succeeded."""
         cfg, g = self.cfg, self.graph
         sel = (g.e_frame == f) & (g.e_weight > 0)
         if hosts_before is not None:
@@ -310,7 +333,7 @@ class PatchVO:
             sel = mature
         sel = np.flatnonzero(sel)
         if len(sel) < max(cfg.min_tracked, 6):
-            return
+            return False
         p = g.e_patch[sel]
         h = g.host(p)
         Xc = g.bearing(p) / g.inv_depth[p][:, None]
@@ -321,28 +344,44 @@ class PatchVO:
             tvec=g.t[f].reshape(3, 1).copy(), useExtrinsicGuess=True, iterationsCount=100,
             reprojectionError=cfg.outlier_px, confidence=0.99, flags=cv2.SOLVEPNP_ITERATIVE)
         if not ok or inliers is None or len(inliers) < cfg.min_tracked:
-            return
+            return False
         g.R[f], g.t[f] = cv2.Rodrigues(rvec)[0], tvec.ravel()
         drop = np.ones(len(sel), dtype=bool)
         drop[inliers.ravel()] = False
         keep = np.ones(len(g.e_patch), dtype=bool)
         keep[sel[drop]] = False
         g.keep_edges(keep)
+        return True
 
     # -- initialisation ----------------------------------------------------
     def _initialize(self, f: int) -> None:
         """Two-view start between the first kept frame and the newest one that still shares enough
-        tracks and parallax with it, then a BA over all kept frames."""
+        tracks and parallax with it, then a BA over all kept frames.  When that fails (too little
+        parallax: pure rotation, forward motion towards far points) and the run has a depth prior, the
+        model starts from the depth maps instead (:meth:`_initialize_from_depth`, ``init=auto``)."""
         cfg, g = self.cfg, self.graph
         kf = g.keyframes
         a = kf[0]
         reason = "no frame shares tracks with the first one"
-        with self.timer.stage("init"):
-            for b in reversed(kf[1:]):
-                sel = (g.e_frame == b) & (g.host(g.e_patch) == a) & (g.e_weight > 0)
-                reason = self._two_view(a, b, g.e_patch[sel], g.e_target[sel])
-                if reason is None or reason.startswith("median parallax"):
-                    break  # an older b has even less parallax
+        if cfg.init == "depth":
+            reason = "init=depth"
+        else:
+            with self.timer.stage("init"):
+                for b in reversed(kf[1:]):
+                    sel = (g.e_frame == b) & (g.host(g.e_patch) == a) & (g.e_weight > 0)
+                    reason = self._two_view(a, b, g.e_patch[sel], g.e_target[sel])
+                    if reason is None or reason.startswith("median parallax"):
+                        break  # an older b has even less parallax
+        if reason is not None and self._prior_enabled and cfg.init in ("auto", "depth"):
+            two_view_reason = reason
+            with self.timer.stage("init"):
+                reason = self._initialize_from_depth()
+            if reason is None:
+                self.stats.init_error = "" if cfg.init == "depth" else f"two-view: {two_view_reason}; started from the depth prior"
+                self.init_method = "depth"
+                self._finish_initialization()
+                return
+            reason = f"two-view: {two_view_reason}; depth prior: {reason}"
         if reason is not None:
             self.stats.init_error = reason
             if len(kf) >= cfg.init_max_frames:
@@ -365,10 +404,58 @@ class PatchVO:
             if len(kf) >= cfg.init_max_frames:
                 raise TrackingLost(f, f"initialisation failed: {self.stats.init_error}")
             return
-        self.initialized = True
-        g.poses_valid = True
+        self.init_method = "two_view"
+        self._finish_initialization()
         if self._prior_enabled:
             self._align_pending_depth()
+
+    def _finish_initialization(self) -> None:
+        self.initialized = True
+        self.graph.poses_valid = True
+
+    def _initialize_from_depth(self) -> str | None:
+        """Start the model from the depth prior (no parallax needed): the first kept frame's patches take
+        their depths from its map as they are (``alpha = 1``: the map's scale becomes the model's, and this
+        frame's prior keeps it in every BA), each later kept frame is localised by PnP on the patches
+        before it and its own map aligned and sampled (:meth:`_align_frame_depth`), then the BA with the
+        prior refines all.  Returns None on success, else why it failed (the graph may have changed; the
+        caller then keeps waiting or gives up as for a failed two-view start)."""
+        cfg, g = self.cfg, self.graph
+        kf = list(g.keyframes)
+        a = kf[0]
+        missing = [k for k in kf if k not in self._pending_depth]
+        if a in missing:
+            return f"frame {a} has no depth map"
+        depth_a, _mask = self._pending_depth[a]
+        ids = g.patch_ids([a])
+        D = sample_depth(depth_a, g.centre[ids], pixel_centre=0.0)
+        good = np.isfinite(D) & (D > 0)
+        if good.sum() < cfg.min_tracked:
+            return f"frame {a}: only {int(good.sum())} patches have a prior depth (< min_tracked={cfg.min_tracked})"
+        inv, has = prior_inverse_depths(depth_a, g.centre[ids], 1.0, fallback=float(np.median(1.0 / D[good])),
+                                        pixel_centre=0.0)
+        g.inv_depth[ids] = inv
+        self.prior_inv[ids], self.prior_has[ids] = inv, has
+        self.depth_alpha[a] = 1.0
+        self._scale_frame = a
+        localized = 0
+        for k in kf[1:]:
+            g.R[k], g.t[k] = g.R[kf[kf.index(k) - 1]], g.t[kf[kf.index(k) - 1]]
+            localized += self._localize(k, hosts_before=k)
+            if k in self._pending_depth:
+                self._align_frame_depth(k, *self._pending_depth[k])
+        if localized < (len(kf) - 1) / 2:
+            self._scale_frame = None
+            return f"PnP on the prior depths localised only {localized} of {len(kf) - 1} kept frames"
+        self._optimize(5, poses=False, reject=False)
+        self._optimize(cfg.init_iterations, reject=False)
+        self._optimize(cfg.init_iterations)
+        res = self._residuals()
+        if len(res) == 0 or np.median(res) > 1.0:
+            self._scale_frame = None
+            return f"BA did not converge (median residual {np.median(res) if len(res) else np.inf:.2f} px)"
+        self._pending_depth.clear()
+        return None
 
     def _two_view(self, a: int, b: int, pa: np.ndarray, xb: np.ndarray) -> str | None:
         """Set poses of all init keyframes and depths of their patches from an essential matrix; returns an
@@ -462,6 +549,8 @@ class PatchVO:
                 values, weights = self.depth_prior(g, patches)
                 has = np.flatnonzero(np.asarray(weights) > 0)
                 prior = ba.DepthPrior(patch=has, value=np.asarray(values)[has], weight=np.asarray(weights)[has])
+                if self._scale_frame is not None and np.any(g.host(patches[has]) == self._scale_frame):
+                    pb.scale_anchor = None  # the scale frame's prior (alpha fixed) holds the scale
             res = ba.solve(pb, ba.BAOptions(iterations=iterations, robust=cfg.robust_loss,
                                             robust_scale=cfg.robust_scale), prior)
             g.R[frames[pb.free]], g.t[frames[pb.free]] = res.R[pb.free], res.t[pb.free]
@@ -524,7 +613,15 @@ class WildSlamReconstructor(Reconstructor):
         """The camera (config ``calib``, rule in :class:`WildSlamConfig`): known intrinsics skip the init."""
         cfg: WildSlamConfig = self.config  # type: ignore[assignment]
         mode = cfg.calib
-        if mode == "auto":
+        given = None
+        if cfg.intrinsics:
+            try:
+                given = parse_intrinsics(cfg.intrinsics, sequence.width, sequence.height)
+            except ConfigError as exc:
+                raise ReconstructionFailed(str(exc)) from exc
+        if given is not None:
+            pass  # given intrinsics win over every calib mode (path "given")
+        elif mode == "auto":
             mode = "sequence" if sequence.intrinsics is not None else "auto"
         elif mode == "images":
             mode = "auto"  # resolve_intrinsics' "auto" always self-calibrates
@@ -532,8 +629,8 @@ class WildSlamReconstructor(Reconstructor):
             raise ReconstructionFailed(f"calib=sequence but {sequence.root / 'sequence.json'} has no intrinsics; "
                                        "use calib=auto or calib=images")
         try:
-            return resolve_intrinsics(sequence, workdir / "calib", mode=mode, config=CalibConfig(), seed=seed,
-                                      progress=progress, mask_provider=mask_provider)
+            return resolve_intrinsics(sequence, workdir / "calib", mode=mode, given=given, config=CalibConfig(),
+                                      seed=seed, progress=progress, mask_provider=mask_provider)
         except ConfigError as exc:
             raise ReconstructionFailed(f"intrinsics: {exc}") from exc
 
@@ -572,6 +669,9 @@ class WildSlamReconstructor(Reconstructor):
         vo: PatchVO | None = None
         last_error = ""
         depth_source = priors.depth
+        if cfg.init == "depth" and depth_source is None:
+            raise ReconstructionFailed("init=depth needs a depth prior, but the run has none (depth=off, or a real "
+                                       "sequence without depth/): use init=auto or set depth=")
         frames_without_depth: list[int] = []
 
         def new_vo() -> PatchVO:
@@ -657,6 +757,7 @@ class WildSlamReconstructor(Reconstructor):
             "models": len(models), "frames_per_model": sizes, "registered": registered, "frames": n,
             "breaks": breaks, "keyframes": [len(m.graph.keyframes) for m in models],
             "keyframes_culled": [m.stats.keyframes_culled for m in models],
+            "init": [{"method": m.init_method, "note": m.stats.init_error} for m in models],
             "frames_dropped_before_init": [m.stats.frames_dropped_before_init for m in models],
             "fps": round(n / max(time.perf_counter() - t0, 1e-9), 2),
             "estimator": cfg.estimator,
