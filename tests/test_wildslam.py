@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 
@@ -240,3 +241,23 @@ def test_tracking_loss_starts_a_new_model_and_says_why(tiny_long, tmp_path):
     first, second = (model_poses(r, seq).frame_indices.tolist() for r in out.reconstructions)
     assert first == list(range(16))  # the lost frame is in neither model
     assert 16 not in second and second[-1] == 39 and out.details["registered"] == 16 + len(second)
+
+
+def test_patch_grid_spreads_patches_to_weakly_textured_regions():
+    """Strong texture on top, weak below: the strongest corners all land on top; the grid gives every cell
+    its share, so the bottom half gets patches too, and the budget and the masks still hold."""
+    rng = np.random.default_rng(0)
+    image = np.empty((144, 256), np.uint8)
+    image[:72] = rng.integers(0, 256, (72, 256))  # strong texture
+    weak = cv2.GaussianBlur(rng.normal(128, 40, (72, 256)), (0, 0), 1.5)
+    image[72:] = np.clip(weak, 0, 255)
+    plain = select_patches(image, 96, border=4, min_distance=8, min_texture=0.05)
+    spread = select_patches(image, 96, border=4, min_distance=8, min_texture=0.05, grid=(8, 3))
+    assert len(plain) == len(spread) == 96
+    assert np.mean(plain[:, 1] >= 72) < 0.05
+    assert np.mean(spread[:, 1] >= 72) > 0.25
+    assert len(np.unique(spread, axis=0)) == 96
+    keep = np.ones(image.shape, bool)
+    keep[96:] = False
+    masked = select_patches(image, 96, border=4, min_distance=8, min_texture=0.05, keep=keep, grid=(8, 3))
+    assert len(masked) <= 96 and not np.any(masked[:, 1] >= 96 - 4)

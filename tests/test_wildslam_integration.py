@@ -279,3 +279,9 @@ def test_loop_candidate_is_verified_and_recorded(tiny_sequence_dir, with_depth):
     assert closer.accepted, closer.rejected  # 50/53 (prior) and 32/51 (patches) inliers when written
     assert closer.pgo and closer.pgo[0]["loop_edges"] == 1 and closer.pgo[0]["converged"]
     assert 0.9 < closer.accepted[0]["scale"] < 1.1  # neighbours: about the same scale (0.97, 0.98 measured)
+
+
+def test_depth_start_without_a_prior_fails_clearly(tiny_sequence_dir, tmp_path):
+    seq = Sequence.load(tiny_sequence_dir)
+    with pytest.raises(ReconstructionFailed, match="init=depth needs a depth prior"):
+        _run(seq, tmp_path, init="depth", depth="off")

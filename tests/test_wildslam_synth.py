@@ -85,3 +85,18 @@ def test_depth_prior_keeps_rotation_and_low_parallax_in_one_model(render, preset
     assert len(out.reconstructions) == 1 and out.details["breaks"] == [], out.details["breaks"]
     assert n == len(seq) and ate < 2.0
     assert n_off < n or ate_off > 1.5 * ate
+
+
+@pytest.mark.slow
+def test_depth_start_needs_no_parallax(render, tmp_path):
+    """``init=depth`` starts the model from the prior (PnP on the first frame's depths): on the rotation preset
+    every frame is registered in one model and the prior holds the scale through the turns."""
+    seq = render("rotation")
+    cfg = WildSlamConfig.from_overrides({"refine": "off", "init": "depth"})
+    out = WildSlamReconstructor(cfg).reconstruct(seq, tmp_path, 0, null_progress)
+    assert [i["method"] for i in out.details["init"]] == ["depth"]
+    assert len(out.reconstructions) == 1 and out.details["breaks"] == []
+    poses = model_poses(out.reconstructions[0], seq)
+    ate, _ = _ate_pct_of_path(poses, seq)
+    print(f"rotation, init=depth: {len(poses)}/{len(seq)} frames, ATE {ate:.2f}%")
+    assert len(poses) >= len(seq) - 5 and ate < 2.0
