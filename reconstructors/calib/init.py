@@ -23,7 +23,10 @@ stretch at the start of the video is used to estimate it:
    distortion term of ``SIMPLE_RADIAL`` trades off against the focal length
    (crowd: -9.3% with it, +0.1% without), hence the default.
 3. **Incremental mapping** (``pycolmap.incremental_mapping``) on the same
-   database when GLOMAP fails or registers too few frames.
+   database when GLOMAP fails or registers too few frames; also when its
+   accepted answer registers fewer than ``good_registered_ratio`` of the
+   frames; the answer registering more frames is then used (between
+   equals, the one with the lower mean reprojection error).
 4. **Field-of-view prior** when both fail: ``f = (max(W, H) / 2) / tan(fov / 2)``
    with ``fov_prior_deg`` = 65° on the longer side, about a phone's main camera
    in landscape video (COLMAP's own default, 1.2 * max(W, H), is 45°).
@@ -80,6 +83,12 @@ class CalibConfig:
     min_registered: int = field(default=8, metadata={"help": "a model must register at least this many frames"})
     min_registered_ratio: float = field(default=0.3, metadata={
         "help": "... and at least this fraction of the selected frames"})
+    good_registered_ratio: float = field(default=0.8, metadata={
+        "help": "an accepted answer registering fewer than this fraction of the selected frames lets the next "
+                "mapper try too; the answer registering more frames wins, between equals the one with the lower "
+                "mean reprojection error.  Synthetic tour start (29 frames, seeds 0-3): GLOMAP and incremental each "
+                "registered 15; GLOMAP's focal was off by +4.8/+15.8/+0.03/+9.2 %, incremental's by "
+                "+0.3/0.0/+2.3/-0.6 %, and the lower reprojection error picked the better one every time"})
     min_fov_deg: float = field(default=10.0, metadata={"help": "reject estimates with a narrower field of view"})
     max_fov_deg: float = field(default=150.0, metadata={"help": "reject estimates with a wider field of view"})
     fov_prior_deg: float = field(default=65.0, metadata={"help": "fallback field of view on the longer side"})
@@ -279,6 +288,8 @@ def initialise_intrinsics(sequence: Sequence, workdir: str | Path, config: Calib
             database = None
         if database is not None:
             need = max(config.min_registered, math.ceil(config.min_registered_ratio * len(frames)))
+            good = math.ceil(config.good_registered_ratio * len(frames))
+            accepted: list[tuple[dict[str, Any], Intrinsics]] = []
             for mapper in config.mappers:
                 m0 = time.perf_counter()
                 attempt: dict[str, Any] = {"mapper": mapper, "ok": False}
@@ -299,7 +310,9 @@ def initialise_intrinsics(sequence: Sequence, workdir: str | Path, config: Calib
                     registered = sorted(index_of[im.name] for im in best.images.values()
                                         if im.has_pose and im.name in index_of)
                     attempt.update(n_registered=n_reg, focal=camera.focal, fov_deg=fov,
-                                   intrinsics=camera.to_dict(), registered=registered)
+                                   intrinsics=camera.to_dict(), registered=registered,
+                                   n_points=int(best.num_points3D()),
+                                   reprojection_error_px=float(best.compute_mean_reprojection_error()))
                     if n_reg < need:
                         attempt["reason"] = f"{mapper} registered {n_reg} of {len(frames)} frames (need {need})"
                     elif not config.min_fov_deg <= fov <= config.max_fov_deg:
@@ -309,14 +322,22 @@ def initialise_intrinsics(sequence: Sequence, workdir: str | Path, config: Calib
                         attempt["ok"] = True
                         attempt["reason"] = f"{mapper} registered {n_reg} of {len(frames)} frames"
                         attempts.append(attempt)
-                        why = "; ".join(reasons + [attempt["reason"]])
-                        return CalibResult(intrinsics=camera, path=mapper, reason=why, frames=frames,
-                                           n_registered=n_reg, attempts=attempts, selection=selection,
-                                           stages=watch.stages, wall_s=time.perf_counter() - t0)
+                        accepted.append((attempt, camera))
+                        if n_reg >= good:
+                            break
+                        reasons.append(f"{attempt['reason']} (< {good}: trying the next mapper too)")
+                        continue
                 elif "reason" not in attempt:
                     attempt["reason"] = f"{mapper} produced no model"
                 attempts.append(attempt)
                 reasons.append(attempt["reason"])
+            if accepted:
+                # more frames wins; between equals, the lower mean reprojection error (same frames, better fit)
+                attempt, camera = max(accepted, key=lambda a: (a[0]["n_registered"], -a[0]["reprojection_error_px"]))
+                why = "; ".join(reasons + [f"using {attempt['mapper']}: {attempt['reason']}"])
+                return CalibResult(intrinsics=camera, path=attempt["mapper"], reason=why, frames=frames,
+                                   n_registered=attempt["n_registered"], attempts=attempts, selection=selection,
+                                   stages=watch.stages, wall_s=time.perf_counter() - t0)
     prior = fov_prior_intrinsics(W, H, config.fov_prior_deg, config.camera_model)
     reasons.append(f"using the {config.fov_prior_deg:g}° field-of-view prior (f = {prior.focal:.1f} px)")
     return CalibResult(intrinsics=prior, path="fov_prior", reason="; ".join(reasons), frames=frames,
