@@ -138,9 +138,6 @@ def test_crowd_masks_keep_patches_off_dynamic_objects_and_sky(crowd, tmp_path, m
     assert edges_off["on_masked"] > 100, edges_off
 
 
-@pytest.mark.xfail(strict=True, reason="slam.py hands calib the bound method priors.mask.keep_mask_or_none instead of "
-                   "the MaskProvider (priors.mask): calib=images then fails in feature extraction ('function' object "
-                   "has no attribute 'keep_mask') and falls back to the 65 deg field-of-view prior")
 def test_calib_from_images_gets_a_mask_provider(crowd, tmp_path, monkeypatch):
     """With masks on, ``calib=images`` must give the self-calibration a MaskProvider (it calls ``keep_mask``)."""
     import reconstructors.wildslam.slam as slam

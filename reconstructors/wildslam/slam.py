@@ -654,7 +654,7 @@ class WildSlamReconstructor(Reconstructor):
             masks = self.mask_provider
         elif cfg.use_masks and priors.mask.name != "off":
             masks, prior_masks = priors.mask.keep_mask_or_none, True
-        calib = self._calibrate(sequence, workdir, seed, progress, masks if prior_masks else None)
+        calib = self._calibrate(sequence, workdir, seed, progress, priors.mask if prior_masks else None)
         for st in calib.stages:
             timer.add(f"calib/{st.name}", st.wall_s, st.cpu_s)
         intr = calib.intrinsics
