@@ -143,10 +143,15 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "geometric check and the revisit/VO gates decide (600-frame loop: 7 accepted, 33 rejected)"))
     loop_suppress: int = field(default=30, metadata=_h(
         "non-maximum suppression: after an accepted loop, no other loop whose query and match both lie within "
-        "this many frames of it (default 30)"))
-    loop_lift: Literal["prior", "patches"] = field(default="prior", metadata=_h(
+        "this many frames of it (default 30; 10 on the seed-1 synthetic loop: 19 loops instead of 9, drift "
+        "0.37 instead of 0.46 m but ATE 0.12 instead of 0.10 m)"))
+    loop_lift: Literal["prior", "patches", "best"] = field(default="best", metadata=_h(
         "depths a candidate's matches are lifted to 3D with: prior (the aligned depth prior when the run has "
-        "one, else the patches) or patches (the frames' own patch depths, interpolated)"))
+        "one, else the patches), patches (the frames' own patch depths, interpolated) or best (default: both "
+        "when there is a prior, the verification with more reprojection inliers).  Synthetic loop, 600 frames "
+        "256x144, end-to-start drift loop on (loop off: 0.630 m seed 0, 1.518 m seed 1): prior 0.063 / 0.461 m, "
+        "patches 0.303 / 0.201 m, best 0.076 / 0.187 m (the prior's smooth 10% noise bends wide-baseline "
+        "lap-closing loops, patch depths are sparse and interpolated across depth edges)"))
     loop_words: int = field(default=32, metadata=_h("VLAD vocabulary size (default 32)"))
     loop_vocab_frames: int = field(default=30, metadata=_h(
         "the vocabulary is trained once, on the model's first N described keyframes (default 30)"))
