@@ -52,7 +52,8 @@ class LoopCloser:
     def __init__(self, vo: Any, seed: int = 0):
         cfg = vo.cfg
         self.vo, self.cfg, self.seed = vo, cfg, seed
-        self.detector = LoopDetector(LoopDetectorConfig(skip=cfg.loop_skip, min_score=cfg.loop_min_score))
+        self.detector = LoopDetector(LoopDetectorConfig(skip=cfg.loop_skip, min_score=cfg.loop_min_score,
+                                                        suppress=cfg.loop_suppress))
         self.sift = cv2.SIFT_create(nfeatures=cfg.loop_features)
         self.vocab = make_descriptor("vlad", cfg.loop_words, input_norm="rootsift")
         self.fitted = False
@@ -198,9 +199,16 @@ class LoopCloser:
         g = self.vo.graph
         look_q, src_q, patch_q = self._lookup(q)
         look_m, src_m, patch_m = self._lookup(m)
+        if self.cfg.loop_lift == "patches":
+            look_q, src_q, look_m, src_m = patch_q, "patches", patch_m, "patches"
         scale_depths = (patch_q, patch_m) if self.cfg.loop_scale_from == "patches" else None
         ver = relative_sim3(self._gray[q], self._gray[m], look_q, look_m, g.K, VerifyConfig(), seed=self.seed,
                             scale_depths=scale_depths)
+        if self.cfg.loop_lift == "best" and src_q == "prior" and src_m == "prior":
+            alt = relative_sim3(self._gray[q], self._gray[m], patch_q, patch_m, g.K, VerifyConfig(),
+                                seed=self.seed, scale_depths=scale_depths)
+            if alt.accepted and (not ver.accepted or alt.n_inliers > ver.n_inliers):
+                return alt, ["patches", "patches"]
         return ver, [src_q, src_m]
 
     def _nearest_neighbour(self, q: int, m: int, q_from_m: Sim3) -> int | None:
