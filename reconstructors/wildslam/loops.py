@@ -19,7 +19,8 @@ them; forward co-visibility down a straight street is not a loop), and must agre
 plausible drift (``loop_max_correction``).  Depths on both sides, in the reconstruction's current scale: the frame's depth prior
 ``alpha * D`` when the run has one (``alpha`` re-estimated at that moment from the frame's patches, median
 ratio), else the frame's patch depths linearly interpolated between patch centres (NaN outside their convex
-hull).  An accepted loop adds the edge ``query <- match`` (the measured ``A_from_B``), then a Sim(3) pose
+hull); with ``loop_lift=best`` (default) a run with a prior verifies both ways and keeps the one with more
+reprojection inliers.  An accepted loop adds the edge ``query <- match`` (the measured ``A_from_B``), then a Sim(3) pose
 graph over all the model's current keyframes is optimised: odometry edges from the current poses between
 consecutive keyframes (information ``loop_odometry_weight``), every accepted loop edge (information 1), the
 **first keyframe fixed** (the model's origin; the paper's code fixes the current frame instead: here the
