@@ -4,7 +4,7 @@
   long as the 50-frame skip window and only one candidate came up): a loop must be found and accepted,
   and the end-to-start drift (:mod:`metrics.drift`) with ``loop=on`` must be at most half of
   ``loop=off``'s (measured: 3 loops, drift 0.97 -> 0.31 m, Sim(3) ATE 0.28 -> 0.11 m).  The issue's full-size check (>= 600 frames) is ``tests/benchmarks/bench_loop.py``.
-* ``lookalike`` (100 frames, 256x144, 30 m: a straight street whose buildings all wear the same two facade
+* ``lookalike`` (200 frames, 256x144, 30 m; at 100 frames no candidate came up: a straight street whose buildings all wear the same two facade
   designs, never revisiting a place): the place recognition does propose candidates (the test is not
   vacuous) but no loop may be accepted.
 
@@ -25,7 +25,7 @@ from wildbench.geometry import invert
 from wildbench.progress import null_progress
 from wildbench.sequence import Sequence
 
-FRAMES = {"loop": 160, "lookalike": 100}
+FRAMES = {"loop": 160, "lookalike": 200}
 SIZE = (256, 144)
 
 
@@ -84,3 +84,29 @@ def test_lookalike_street_accepts_no_loop(render, tmp_path):
           + "; ".join(f"{r['query']}->{r['match']} {r['reason']}" for r in loops["models"][0]["rejected"]))
     assert loops["rejected"] >= 1, "no candidate was proposed: the test would pass vacuously"
     assert loops["accepted"] == 0, loops["models"][0]["accepted"]
+
+
+def test_forced_candidate_between_neighbours_is_no_revisit(tiny_sequence_dir):
+    """Two neighbouring keyframes verify geometrically (the same place seen twice, forward) but are no loop:
+    the revisit rule (``loop_max_baseline``) rejects them and no PGO runs."""
+    from reconstructors.loop.detect import LoopCandidate
+    from reconstructors.wildslam.frontend import make_estimator
+    from reconstructors.wildslam.loops import LoopCloser
+    from reconstructors.wildslam.slam import PatchVO
+
+    seq = Sequence.load(tiny_sequence_dir)
+    cfg = WildSlamConfig(loop_vocab_frames=5)
+    vo = PatchVO(cfg, seq.intrinsics.K(), seq.width, seq.height, len(seq), make_estimator("klt", cfg))
+    vo.enable_depth_prior()
+    closer = LoopCloser(vo)
+    for f in range(len(seq)):
+        image, depth = seq.read_image(f, gray=True), seq.read_depth(f)
+        if vo.step(f, image, None, depth):
+            closer.after_step(f, image, depth)
+    kf = [k for k in vo.graph.keyframes if k <= closer._described]
+    q, m = kf[-1], kf[-3]
+    closer._close(LoopCandidate(query_frame=q, match_frame=m, score=1.0, support=((q, m),)))
+    assert not closer.accepted and not closer.pgo and len(closer.rejected) == 1
+    record = closer.rejected[0]
+    assert "not a revisit" in record["reason"], record
+    assert record["inliers"] >= 25 and record["revisit"] > 0.5  # it did verify: the gate decided
