@@ -78,6 +78,7 @@ class VOStats:
     max_probe_flow: float = 0.0
     max_patches: int = 0
     init_error: str = ""
+    retracked: int = 0
 
 
 class PatchVO:
@@ -226,13 +227,15 @@ class PatchVO:
                                  grid=self.patch_grid)
         return centres, sample_patches(image, centres, cfg.appearance_size)
 
-    def _predict(self) -> tuple[np.ndarray, np.ndarray]:
+    def _predict(self, damping: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Pose of the next frame: the last keyframe's moved by ``damping`` (default ``motion_damping``)
+        times the last keyframe step."""
         g, kf = self.graph, self.graph.keyframes
         R1, t1 = g.R[kf[-1]], g.t[kf[-1]]
         if not self.initialized or len(kf) < 2 or self.cfg.motion_model == "static":
             return R1.copy(), t1.copy()
         R12, t12 = relative(R1, t1, g.R[kf[-2]], g.t[kf[-2]])
-        xi = self.cfg.motion_damping * se3_log(R12, t12)
+        xi = (self.cfg.motion_damping if damping is None else damping) * se3_log(R12, t12)
         dR, dt = se3_exp(xi)
         return dR[0] @ R1, dR[0] @ t1 + dt[0]
 
@@ -283,6 +286,7 @@ class PatchVO:
                 self.stats.frames_dropped_before_init += 1
                 return False
         R, t = self._predict()
+        fast = self._predict(damping=1.0) if self.initialized and self.cfg.pnp_retry else None
         depth0 = 1.0
         if self.initialized:
             recent = g.patch_ids(g.window(3))
@@ -293,12 +297,17 @@ class PatchVO:
         # forward edges: live patches of the last keyframes into the new frame
         window = g.keyframes[:-1] if not self.initialized else g.keyframes[-cfg.patch_lifetime - 1:-1]
         src = g.patch_ids(window)
+        first_edge = len(g.e_patch)
         n_fwd = self._track(Edges(patch=src, frame=np.full(len(src), f)))
-        if n_fwd < cfg.min_tracked:
+        if n_fwd < cfg.min_tracked and fast is None:
             raise TrackingLost(f, f"frame {f}: only {n_fwd} patches tracked into it (< min_tracked={cfg.min_tracked})")
         if self.initialized:
             with self.timer.stage("pose"):
-                self._localize(f)
+                localized = n_fwd >= cfg.min_tracked and self._localize(f)
+            if not localized and fast is not None:
+                n_fwd = self._retrack(f, first_edge, src, fast, n_fwd)
+            if n_fwd < cfg.min_tracked:
+                raise TrackingLost(f, f"frame {f}: only {n_fwd} patches tracked into it (< min_tracked={cfg.min_tracked})")
             self._attach_depth(f, depth, mask)
         # backward edges: the new frame's patches into the last keyframes, nearest first (chained)
         new = g.patch_ids([f])
@@ -317,6 +326,29 @@ class PatchVO:
             g.retire_edges(cfg.removal_window)
         return True
 
+    def _retrack(self, f: int, first_edge: int, src: np.ndarray, fast: tuple[np.ndarray, np.ndarray],
+                 n_fwd: int) -> int:
+        """PnP did not confirm frame ``f``'s pose from the damped prediction (too few tracks, or an inlier
+        ratio under ``pnp_min_inlier_ratio``: in a fast turn the damped model predicts half the rotation and
+        LK locks onto look-alike texture).  Track again from the undamped constant-velocity prediction
+        ``fast`` and keep that attempt when PnP confirms it, else restore the first one.  Returns the number
+        of forward edges kept."""
+        g = self.graph
+        first = (g.e_patch[first_edge:].copy(), g.e_frame[first_edge:].copy(), g.e_target[first_edge:].copy(),
+                 g.e_weight[first_edge:].copy())
+        pose = g.R[f].copy(), g.t[f].copy()
+        g.keep_edges(np.arange(len(g.e_patch)) < first_edge)
+        g.R[f], g.t[f] = fast[0].copy(), fast[1].copy()
+        n_fast = self._track(Edges(patch=src, frame=np.full(len(src), f)))
+        with self.timer.stage("pose"):
+            if n_fast >= self.cfg.min_tracked and self._localize(f):
+                self.stats.retracked += 1
+                return int(np.sum(g.e_frame[first_edge:] == f))
+        g.keep_edges(np.arange(len(g.e_patch)) < first_edge)
+        g.R[f], g.t[f] = pose
+        g.add_edges(Edges(patch=first[0], frame=first[1]), first[2], first[3])
+        return n_fwd
+
     def _localize(self, f: int, hosts_before: int | None = None) -> bool:
         """Refine the motion-model prediction of the new frame by robust PnP on its forward edges (patches
         with their current depths as 3D points); the prediction stays when PnP finds too few inliers.
@@ -325,15 +357,34 @@ class PatchVO:
         sel = (g.e_frame == f) & (g.e_weight > 0)
         if hosts_before is not None:
             sel &= g.host(g.e_patch) < hosts_before
-        # only patches whose depth rests on several observations: a fresh patch's depth is still close to
-        # its median initialisation and would bias the translation
+        # first only patches whose depth rests on several observations (a fresh patch's depth is still close
+        # to its median initialisation and would bias the translation), then all of them: in a fast turn the
+        # mature patches are the oldest tracks, chained through several frames, and can be the wrong ones
         n_obs = np.bincount(g.e_patch, minlength=len(g.inv_depth))
         mature = sel & (n_obs[g.e_patch] >= cfg.pnp_min_observations)
-        if mature.sum() >= max(cfg.min_tracked, 6):
-            sel = mature
-        sel = np.flatnonzero(sel)
-        if len(sel) < max(cfg.min_tracked, 6):
+        candidates = [mature, sel] if mature.sum() >= max(cfg.min_tracked, 6) and mature.sum() < sel.sum() else [sel]
+        solution = None
+        for use in candidates:
+            solution = self._pnp(f, np.flatnonzero(use))
+            if solution is not None:
+                break
+        if solution is None:
             return False
+        sel, rvec, tvec, inliers = solution
+        g.R[f], g.t[f] = cv2.Rodrigues(rvec)[0], tvec.ravel()
+        drop = np.ones(len(sel), dtype=bool)
+        drop[inliers.ravel()] = False
+        keep = np.ones(len(g.e_patch), dtype=bool)
+        keep[sel[drop]] = False
+        g.keep_edges(keep)
+        return True
+
+    def _pnp(self, f: int, sel: np.ndarray):
+        """Robust PnP of frame ``f`` on edges ``sel`` (patches at their current depths): ``(sel, rvec, tvec,
+        inliers)``, or None when too few edges, or too few inliers (``pnp_min_inlier_ratio``)."""
+        cfg, g = self.cfg, self.graph
+        if len(sel) < max(cfg.min_tracked, 6):
+            return None
         p = g.e_patch[sel]
         h = g.host(p)
         Xc = g.bearing(p) / g.inv_depth[p][:, None]
@@ -343,15 +394,9 @@ class PatchVO:
             Xw.astype(np.float64), g.e_target[sel].astype(np.float64), g.K, None, rvec=rvec0.copy(),
             tvec=g.t[f].reshape(3, 1).copy(), useExtrinsicGuess=True, iterationsCount=100,
             reprojectionError=cfg.outlier_px, confidence=0.99, flags=cv2.SOLVEPNP_ITERATIVE)
-        if not ok or inliers is None or len(inliers) < cfg.min_tracked:
-            return False
-        g.R[f], g.t[f] = cv2.Rodrigues(rvec)[0], tvec.ravel()
-        drop = np.ones(len(sel), dtype=bool)
-        drop[inliers.ravel()] = False
-        keep = np.ones(len(g.e_patch), dtype=bool)
-        keep[sel[drop]] = False
-        g.keep_edges(keep)
-        return True
+        if not ok or inliers is None or len(inliers) < max(cfg.min_tracked, cfg.pnp_min_inlier_ratio * len(sel)):
+            return None
+        return sel, rvec, tvec, inliers
 
     # -- initialisation ----------------------------------------------------
     def _initialize(self, f: int) -> None:
@@ -757,6 +802,7 @@ class WildSlamReconstructor(Reconstructor):
             "models": len(models), "frames_per_model": sizes, "registered": registered, "frames": n,
             "breaks": breaks, "keyframes": [len(m.graph.keyframes) for m in models],
             "keyframes_culled": [m.stats.keyframes_culled for m in models],
+            "frames_retracked": [m.stats.retracked for m in models],
             "init": [{"method": m.init_method, "note": m.stats.init_error} for m in models],
             "frames_dropped_before_init": [m.stats.frames_dropped_before_init for m in models],
             "fps": round(n / max(time.perf_counter() - t0, 1e-9), 2),
