@@ -11,8 +11,9 @@ The ATE comparison of masks on/off is measured at a realistic size (2026-12-13, 
 one model and no break in every run): 300 frames 256x144, seeds 0/1/2: masks on 0.23-0.32 / 0.68 / 0.42 %,
 off 1.19 / 3.30 / 1.15 %; 100 frames 512x288: on 0.10 %, off 0.17 %.  With masks off 19 % of the patches at
 300 frames touch a masked class (5.3-5.5k of 27-28k: 4.6-4.7k pedestrians, 0.5-0.7k vehicles, 0.2-0.4k sky;
-52-54 distinct dynamic objects) and 14-18 % of the edges start on one; with masks on none.  Here the
-masks-on run must register more than 80 % of the frames.
+52-54 distinct dynamic objects) and 14-18 % of the edges start on one; with masks on none.  At this test
+size (100 frames 256x144) the ATE difference is not robust (seed 0: on 0.39 %, off 0.48 %; seed 1: on 0.24 %,
+off 0.18 %), so it is not asserted; the masks-on run must register more than 80 % of the frames.
 """
 
 from __future__ import annotations
