@@ -94,9 +94,6 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "rotation preset 19 of 98 mature edges gave a consistent pose 46 deg off, which PnP took).  Rotation "
         "preset, 100 frames 256x144, seeds 0-2, Sim(3) ATE: 1.84/11.13/0.72 % before, 0.82/2.25/0.67 % with "
         "it; forward/loop/crowd/drone/far unchanged"))
-    pnp_retry: bool = field(default=True, metadata=_h(
-        "when PnP does not confirm the pose, track the frame again from the undamped constant-velocity "
-        "prediction and keep that attempt if PnP confirms it (default true; fast turns)"))
     # keyframes and motion
     keyframe_index: int = field(default=4, metadata=_h(
         "the keyframe this many from the newest is the culling candidate (default 4; DPVO KEYFRAME_INDEX 4)"))

@@ -78,7 +78,6 @@ class VOStats:
     max_probe_flow: float = 0.0
     max_patches: int = 0
     init_error: str = ""
-    retracked: int = 0
 
 
 class PatchVO:
@@ -227,15 +226,14 @@ class PatchVO:
                                  grid=self.patch_grid)
         return centres, sample_patches(image, centres, cfg.appearance_size)
 
-    def _predict(self, damping: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Pose of the next frame: the last keyframe's moved by ``damping`` (default ``motion_damping``)
-        times the last keyframe step."""
+    def _predict(self) -> tuple[np.ndarray, np.ndarray]:
+        """Pose of the next frame: the last keyframe's moved by ``motion_damping`` times the last step."""
         g, kf = self.graph, self.graph.keyframes
         R1, t1 = g.R[kf[-1]], g.t[kf[-1]]
         if not self.initialized or len(kf) < 2 or self.cfg.motion_model == "static":
             return R1.copy(), t1.copy()
         R12, t12 = relative(R1, t1, g.R[kf[-2]], g.t[kf[-2]])
-        xi = (self.cfg.motion_damping if damping is None else damping) * se3_log(R12, t12)
+        xi = self.cfg.motion_damping * se3_log(R12, t12)
         dR, dt = se3_exp(xi)
         return dR[0] @ R1, dR[0] @ t1 + dt[0]
 
@@ -286,7 +284,6 @@ class PatchVO:
                 self.stats.frames_dropped_before_init += 1
                 return False
         R, t = self._predict()
-        fast = self._predict(damping=1.0) if self.initialized and self.cfg.pnp_retry else None
         depth0 = 1.0
         if self.initialized:
             recent = g.patch_ids(g.window(3))
@@ -297,17 +294,12 @@ class PatchVO:
         # forward edges: live patches of the last keyframes into the new frame
         window = g.keyframes[:-1] if not self.initialized else g.keyframes[-cfg.patch_lifetime - 1:-1]
         src = g.patch_ids(window)
-        first_edge = len(g.e_patch)
         n_fwd = self._track(Edges(patch=src, frame=np.full(len(src), f)))
-        if n_fwd < cfg.min_tracked and fast is None:
+        if n_fwd < cfg.min_tracked:
             raise TrackingLost(f, f"frame {f}: only {n_fwd} patches tracked into it (< min_tracked={cfg.min_tracked})")
         if self.initialized:
             with self.timer.stage("pose"):
-                localized = n_fwd >= cfg.min_tracked and self._localize(f)
-            if not localized and fast is not None:
-                n_fwd = self._retrack(f, first_edge, src, fast, n_fwd)
-            if n_fwd < cfg.min_tracked:
-                raise TrackingLost(f, f"frame {f}: only {n_fwd} patches tracked into it (< min_tracked={cfg.min_tracked})")
+                self._localize(f)
             self._attach_depth(f, depth, mask)
         # backward edges: the new frame's patches into the last keyframes, nearest first (chained)
         new = g.patch_ids([f])
@@ -325,29 +317,6 @@ class PatchVO:
             self._cull_keyframe()
             g.retire_edges(cfg.removal_window)
         return True
-
-    def _retrack(self, f: int, first_edge: int, src: np.ndarray, fast: tuple[np.ndarray, np.ndarray],
-                 n_fwd: int) -> int:
-        """PnP did not confirm frame ``f``'s pose from the damped prediction (too few tracks, or an inlier
-        ratio under ``pnp_min_inlier_ratio``: in a fast turn the damped model predicts half the rotation and
-        LK locks onto look-alike texture).  Track again from the undamped constant-velocity prediction
-        ``fast`` and keep that attempt when PnP confirms it, else restore the first one.  Returns the number
-        of forward edges kept."""
-        g = self.graph
-        first = (g.e_patch[first_edge:].copy(), g.e_frame[first_edge:].copy(), g.e_target[first_edge:].copy(),
-                 g.e_weight[first_edge:].copy())
-        pose = g.R[f].copy(), g.t[f].copy()
-        g.keep_edges(np.arange(len(g.e_patch)) < first_edge)
-        g.R[f], g.t[f] = fast[0].copy(), fast[1].copy()
-        n_fast = self._track(Edges(patch=src, frame=np.full(len(src), f)))
-        with self.timer.stage("pose"):
-            if n_fast >= self.cfg.min_tracked and self._localize(f):
-                self.stats.retracked += 1
-                return int(np.sum(g.e_frame[first_edge:] == f))
-        g.keep_edges(np.arange(len(g.e_patch)) < first_edge)
-        g.R[f], g.t[f] = pose
-        g.add_edges(Edges(patch=first[0], frame=first[1]), first[2], first[3])
-        return n_fwd
 
     def _localize(self, f: int, hosts_before: int | None = None) -> bool:
         """Refine the motion-model prediction of the new frame by robust PnP on its forward edges (patches
@@ -802,7 +771,6 @@ class WildSlamReconstructor(Reconstructor):
             "models": len(models), "frames_per_model": sizes, "registered": registered, "frames": n,
             "breaks": breaks, "keyframes": [len(m.graph.keyframes) for m in models],
             "keyframes_culled": [m.stats.keyframes_culled for m in models],
-            "frames_retracked": [m.stats.retracked for m in models],
             "init": [{"method": m.init_method, "note": m.stats.init_error} for m in models],
             "frames_dropped_before_init": [m.stats.frames_dropped_before_init for m in models],
             "fps": round(n / max(time.perf_counter() - t0, 1e-9), 2),
