@@ -5,7 +5,7 @@ Run with ``.venv/bin/python -m pytest tests/benchmarks/bench_loop.py -s`` (rende
 
 * ``loop`` 600 frames at 256x144 (two laps of a 42 m loop; the last frame is back at the start): loop on
   must accept a loop and cut the end-to-start drift (:mod:`metrics.drift`) at least 5x against loop off.
-* ``lookalike`` 600 frames at 256x144 (84 m straight street, two facade designs on every building, lot
+* ``lookalike`` 600 frames at 256x144 (90 m straight street, two facade designs on every building, lot
   pitch 11 m): no loop may be accepted.
 
 The same figures from the command line::
@@ -14,15 +14,17 @@ The same figures from the command line::
     wildbench run wildslam "synth:loop?frames=600&size=256x144" --out /tmp/loop_off --set refine=off --set loop=off
     python tests/benchmarks/bench_loop.py /tmp/loop_on /tmp/loop_off
 
-Measured 2026-12-13 with ``pytest tests/benchmarks/bench_loop.py -s`` (shared 2-core machine, load 5-7,
-7.4 min in all; seed 0, 256x144, refine=off, default depth prior = corrupted oracle):
+Measured 2026-12-13 10:32-10:44 UTC with ``pytest tests/benchmarks/bench_loop.py -s`` (shared 2-core
+machine, 11.9 min in all; 256x144, refine=off, default depth prior = corrupted oracle, loop_lift=best):
 
-* loop, loop=off: end-to-start drift 0.630 m (0.74 % of the 85.1 m path), Sim(3) ATE 0.350 m (0.41 %);
-* loop, loop=on: 7 loops accepted, 33 candidates rejected; drift 0.063 m (0.074 %), 10.0x lower;
-  ATE 0.060 m (0.070 %);
-* lookalike, loop=on: 14 candidates, 0 accepted (7 failed the geometric check, 7 verified - real forward
-  co-visibility down the straight street - and were rejected as no revisit, baseline 82-101 % of the path
-  travelled between the frames).
+* loop seed 0: loop=off drift 0.902 m (1.06 % of the 85.1 m path), Sim(3) ATE 0.565 m; loop=on 8 loops
+  accepted (26 candidates rejected), drift 0.074 m (0.087 %, 12.2x lower), ATE 0.082 m;
+* loop seed 1: loop=off drift 1.518 m (1.78 %), ATE 0.491 m; loop=on 9 accepted (22 rejected), drift
+  0.187 m (0.22 %, 8.1x lower), ATE 0.077 m;
+* lookalike seed 0: 11 candidates, 0 accepted.
+
+(An earlier VO, before the lead's patch-grid/init commits, gave loop seed 0 off 0.630 m and on 0.063 m with
+loop_lift=prior.)
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+
+import pytest
 
 
 FRAMES = 600
@@ -60,7 +64,7 @@ def evaluate(run_dir: str | Path) -> dict:
             "rejected": loops.get("rejected")}
 
 
-def _reconstruct(preset: str, workdir: Path, **overrides):
+def _reconstruct(preset: str, workdir: Path, seed: int = 0, **overrides):
     from reconstructors.wildslam.config import WildSlamConfig
     from reconstructors.wildslam.slam import WildSlamReconstructor
     from wildbench.colmap_model import model_poses
@@ -72,7 +76,8 @@ def _reconstruct(preset: str, workdir: Path, **overrides):
     from metrics.drift import end_to_start_drift
     from wildbench.geometry import invert
 
-    seq = Sequence.load(render_cached(RenderConfig(preset=preset, frames=FRAMES, width=SIZE[0], height=SIZE[1])))
+    seq = Sequence.load(render_cached(RenderConfig(preset=preset, frames=FRAMES, width=SIZE[0], height=SIZE[1],
+                                                            seed=seed)))
     out = WildSlamReconstructor(WildSlamConfig(refine="off", **overrides)).reconstruct(seq, workdir, 0,
                                                                                       null_progress)
     model = max((model_poses(r, seq) for r in out.reconstructions), key=lambda m: len(m.frame_indices))
@@ -86,10 +91,11 @@ def _reconstruct(preset: str, workdir: Path, **overrides):
             "accepted": out.details["loops"]["accepted"], "rejected": out.details["loops"]["rejected"]}
 
 
-def test_bench_loop_600_frames_drift_drops_5x(tmp_path):
-    off = _reconstruct("loop", tmp_path / "off", loop="off")
-    on = _reconstruct("loop", tmp_path / "on")
-    print(f"\nloop {FRAMES} frames {SIZE[0]}x{SIZE[1]}: off {off}\n  on {on}\n  drift ratio "
+@pytest.mark.parametrize("seed", [0, 1])
+def test_bench_loop_600_frames_drift_drops_5x(tmp_path, seed):
+    off = _reconstruct("loop", tmp_path / "off", seed, loop="off")
+    on = _reconstruct("loop", tmp_path / "on", seed)
+    print(f"\nloop {FRAMES} frames {SIZE[0]}x{SIZE[1]} seed {seed}: off {off}\n  on {on}\n  drift ratio "
           f"{off['drift_m'] / max(on['drift_m'], 1e-12):.1f}x")
     assert on["accepted"] >= 1
     assert on["drift_m"] * 5 <= off["drift_m"]
