@@ -174,9 +174,9 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     loop_max_baseline: float = field(default=0.25, metadata=_h(
         "a loop must be a revisit: reject a verified loop whose query camera is farther from the matched one "
         "than this fraction of the path the VO travelled between them (default 0.25).  Synthetic loop (600 "
-        "frames): true loops <= 2.3%; look-alike street (600 frames, 14 candidates): the 7 that verified were "
-        "real forward co-visibility down the straight street (their relative pose agreed with the VO to "
-        "3-19%), baseline 82-101% of the path"))
+        "frames): true loops <= 5.4% (seeds 0, 1); look-alike street (600 frames; 14 and, after later VO "
+        "changes, 11 candidates): the 7 that verified each time were real forward co-visibility down the "
+        "straight street (relative pose within 2-29% of the VO's), baseline 77-101% of the path"))
     loop_max_correction: float = field(default=0.25, metadata=_h(
         "reject a verified loop that moves the query camera, against the VO, by more than this fraction of the "
         "path the VO travelled since the matched keyframe (default 0.25; guards against repeated geometry that "
