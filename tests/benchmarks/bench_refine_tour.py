@@ -8,10 +8,9 @@ lost frames, the focal error of the init and of the refined camera against the r
 frames the refinement re-posed, and the stage timings.  The numbers go to ``benchmark.extra_info`` and are
 printed.
 
-Caveat found on 2026-12-13: with masks on (every synthetic sequence), ``slam.py`` hands the calibration a
-bound method instead of the mask provider, the GLOMAP extraction fails and the 65 deg field-of-view prior is
-used (``calib.path == "fov_prior"``, +9.9 % on the tour); the record shows it, see
-``tests/test_wildslam_masks.py::test_calib_from_images_gets_a_mask_provider``.
+Until commit 0b59675 (2026-12-13) ``slam.py`` handed the calibration a bound method instead of the mask
+provider whenever masks were on (every synthetic sequence): the GLOMAP extraction failed and the 65 deg
+field-of-view prior was used (``calib.path == "fov_prior"``, +9.9 % on the tour); the record shows the path.
 
 Measured 2026-12-13, 300 frames 256x144, shared 2-core machine (load 3-5), SLAM of the working tree at
 10:00 (300/300 registered, one model, no breaks, ATE 2.3-3.0 %):
@@ -20,6 +19,10 @@ Measured 2026-12-13, 300 frames 256x144, shared 2-core machine (load 3-5), SLAM 
 - FOV-prior init (the bug), +9.9 %: triangulate 300 -> 300, +9.4 %; ba 300 -> 300, +1.8 %, ba 49 s.
 An earlier SLAM (09:20, pose errors of 2-13 deg in a turn) lost 21 frames of one model to re-triangulation
 without re-posing, none with it (20 re-posed); focal +7.3 % -> +7.8 % (triangulate), +3.5 % (ba).
+1000 frames (a full round), GLOMAP init +28.6 to +30.2 % (its 50 frames are the far plaza): SLAM 1000/1000, one
+model, ATE 11.3-11.8 %; triangulate 1000 -> 1000, +29.7 % -> +30.0 %; ba 1000 -> 1000, +28.6 % -> +25.6 % (4 rounds
++25.1 %; positions held by the priors, ATE unchanged), extract 57-81 s, match 91-133 s, triangulate 21-34 s,
+ba 150-195 s.
 """
 
 from __future__ import annotations
