@@ -18,8 +18,10 @@ Steps, each timed as a :class:`wildbench.timing.StageTiming`:
    ``refine_extra_params``, the distortion; never the principal point).
    Fixed poses cannot correct a focal error the SLAM poses absorbed (a turn
    seen with a too-long focal is tracked as a smaller rotation, which the
-   re-triangulation then confirms): on the tour above the focal moved from
-   +7.3 % to +7.8 % (init +9.9 %: to +9.3 %); only ``ba`` reduces it.
+   re-triangulation then confirms): on the synthetic tour (256x144) the
+   focal moved from +7.3 % to +7.8 %, +7.5 % to +7.0 %, +9.9 % to +9.4 %
+   (300 frames) and +29.7 % to +30.0 % (1000 frames); ``ba`` reduced the
+   same errors to +3.5 %, +1.6 %, +1.8 % and (from +28.6 %) +25.6 %.
 4. ``ba`` (``mode="ba"`` only, the paper's optional ``ba_adjuster``): a full
    bundle adjustment of poses, points and the shared focal length with a
    robust loss and COLMAP's gauge fixing, then observations reprojecting
