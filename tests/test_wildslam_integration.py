@@ -261,7 +261,8 @@ def test_loop_candidate_is_verified_and_recorded(tiny_sequence_dir, with_depth):
     from reconstructors.wildslam.slam import PatchVO
 
     seq = Sequence.load(tiny_sequence_dir)
-    cfg = WildSlamConfig(loop_vocab_frames=5)
+    # neighbours are no revisit: switch off the revisit and VO-consistency gates to reach the verification path
+    cfg = WildSlamConfig(loop_vocab_frames=5, loop_max_baseline=float("inf"), loop_max_correction=float("inf"))
     vo = PatchVO(cfg, seq.intrinsics.K(), seq.width, seq.height, len(seq), make_estimator("klt", cfg))
     if with_depth:
         vo.enable_depth_prior()
