@@ -100,3 +100,20 @@ def test_depth_start_needs_no_parallax(render, tmp_path):
     ate, _ = _ate_pct_of_path(poses, seq)
     print(f"rotation, init=depth: {len(poses)}/{len(seq)} frames, ATE {ate:.2f}%")
     assert len(poses) >= len(seq) - 5 and ate < 2.0
+
+
+@pytest.mark.slow
+def test_refinement_keeps_the_pure_rotation_frames(render, tmp_path):
+    """Frames in the middle of a turn in place have nothing the refined map can check (no baseline to
+    triangulate from): ``refine=triangulate`` keeps their SLAM poses and lists them as unverified instead of
+    losing them (12 of 100 were lost before ``keep_unverified``)."""
+    seq = render("rotation")
+    out = WildSlamReconstructor(WildSlamConfig(refine="triangulate")).reconstruct(seq, tmp_path, 0, null_progress)
+    refine = out.details["refine"]
+    assert refine["lost_frames"] == [] and out.details["registered"] == len(seq)
+    unverified = refine["models"][0]["details"]["unverified"]
+    gt = seq.groundtruth()
+    C = camera_centers(gt.R, gt.t)
+    step = np.r_[np.inf, np.linalg.norm(np.diff(C, axis=0), axis=1)]
+    print(f"unverified frames {unverified}")
+    assert unverified and np.all(step[unverified] < 0.05)  # all of them inside a turn in place

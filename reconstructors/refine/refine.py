@@ -56,9 +56,11 @@ SLAM model re-triangulation alone lost 21 frames (279 of 300 kept), with the
 re-posing none (20 frames re-posed, 300 kept).  Other SLAM runs lost 18
 (init +6.8 %) and 6 frames (field-of-view prior init, +9.9 %) without it.
 A frame that still has too few observations is
-deregistered (its pose is not constrained by the refined map) and listed in
+deregistered when the refined map contradicts it, and listed in
 :attr:`RefineResult.lost` with the reason; the paper lost 2 frames this way
-on one sequence (Sec. IV-B).  Nothing is dropped silently:
+on one sequence (Sec. IV-B).  A weak frame the map cannot check at all (too
+few 2D-3D correspondences, as in a pure rotation) keeps its SLAM pose and is
+listed in ``details.unverified`` (``keep_unverified``).  Nothing is dropped silently:
 ``registered_after == registered_before - len(lost)``.
 
 ``mode="off"`` validates the input and returns a copy of it unchanged.
@@ -108,6 +110,11 @@ class RefineConfig(ReconstructorConfig):
         "sequential matching: each frame is matched with this many frames before and after it"))
     min_observations: int = field(default=15, metadata=_help(
         "a frame with fewer triangulated observations after refinement is deregistered and reported as lost"))
+    keep_unverified: bool = field(default=True, metadata=_help(
+        "a frame left under min_observations that has fewer than max(min_observations, 6) 2D-3D correspondences "
+        "into the well-observed frames cannot be checked by the refined map (pure rotation: nothing to "
+        "triangulate from its position): it keeps its SLAM pose and is listed in details.unverified (synthetic "
+        "rotation preset, 100 frames: 12 such frames in three fast turns were otherwise lost).  false: lost"))
     resect_weak: bool = field(default=True, metadata=_help(
         "a frame left with fewer than min_observations triangulated observations is first re-posed by PnP on its "
         "2D-3D matches to the refined map (verified matches into the well-observed frames) and the tracks are "
@@ -304,12 +311,13 @@ def _observations(rec) -> dict[str, int]:
 
 
 def _deregister_weak(rec, cfg: RefineConfig, stage: str, index_of: dict[str, int], keypoints: dict[str, int],
-                     pair_counts: dict[str, int]) -> list[LostFrame]:
-    """Deregister the registered images with fewer than ``min_observations`` points; the lost frames."""
+                     pair_counts: dict[str, int], keep: dict[str, int] | None = None) -> list[LostFrame]:
+    """Deregister the registered images with fewer than ``min_observations`` points, except those in ``keep``
+    (:func:`_unverifiable`); the lost frames."""
     lost = []
     for image in sorted(_registered(rec), key=lambda im: index_of[im.name]):
         n = int(image.num_points3D)
-        if n >= cfg.min_observations:
+        if n >= cfg.min_observations or image.name in (keep or {}):
             continue
         kp = keypoints.get(image.name, 0)
         if kp == 0:
@@ -325,6 +333,49 @@ def _deregister_weak(rec, cfg: RefineConfig, stage: str, index_of: dict[str, int
                               keypoints=kp, observations=n))
         rec.deregister_frame(image.frame_id)
     return lost
+
+
+def _correspondences(rec, db, image, strong: list[int]) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
+    """2D-3D correspondences of ``image``: its verified matches (database two-view geometries) to keypoints of
+    the ``strong`` images that carry a 3D point; (keypoint -> xy, keypoint -> xyz)."""
+    points2D = image.points2D
+    xy: dict[int, np.ndarray] = {}
+    xyz: dict[int, np.ndarray] = {}
+    for other_id in strong:
+        if not db.exists_two_view_geometry(image.image_id, other_id):
+            continue
+        matches = np.asarray(db.read_two_view_geometry(image.image_id, other_id).inlier_matches)
+        other = rec.images[other_id]
+        for a, b in matches.reshape(-1, 2).tolist():
+            if a in xyz or a >= len(points2D) or b >= other.num_points2D():
+                continue
+            p = other.point2D(b)
+            if p.has_point3D():
+                xy[a] = points2D[a].xy
+                xyz[a] = rec.points3D[p.point3D_id].xyz
+    return xy, xyz
+
+
+def _unverifiable(rec, database: Path, cfg: RefineConfig, keypoints: dict[str, int],
+                  pair_counts: dict[str, int]) -> dict[str, int]:
+    """Weak registered images (under ``min_observations``) with features and verified pairs that the refined
+    map cannot check: fewer than ``max(min_observations, 6)`` 2D-3D correspondences; name -> correspondences
+    (see ``keep_unverified``).  A featureless or unmatched frame is not among them: it is lost."""
+    import pycolmap
+
+    registered = _registered(rec)
+    weak = [im for im in registered if im.num_points3D < cfg.min_observations
+            and keypoints.get(im.name, 0) > 0 and pair_counts.get(im.name, 0) > 0]
+    if not weak or not cfg.keep_unverified:
+        return {}
+    strong = [im.image_id for im in registered if im.num_points3D >= cfg.min_observations]
+    out = {}
+    with pycolmap.Database.open(database) as db:
+        for image in weak:
+            n = len(_correspondences(rec, db, image, strong)[1])
+            if n < max(cfg.min_observations, 6):
+                out[image.name] = n
+    return out
 
 
 def _resect_weak(rec, database: Path, cfg: RefineConfig, index_of: dict[str, int]) -> dict[str, Any]:
@@ -349,21 +400,7 @@ def _resect_weak(rec, database: Path, cfg: RefineConfig, index_of: dict[str, int
     with pycolmap.Database.open(database) as db:
         for image in weak:
             frame = index_of[image.name]
-            points2D = image.points2D
-            xy: dict[int, np.ndarray] = {}
-            xyz: dict[int, np.ndarray] = {}
-            for other_id in strong:
-                if not db.exists_two_view_geometry(image.image_id, other_id):
-                    continue
-                matches = np.asarray(db.read_two_view_geometry(image.image_id, other_id).inlier_matches)
-                other = rec.images[other_id]
-                for a, b in matches.reshape(-1, 2).tolist():
-                    if a in xyz or a >= len(points2D) or b >= other.num_points2D():
-                        continue
-                    p = other.point2D(b)
-                    if p.has_point3D():
-                        xy[a] = points2D[a].xy
-                        xyz[a] = rec.points3D[p.point3D_id].xyz
+            xy, xyz = _correspondences(rec, db, image, strong)
             if len(xyz) < max(cfg.min_observations, 6):
                 info["failed"][frame] = f"{len(xyz)} 2D-3D correspondences"
                 continue
@@ -646,7 +683,9 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     details["resection"] = resections
     with timer.stage("triangulate"):
         rec = _rescue_weak(rec, database, image_root, sparse, cfg, seed, index_of, log, resections)
-    lost += _deregister_weak(rec, cfg, "triangulate", index_of, keypoints, pair_counts)
+    unverified = _unverifiable(rec, database, cfg, keypoints, pair_counts)
+    details["unverified"] = sorted(index_of[name] for name in unverified)
+    lost += _deregister_weak(rec, cfg, "triangulate", index_of, keypoints, pair_counts, unverified)
 
     if cfg.mode == "ba" and rec.num_reg_images() >= 2:
         rounds = []
@@ -665,7 +704,9 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
             rounds.append({**solve, "points3D": int(rec.num_points3D()), "filtered_observations": int(filtered),
                            "focal": float(next(iter(rec.cameras.values())).mean_focal_length()),
                            "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error())})
-            lost += _deregister_weak(rec, cfg, "ba", index_of, keypoints, pair_counts)
+            unverified = _unverifiable(rec, database, cfg, keypoints, pair_counts)
+            details["unverified"] = sorted(set(details["unverified"]) | {index_of[name] for name in unverified})
+            lost += _deregister_weak(rec, cfg, "ba", index_of, keypoints, pair_counts, unverified)
             if rec.num_reg_images() < 2:
                 break
         details["ba"] = {**rounds[-1], "rounds": rounds,
