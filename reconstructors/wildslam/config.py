@@ -57,7 +57,9 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "strongest corners crowd on the distant facades and the translation is lost in the pans (Sim(3) ATE "
         "3.7/15.3/6.3 % of the path); spread over 24 cells the weaker ground corners make it observable "
         "(0.58/0.86/0.58 %).  forward/loop/crowd/drone/rotation (100 frames) and textureless (512x288) moved "
-        "by less than 0.4 points either way (DPVO samples patches uniformly at random)"))
+        "by less than 0.4 points either way (DPVO samples patches uniformly at random).  Cost: at 34 deg per "
+        "frame (rotation preset at 40 frames, the CI gate's) fewer patches survive a turn: 2 models instead of 1 "
+        "(both poor, 21 vs 15 % ATE); forward 40 frames 0.047 -> 0.062 m ATE"))
     use_masks: bool = field(default=True, metadata=_h(
         "never place patches on pixels the sequence's masks/ (or a mask provider) exclude (default true)"))
     # frontend
