@@ -69,6 +69,26 @@ def synth_sequence(tmp_path_factory):
     return make
 
 
+@pytest.fixture(scope="session")
+def synth_loaded(request):
+    """Factory ``synth_loaded(preset, frames, size) -> Sequence`` over :func:`synth_sequence`, skipping the test
+    when the synthetic world or mitsuba (its LLVM back-end) is unavailable."""
+    from wildbench.sequence import Sequence
+
+    try:
+        factory = request.getfixturevalue("synth_sequence")
+    except pytest.FixtureLookupError:
+        pytest.skip("the synth_sequence fixture (synthetic world) is not available")
+
+    def make(preset: str, frames: int, size: tuple[int, int]) -> Sequence:
+        try:
+            return Sequence.load(factory(preset, frames=frames, size=size))
+        except (ImportError, RuntimeError) as exc:  # mitsuba or its LLVM back-end missing
+            pytest.skip(f"cannot render the synthetic world: {exc}")
+
+    return make
+
+
 def run_cli(*args: str) -> "subprocess.CompletedProcess[str]":
     """Run the installed ``wildbench`` console script."""
     import subprocess

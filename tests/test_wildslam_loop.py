@@ -30,19 +30,8 @@ SIZE = (256, 144)
 
 
 @pytest.fixture(scope="module")
-def render(request):
-    try:
-        factory = request.getfixturevalue("synth_sequence")
-    except pytest.FixtureLookupError:
-        pytest.skip("the synth_sequence fixture (synthetic world) is not available")
-
-    def make(preset: str) -> Sequence:
-        try:
-            return Sequence.load(factory(preset, frames=FRAMES[preset], size=SIZE))
-        except (ImportError, RuntimeError) as exc:  # mitsuba or its LLVM back-end missing
-            pytest.skip(f"cannot render the synthetic world: {exc}")
-
-    return make
+def render(synth_loaded):
+    return lambda preset: synth_loaded(preset, FRAMES[preset], SIZE)
 
 
 def _run(seq: Sequence, workdir, **overrides):

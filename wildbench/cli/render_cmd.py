@@ -64,7 +64,7 @@ def render_command(preset: str, frames: str, size: str, fps: str, seed: str, spp
                    out: Path | None, force: bool) -> None:
     """Render PRESET of the synthetic mitsuba world as a sequence folder with full ground truth.
 
-    Presets: forward, rotation, crowd, textureless, loop, far, drone, tour.
+    Presets: forward, rotation, crowd, textureless, loop, far, drone, tour, lookalike.
     Results are cached by (preset, seed, size, frames, fps, spp, fov, generator version).
     """
     import shutil
