@@ -192,8 +192,11 @@ def test_cluster_local_gives_the_same_table(slow_suite, reference_table, tmp_pat
 
 def test_ctrl_c_stops_cleanly_and_says_what_finished(slow_suite, tmp_path):
     out = tmp_path / "cmp"
+    # Ctrl-C as at a terminal: a test run started in the background of a non-interactive shell (nohup ... &)
+    # inherits SIGINT ignored, and so would the compare; restore the default for it
     compare = subprocess.Popen([WILDBENCH, "compare", "--suite", str(slow_suite), "--out", str(out), "--jobs", "2",
-                                "--no-report"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                "--no-report"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and len(list(out.glob("runs/*/*/*/result.json"))) < 2:
         time.sleep(0.05)
