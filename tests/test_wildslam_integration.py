@@ -154,19 +154,25 @@ def test_loop_off_and_on_run_and_are_recorded(tiny_long, tmp_path):
     assert _ate_pct(on.reconstructions[0], tiny_long) < 2.0
 
 
-def test_loop_pgo_with_a_consistent_edge_changes_nothing(tiny_sequence_dir):
-    """A loop edge equal to the current relative pose: the PGO and the pose/depth update are a no-op."""
-    from reconstructors.loop.pgo import relative
-    from reconstructors.loop.sim3 import Sim3
+def _vo_over(seq: Sequence):
+    """A default :class:`PatchVO` that has seen every frame of ``seq`` (no masks, no depth)."""
     from reconstructors.wildslam.frontend import make_estimator
-    from reconstructors.wildslam.loops import LoopCloser
     from reconstructors.wildslam.slam import PatchVO
 
-    seq = Sequence.load(tiny_sequence_dir)
     cfg = WildSlamConfig()
     vo = PatchVO(cfg, seq.intrinsics.K(), seq.width, seq.height, len(seq), make_estimator("klt", cfg))
     for f in range(len(seq)):
         vo.step(f, seq.read_image(f, gray=True))
+    return vo
+
+
+def test_loop_pgo_with_a_consistent_edge_changes_nothing(tiny_sequence_dir):
+    """A loop edge equal to the current relative pose: the PGO and the pose/depth update are a no-op."""
+    from reconstructors.loop.pgo import relative
+    from reconstructors.loop.sim3 import Sim3
+    from reconstructors.wildslam.loops import LoopCloser
+
+    vo = _vo_over(Sequence.load(tiny_sequence_dir))
     g = vo.graph
     closer = LoopCloser(vo)
     q, m = g.keyframes[-1], g.keyframes[0]
@@ -188,15 +194,9 @@ def test_loop_pgo_scale_update_is_consistent(tiny_sequence_dir):
     patches still reproject where they did before into their own frames' neighbours (local consistency)."""
     from reconstructors.loop.pgo import relative
     from reconstructors.loop.sim3 import Sim3
-    from reconstructors.wildslam.frontend import make_estimator
     from reconstructors.wildslam.loops import LoopCloser
-    from reconstructors.wildslam.slam import PatchVO
 
-    seq = Sequence.load(tiny_sequence_dir)
-    cfg = WildSlamConfig()
-    vo = PatchVO(cfg, seq.intrinsics.K(), seq.width, seq.height, len(seq), make_estimator("klt", cfg))
-    for f in range(len(seq)):
-        vo.step(f, seq.read_image(f, gray=True))
+    vo = _vo_over(Sequence.load(tiny_sequence_dir))
     g = vo.graph
     q, m = g.keyframes[-1], g.keyframes[0]
     poses = Sim3.from_se3(g.R[[q, m]], g.t[[q, m]])

@@ -115,13 +115,16 @@ def refine_by_reprojection(Xb: np.ndarray, pa: np.ndarray, za: np.ndarray, K: np
     """
     import cv2
 
-    R, tp = init.R[0], init.t[0] / init.s[0]
-    inliers = np.ones(len(Xb), dtype=bool)
-    for _ in range(rounds):
+    def reprojection_inliers(R: np.ndarray, tp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Points of B in camera A (``R X_b + t'``) and which of them reproject within ``max_error``."""
         cam = Xb @ R.T + tp
         front = cam[:, 2] > 1e-9
         uv = cam[:, :2] / np.where(front, cam[:, 2], 1.0)[:, None] * np.diag(K)[:2] + K[:2, 2]
-        inliers = front & (np.linalg.norm(uv - pa, axis=1) < max_error)
+        return cam, front & (np.linalg.norm(uv - pa, axis=1) < max_error)
+
+    R, tp = init.R[0], init.t[0] / init.s[0]
+    for _ in range(rounds):
+        _cam, inliers = reprojection_inliers(R, tp)
         if inliers.sum() < 6:
             return None
         rvec, _ = cv2.Rodrigues(R)
@@ -129,10 +132,7 @@ def refine_by_reprojection(Xb: np.ndarray, pa: np.ndarray, za: np.ndarray, K: np
                                           K.astype(np.float64), None, rvec.astype(np.float64),
                                           tp.reshape(3, 1).astype(np.float64))
         R, tp = cv2.Rodrigues(rvec)[0], tvec.reshape(3)
-    cam = Xb @ R.T + tp
-    front = cam[:, 2] > 1e-9
-    uv = cam[:, :2] / np.where(front, cam[:, 2], 1.0)[:, None] * np.diag(K)[:2] + K[:2, 2]
-    inliers = front & (np.linalg.norm(uv - pa, axis=1) < max_error)
+    cam, inliers = reprojection_inliers(R, tp)
     if inliers.sum() < 6:
         return None
     ratio = za[inliers] / cam[inliers, 2]

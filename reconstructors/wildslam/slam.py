@@ -159,7 +159,6 @@ class PatchVO:
     def _attach_depth(self, f: int, depth: np.ndarray | None, mask: np.ndarray | None) -> None:
         if not self._prior_enabled or depth is None:
             return
-        g = self.graph
         if not self.initialized:
             self._pending_depth[f] = (depth, mask)
             return
@@ -453,8 +452,8 @@ class PatchVO:
         self.depth_alpha[a] = 1.0
         self._scale_frame = a
         localized = 0
-        for k in kf[1:]:
-            g.R[k], g.t[k] = g.R[kf[kf.index(k) - 1]], g.t[kf[kf.index(k) - 1]]
+        for prev, k in zip(kf[:-1], kf[1:]):
+            g.R[k], g.t[k] = g.R[prev], g.t[prev]  # PnP starts from the previous kept frame
             localized += self._localize(k, hosts_before=k)
             if k in self._pending_depth:
                 self._align_frame_depth(k, *self._pending_depth[k])
