@@ -38,7 +38,7 @@ def _focal_error(result, truth: float) -> float:
 
 @pytest.mark.slow
 def test_glomap_focal_within_3_percent_on_the_room(room, tmp_path):
-    result = initialise_intrinsics(room, tmp_path, CalibConfig(n_init=30), seed=0)
+    result = initialise_intrinsics(room, tmp_path, CalibConfig(n_init=30, mappers=("glomap",)), seed=0)
     truth = room.intrinsics.focal
     err = _focal_error(result, truth)
     print(f"calib room 320x240: path {result.path}, focal {result.intrinsics.focal:.2f} vs {truth:.2f} "
@@ -55,20 +55,18 @@ def test_glomap_focal_within_3_percent_on_the_room(room, tmp_path):
     assert {s["name"] for s in record["stages"]} >= {"calib.select", "calib.features", "calib.glomap"}
 
 
-TOUR_XFAIL = pytest.mark.xfail(strict=False, reason=(
-    "open (issue 7): since the synthetic generator v5 removed the tour's 180-degree cuts, its start is a plaza "
-    "walked looking sideways; only 15 of the 29 selected frames register and GLOMAP's focal varies with the seed "
-    "(+4.8/+15.8/+0.03/+9.2 % for seeds 0-3, one thread; incremental on the same frames +0.3/0.0/+2.3/-0.6 %)"))
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("preset", ["forward", pytest.param("tour", marks=TOUR_XFAIL), "crowd"])
-def test_glomap_focal_within_3_percent_on_synthetic_presets(request, preset, tmp_path):
+@pytest.mark.parametrize("preset", ["forward", "tour", "crowd"])
+def test_focal_within_3_percent_on_synthetic_presets(request, preset, tmp_path):
+    """The product default (GLOMAP, incremental, cross-check) on the synthetic presets.
+
+    The tour opens on a plaza walked looking sideways (buildings 45 m away, pans of +-30 deg): GLOMAP's focal
+    there is 4-16 % too long depending on the seed, incremental mapping's within 1.3 %; the cross-check keeps
+    the camera that explains the frames both registered best."""
     from reconstructors.priors import make_mask_provider
     from tests.test_priors_masks import SYNTH_CONFIG, synth_or_skip
 
-    # the tour opens on a 15 s plaza (grass, buildings 45 m away) that GLOMAP cannot register: give the
-    # init 24 s of it at 2 fps, as its 600-frame scan would on the full video, so it reaches the street
+    # the tour: 24 s at 2 fps, as its 600-frame scan would see on the full video (plaza, then the street)
     config = {"frames": 48, "fps": 2.0} if preset == "tour" else {}
     seq = synth_or_skip(request, preset, **config)
     masks = make_mask_provider("oracle", seq)
@@ -76,10 +74,18 @@ def test_glomap_focal_within_3_percent_on_synthetic_presets(request, preset, tmp
     truth = seq.intrinsics.focal
     err = _focal_error(result, truth)
     size = "x".join(map(str, SYNTH_CONFIG["size"]))
-    print(f"calib synth {preset} {size} ({len(seq)} frames): path {result.path}, focal {result.intrinsics.focal:.2f} vs {truth:.2f} "
-          f"({100 * err:.2f}%), {len(result.frames)} frames, {result.wall_s:.1f} s")
-    assert result.path == "glomap", result.reason
+    tried = ", ".join(f"{a['mapper']} {100 * (a['focal'] / truth - 1):+.2f}%" for a in result.attempts if a["ok"])
+    print(f"calib synth {preset} {size} ({len(seq)} frames): path {result.path}, focal {result.intrinsics.focal:.2f} "
+          f"vs {truth:.2f} ({100 * err:.2f}%; {tried}), {len(result.frames)} frames, {result.wall_s:.1f} s")
+    assert [a["mapper"] for a in result.attempts] == ["glomap", "incremental"]
+    assert result.path in ("glomap", "incremental"), result.reason
     assert err < MAX_FOCAL_ERROR
+    checked = [a for a in result.attempts if "reprojection_error_px" in a.get("cross_check", {})]
+    if len(checked) == 2:  # both scored on the same frames: the winner has the lower common-ground error
+        winner = next(a for a in checked if a["mapper"] == result.path)
+        assert winner["cross_check"]["reprojection_error_px"] == min(a["cross_check"]["reprojection_error_px"]
+                                                                     for a in checked)
+        assert "cross-check on the" in result.reason
 
 
 def test_frame_selection_needs_parallax_and_sharpness(room, tmp_path):
@@ -169,8 +175,8 @@ def test_fov_prior_and_config_validation():
 
 
 def test_a_partial_answer_lets_the_next_mapper_try_and_the_better_one_wins(room, tmp_path, monkeypatch):
-    """GLOMAP registering under ``good_registered_ratio`` of the frames: incremental runs too; more frames win,
-    between equals the lower mean reprojection error."""
+    """Without the cross-check: GLOMAP registering under ``good_registered_ratio`` of the frames lets
+    incremental run too; more frames win, between equals the lower mean reprojection error."""
     import types
 
     import reconstructors.calib.init as init
@@ -188,7 +194,7 @@ def test_a_partial_answer_lets_the_next_mapper_try_and_the_better_one_wins(room,
     answers = {}
     monkeypatch.setattr(init, "_build_database", lambda *a, **k: (tmp_path / "db", tmp_path))
     monkeypatch.setattr(init, "_run_mapper", lambda mapper, *a, **k: {0: answers[mapper]})
-    config = CalibConfig(n_init=10, min_registered=3)
+    config = CalibConfig(n_init=10, min_registered=3, cross_check=False)
     frames, _ = init.select_init_frames(room, config)
     n = len(frames)
     cases = [  # (glomap, incremental) as (focal, registered, error) -> expected path
@@ -203,3 +209,57 @@ def test_a_partial_answer_lets_the_next_mapper_try_and_the_better_one_wins(room,
         result = init.initialise_intrinsics(room, tmp_path, config)
         assert result.path == path and [a["mapper"] for a in result.attempts] == tried, result.reason
         assert result.intrinsics.focal == (glomap if path == "glomap" else incremental)[0]
+
+
+def test_the_cross_check_scores_every_answer_on_the_common_frames(room, tmp_path, monkeypatch):
+    """Every mapper runs; answers with too few frames are out; the rest are scored on the frames all of them
+    registered, and the lowest common-ground error wins whatever the mappers' own errors say."""
+    import types
+
+    import reconstructors.calib.init as init
+    from wildbench.colmap_model import image_name
+
+    W, H = room.width, room.height
+    config = CalibConfig(n_init=10, min_registered=3)
+    frames, _ = init.select_init_frames(room, config)
+    n = len(frames)
+
+    def fake_model(focal: float, registered: list[int], error: float):
+        cam = types.SimpleNamespace(model=types.SimpleNamespace(name="SIMPLE_PINHOLE"), width=W, height=H,
+                                    params=[focal, W / 2, H / 2])
+        images = {i: types.SimpleNamespace(name=image_name(room, f), has_pose=True) for i, f in enumerate(registered)}
+        return types.SimpleNamespace(num_reg_images=lambda: len(registered), cameras={1: cam}, images=images,
+                                     num_points3D=lambda: 100, compute_mean_reprojection_error=lambda: error,
+                                     focal=focal)
+
+    answers, scored = {}, []
+
+    def fake_score(model, keep_names, *args, **kwargs):
+        scored.append((model.focal, set(keep_names)))
+        return {"reprojection_error_px": common_error[model.focal], "n_observations": 10, "n_points": 5,
+                "n_frames": len(keep_names), "focal": model.focal}
+
+    monkeypatch.setattr(init, "_build_database", lambda *a, **k: (tmp_path / "db", tmp_path))
+    monkeypatch.setattr(init, "_run_mapper", lambda mapper, *a, **k: {0: answers[mapper]})
+    monkeypatch.setattr(init, "common_ground_score", fake_score)
+    # both complete; GLOMAP's own error is lower, the common-ground score prefers incremental
+    answers["glomap"] = fake_model(150.0, frames, 0.3)
+    answers["incremental"] = fake_model(170.0, frames[1:], 0.5)
+    common_error = {150.0: 0.7, 170.0: 0.55}
+    result = init.initialise_intrinsics(room, tmp_path, config)
+    assert [a["mapper"] for a in result.attempts] == ["glomap", "incremental"]
+    assert result.path == "incremental" and result.intrinsics.focal == 170.0, result.reason
+    names = {image_name(room, f) for f in frames[1:]}
+    assert scored == [(150.0, names), (170.0, names)]  # the same frames for both
+    assert "cross-check on the" in result.reason and "0.550 px" in result.reason
+    assert result.attempts[0]["cross_check"]["reprojection_error_px"] == 0.7
+    # an answer with far fewer frames is not scored: the complete one is used
+    scored.clear()
+    answers["incremental"] = fake_model(170.0, frames[: n // 2], 0.1)
+    result = init.initialise_intrinsics(room, tmp_path, config)
+    assert result.path == "glomap" and scored == [], result.reason
+    assert "excluded" in result.attempts[1]["cross_check"]
+    # a failed mapper leaves the other one alone: no score needed
+    answers["incremental"] = fake_model(170.0, frames[:1], 0.1)  # below min_registered: not accepted
+    result = init.initialise_intrinsics(room, tmp_path, config)
+    assert result.path == "glomap" and not result.attempts[1]["ok"] and scored == []

@@ -7,7 +7,10 @@ stretch at the start of the video is used to estimate it:
    order from the start (at most ``max_scan`` of them).  A frame is a
    candidate when it is sharp: its variance of the Laplacian (on a grey image
    resized to ``analysis_size`` on the longer side) is at least
-   ``sharpness_ratio`` times the median over the scanned frames.  A sharp
+   ``sharpness_ratio`` times the median over its ``sharpness_window``
+   neighbours (blur is a frame worse than its neighbours; a median over the
+   whole scan called the synthetic tour's first 19 frames, a plaza of distant
+   facades, blurry next to the detailed streets that follow).  A sharp
    candidate is selected when the median optical-flow magnitude (OpenCV DIS,
    or Farnebäck) from the previously selected frame is at least
    ``min_flow`` (a fraction of the analysis image's longer side); the paper
@@ -23,11 +26,23 @@ stretch at the start of the video is used to estimate it:
    distortion term of ``SIMPLE_RADIAL`` trades off against the focal length
    (crowd: -9.3% with it, +0.1% without), hence the default.
 3. **Incremental mapping** (``pycolmap.incremental_mapping``) on the same
-   database when GLOMAP fails or registers too few frames; also when its
-   accepted answer registers fewer than ``good_registered_ratio`` of the
-   frames; the answer registering more frames is then used (between
-   equals, the one with the lower mean reprojection error).
-4. **Field-of-view prior** when both fail: ``f = (max(W, H) / 2) / tan(fov / 2)``
+   database when GLOMAP fails or registers too few frames, and by default
+   (``cross_check``) always, as a check of GLOMAP's camera.
+4. **Choice between answers** (``cross_check``): the answers registering at
+   least ``good_registered_ratio`` of the most frames any answer registered
+   are scored on common ground: each is cut to the frames all of them
+   registered, its points are re-triangulated from the same database matches
+   (``pycolmap.triangulate_points``) and bundle-adjusted with the focal length
+   free; the lowest mean reprojection error wins.  Why: on the synthetic
+   tour's plaza (buildings 45 m away, pans of +-30 deg) GLOMAP registers every
+   frame with a focal length 4-16 % too long, incremental mapping 0-0.7 %; the
+   mappers' own reprojection errors (different points, different filters)
+   picked the wrong one about half the time, the common-ground score every
+   time (0.48-0.71 px vs 0.34-0.57 px).  With ``cross_check`` off, the next
+   mapper only runs when an answer registers fewer than
+   ``good_registered_ratio`` of the selected frames, and the mappers' own
+   errors decide.
+5. **Field-of-view prior** when both fail: ``f = (max(W, H) / 2) / tan(fov / 2)``
    with ``fov_prior_deg`` = 65° on the longer side, about a phone's main camera
    in landscape video (COLMAP's own default, 1.2 * max(W, H), is 45°).
 
@@ -69,7 +84,10 @@ class CalibConfig:
     min_flow: float = field(default=0.03, metadata={
         "help": "median flow from the previous selected frame, as a fraction of the longer image side"})
     sharpness_ratio: float = field(default=0.5, metadata={
-        "help": "a frame is sharp when its variance of Laplacian >= this times the median of the scanned frames"})
+        "help": "a frame is sharp when its variance of Laplacian >= this times the median over its "
+                "sharpness_window neighbours"})
+    sharpness_window: int = field(default=31, metadata={
+        "help": "frames (centred) over which the median sharpness is taken; 0 = all scanned frames"})
     camera_model: Literal["SIMPLE_PINHOLE", "SIMPLE_RADIAL"] = field(default="SIMPLE_PINHOLE", metadata={
         "help": "shared camera model estimated (principal point fixed at the centre); the paper assumes a pinhole "
                 "without distortion, SIMPLE_RADIAL adds one distortion term for real lenses"})
@@ -84,11 +102,15 @@ class CalibConfig:
     min_registered_ratio: float = field(default=0.3, metadata={
         "help": "... and at least this fraction of the selected frames"})
     good_registered_ratio: float = field(default=0.8, metadata={
-        "help": "an accepted answer registering fewer than this fraction of the selected frames lets the next "
-                "mapper try too; the answer registering more frames wins, between equals the one with the lower "
-                "mean reprojection error.  Synthetic tour start (29 frames, seeds 0-3): GLOMAP and incremental each "
-                "registered 15; GLOMAP's focal was off by +4.8/+15.8/+0.03/+9.2 %, incremental's by "
-                "+0.3/0.0/+2.3/-0.6 %, and the lower reprojection error picked the better one every time"})
+        "help": "cross_check: answers registering fewer than this fraction of the most frames any answer "
+                "registered are out of the choice; without cross_check: an accepted answer registering fewer than "
+                "this fraction of the selected frames lets the next mapper try too, the answer registering more "
+                "frames wins, between equals the one with the lower mean reprojection error"})
+    cross_check: bool = field(default=True, metadata={
+        "help": "run every mapper and keep the camera that explains the frames all answers registered best: "
+                "re-triangulated from the same matches, bundle-adjusted, lowest mean reprojection error (synthetic "
+                "tour plaza: GLOMAP +4-16 % focal error, incremental 0-0.7 %, this score picked the better one in "
+                "6 of 6 runs; see the module doc)"})
     min_fov_deg: float = field(default=10.0, metadata={"help": "reject estimates with a narrower field of view"})
     max_fov_deg: float = field(default=150.0, metadata={"help": "reject estimates with a wider field of view"})
     fov_prior_deg: float = field(default=65.0, metadata={"help": "fallback field of view on the longer side"})
@@ -99,6 +121,8 @@ class CalibConfig:
     def __post_init__(self) -> None:
         if self.n_init < 2:
             raise ValueError(f"n_init must be >= 2, got {self.n_init}")
+        if self.sharpness_window < 0:
+            raise ValueError(f"sharpness_window must be >= 0, got {self.sharpness_window}")
         if self.flow not in ("dis", "farneback"):
             raise ValueError(f"flow must be dis or farneback, got {self.flow!r}")
         unknown = set(self.mappers) - {"glomap", "incremental"}
@@ -171,7 +195,13 @@ def select_init_frames(sequence: Sequence, config: CalibConfig,
     n_scan = min(len(sequence), config.max_scan)
     images = [_analysis_image(sequence, i, config.analysis_size) for i in range(n_scan)]
     sharp = np.array([sharpness(g) for g in images])
-    threshold = config.sharpness_ratio * float(np.median(sharp))
+    if 0 < config.sharpness_window < n_scan:
+        from scipy.ndimage import median_filter
+
+        local = median_filter(sharp, size=config.sharpness_window, mode="nearest")
+    else:
+        local = np.full_like(sharp, np.median(sharp))
+    threshold = config.sharpness_ratio * local
     is_sharp = sharp >= threshold
     min_flow_px = config.min_flow * max(images[0].shape)
     selected: list[int] = []
@@ -187,7 +217,8 @@ def select_init_frames(sequence: Sequence, config: CalibConfig,
             progress("calib.select", len(selected), config.n_init)
             if len(selected) >= config.n_init:
                 break
-    stats = {"n_scanned": n_scan, "n_blurry": int(np.sum(~is_sharp)), "sharpness_threshold": threshold,
+    stats = {"n_scanned": n_scan, "n_blurry": int(np.sum(~is_sharp)),
+             "sharpness_threshold": float(np.median(threshold)), "sharpness_window": config.sharpness_window,
              "min_flow_px": min_flow_px, "analysis_size": config.analysis_size, "flow": config.flow,
              "median_selected_flow": float(np.median(flows)) if flows else 0.0, "n_selected": len(selected)}
     return selected, stats
@@ -256,6 +287,102 @@ def _run_mapper(mapper: str, database: Path, image_root: Path, out: Path, config
     return pycolmap.incremental_mapping(database, image_root, out, options)
 
 
+def _attempt_mapper(mapper: str, sequence: Sequence, frames: list[int], database: Path, image_root: Path,
+                    work: Path, config: CalibConfig, seed: int, need: int,
+                    watch: Stopwatch) -> tuple[dict[str, Any], Intrinsics | None, Any]:
+    """Run one mapper; returns (the attempt's record, its camera, its largest model); ``ok`` says if accepted."""
+    m0 = time.perf_counter()
+    attempt: dict[str, Any] = {"mapper": mapper, "ok": False}
+    try:
+        with watch.stage(f"calib.{mapper}"):
+            models = _run_mapper(mapper, database, image_root, work / mapper, config, seed)
+    except Exception as exc:  # pycolmap raises plain RuntimeErrors
+        models = {}
+        attempt["reason"] = f"{mapper} raised: {exc}"
+    attempt["wall_s"] = time.perf_counter() - m0
+    attempt["n_models"] = len(models)
+    if not models:
+        attempt.setdefault("reason", f"{mapper} produced no model")
+        return attempt, None, None
+    best = max(models.values(), key=lambda r: r.num_reg_images())
+    n_reg = int(best.num_reg_images())
+    camera = camera_to_intrinsics(next(iter(best.cameras.values())))
+    W, H = sequence.width, sequence.height
+    fov = _fov_deg(camera.focal, W, H)
+    index_of = {image_name(sequence, i): i for i in frames}
+    registered = sorted(index_of[im.name] for im in best.images.values() if im.has_pose and im.name in index_of)
+    attempt.update(n_registered=n_reg, focal=camera.focal, fov_deg=fov, intrinsics=camera.to_dict(),
+                   registered=registered, n_points=int(best.num_points3D()),
+                   reprojection_error_px=float(best.compute_mean_reprojection_error()))
+    if n_reg < need:
+        attempt["reason"] = f"{mapper} registered {n_reg} of {len(frames)} frames (need {need})"
+    elif not config.min_fov_deg <= fov <= config.max_fov_deg:
+        attempt["reason"] = (f"{mapper} focal {camera.focal:.1f} px gives a {fov:.1f}° field of view, "
+                             f"outside [{config.min_fov_deg}, {config.max_fov_deg}]")
+    else:
+        attempt["ok"] = True
+        attempt["reason"] = f"{mapper} registered {n_reg} of {len(frames)} frames"
+    return attempt, camera, best
+
+
+def common_ground_score(model: Any, keep_names: set[str], database: Path, image_root: Path, out: Path, *,
+                        seed: int, num_threads: int) -> dict[str, Any]:
+    """Score a mapper's answer on given frames: its poses for ``keep_names`` only, points re-triangulated from
+    the database's matches, bundle adjustment with the intrinsics free; mean reprojection error and counts."""
+    import pycolmap
+
+    cut = pycolmap.Reconstruction(model)
+    for frame_id in {im.frame_id for im in cut.images.values() if im.has_pose and im.name not in keep_names}:
+        cut.deregister_frame(frame_id)
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir(parents=True)
+    options = pycolmap.IncrementalPipelineOptions(num_threads=num_threads, random_seed=seed)
+    refined = pycolmap.triangulate_points(cut, database, image_root, out, True, options, True)
+    n_obs = int(sum(p.track.length() for p in refined.points3D.values()))
+    return {"reprojection_error_px": float(refined.compute_mean_reprojection_error()), "n_observations": n_obs,
+            "n_points": int(refined.num_points3D()), "n_frames": int(refined.num_reg_images()),
+            "focal": float(camera_to_intrinsics(next(iter(refined.cameras.values()))).focal)}
+
+
+def _cross_check(accepted: list[tuple[dict[str, Any], Intrinsics, Any]], sequence: Sequence, database: Path,
+                 image_root: Path, work: Path, config: CalibConfig,
+                 seed: int) -> tuple[dict[str, Any], Intrinsics, str]:
+    """The accepted answer whose camera explains the common frames best (see the module doc)."""
+    most = max(a["n_registered"] for a, _, _ in accepted)
+    eligible = [a for a in accepted if a[0]["n_registered"] >= config.good_registered_ratio * most]
+    for attempt, _, _ in accepted:
+        if all(attempt is not e[0] for e in eligible):
+            attempt["cross_check"] = {"excluded": f"registered {attempt['n_registered']} < "
+                                                  f"{config.good_registered_ratio:g} x {most}"}
+    if len(eligible) == 1:
+        attempt, camera, _ = eligible[0]
+        return attempt, camera, f"cross-check: only {attempt['mapper']} registered enough frames"
+    common = set.intersection(*(set(a["registered"]) for a, _, _ in eligible))
+    if len(common) < config.min_registered:
+        attempt, camera, _ = max(eligible, key=lambda a: a[0]["n_registered"])
+        return attempt, camera, (f"cross-check: the answers share {len(common)} frames (< {config.min_registered}), "
+                                 f"the one registering most is used")
+    keep = {image_name(sequence, i) for i in common}
+    scored = []
+    for attempt, camera, model in eligible:
+        try:
+            score = common_ground_score(model, keep, database, image_root, work / f"{attempt['mapper']}_check",
+                                        seed=seed, num_threads=config.num_threads)
+        except Exception as exc:  # pycolmap raises plain RuntimeErrors
+            attempt["cross_check"] = {"failed": str(exc)}
+            continue
+        attempt["cross_check"] = score
+        scored.append((score["reprojection_error_px"], attempt, camera))
+    if not scored:
+        attempt, camera, _ = max(eligible, key=lambda a: a[0]["n_registered"])
+        return attempt, camera, "cross-check failed for every answer; the one registering most is used"
+    error, attempt, camera = min(scored, key=lambda s: s[0])
+    table = ", ".join(f"{a['mapper']} {e:.3f} px" for e, a, _ in scored)
+    return attempt, camera, (f"cross-check on the {len(common)} common frames (re-triangulated, bundle-adjusted "
+                             f"mean reprojection error): {table}")
+
+
+
 def initialise_intrinsics(sequence: Sequence, workdir: str | Path, config: CalibConfig | None = None, *,
                           seed: int = 0, progress: Progress = null_progress,
                           mask_provider: Any | None = None) -> CalibResult:
@@ -289,51 +416,30 @@ def initialise_intrinsics(sequence: Sequence, workdir: str | Path, config: Calib
         if database is not None:
             need = max(config.min_registered, math.ceil(config.min_registered_ratio * len(frames)))
             good = math.ceil(config.good_registered_ratio * len(frames))
-            accepted: list[tuple[dict[str, Any], Intrinsics]] = []
+            accepted: list[tuple[dict[str, Any], Intrinsics, Any]] = []
             for mapper in config.mappers:
-                m0 = time.perf_counter()
-                attempt: dict[str, Any] = {"mapper": mapper, "ok": False}
-                try:
-                    with watch.stage(f"calib.{mapper}"):
-                        models = _run_mapper(mapper, database, image_root, work / mapper, config, seed)
-                except Exception as exc:
-                    models = {}
-                    attempt["reason"] = f"{mapper} raised: {exc}"
-                attempt["wall_s"] = time.perf_counter() - m0
-                attempt["n_models"] = len(models)
-                if models:
-                    best = max(models.values(), key=lambda r: r.num_reg_images())
-                    n_reg = int(best.num_reg_images())
-                    camera = camera_to_intrinsics(next(iter(best.cameras.values())))
-                    fov = _fov_deg(camera.focal, W, H)
-                    index_of = {image_name(sequence, i): i for i in frames}
-                    registered = sorted(index_of[im.name] for im in best.images.values()
-                                        if im.has_pose and im.name in index_of)
-                    attempt.update(n_registered=n_reg, focal=camera.focal, fov_deg=fov,
-                                   intrinsics=camera.to_dict(), registered=registered,
-                                   n_points=int(best.num_points3D()),
-                                   reprojection_error_px=float(best.compute_mean_reprojection_error()))
-                    if n_reg < need:
-                        attempt["reason"] = f"{mapper} registered {n_reg} of {len(frames)} frames (need {need})"
-                    elif not config.min_fov_deg <= fov <= config.max_fov_deg:
-                        attempt["reason"] = (f"{mapper} focal {camera.focal:.1f} px gives a {fov:.1f}° field of view, "
-                                             f"outside [{config.min_fov_deg}, {config.max_fov_deg}]")
-                    else:
-                        attempt["ok"] = True
-                        attempt["reason"] = f"{mapper} registered {n_reg} of {len(frames)} frames"
-                        attempts.append(attempt)
-                        accepted.append((attempt, camera))
-                        if n_reg >= good:
-                            break
-                        reasons.append(f"{attempt['reason']} (< {good}: trying the next mapper too)")
-                        continue
-                elif "reason" not in attempt:
-                    attempt["reason"] = f"{mapper} produced no model"
+                attempt, camera, model = _attempt_mapper(mapper, sequence, frames, database, image_root, work,
+                                                         config, seed, need, watch)
                 attempts.append(attempt)
-                reasons.append(attempt["reason"])
+                if not attempt["ok"]:
+                    reasons.append(attempt["reason"])
+                    continue
+                accepted.append((attempt, camera, model))
+                if config.cross_check:
+                    continue
+                if attempt["n_registered"] >= good:
+                    break
+                reasons.append(f"{attempt['reason']} (< {good}: trying the next mapper too)")
             if accepted:
-                # more frames wins; between equals, the lower mean reprojection error (same frames, better fit)
-                attempt, camera = max(accepted, key=lambda a: (a[0]["n_registered"], -a[0]["reprojection_error_px"]))
+                if config.cross_check and len(accepted) > 1:
+                    with watch.stage("calib.cross_check"):
+                        attempt, camera, why = _cross_check(accepted, sequence, database, image_root, work,
+                                                            config, seed)
+                    reasons.append(why)
+                else:
+                    # more frames wins; between equals, the lower mean reprojection error (same frames, better fit)
+                    attempt, camera, _ = max(accepted, key=lambda a: (a[0]["n_registered"],
+                                                                      -a[0]["reprojection_error_px"]))
                 why = "; ".join(reasons + [f"using {attempt['mapper']}: {attempt['reason']}"])
                 return CalibResult(intrinsics=camera, path=attempt["mapper"], reason=why, frames=frames,
                                    n_registered=attempt["n_registered"], attempts=attempts, selection=selection,
