@@ -77,9 +77,15 @@ def test_refine_triangulate_is_recorded_and_keeps_frames(tiny_sequence_dir, tmp_
     model = r["models"][0]
     assert model["refined"] is True and model["registered_after"] == model["registered_before"] - model["n_lost"]
     assert r["lost_frames"] == [f["frame_index"] for f in model["lost"]]
-    assert abs(model["focal_after"] - seq.intrinsics.focal) / seq.intrinsics.focal < 0.03
+    # known intrinsics (calib path sequence) are held by default (refine_focal=auto)
+    assert r["refine_focal"] is False and model["focal_after"] == model["focal_before"] == seq.intrinsics.focal
     assert out.details["registered"] == sum(m["registered_after"] for m in r["models"])
     assert any(s.name.startswith("refine/") for s in out.stages)
+    # refine_focal=on refines them anyway
+    freed = _run(seq, tmp_path / "on", depth="off", refine="triangulate", refine_focal="on").details["refine"]
+    assert freed["refine_focal"] is True
+    focal = freed["models"][0]["focal_after"]
+    assert focal != seq.intrinsics.focal and abs(focal - seq.intrinsics.focal) / seq.intrinsics.focal < 0.03
 
 
 def test_refine_failure_keeps_the_unrefined_model(tiny_sequence_dir, tmp_path, monkeypatch):

@@ -15,7 +15,8 @@ Steps, each timed as a :class:`wildbench.timing.StageTiming`:
    ``pycolmap.triangulate_points(clear_points=True, refine_intrinsics=True)``
    re-triangulates every track with the poses held fixed while bundle
    adjustment refines the shared focal length (and, with
-   ``refine_extra_params``, the distortion; never the principal point).
+   ``refine_extra_params``, the distortion; never the principal point;
+   with ``refine_focal`` off the camera is held as given).
    Fixed poses cannot correct a focal error the SLAM poses absorbed (a turn
    seen with a too-long focal is tracked as a smaller rotation, which the
    re-triangulation then confirms): on the synthetic tour (256x144) the
@@ -131,6 +132,9 @@ class RefineConfig(ReconstructorConfig):
     single_focal: bool = field(default=True, metadata=_help(
         "a PINHOLE camera with fx = fy is refined with one focal length (as SIMPLE_PINHOLE) and returned as PINHOLE "
         "with fx = fy; false: fx and fy are refined separately"))
+    refine_focal: bool = field(default=True, metadata=_help(
+        "refine the camera (focal length and distortion) in the re-triangulation and BA; false holds it as "
+        "given, e.g. known intrinsics (wildslam's refine_focal=auto does so)"))
     refine_extra_params: bool = field(default=True, metadata=_help(
         "also refine the camera's distortion parameters (none for PINHOLE models); the principal point stays"))
     ba_max_iterations: int = field(default=100, metadata=_help("full BA: Levenberg-Marquardt iterations (Ceres)"))
@@ -442,7 +446,8 @@ def _rescue_weak(rec, database: Path, image_root: Path, sparse: Path, cfg: Refin
             break
         with log.capture("triangulate after resection"):
             rec = pycolmap.triangulate_points(rec, database, image_root, sparse, clear_points=False,
-                                              options=_triangulation_options(cfg, seed), refine_intrinsics=True)
+                                              options=_triangulation_options(cfg, seed),
+                                              refine_intrinsics=cfg.refine_focal)
         records[-1]["observations_after"] = {index_of[im.name]: int(im.num_points3D) for im in _registered(rec)
                                              if index_of[im.name] in info["weak"]}
     return rec
@@ -549,9 +554,9 @@ def _ba_options(cfg: RefineConfig):
     import pycolmap
 
     options = pycolmap.BundleAdjustmentOptions()
-    options.refine_focal_length = True
+    options.refine_focal_length = cfg.refine_focal
     options.refine_principal_point = False
-    options.refine_extra_params = cfg.refine_extra_params
+    options.refine_extra_params = cfg.refine_focal and cfg.refine_extra_params
     options.refine_rig_from_world = True
     options.refine_sensor_from_rig = False
     options.refine_points3D = True
@@ -572,9 +577,9 @@ def _triangulation_options(cfg: RefineConfig, seed: int):
     options.mapper.random_seed = _seed(seed)
     options.triangulation.random_seed = _seed(seed)
     options.min_num_matches = cfg.min_num_inliers
-    options.ba_refine_focal_length = True
+    options.ba_refine_focal_length = cfg.refine_focal
     options.ba_refine_principal_point = False
-    options.ba_refine_extra_params = cfg.refine_extra_params
+    options.ba_refine_extra_params = cfg.refine_focal and cfg.refine_extra_params
     options.ba_use_gpu = False
     options.extract_colors = False
     return options
@@ -668,7 +673,7 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     with timer.stage("triangulate"), log.capture("triangulate"):
         rec = pycolmap.triangulate_points(rec, database, (sequence.root / "images").resolve(), sparse,
                                           clear_points=True, options=_triangulation_options(cfg, seed),
-                                          refine_intrinsics=True)
+                                          refine_intrinsics=cfg.refine_focal)
     progress("triangulate", 1, 1)
     if rec.num_points3D() == 0:
         details["log_tail"] = log.tail(40)
@@ -696,7 +701,7 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
                 if k > 0:  # re-triangulate every track from the adjusted poses (held fixed here)
                     rec = pycolmap.triangulate_points(rec, database, (sequence.root / "images").resolve(), sparse,
                                                       clear_points=True, options=_triangulation_options(cfg, seed),
-                                                      refine_intrinsics=True)
+                                                      refine_intrinsics=cfg.refine_focal)
                 solve = _bundle_adjust(rec, cfg, poses, sigma, index_of)
                 filtered = pycolmap.ObservationManager(rec).filter_all_points3D(cfg.max_reproj_error, 0.0)
                 rec = _rescue_weak(rec, database, image_root, sparse, cfg, seed, index_of, log, resections)

@@ -191,6 +191,10 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "sequential +/-20 and loop pairs, re-triangulation with the SLAM poses refining the shared focal); "
         "ba: then a full bundle adjustment.  A model that cannot be refined is kept unrefined (reason in "
         "details.refine); frames the refinement loses are listed there, never hidden"))
+    refine_focal: Literal["auto", "on", "off"] = field(default="auto", metadata=_h(
+        "does the post-refinement refine the camera: auto (default) holds known intrinsics (calib path given or "
+        "sequence) and refines estimated ones (self-calibration, field-of-view prior); on; off.  Synthetic "
+        "rotation preset (100 frames, known focal): refining it moved the focal 0.3-4.2 % off"))
 
     def __post_init__(self) -> None:
         for key in ("n_patches", "patch_lifetime", "removal_window", "optimization_window", "init_frames",

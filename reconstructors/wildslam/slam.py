@@ -751,12 +751,16 @@ class WildSlamReconstructor(Reconstructor):
                 reconstructions.append(build_reconstruction(intr, names, R, t, image_ids=[int(i) + 1 for i in frames]))
                 sizes.append(len(frames))
         refine_records: list[dict] = []
+        # known intrinsics are held by default (refine_focal=auto): refining them only adds the SLAM's errors
+        refine_focal = cfg.refine_focal == "on" or (cfg.refine_focal == "auto"
+                                                    and calib.path not in ("given", "sequence"))
         loop_pairs = [(a["query"], a["match"]) for m in models if m.loops is not None for a in m.loops.accepted]
         if cfg.refine != "off":
             for k, rec in enumerate(reconstructions):
                 try:
                     res = refine_reconstruction(sequence, rec, workdir / "refine" / str(k), loop_pairs=loop_pairs,
-                                                config=RefineConfig(mode=cfg.refine), seed=seed, progress=progress)
+                                                config=RefineConfig(mode=cfg.refine, refine_focal=refine_focal),
+                                                seed=seed, progress=progress)
                 except ReconstructionFailed as exc:
                     refine_records.append({"model": k, "refined": False, "reason": f"kept unrefined: {exc}"})
                     continue
@@ -785,7 +789,7 @@ class WildSlamReconstructor(Reconstructor):
                       "accepted": sum(len(m.loops.accepted) for m in models if m.loops is not None),
                       "rejected": sum(len(m.loops.rejected) for m in models if m.loops is not None),
                       "models": [m.loops.summary() for m in models if m.loops is not None]},
-            "refine": {"mode": cfg.refine, "models": refine_records,
+            "refine": {"mode": cfg.refine, "refine_focal": refine_focal, "models": refine_records,
                        "lost_frames": sorted(f["frame_index"] for r in refine_records for f in r.get("lost", []))},
         }
         if registered < n:
