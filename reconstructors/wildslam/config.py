@@ -81,6 +81,9 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     appearance_size: int = field(default=7, metadata=_h("side of the appearance snippet used for the NCC weight (px, default 7)"))
     # backend
     ba_iterations: int = field(default=2, metadata=_h("LM iterations per new frame (default 2; DPVO runs 2 BA iterations per update)"))
+    final_iterations: int = field(default=12, metadata=_h(
+        "LM iterations over the last window when a model ends (end of the video or a break; DPVO's terminate() "
+        "runs 12 updates): the last frames otherwise get fewer iterations than every other frame; 0 = none"))
     robust_loss: Literal["huber", "cauchy", "none"] = field(default="cauchy", metadata=_h(
         "robust loss on reprojection errors (default cauchy; DPVO relies on its learned weights instead). "
         "Huber let a few gross LK outliers bend a sharp turn of the synthetic textureless walk: 8.1% against "
@@ -201,6 +204,8 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
                     "ba_iterations", "patch_size", "appearance_size", "klt_window"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key}={getattr(self, key)} must be >= 1")
+        if self.final_iterations < 0:
+            raise ValueError(f"final_iterations={self.final_iterations} must be >= 0")
         if self.patch_size % 2 == 0 or self.appearance_size % 2 == 0:
             raise ValueError("patch_size and appearance_size must be odd")
         if self.init_frames < 2:

@@ -85,6 +85,16 @@ class LoopCloser:
                 self._describe(k)
                 self._described = k
 
+    def finish(self) -> None:
+        """The model ends: describe (and query with) its keyframes still open to culling, which
+        :meth:`after_step` holds back while a later frame could remove them."""
+        if not self.vo.initialized:
+            return
+        for k in self.vo.graph.keyframes:
+            if k > self._described and k in self._gray:
+                self._describe(k)
+                self._described = k
+
     def _describe(self, k: int) -> None:
         _kp, des = self.sift.detectAndCompute(self._gray[k], None)
         des = np.zeros((0, 128), np.float32) if des is None else des

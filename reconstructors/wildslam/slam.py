@@ -594,6 +594,17 @@ class PatchVO:
             g.remove_keyframe(k)
             self.stats.keyframes_culled += 1
 
+    def finish(self) -> None:
+        """The model ends (end of the video or a break): ``final_iterations`` more BA iterations over the last
+        window, then the loop closer sees the keyframes no later frame can cull any more."""
+        if not self.initialized:
+            return
+        if self.cfg.final_iterations:
+            self._optimize(self.cfg.final_iterations)
+        if self.loops is not None:
+            with self.timer.stage("loop"):
+                self.loops.finish()
+
     # -- output ------------------------------------------------------------
     def poses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(frame indices, R, t) of every frame this model accepted."""
@@ -724,6 +735,7 @@ class WildSlamReconstructor(Reconstructor):
                 attempts.append(vo.stats)
                 if vo.initialized:  # the model ends before this frame; a new one starts with it
                     vo.graph.forget(f)
+                    vo.finish()
                     breaks.append({"frame": lost.frame, "reason": lost.reason})
                     models.append(vo)
                     vo = new_vo()
@@ -740,6 +752,7 @@ class WildSlamReconstructor(Reconstructor):
         if vo is not None:
             attempts.append(vo.stats)
             if vo.initialized:
+                vo.finish()
                 models.append(vo)
         if not models:
             raise ReconstructionFailed(self._why_not(attempts, last_error), stages=timer.stages)
