@@ -263,3 +263,24 @@ def test_the_cross_check_scores_every_answer_on_the_common_frames(room, tmp_path
     answers["incremental"] = fake_model(170.0, frames[:1], 0.1)  # below min_registered: not accepted
     result = init.initialise_intrinsics(room, tmp_path, config)
     assert result.path == "glomap" and not result.attempts[1]["ok"] and scored == []
+
+
+def test_blur_is_judged_against_the_neighbouring_frames(room, tmp_path):
+    """A stretch of low-detail frames (a plaza of distant facades) is not blur: with the local median
+    (``sharpness_window``) only the frame softer than its neighbours is rejected; the whole-scan median
+    rejected the whole stretch."""
+    import cv2
+
+    copy = tmp_path / "plaza"
+    shutil.copytree(room.root, copy)
+    seq = Sequence.load(copy)
+    for i in range(20):  # the first half: uniformly low detail
+        path = seq.image_path(i)
+        cv2.imwrite(str(path), cv2.GaussianBlur(cv2.imread(str(path)), (0, 0), 2.0 if i != 12 else 6.0))
+    local, stats = select_init_frames(seq, CalibConfig(n_init=50))
+    scan_wide, wide_stats = select_init_frames(seq, CalibConfig(n_init=50, sharpness_window=0))
+    assert wide_stats["n_blurry"] == 20 and min(scan_wide) == 20  # the whole stretch lost
+    assert stats["n_blurry"] == 1 and 12 not in local  # only the really blurred frame
+    assert local[0] == 0 and sum(i < 20 for i in local) >= 8
+    with pytest.raises(ValueError, match="sharpness_window"):
+        CalibConfig(sharpness_window=-1)
