@@ -137,10 +137,14 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "Cauchy scale of the relative depth-prior residual (default 0.1 = 10%; weights recomputed at each BA "
         "call; 0 = plain least squares).  Without it mu=2 with exact oracle depth raised the synthetic forward "
         "ATE from 0.22% to 1.24%: patches on depth edges get the wrong side's prior"))
-    depth_realign: bool = field(default=True, metadata=_h(
-        "re-estimate each frame's alpha_i in every BA from its patches' current depths (median ratio), so the "
-        "prior constrains the shape of a frame's depths, not their scale (default true); false: alpha_i frozen "
-        "when the frame is added, as in the paper"))
+    depth_realign: bool = field(default=False, metadata=_h(
+        "true: re-estimate each frame's alpha_i in every BA from its patches' current depths (median ratio), so "
+        "the prior constrains the shape of a frame's depths, not their scale; false (default): alpha_i frozen "
+        "when the frame is added, as in the paper, so the prior also holds the scale through turns.  Synthetic "
+        "256x144, default priors, refine=off, ATE % true -> false: rotation 100 frames seeds 0/1/2 "
+        "0.81/2.24/0.67 -> 0.83/0.76/0.50, 300 frames 2.78/0.83/1.71 -> 3.03/0.27/1.89; far 100 frames "
+        "0.21/0.64/0.21 -> 0.19/0.52/0.22, 300 frames 0.58 -> 0.55; crowd 100/300 frames 0.39/0.25 -> "
+        "0.47/0.22; tour 300 frames 0.40 -> 0.35; forward, drone, loop (100 frames) within 0.05"))
     # loop closure (issue 8, paper Sec. III-C; see reconstructors/wildslam/loops.py)
     loop: Literal["on", "off"] = field(default="on", metadata=_h(
         "loop closure: place recognition (SIFT + VLAD on the model's own keyframes), Sim(3) verification, "
