@@ -292,3 +292,25 @@ def test_depth_start_without_a_prior_fails_clearly(tiny_sequence_dir, tmp_path):
     seq = Sequence.load(tiny_sequence_dir)
     with pytest.raises(ReconstructionFailed, match="init=depth needs a depth prior"):
         _run(seq, tmp_path, init="depth", depth="off")
+
+
+def test_init_auto_starts_from_the_depth_prior_when_there_is_one(tiny_sequence_dir, tmp_path):
+    seq = Sequence.load(tiny_sequence_dir)
+    assert _run(seq, tmp_path / "auto").details["init"][0] == {"method": "depth", "note": ""}
+    assert _run(seq, tmp_path / "off", depth="off").details["init"][0]["method"] == "two_view"
+    assert _run(seq, tmp_path / "two", init="two_view").details["init"][0]["method"] == "two_view"
+
+
+def test_a_frame_whose_tracks_fade_is_kept_before_initialisation(tiny_sequence_dir, tmp_path):
+    """Before initialisation a frame with too little flow is normally dropped; one into which under
+    ``init_keep_tracked`` of the last kept frame's patches still track is kept anyway (else the next frame
+    may lose tracking): with a flow threshold no frame reaches, only that rule lets the model start."""
+    seq = Sequence.load(tiny_sequence_dir)
+    cfg = {"init_motion_px": 1000.0, "init_frames": 4}
+    out = _run(seq, tmp_path / "keep", **cfg)
+    assert out.details["models"] == 1 and out.details["registered"] == len(seq)
+    assert 0 < out.details["frames_dropped_before_init"][0] < len(seq) - 4
+    with pytest.raises(ReconstructionFailed, match="did not move enough"):
+        _run(seq, tmp_path / "flow_only", init_keep_tracked=0.0, **cfg)
+    with pytest.raises(ValueError, match="init_keep_tracked"):
+        WildSlamConfig(init_keep_tracked=1.0)

@@ -110,14 +110,24 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     motion_damping: float = field(default=0.5, metadata=_h("damping of the linear motion model (default 0.5; DPVO MOTION_DAMPING 0.5)"))
     # initialisation and failure
     init: Literal["auto", "two_view", "depth"] = field(default="auto", metadata=_h(
-        "how a model starts: auto (two-view essential matrix; when that fails for lack of parallax and the run "
-        "has a depth prior, from the depth maps: PnP on the first frame's prior depths, no parallax needed), "
-        "two_view (never from depth), depth (always from depth; needs a depth prior)"))
+        "how a model starts: auto (from the depth maps when the run has a depth prior: PnP on the first kept "
+        "frame's prior depths, no parallax needed; two-view essential matrix when that fails or there is no "
+        "prior), two_view (never from depth), depth (always from depth; needs a depth prior).  Synthetic "
+        "256x144, default priors, refine=off, 16 sequences (rotation, far, forward, crowd, drone, loop, tour; "
+        "100 and 300 frames): a two-view start on a walk towards distant points left a 19-20 deg error in the "
+        "first walking direction (rotation 300 frames seeds 0/2: 8.1/3.8 % ATE), the depth start 0.59/0.79 %; "
+        "two-view first -> depth first: mean ATE 1.11 -> 0.48 %, worst 8.08 -> 0.79 %, 5 better, 6 worse "
+        "(by at most 0.42 points: rotation 300 frames seed 1 0.27 -> 0.69 %)"))
     init_frames: int = field(default=10, metadata=_h(
         "frames with enough motion before initialising (default 10 as in the paper's code; DPVO 8)"))
     init_motion_px: float = field(default=2.0, metadata=_h(
         "before initialisation a frame is kept only if the median flow since the last kept one exceeds this "
         "(full-res px, default 2; DPVO motion_probe 2.0 at 1/4 resolution)"))
+    init_keep_tracked: float = field(default=0.5, metadata=_h(
+        "... or if fewer than this fraction of the last kept frame's patches still track into it (default 0.5): "
+        "a walk towards distant points has little median flow while near patches die; waiting for the flow "
+        "lost tracking before initialisation (synthetic rotation preset, 300 frames, seed 0: 13 of 96 patches "
+        "left at frame 13, the first 14 frames lost); 0 = flow only, as DPVO"))
     init_max_frames: int = field(default=40, metadata=_h(
         "give up initialising (too little parallax) after this many kept frames (default 40)"))
     init_min_parallax_deg: float = field(default=1.0, metadata=_h(
@@ -208,6 +218,8 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
                     "ba_iterations", "patch_size", "appearance_size", "klt_window"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key}={getattr(self, key)} must be >= 1")
+        if not 0.0 <= self.init_keep_tracked < 1.0:
+            raise ValueError(f"init_keep_tracked={self.init_keep_tracked} must be in [0, 1)")
         if self.final_iterations < 0:
             raise ValueError(f"final_iterations={self.final_iterations} must be >= 0")
         if self.patch_size % 2 == 0 or self.appearance_size % 2 == 0:

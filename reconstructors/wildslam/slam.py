@@ -278,7 +278,8 @@ class PatchVO:
                 raise TrackingLost(f, f"frame {f}: only {(w > 0).sum()} patches tracked from frame {prev} "
                                       "before initialisation")
             self.stats.max_probe_flow = max(self.stats.max_probe_flow, flow)
-            if flow < cfg.init_motion_px:
+            fading = (w > 0).sum() < cfg.init_keep_tracked * len(ids)
+            if flow < cfg.init_motion_px and not fading:
                 g.add_dropped(f, prev)
                 self.stats.frames_dropped_before_init += 1
                 return False
@@ -368,38 +369,49 @@ class PatchVO:
 
     # -- initialisation ----------------------------------------------------
     def _initialize(self, f: int) -> None:
-        """Two-view start between the first kept frame and the newest one that still shares enough
-        tracks and parallax with it, then a BA over all kept frames.  When that fails (too little
-        parallax: pure rotation, forward motion towards far points) and the run has a depth prior, the
-        model starts from the depth maps instead (:meth:`_initialize_from_depth`, ``init=auto``)."""
+        """Start the model from the kept frames, by the methods ``init`` names, in order: ``auto`` starts
+        from the depth maps when the run has a depth prior (:meth:`_initialize_from_depth`, no parallax
+        needed) and falls back to the two-view start (:meth:`_initialize_two_view`), without a prior it
+        is two-view only.  While every method fails the model waits for more kept frames, up to
+        ``init_max_frames``."""
+        cfg, g = self.cfg, self.graph
+        if cfg.init == "auto":
+            methods = ("depth", "two_view") if self._prior_enabled else ("two_view",)
+        else:
+            methods = (cfg.init,)
+        failures: list[str] = []
+        for method in methods:
+            if method == "depth" and not self._prior_enabled:
+                failures.append("depth: the run has no depth prior")
+                continue
+            with self.timer.stage("init"):
+                reason = self._initialize_from_depth() if method == "depth" else self._initialize_two_view()
+            if reason is None:
+                self.stats.init_error = "; ".join(failures)
+                self.init_method = method
+                self._finish_initialization()
+                if method == "two_view" and self._prior_enabled:
+                    self._align_pending_depth()
+                return
+            failures.append(f"{method.replace('_', '-')}: {reason}")
+        self.stats.init_error = "; ".join(failures)
+        if len(g.keyframes) >= cfg.init_max_frames:
+            raise TrackingLost(f, f"initialisation failed after {len(g.keyframes)} frames: {self.stats.init_error}")
+
+    def _initialize_two_view(self) -> str | None:
+        """Two-view start between the first kept frame and the newest one that still shares enough tracks
+        and parallax with it, then a BA over all kept frames; None on success, else why it failed."""
         cfg, g = self.cfg, self.graph
         kf = g.keyframes
         a = kf[0]
         reason = "no frame shares tracks with the first one"
-        if cfg.init == "depth":
-            reason = "init=depth"
-        else:
-            with self.timer.stage("init"):
-                for b in reversed(kf[1:]):
-                    sel = (g.e_frame == b) & (g.host(g.e_patch) == a) & (g.e_weight > 0)
-                    reason = self._two_view(a, b, g.e_patch[sel], g.e_target[sel])
-                    if reason is None or reason.startswith("median parallax"):
-                        break  # an older b has even less parallax
-        if reason is not None and self._prior_enabled and cfg.init in ("auto", "depth"):
-            two_view_reason = reason
-            with self.timer.stage("init"):
-                reason = self._initialize_from_depth()
-            if reason is None:
-                self.stats.init_error = "" if cfg.init == "depth" else f"two-view: {two_view_reason}; started from the depth prior"
-                self.init_method = "depth"
-                self._finish_initialization()
-                return
-            reason = f"two-view: {two_view_reason}; depth prior: {reason}"
+        for b in reversed(kf[1:]):
+            sel = (g.e_frame == b) & (g.host(g.e_patch) == a) & (g.e_weight > 0)
+            reason = self._two_view(a, b, g.e_patch[sel], g.e_target[sel])
+            if reason is None or reason.startswith("median parallax"):
+                break  # an older b has even less parallax
         if reason is not None:
-            self.stats.init_error = reason
-            if len(kf) >= cfg.init_max_frames:
-                raise TrackingLost(f, f"initialisation failed after {len(kf)} frames: {reason}")
-            return
+            return reason
         # frames up to b: depths first (poses fixed), then everything; the kept frames after b are then
         # resected one by one (PnP on the patches already reconstructed) and refined; outliers are
         # judged only at the end
@@ -413,14 +425,8 @@ class PatchVO:
         self._optimize(cfg.init_iterations)
         res = self._residuals()
         if len(res) == 0 or np.median(res) > 1.0:
-            self.stats.init_error = f"initial BA did not converge (median residual {np.median(res) if len(res) else np.inf:.2f} px)"
-            if len(kf) >= cfg.init_max_frames:
-                raise TrackingLost(f, f"initialisation failed: {self.stats.init_error}")
-            return
-        self.init_method = "two_view"
-        self._finish_initialization()
-        if self._prior_enabled:
-            self._align_pending_depth()
+            return f"initial BA did not converge (median residual {np.median(res) if len(res) else np.inf:.2f} px)"
+        return None
 
     def _finish_initialization(self) -> None:
         self.initialized = True
