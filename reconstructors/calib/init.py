@@ -35,10 +35,11 @@ stretch at the start of the video is used to estimate it:
    (``pycolmap.triangulate_points``) and bundle-adjusted with the focal length
    free; the lowest mean reprojection error wins.  Why: on the synthetic
    tour's plaza (buildings 45 m away, pans of +-30 deg) GLOMAP registers every
-   frame with a focal length 4-16 % too long, incremental mapping 0-0.7 %; the
-   mappers' own reprojection errors (different points, different filters)
-   picked the wrong one about half the time, the common-ground score every
-   time (0.48-0.71 px vs 0.34-0.57 px).  With ``cross_check`` off, the next
+   frame with a focal length 4-16 % too long, incremental mapping within
+   1.3 %; the mappers' own reprojection errors (different points, different
+   filters) picked the wrong one about half the time, the common-ground score
+   every time (0.48-0.73 px vs 0.34-0.56 px); it also rejects incremental's
+   gross failures (forward -60 %, +418 %; crowd -14 %).  With ``cross_check`` off, the next
    mapper only runs when an answer registers fewer than
    ``good_registered_ratio`` of the selected frames, and the mappers' own
    errors decide.
@@ -109,8 +110,8 @@ class CalibConfig:
     cross_check: bool = field(default=True, metadata={
         "help": "run every mapper and keep the camera that explains the frames all answers registered best: "
                 "re-triangulated from the same matches, bundle-adjusted, lowest mean reprojection error (synthetic "
-                "tour plaza: GLOMAP +4-16 % focal error, incremental 0-0.7 %, this score picked the better one in "
-                "6 of 6 runs; see the module doc)"})
+                "tour, 48/300/1000 frames, 8 runs: GLOMAP up to +16 % focal error, the chosen camera within 1.3 %; "
+                "see the module doc)"})
     min_fov_deg: float = field(default=10.0, metadata={"help": "reject estimates with a narrower field of view"})
     max_fov_deg: float = field(default=150.0, metadata={"help": "reject estimates with a wider field of view"})
     fov_prior_deg: float = field(default=65.0, metadata={"help": "fallback field of view on the longer side"})
