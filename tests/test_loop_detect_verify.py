@@ -3,7 +3,14 @@
 import numpy as np
 
 from reconstructors.loop.detect import LoopDetector, LoopDetectorConfig
-from reconstructors.loop.verify import dense_depth_lookup, relative_sim3
+from reconstructors.loop.verify import (
+    Features,
+    VerifyConfig,
+    dense_depth_lookup,
+    keypoint_depth_lookup,
+    relative_sim3,
+    sift_features,
+)
 from wildbench.geometry import compose, invert
 from wildbench.sequence import Sequence
 
@@ -78,3 +85,34 @@ def test_unrelated_frames_are_not_verified(tiny_sequence_dir):
     result = relative_sim3(seq.read_image(0, gray=True), noise, dense_depth_lookup(seq.read_depth(0)),
                            dense_depth_lookup(np.ones((seq.height, seq.width), np.float32)), seq.intrinsics.K())
     assert not result.accepted
+
+
+def test_stored_features_and_keypoint_depths_verify_like_the_images(tiny_sequence_dir):
+    """What the loop closer keeps per keyframe (features, prior depth at the keypoints) gives the same
+    verification as the images and dense depth maps it replaces."""
+    from reconstructors.priors.scale import sample_depth
+
+    seq = Sequence.load(tiny_sequence_dir)
+    a, b, K, config = 6, 10, seq.intrinsics.K(), VerifyConfig()
+    gray_a, gray_b = seq.read_image(a, gray=True), seq.read_image(b, gray=True)
+    D_a, D_b = seq.read_depth(a), seq.read_depth(b)
+    fa, fb = Features.from_gray(gray_a, config), Features.from_gray(gray_b, config)
+    pts, des = sift_features(gray_a, config)
+    assert fa.descriptors.dtype == np.uint8 and np.array_equal(fa.descriptors.astype(np.float32), des)
+    np.testing.assert_array_equal(fa.points, pts)
+
+    def lookup(D, features):
+        return keypoint_depth_lookup(features.points, sample_depth(D, features.points, pixel_centre=0.0))
+
+    def dense(D):
+        return lambda pixels: sample_depth(D, pixels, pixel_centre=0.0)
+
+    from_images = relative_sim3(gray_a, gray_b, dense(D_a), dense(D_b), K, config, seed=0)
+    from_store = relative_sim3(fa, fb, lookup(D_a, fa), lookup(D_b, fb), K, config, seed=0)
+    assert from_images.accepted and from_store.accepted, (from_images.reason, from_store.reason)
+    assert from_store.reason == from_images.reason
+    for part in ("s", "R", "t"):
+        np.testing.assert_allclose(getattr(from_store.a_from_b, part), getattr(from_images.a_from_b, part), atol=1e-9)
+    # the keypoint lookup knows the keypoints only
+    look = lookup(D_a, fa)
+    assert np.isfinite(look(fa.points[:5])).all() and np.isnan(look(fa.points[:5] + 0.3)).all()

@@ -82,14 +82,32 @@ def sift_features(gray: np.ndarray, config: VerifyConfig) -> tuple[np.ndarray, n
     return pts, des
 
 
-def sift_matches(gray_a: np.ndarray, gray_b: np.ndarray, config: VerifyConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel coordinates (M, 2) of mutual ratio-test SIFT matches in A and B."""
+@dataclass(frozen=True)
+class Features:
+    """One frame's verification keypoints: pixel coordinates (N, 2) and SIFT descriptors (N, 128), kept
+    instead of the image by a caller that verifies the same frame many times (uint8: OpenCV's SIFT values
+    are whole numbers up to 255, so nothing is lost at a quarter of the memory)."""
+
+    points: np.ndarray
+    descriptors: np.ndarray
+
+    @classmethod
+    def from_gray(cls, gray: np.ndarray, config: VerifyConfig) -> "Features":
+        pts, des = sift_features(gray, config)
+        if des is None:
+            return cls(points=np.zeros((0, 2)), descriptors=np.zeros((0, 128), np.uint8))
+        whole = des.min() >= 0 and des.max() <= 255 and np.array_equal(des, np.round(des))
+        return cls(points=pts, descriptors=des.astype(np.uint8) if whole else des)
+
+
+def match_features(a: Features, b: Features, config: VerifyConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel coordinates (M, 2) of mutual ratio-test matches between the features of A and B."""
     import cv2
 
-    pts_a, des_a = sift_features(gray_a, config)
-    pts_b, des_b = sift_features(gray_b, config)
-    if des_a is None or des_b is None or len(pts_a) < 2 or len(pts_b) < 2:
+    pts_a, pts_b = a.points, b.points
+    if len(pts_a) < 2 or len(pts_b) < 2:
         return np.zeros((0, 2)), np.zeros((0, 2))
+    des_a, des_b = a.descriptors.astype(np.float32), b.descriptors.astype(np.float32)
     matcher = cv2.BFMatcher(cv2.NORM_L2)
     ab = matcher.knnMatch(des_a, des_b, k=2)
     ba = matcher.knnMatch(des_b, des_a, k=1)
@@ -100,6 +118,11 @@ def sift_matches(gray_a: np.ndarray, gray_b: np.ndarray, config: VerifyConfig) -
         return np.zeros((0, 2)), np.zeros((0, 2))
     ia, ib = np.array(pairs).T
     return pts_a[ia], pts_b[ib]
+
+
+def sift_matches(gray_a: np.ndarray, gray_b: np.ndarray, config: VerifyConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel coordinates (M, 2) of mutual ratio-test SIFT matches in A and B."""
+    return match_features(Features.from_gray(gray_a, config), Features.from_gray(gray_b, config), config)
 
 
 def refine_by_reprojection(Xb: np.ndarray, pa: np.ndarray, za: np.ndarray, K: np.ndarray, init: Sim3,
@@ -153,11 +176,12 @@ def backproject(pixels: np.ndarray, depth: np.ndarray, K: np.ndarray) -> np.ndar
     return rays * depth[:, None]
 
 
-def relative_sim3(gray_a: np.ndarray, gray_b: np.ndarray, depth_a: DepthLookup, depth_b: DepthLookup,
-                  K: np.ndarray, config: VerifyConfig | None = None, seed: int = 0,
+def relative_sim3(gray_a: np.ndarray | Features, gray_b: np.ndarray | Features, depth_a: DepthLookup,
+                  depth_b: DepthLookup, K: np.ndarray, config: VerifyConfig | None = None, seed: int = 0,
                   scale_depths: tuple[DepthLookup, DepthLookup] | None = None) -> LoopVerification:
     """Verify a loop between frames A and B and estimate ``A_from_B``.
 
+    A and B are grey images or their :class:`Features` (extracted with the same ``config``).
     ``scale_depths``: lookups of A and B whose depths the refined transform takes its scale from (see
     :func:`refine_by_reprojection`); default ``depth_a``, ``depth_b``.
     """
@@ -166,7 +190,9 @@ def relative_sim3(gray_a: np.ndarray, gray_b: np.ndarray, depth_a: DepthLookup, 
     from metrics.align import umeyama
 
     config = config or VerifyConfig()
-    pa, pb = sift_matches(gray_a, gray_b, config)
+    fa = gray_a if isinstance(gray_a, Features) else Features.from_gray(gray_a, config)
+    fb = gray_b if isinstance(gray_b, Features) else Features.from_gray(gray_b, config)
+    pa, pb = match_features(fa, fb, config)
     n_matches = len(pa)
     if n_matches < config.min_matches:
         return LoopVerification(accepted=False, reason=f"only {n_matches} feature matches", n_matches=n_matches)
@@ -229,5 +255,25 @@ def dense_depth_lookup(depth_map: np.ndarray) -> DepthLookup:
         values = depth_map[v[inside], u[inside]].astype(np.float64)
         out[inside] = np.where(values > 0, values, np.nan)
         return out
+
+    return lookup
+
+
+def keypoint_depth_lookup(points: np.ndarray, depths: np.ndarray) -> DepthLookup:
+    """A lookup of depths known at keypoints only (e.g. a depth map sampled at a frame's :class:`Features`):
+    the depth of the keypoint at the queried pixel (within 1e-6 px), NaN elsewhere."""
+    from scipy.spatial import cKDTree
+
+    depths = np.asarray(depths, dtype=np.float64)
+    tree = cKDTree(points) if len(points) else None
+
+    def lookup(pixels: np.ndarray) -> np.ndarray:
+        out = np.full(len(pixels), np.nan)
+        if tree is None or len(pixels) == 0:
+            return out
+        dist, index = tree.query(pixels)
+        hit = dist < 1e-6
+        out[hit] = depths[index[hit]]
+        return np.where(out > 0, out, np.nan)
 
     return lookup

@@ -5,7 +5,8 @@ longer be culled (older than the culling candidate, ``keyframe_index``): OpenCV 
 ``loop_features`` keypoints) on its grey image, then a VLAD vector (:mod:`reconstructors.retrieval`,
 RootSIFT input, ``loop_words`` words).  The vocabulary is trained once, on the model's own first
 ``loop_vocab_frames`` described keyframes (nothing is downloaded or shipped); those keyframes are then
-described with it and every later one as it comes.  The vectors go to
+described with it and every later one as it comes (the keyframe's verification features and its depth
+prior at them and at its patch centres are kept then, not its image or depth map).  The vectors go to
 :class:`~reconstructors.loop.detect.LoopDetector` (skip window, score threshold, 3 consecutive queries with
 consistent matches, suppression of nearby loops).
 
@@ -34,6 +35,7 @@ map shrank 25% over 7 loops).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -42,9 +44,35 @@ import numpy as np
 from reconstructors.loop.detect import LoopCandidate, LoopDetector, LoopDetectorConfig
 from reconstructors.loop.pgo import PoseGraph, odometry_edges, optimize, se3_from_sim3
 from reconstructors.loop.sim3 import Sim3
-from reconstructors.loop.verify import VerifyConfig, relative_sim3
+from reconstructors.loop.verify import Features, VerifyConfig, keypoint_depth_lookup, relative_sim3
 from reconstructors.priors.scale import align_scale_pairs, sample_depth
 from reconstructors.retrieval import make_descriptor
+
+
+@dataclass(frozen=True)
+class _StoredKeyframe:
+    """What loop verification keeps of a described keyframe instead of its image and depth map: the
+    verification features and the depth prior sampled at them and at the frame's patch centres (measured:
+    256x144 93 kB instead of 111 kB, 640x480 0.27 MB instead of 0.92 MB, 1920x1080 0.30 MB instead of
+    6.2 MB)."""
+
+    features: Features
+    prior_at_keypoints: np.ndarray | None  # z-depth of the prior at each keypoint (NaN: none)
+    prior_at_patches: np.ndarray | None  # ... at each patch centre, for the frame's alpha
+
+    @classmethod
+    def of(cls, gray: np.ndarray, depth: np.ndarray | None, patch_centres: np.ndarray,
+           config: VerifyConfig) -> "_StoredKeyframe":
+        features = Features.from_gray(gray, config)
+        if depth is None:
+            return cls(features=features, prior_at_keypoints=None, prior_at_patches=None)
+        return cls(features=features,
+                   prior_at_keypoints=sample_depth(depth, features.points, pixel_centre=0.0),
+                   prior_at_patches=sample_depth(depth, patch_centres, pixel_centre=0.0))
+
+    def prior_lookup(self, alpha: float):
+        """The prior's z-depths at the keypoints, times ``alpha`` (the reconstruction's scale)."""
+        return keypoint_depth_lookup(self.features.points, alpha * self.prior_at_keypoints)
 
 
 class LoopCloser:
@@ -59,8 +87,10 @@ class LoopCloser:
         self.vocab = make_descriptor("vlad", cfg.loop_words, input_norm="rootsift")
         self.fitted = False
         self._backlog: list[tuple[int, np.ndarray]] = []
-        self._gray: dict[int, np.ndarray] = {}
-        self._depth: dict[int, np.ndarray] = {}
+        # grey image and depth map (half precision) of keyframes not described yet (at most the culling window)
+        self._pending: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}
+        self._stored: dict[int, _StoredKeyframe] = {}  # what verification needs of every described keyframe
+        self.verify_config = VerifyConfig()
         self._described = -1  # newest described keyframe
         self.edges: list[tuple[int, int, Sim3]] = []
         self.accepted: list[dict] = []
@@ -71,12 +101,9 @@ class LoopCloser:
     def after_step(self, f: int, image: np.ndarray, depth: np.ndarray | None) -> None:
         """Call after frame ``f`` entered the VO's graph (initialised or not)."""
         g = self.vo.graph
-        self._gray[f] = image
-        if depth is not None:  # half precision: kept for every keyframe of the model (memory grows with it)
-            self._depth[f] = depth.astype(np.float16)
-        for k in [k for k in self._gray if not g.is_keyframe[k]]:  # culled: never described
-            self._gray.pop(k)
-            self._depth.pop(k, None)
+        self._pending[f] = (image, None if depth is None else depth.astype(np.float16))
+        for k in [k for k in self._pending if not g.is_keyframe[k]]:  # culled: never described
+            self._pending.pop(k)
         if not self.vo.initialized:
             return
         permanent = g.keyframes[:max(len(g.keyframes) - self.cfg.keyframe_index - 1, 0)]
@@ -91,12 +118,15 @@ class LoopCloser:
         if not self.vo.initialized:
             return
         for k in self.vo.graph.keyframes:
-            if k > self._described and k in self._gray:
+            if k > self._described and k in self._pending:
                 self._describe(k)
                 self._described = k
 
     def _describe(self, k: int) -> None:
-        _kp, des = self.sift.detectAndCompute(self._gray[k], None)
+        gray, depth = self._pending.pop(k)
+        self._stored[k] = _StoredKeyframe.of(gray, depth, self.vo.graph.centre[self.vo.graph.patch_ids([k])],
+                                             self.verify_config)
+        _kp, des = self.sift.detectAndCompute(gray, None)
         des = np.zeros((0, 128), np.float32) if des is None else des
         if self.fitted:
             self._add(k, des)
@@ -134,23 +164,18 @@ class LoopCloser:
                 return np.full(len(pixels), np.nan)
             return np.asarray(interp(pixels), dtype=np.float64).reshape(-1)
 
-        D = self._depth.get(f)
-        if D is not None:
-            al = align_scale_pairs(sample_depth(D, g.centre[ids], pixel_centre=0.0), g.inv_depth[ids])
+        stored = self._stored[f]
+        if stored.prior_at_patches is not None:
+            al = align_scale_pairs(stored.prior_at_patches, g.inv_depth[ids])
             if al.ok:
-                alpha = al.alpha
-
-                def dense(pixels: np.ndarray) -> np.ndarray:
-                    return alpha * sample_depth(D, pixels, pixel_centre=0.0)
-
-                return dense, "prior", patches
+                return stored.prior_lookup(al.alpha), "prior", patches
         return patches, "patches", patches
 
     def _close(self, c: LoopCandidate) -> None:
         g = self.vo.graph
         q, m = c.query_frame, c.match_frame
         record: dict[str, Any] = {"query": q, "match": m, "score": round(c.score, 4), "support": list(c.support)}
-        if q not in self._gray or m not in self._gray or not (g.is_keyframe[q] and g.is_keyframe[m]):
+        if q not in self._stored or m not in self._stored or not (g.is_keyframe[q] and g.is_keyframe[m]):
             self.rejected.append({**record, "reason": "a frame of the pair is no longer a keyframe"})
             return
         ver, src = self._verify(q, m)
@@ -213,11 +238,12 @@ class LoopCloser:
         if self.cfg.loop_lift == "patches":
             look_q, src_q, look_m, src_m = patch_q, "patches", patch_m, "patches"
         scale_depths = (patch_q, patch_m) if self.cfg.loop_scale_from == "patches" else None
-        ver = relative_sim3(self._gray[q], self._gray[m], look_q, look_m, g.K, VerifyConfig(), seed=self.seed,
+        fq, fm = self._stored[q].features, self._stored[m].features
+        ver = relative_sim3(fq, fm, look_q, look_m, g.K, self.verify_config, seed=self.seed,
                             scale_depths=scale_depths)
         if self.cfg.loop_lift == "best" and src_q == "prior" and src_m == "prior":
-            alt = relative_sim3(self._gray[q], self._gray[m], patch_q, patch_m, g.K, VerifyConfig(),
-                                seed=self.seed, scale_depths=scale_depths)
+            alt = relative_sim3(fq, fm, patch_q, patch_m, g.K, self.verify_config, seed=self.seed,
+                                scale_depths=scale_depths)
             if alt.accepted and (not ver.accepted or alt.n_inliers > ver.n_inliers):
                 return alt, ["patches", "patches"]
         return ver, [src_q, src_m]
@@ -227,7 +253,7 @@ class LoopCloser:
         g, w = self.vo.graph, self.cfg.loop_retarget
         if w <= 0:
             return None
-        cands = [k for k in self.detector.frames if abs(k - m) <= w and k in self._gray and g.is_keyframe[k]
+        cands = [k for k in self.detector.frames if abs(k - m) <= w and k in self._stored and g.is_keyframe[k]
                  and k <= q - self.cfg.loop_skip]
         if len(cands) < 2:
             return None
