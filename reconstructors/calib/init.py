@@ -338,7 +338,8 @@ def common_ground_score(model: Any, keep_names: set[str], database: Path, image_
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)
     options = pycolmap.IncrementalPipelineOptions(num_threads=num_threads, random_seed=seed)
-    refined = pycolmap.triangulate_points(cut, database, image_root, out, True, options, True)
+    refined = pycolmap.triangulate_points(cut, database, image_root, out, clear_points=True, options=options,
+                                          refine_intrinsics=True)
     n_obs = int(sum(p.track.length() for p in refined.points3D.values()))
     return {"reprojection_error_px": float(refined.compute_mean_reprojection_error()), "n_observations": n_obs,
             "n_points": int(refined.num_points3D()), "n_frames": int(refined.num_reg_images()),
@@ -350,19 +351,21 @@ def _cross_check(accepted: list[tuple[dict[str, Any], Intrinsics, Any]], sequenc
                  seed: int) -> tuple[dict[str, Any], Intrinsics, str]:
     """The accepted answer whose camera explains the common frames best (see the module doc)."""
     most = max(a["n_registered"] for a, _, _ in accepted)
-    eligible = [a for a in accepted if a[0]["n_registered"] >= config.good_registered_ratio * most]
-    for attempt, _, _ in accepted:
-        if all(attempt is not e[0] for e in eligible):
-            attempt["cross_check"] = {"excluded": f"registered {attempt['n_registered']} < "
-                                                  f"{config.good_registered_ratio:g} x {most}"}
+    eligible = []
+    for answer in accepted:
+        if answer[0]["n_registered"] >= config.good_registered_ratio * most:
+            eligible.append(answer)
+        else:
+            answer[0]["cross_check"] = {"excluded": f"registered {answer[0]['n_registered']} < "
+                                                    f"{config.good_registered_ratio:g} x {most}"}
+    largest_attempt, largest_camera, _ = max(eligible, key=lambda a: a[0]["n_registered"])
     if len(eligible) == 1:
-        attempt, camera, _ = eligible[0]
-        return attempt, camera, f"cross-check: only {attempt['mapper']} registered enough frames"
+        return largest_attempt, largest_camera, (f"cross-check: only {largest_attempt['mapper']} registered "
+                                                 "enough frames")
     common = set.intersection(*(set(a["registered"]) for a, _, _ in eligible))
     if len(common) < config.min_registered:
-        attempt, camera, _ = max(eligible, key=lambda a: a[0]["n_registered"])
-        return attempt, camera, (f"cross-check: the answers share {len(common)} frames (< {config.min_registered}), "
-                                 f"the one registering most is used")
+        return largest_attempt, largest_camera, (f"cross-check: the answers share {len(common)} frames "
+                                                 f"(< {config.min_registered}), the one registering most is used")
     keep = {image_name(sequence, i) for i in common}
     scored = []
     for attempt, camera, model in eligible:
@@ -375,13 +378,11 @@ def _cross_check(accepted: list[tuple[dict[str, Any], Intrinsics, Any]], sequenc
         attempt["cross_check"] = score
         scored.append((score["reprojection_error_px"], attempt, camera))
     if not scored:
-        attempt, camera, _ = max(eligible, key=lambda a: a[0]["n_registered"])
-        return attempt, camera, "cross-check failed for every answer; the one registering most is used"
+        return largest_attempt, largest_camera, "cross-check failed for every answer; the one registering most is used"
     error, attempt, camera = min(scored, key=lambda s: s[0])
     table = ", ".join(f"{a['mapper']} {e:.3f} px" for e, a, _ in scored)
     return attempt, camera, (f"cross-check on the {len(common)} common frames (re-triangulated, bundle-adjusted "
                              f"mean reprojection error): {table}")
-
 
 
 def initialise_intrinsics(sequence: Sequence, workdir: str | Path, config: CalibConfig | None = None, *,

@@ -177,6 +177,11 @@ class RefineConfig(ReconstructorConfig):
         if self.max_reproj_error <= 0:
             raise ValueError(f"max_reproj_error={self.max_reproj_error} must be positive")
 
+    @property
+    def refine_distortion(self) -> bool:
+        """Whether the distortion parameters are refined: the camera is refined and ``refine_extra_params``."""
+        return self.refine_focal and self.refine_extra_params
+
     def sfm_config(self, camera_model: str) -> SfmConfig:
         """The shared extraction/matching options for a camera of ``camera_model`` (no retrieval)."""
         return SfmConfig(max_image_size=self.max_image_size, threads=self.threads,
@@ -556,7 +561,7 @@ def _ba_options(cfg: RefineConfig):
     options = pycolmap.BundleAdjustmentOptions()
     options.refine_focal_length = cfg.refine_focal
     options.refine_principal_point = False
-    options.refine_extra_params = cfg.refine_focal and cfg.refine_extra_params
+    options.refine_extra_params = cfg.refine_distortion
     options.refine_rig_from_world = True
     options.refine_sensor_from_rig = False
     options.refine_points3D = True
@@ -579,7 +584,7 @@ def _triangulation_options(cfg: RefineConfig, seed: int):
     options.min_num_matches = cfg.min_num_inliers
     options.ba_refine_focal_length = cfg.refine_focal
     options.ba_refine_principal_point = False
-    options.ba_refine_extra_params = cfg.refine_focal and cfg.refine_extra_params
+    options.ba_refine_extra_params = cfg.refine_distortion
     options.ba_use_gpu = False
     options.extract_colors = False
     return options

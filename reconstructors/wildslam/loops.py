@@ -106,18 +106,17 @@ class LoopCloser:
             self._pending.pop(k)
         if not self.vo.initialized:
             return
-        permanent = g.keyframes[:max(len(g.keyframes) - self.cfg.keyframe_index - 1, 0)]
-        for k in permanent:
-            if k > self._described:
-                self._describe(k)
-                self._described = k
+        self._describe_new(g.keyframes[:max(len(g.keyframes) - self.cfg.keyframe_index - 1, 0)])
 
     def finish(self) -> None:
         """The model ends: describe (and query with) its keyframes still open to culling, which
         :meth:`after_step` holds back while a later frame could remove them."""
-        if not self.vo.initialized:
-            return
-        for k in self.vo.graph.keyframes:
+        if self.vo.initialized:
+            self._describe_new(self.vo.graph.keyframes)
+
+    def _describe_new(self, keyframes: list[int]) -> None:
+        """Describe the keyframes among ``keyframes`` newer than the last described one, in order."""
+        for k in keyframes:
             if k > self._described and k in self._pending:
                 self._describe(k)
                 self._described = k

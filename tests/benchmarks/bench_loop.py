@@ -14,17 +14,18 @@ The same figures from the command line::
     wildbench run wildslam "synth:loop?frames=600&size=256x144" --out /tmp/loop_off --set refine=off --set loop=off
     python tests/benchmarks/bench_loop.py /tmp/loop_on /tmp/loop_off
 
-Measured 2026-12-13 10:32-10:44 UTC with ``pytest tests/benchmarks/bench_loop.py -s`` (shared 2-core
-machine, 11.9 min in all; 256x144, refine=off, default depth prior = corrupted oracle, loop_lift=best):
+Measured 2026-12-13 13:55-14:00 UTC with ``pytest tests/benchmarks/bench_loop.py -s`` (shared 2-core
+machine, 5.0 min in all; 256x144, refine=off, default depth prior = corrupted oracle, loop_lift=best, VO
+with the depth start and frozen alpha):
 
-* loop seed 0: loop=off drift 0.902 m (1.06 % of the 85.1 m path), Sim(3) ATE 0.565 m; loop=on 8 loops
-  accepted (26 candidates rejected), drift 0.074 m (0.087 %, 12.2x lower), ATE 0.082 m;
-* loop seed 1: loop=off drift 1.518 m (1.78 %), ATE 0.491 m; loop=on 9 accepted (22 rejected), drift
-  0.187 m (0.22 %, 8.1x lower), ATE 0.077 m;
-* lookalike seed 0: 11 candidates, 0 accepted.
+* loop seed 0: loop=off drift 0.770 m (0.91 % of the 85.1 m path), Sim(3) ATE 0.479 m; loop=on 9 loops
+  accepted (40 candidates rejected), drift 0.064 m (0.075 %, 12.0x lower), ATE 0.079 m;
+* loop seed 1: loop=off drift 1.461 m (1.72 %), ATE 0.460 m; loop=on 10 accepted (27 rejected), drift
+  0.046 m (0.054 %, 32x lower), ATE 0.073 m;
+* lookalike seed 0: 13 candidates, 0 accepted.
 
-(An earlier VO, before the lead's patch-grid/init commits, gave loop seed 0 off 0.630 m and on 0.063 m with
-loop_lift=prior.)
+(Earlier VOs: before the depth start, seed 0 off 0.902 m / on 0.074 m and seed 1 off 1.518 m / on 0.187 m;
+before the patch grid, seed 0 off 0.630 m / on 0.063 m with loop_lift=prior.)
 """
 
 from __future__ import annotations
