@@ -4,7 +4,9 @@
 ``models/`` (and the sequence's ground truth when there is one; without a
 ``sequence`` argument the path recorded in ``result.json`` is tried).  A run
 whose status is not ``ok`` gives metrics with that status and failure-aware
-scores (nothing registered), never an exception.  Definitions are in
+scores (nothing registered, every frame ``run_failed``), never an exception.  Each frame outside the
+largest model has a reason (:mod:`metrics.unregistered`): counted per kind in the flat columns, listed
+per frame (``unregistered_frames``: frame, kind, reason) in ``metrics.json``'s full dict.  Definitions are in
 :mod:`metrics.robustness` and :mod:`metrics.accuracy` and are printed by
 :meth:`MetricsConfig.describe`.
 
@@ -25,6 +27,9 @@ and AUC columns on ``auc_thresholds_deg``; lengths in ground-truth units, metres
 * ``n_breaks_all``: translation breaks summed over all models
 * ``n_rotation_jumps``: rotation jumps in the largest model
 * ``rotation_jump_frames``: their frame indices, ``;``-separated
+* ``unregistered_reasons``: frames not in the largest model per reason kind, ``kind=count`` ``;``-separated,
+  kinds sorted (``in_other_model``, ``not_registered``, ``run_failed`` or the reconstructor's own kinds from
+  ``details.unregistered_frames``; see :mod:`metrics.unregistered`), None when the largest model has every frame
 * ``wall_s``, ``cpu_s``, ``peak_rss_mb``: whole-run time and memory (result.json)
 * ``time_<stage>_s``, ``cpu_<stage>_s``: wall / CPU seconds per stage
 * ``has_gt``: ground-truth poses were available
@@ -59,6 +64,7 @@ import numpy as np
 
 from metrics import accuracy, robustness
 from metrics.align import AlignmentError
+from metrics.unregistered import counts_column, explain
 from wildbench.errors import ConfigError, InputError
 from wildbench.fsutil import atomic_write_json, to_jsonable
 from wildbench.geometry import invert
@@ -147,6 +153,9 @@ class MetricsConfig:
         return "\n".join([
             "Registered images: frames of the sequence registered in the largest model (most frames).",
             "Models: models with at least one registered frame.",
+            "Unregistered reasons: each frame outside the largest model counts once, as in_other_model when "
+            "another model registered it, else with the reconstructor's per-frame kind "
+            "(details.unregistered_frames), else not_registered (run_failed for every frame of a failed run).",
             f"Breaks: per model, registered frames in frame order, step d_i = ||c_i+1 - c_i|| of camera centres; "
             f"local mean m_i = mean of the up to {2 * c.break_k} steps d_i-{c.break_k}..d_i+{c.break_k} excluding "
             f"d_i; a break when d_i / max(m_i, {c.break_floor:g} * mean step of the model) > {c.break_tau:g} "
@@ -214,6 +223,8 @@ class RunMetrics:
     n_breaks_all: int | None = None
     n_rotation_jumps: int | None = None
     rotation_jump_frames: list[int] = field(default_factory=list)
+    unregistered: dict[str, int] = field(default_factory=dict)  # reason kind -> frames outside the largest model
+    unregistered_frames: list[dict[str, Any]] = field(default_factory=list)  # frame, kind, reason
     wall_s: float | None = None
     cpu_s: float | None = None
     peak_rss_mb: float | None = None
@@ -259,6 +270,7 @@ class RunMetrics:
             "n_models": self.n_models, "model_sizes": join(self.model_sizes), "n_breaks": self.n_breaks,
             "break_frames": join(self.break_frames), "n_breaks_all": self.n_breaks_all,
             "n_rotation_jumps": self.n_rotation_jumps, "rotation_jump_frames": join(self.rotation_jump_frames),
+            "unregistered_reasons": counts_column(self.unregistered),
             "wall_s": self.wall_s, "cpu_s": self.cpu_s, "peak_rss_mb": self.peak_rss_mb,
         }
         for name, (wall, cpu) in self.stages.items():
@@ -305,6 +317,12 @@ def _first_line(text: str | None) -> str | None:
     return text.strip().splitlines()[0] if text and text.strip() else None
 
 
+def _unregistered(m: RunMetrics, frame_sets: list[np.ndarray], details: Mapping[str, Any] | None) -> None:
+    """Fill the reason of every frame outside the largest model, and the counts per kind."""
+    why = explain(m.n_frames, frame_sets, details, status=m.status, error=m.error)
+    m.unregistered, m.unregistered_frames = why.counts(), why.to_list()
+
+
 def _jumps(model, cfg: MetricsConfig) -> tuple[robustness.Jumps, robustness.Jumps]:
     return robustness.pose_breaks(model.R, model.t, model.frame_indices, k=cfg.break_k, tau=cfg.break_tau,
                                   floor=cfg.break_floor, rot_tau=cfg.rot_tau, rot_floor_deg=cfg.rot_floor_deg)
@@ -312,15 +330,17 @@ def _jumps(model, cfg: MetricsConfig) -> tuple[robustness.Jumps, robustness.Jump
 
 def evaluate_models(models: list, *, n_frames: int | None, gt: "Trajectory | None" = None,
                     intrinsics: "Intrinsics | None" = None, config: MetricsConfig | None = None,
-                    metrics: RunMetrics | None = None) -> RunMetrics:
+                    metrics: RunMetrics | None = None, details: Mapping[str, Any] | None = None) -> RunMetrics:
     """Score model poses (``ModelPoses``-like: frame_indices, R, t, intrinsics) against optional ground truth.
 
     ``gt`` is a world-to-camera :class:`~wildbench.trajectory.Trajectory` with
-    frame indices; ``intrinsics`` the sequence's camera.  No I/O.
+    frame indices; ``intrinsics`` the sequence's camera; ``details`` the run's
+    ``result.json`` details (per-frame reasons of unregistered frames).  No I/O.
     """
     cfg = config or MetricsConfig()
     m = metrics or RunMetrics(status="ok")
     m.n_frames = n_frames if n_frames is not None else m.n_frames
+    _unregistered(m, [mp.frame_indices for mp in models], details)
     m.auc_thresholds_deg = cfg.auc_thresholds_deg
     sizes = robustness.model_sizes([mp.frame_indices for mp in models], m.n_frames)
     order = np.argsort(-sizes, kind="stable")
@@ -450,7 +470,8 @@ def evaluate_run(run_dir: Path, sequence: "Sequence | None" = None, config: Metr
     gt = sequence.groundtruth() if sequence is not None else None
     intrinsics = sequence.intrinsics if sequence is not None else None
     models = read_models(folder.root, sequence) if res.status == "ok" else []
-    return evaluate_models(models, n_frames=m.n_frames, gt=gt, intrinsics=intrinsics, config=cfg, metrics=m)
+    return evaluate_models(models, n_frames=m.n_frames, gt=gt, intrinsics=intrinsics, config=cfg, metrics=m,
+                           details=res.details)
 
 
 def write_metrics(run_dir: Path, metrics: RunMetrics, config: MetricsConfig | None = None) -> Path:

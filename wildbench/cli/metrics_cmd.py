@@ -41,6 +41,7 @@ def metrics_command(run_dir: Path, sequence_dir: Path | None, overrides: tuple[s
                     describe: bool, with_psnr: bool = False, psnr_overrides: tuple[str, ...] = ()) -> None:
     """Score RUN_DIR, write RUN_DIR/metrics.json and print the figures."""
     from metrics.evaluate import MetricsConfig, evaluate_run, write_metrics
+    from metrics.unregistered import counts_line
     from reconstructors.base import parse_set_options
     from wildbench.sequence import Sequence
 
@@ -64,6 +65,7 @@ def metrics_command(run_dir: Path, sequence_dir: Path | None, overrides: tuple[s
         click.echo(json.dumps(flat, indent=2))
     else:
         click.echo(_table(flat))
+        click.echo(counts_line(result.unregistered))
         for note in result.notes:
             click.echo(f"note: {note}")
         if psnr_path is not None:
