@@ -64,16 +64,25 @@ def _render(K: np.ndarray, R: np.ndarray, t: np.ndarray, width: int, height: int
 
 
 def make_tiny_sequence(out: str | Path, *, frames: int = 24, width: int = 160, height: int = 120,
-                       fps: float = 10.0, seed: int = 0, overwrite: bool = False) -> Sequence:
-    """Write the ``tiny`` sequence to ``out`` and return it loaded."""
+                       fps: float = 10.0, seed: int = 0, overwrite: bool = False,
+                       poses: tuple[np.ndarray, np.ndarray] | None = None) -> Sequence:
+    """Write the ``tiny`` sequence to ``out`` and return it loaded.
+
+    ``poses``: world-to-camera ``(R (N, 3, 3), t (N, 3))`` of a camera path of one's own inside the room
+    (walls at x = +-3, y = -4 and 12, floor z = 0, ceiling z = 3 metres; ``frames`` is then N), instead of the default walk.
+    """
     rng = np.random.default_rng(seed)
     textures = [_texture(rng) for _ in _PLANES]
     f = 0.9 * width
     intrinsics = Intrinsics.pinhole(fx=f, fy=f, cx=width / 2, cy=height / 2, width=width, height=height)
-    s = np.linspace(0.0, 1.0, frames)
-    eye = np.stack([0.8 * np.sin(2.0 * s), -2.0 + 5.0 * s, 1.5 + 0.1 * np.sin(6.0 * s)], axis=1)
-    target = eye + np.stack([np.sin(0.6 * s - 0.3), np.ones_like(s), -0.1 * np.ones_like(s)], axis=1)
-    R, t = look_at_w2c(eye, target, up=(0.0, 0.0, 1.0))
+    if poses is None:
+        s = np.linspace(0.0, 1.0, frames)
+        eye = np.stack([0.8 * np.sin(2.0 * s), -2.0 + 5.0 * s, 1.5 + 0.1 * np.sin(6.0 * s)], axis=1)
+        target = eye + np.stack([np.sin(0.6 * s - 0.3), np.ones_like(s), -0.1 * np.ones_like(s)], axis=1)
+        R, t = look_at_w2c(eye, target, up=(0.0, 0.0, 1.0))
+    else:
+        R, t = (np.asarray(a, dtype=np.float64) for a in poses)
+        frames = len(R)
     K = intrinsics.K()
     with SequenceWriter(out, name="tiny", source=f"wildbench.tiny seed={seed}", fps=fps, width=width, height=height,
                         intrinsics=intrinsics, overwrite=overwrite,

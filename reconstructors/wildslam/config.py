@@ -14,6 +14,7 @@ from typing import Literal
 
 from reconstructors.base import ReconstructorConfig
 from reconstructors.priors.settings import PriorSettings
+from wildbench.errors import ConfigError
 
 
 def _h(text: str) -> dict:
@@ -34,6 +35,11 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     calib: Literal["auto", "sequence", "images"] = field(default="auto", metadata=_h(
         "intrinsics: auto (sequence.json when it has them, else self-calibration from the images, paper "
         "Sec. III-A), sequence (sequence.json, required), images (always self-calibrate: the ablation)"))
+    working_size: str = field(default="512x288", metadata=_h(
+        "image size the VO works at: every frame is scaled (keeping its aspect ratio, never enlarged) to the "
+        "pixel count of WIDTHxHEIGHT, so that its pixel thresholds mean the same whatever the input size "
+        "(default 512x288, the paper's); native = the sequence's own size.  Self-calibration and the "
+        "post-refinement keep the sequence's size; result.json records both (details.working_size)"))
     # patch graph
     n_patches: int = field(default=96, metadata=_h(
         "patches per frame (default 96; DPVO PATCHES_PER_FRAME 80-96, the paper's code 80-384)"))
@@ -133,6 +139,14 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     init_min_parallax_deg: float = field(default=1.0, metadata=_h(
         "median triangulation angle needed by the two-view initialisation (degrees, default 1)"))
     init_iterations: int = field(default=12, metadata=_h("LM iterations of the initial BA (default 12; DPVO runs 12 updates)"))
+    backward: Literal["on", "off"] = field(default="on", metadata=_h(
+        "frames before a model's start and between models are registered by running the VO backwards from "
+        "the later model into the gap and aligning it to that model on their shared frames; a backward pass "
+        "that also reaches the earlier model merges the two (details.backward, details.merges); off = such "
+        "frames stay unregistered, as in DPVO"))
+    backward_overlap: int = field(default=40, metadata=_h(
+        "a backward pass starts this many frames inside the later model and runs this many frames into the "
+        "earlier one, for the shared frames that align them (default 40)"))
     min_tracked: int = field(default=15, metadata=_h(
         "tracking is lost when fewer edges than this reach a new frame; a new model then starts (default 15)"))
     min_patches: int = field(default=20, metadata=_h(
@@ -220,6 +234,14 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
                 raise ValueError(f"{key}={getattr(self, key)} must be >= 1")
         if not 0.0 <= self.init_keep_tracked < 1.0:
             raise ValueError(f"init_keep_tracked={self.init_keep_tracked} must be in [0, 1)")
+        if self.backward_overlap < 2:
+            raise ValueError(f"backward_overlap={self.backward_overlap} must be >= 2")
+        from reconstructors.wildslam.working import parse_working_size
+
+        try:
+            parse_working_size(self.working_size)
+        except ConfigError as exc:
+            raise ValueError(str(exc)) from None
         if self.final_iterations < 0:
             raise ValueError(f"final_iterations={self.final_iterations} must be >= 0")
         if self.patch_size % 2 == 0 or self.appearance_size % 2 == 0:

@@ -36,7 +36,10 @@ from reconstructors.wildslam.frontend import make_estimator
 from reconstructors.wildslam.frontend.base import CorrespondenceEstimator
 from reconstructors.wildslam.frontend.patches import sample_patches, select_patches
 from reconstructors.wildslam.graph import Edges, PatchGraph
+from reconstructors.wildslam.bridge import BridgeOptions, Track, bridge
 from reconstructors.wildslam.loops import LoopCloser
+from reconstructors.wildslam.sweep import FrameInput, FrameOutcome, PassModel, PassResult, track_frames
+from reconstructors.wildslam.working import working_frame
 from reconstructors.wildslam.lie import relative, se3_exp, se3_log, so3_exp, so3_log
 from wildbench.colmap_model import build_reconstruction, image_name
 from wildbench.progress import Progress
@@ -691,89 +694,72 @@ class WildSlamReconstructor(Reconstructor):
         if intr.model not in ("PINHOLE", "SIMPLE_PINHOLE"):
             raise ReconstructionFailed(f"wildslam handles pinhole cameras only, not {intr.model}")
         cv2.setRNGSeed(seed)
-        K = intr.K()
-        skipped: list[dict] = []
-        models: list[PatchVO] = []
-        breaks: list[dict] = []
-        attempts: list[VOStats] = []
-        vo: PatchVO | None = None
-        last_error = ""
+        working = working_frame(cfg.working_size, sequence.width, sequence.height)
+        K = working.camera(intr.K())
         depth_source = priors.depth
         if cfg.init == "depth" and depth_source is None:
             raise ReconstructionFailed("init=depth needs a depth prior, but the run has none (depth=off, or a real "
                                        "sequence without depth/): use init=auto or set depth=")
-        frames_without_depth: list[int] = []
+        frames_without_depth: set[int] = set()
 
-        def new_vo() -> PatchVO:
-            v = PatchVO(cfg, K, sequence.width, sequence.height, n, make_estimator(cfg.estimator, cfg), timer)
-            if depth_source is not None:
-                v.enable_depth_prior()
-            if cfg.loop == "on":
-                v.loops = LoopCloser(v, seed)
-            return v
-
-        def offer(v: PatchVO, f: int, image: np.ndarray, mask: np.ndarray | None, depth: np.ndarray | None) -> None:
-            if v.step(f, image, mask, depth) and v.loops is not None:
-                with timer.stage("loop"):
-                    v.loops.after_step(f, image, depth)
-
-        t0 = time.perf_counter()
-        for f in range(n):
+        def read(f: int) -> FrameInput:
             with timer.stage("read"):
                 image = sequence.read_image(f, gray=True)
                 mask = masks(f) if masks is not None else None
-            if mask is None and prior_masks:  # all-masked frame: skipped (the provider warned)
-                skipped.append({"frame": f, "reason": "mask keeps no pixel"})
-                progress("wildslam", f + 1, n)
-                continue
+            if mask is None and prior_masks:  # all-masked frame (the provider warned)
+                return FrameInput(image=None, mask=None, depth=None, skip="mask keeps no pixel")
             depth = None
             if depth_source is not None:
                 with timer.stage("depth_prior"):
                     depth = depth_source.depth_or_none(f, intr)
                 if depth is None:
-                    frames_without_depth.append(f)
-            if vo is None:
-                vo = new_vo()
-            try:
-                offer(vo, f, image, mask, depth)
-            except TrackingLost as lost:
-                last_error = lost.reason
-                attempts.append(vo.stats)
-                if vo.initialized:  # the model ends before this frame; a new one starts with it
-                    vo.graph.forget(f)
-                    vo.finish()
-                    breaks.append({"frame": lost.frame, "reason": lost.reason})
-                    models.append(vo)
-                    vo = new_vo()
-                    try:
-                        offer(vo, f, image, mask, depth)
-                    except TrackingLost as again:
-                        last_error = again.reason
-                        attempts.append(vo.stats)
-                        vo = None
-                else:
-                    vo = None
-            elapsed = time.perf_counter() - t0
-            progress("wildslam", f + 1, n, fps=round((f + 1) / max(elapsed, 1e-9), 1))
-        if vo is not None:
-            attempts.append(vo.stats)
-            if vo.initialized:
-                vo.finish()
-                models.append(vo)
-        if not models:
-            raise ReconstructionFailed(self._why_not(attempts, last_error), stages=timer.stages)
+                    frames_without_depth.add(f)
+            return FrameInput(image=working.image(image), mask=working.mask(mask), depth=working.depth(depth))
+
+        def new_vo(n_frames: int, loops: bool) -> PatchVO:
+            v = PatchVO(cfg, K, working.work_width, working.work_height, n_frames,
+                        make_estimator(cfg.estimator, cfg), timer)
+            if depth_source is not None:
+                v.enable_depth_prior()
+            if loops and cfg.loop == "on":
+                v.loops = LoopCloser(v, seed)
+            return v
+
+        def offered(v: PatchVO, i: int, fi: FrameInput) -> None:
+            if v.loops is not None:
+                with timer.stage("loop"):
+                    v.loops.after_step(i, fi.image, fi.depth)
+
+        t0 = time.perf_counter()
+        forward = track_frames(np.arange(n), read, lambda: new_vo(n, loops=True), progress, offered=offered)
+        vo_fps = round(n / max(time.perf_counter() - t0, 1e-9), 2)
+        tracks = [Track.of(m) for m in forward.models]
+        merges: list[dict] = []
+        backward_passes: list[dict] = []
+        outcomes = dict(forward.outcomes)
+        if cfg.backward == "on" and tracks:
+            def run_backward(order: np.ndarray) -> PassResult:
+                with timer.stage("backward"):
+                    return track_frames(order, read, lambda: new_vo(len(order), loops=False), progress,
+                                        stage="wildslam/backward")
+
+            tracks, merges, backward_passes = bridge(tracks, run_backward, n,
+                                                     BridgeOptions(overlap=cfg.backward_overlap))
+            registered_now = {int(f) for tr in tracks for f in tr.frames}
+            outcomes = {f: o for f, o in outcomes.items() if f not in registered_now}
+        if not tracks:
+            raise ReconstructionFailed(self._why_not(forward.attempts, forward.last_error), stages=timer.stages)
         with timer.stage("output"):
-            reconstructions, sizes = [], []
-            for m in models:
-                frames, R, t = m.poses()
-                names = [image_name(sequence, int(i)) for i in frames]
-                reconstructions.append(build_reconstruction(intr, names, R, t, image_ids=[int(i) + 1 for i in frames]))
-                sizes.append(len(frames))
+            reconstructions = [build_reconstruction(intr, [image_name(sequence, int(i)) for i in tr.frames], tr.R, tr.t,
+                                                    image_ids=[int(i) + 1 for i in tr.frames]) for tr in tracks]
+            sizes = [len(tr.frames) for tr in tracks]
+        forward_parts = [[m for m, _ in tr.parts if any(m is fm for fm in forward.models)] for tr in tracks]
+        vos = [m.vo for parts in forward_parts for m in parts]
         refine_records: list[dict] = []
         # known intrinsics are held by default (refine_focal=auto): refining them only adds the SLAM's errors
         refine_focal = cfg.refine_focal == "on" or (cfg.refine_focal == "auto"
                                                     and calib.path not in ("given", "sequence"))
-        loop_pairs = [(a["query"], a["match"]) for m in models if m.loops is not None for a in m.loops.accepted]
+        loop_pairs = [(a["query"], a["match"]) for v in vos if v.loops is not None for a in v.loops.accepted]
         if cfg.refine != "off":
             for k, rec in enumerate(reconstructions):
                 try:
@@ -788,32 +774,56 @@ class WildSlamReconstructor(Reconstructor):
                 refine_records.append({"model": k, "refined": True, **res.to_dict()})
                 for st in res.stages:
                     timer.add(f"refine/{st.name}", st.wall_s, st.cpu_s)
+                for lost in res.lost:
+                    outcomes[int(lost.frame_index)] = FrameOutcome(
+                        kind="refine_lost", reason=f"lost in the post-refinement ({lost.stage}): {lost.reason}")
         registered = int(sum(sizes))
+
+        def per_track(values: Callable[[PatchVO], int]) -> list[int]:
+            return [int(sum(values(m.vo) for m, _ in tr.parts)) for tr in tracks]
+
         details = {
-            "models": len(models), "frames_per_model": sizes, "registered": registered, "frames": n,
-            "breaks": breaks, "keyframes": [len(m.graph.keyframes) for m in models],
-            "keyframes_culled": [m.stats.keyframes_culled for m in models],
-            "init": [{"method": m.init_method, "note": m.stats.init_error} for m in models],
-            "frames_dropped_before_init": [m.stats.frames_dropped_before_init for m in models],
-            "fps": round(n / max(time.perf_counter() - t0, 1e-9), 2),
-            "estimator": cfg.estimator,
-            "priors": priors.record, "calib": calib.to_dict(), "skipped_frames": skipped,
+            "models": len(tracks), "frames_per_model": sizes, "registered": registered, "frames": n,
+            "breaks": forward.breaks, "keyframes": per_track(lambda v: len(v.graph.keyframes)),
+            "keyframes_culled": per_track(lambda v: v.stats.keyframes_culled),
+            "init": [self._init_record(tr, parts) for tr, parts in zip(tracks, forward_parts)],
+            "frames_dropped_before_init": [int(sum(m.vo.stats.frames_dropped_before_init for m in parts))
+                                           for parts in forward_parts],
+            "fps": vo_fps, "estimator": cfg.estimator, "working_size": working.to_dict(),
+            "priors": priors.record, "calib": calib.to_dict(),
+            "skipped_frames": [{"frame": f, "reason": o.reason} for f, o in sorted(forward.outcomes.items())
+                               if o.kind == "unusable"],
+            "backward": {"enabled": cfg.backward == "on", "overlap": cfg.backward_overlap,
+                         "passes": backward_passes},
+            "merges": merges,
             "depth_prior": {
                 "used": depth_source is not None, "weight": cfg.depth_weight if depth_source is not None else 0.0,
                 "residual": "mu * (P[d] - v) / v on inverse depth, v = 1 / (alpha_i * D_ik)",
-                "frames_aligned": [len(m.depth_alpha) for m in models],
-                "patches_with_prior": [int(m.prior_has.sum()) for m in models],
-                "frames_without_depth": frames_without_depth},
+                "frames_aligned": per_track(lambda v: len(v.depth_alpha)),
+                "patches_with_prior": per_track(lambda v: int(v.prior_has.sum())),
+                "frames_without_depth": sorted(frames_without_depth)},
             "loops": {"enabled": cfg.loop == "on",
-                      "accepted": sum(len(m.loops.accepted) for m in models if m.loops is not None),
-                      "rejected": sum(len(m.loops.rejected) for m in models if m.loops is not None),
-                      "models": [m.loops.summary() for m in models if m.loops is not None]},
+                      "accepted": sum(len(v.loops.accepted) for v in vos if v.loops is not None),
+                      "rejected": sum(len(v.loops.rejected) for v in vos if v.loops is not None),
+                      "models": [v.loops.summary() for v in vos if v.loops is not None]},
             "refine": {"mode": cfg.refine, "refine_focal": refine_focal, "models": refine_records,
                        "lost_frames": sorted(f["frame_index"] for r in refine_records for f in r.get("lost", []))},
+            "unregistered_frames": [o.to_dict(f) for f, o in sorted(outcomes.items())],
         }
         if registered < n:
-            details["unregistered_reason"] = last_error or "frames before a model could initialise"
+            details["unregistered_reason"] = forward.last_error or "frames before a model could initialise"
         return ReconstructionOutput(reconstructions=reconstructions, stages=timer.stages, details=details)
+
+    @staticmethod
+    def _init_record(track: Track, forward_parts: list[PassModel]) -> dict:
+        """How a model started (``details.init``): method, start frame, and how the frames before it came in."""
+        first = forward_parts[0].vo if forward_parts else None
+        earlier = sorted(f for f in track.backward_frames if f < track.start)
+        return {"method": first.init_method if first is not None else "", "note": first.stats.init_error if first else "",
+                "start_frame": int(track.start), "first_frame": int(track.frames[0]),
+                "earlier_frames": {"registered": len(earlier),
+                                   "by": "backward tracking from the start" if earlier else "none before the start"},
+                "forward_models_merged": len(forward_parts)}
 
     def _why_not(self, attempts: list[VOStats], last_error: str) -> str:
         """The reason no model could start, from the statistics of every attempt."""
