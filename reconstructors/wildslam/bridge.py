@@ -43,7 +43,7 @@ class BridgeOptions:
     max_centre_ratio: float = 0.1
 
 
-@dataclass(kw_only=True)
+@dataclass(kw_only=True, eq=False)
 class Track:
     """A model's poses by sequence frame and the VO models it was made of (``parts[k]`` with the scale that
     maps its units to this track's)."""

@@ -144,6 +144,17 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "the later model into the gap and aligning it to that model on their shared frames; a backward pass "
         "that also reaches the earlier model merges the two (details.backward, details.merges); off = such "
         "frames stay unregistered, as in DPVO"))
+    merge: Literal["on", "off"] = field(default="on", metadata=_h(
+        "models that see each other's places are merged: their keyframes (as described for loop closure) are "
+        "compared across models, the most similar pairs verified with the loop closure's Sim(3) check, and a "
+        "later model joins an earlier one when at least merge_min_agreeing verified pairs give the same "
+        "similarity (details.merges; needs loop=on); off = a tracking loss leaves separate models, as in DPVO "
+        "and the paper"))
+    merge_candidates: int = field(default=8, metadata=_h(
+        "most similar cross-model keyframe pairs verified for each pair of models (default 8)"))
+    merge_min_agreeing: int = field(default=2, metadata=_h(
+        "verified pairs that must give the same similarity before two models are merged (default 2: a single "
+        "verified pair can be a repeated facade)"))
     backward_overlap: int = field(default=40, metadata=_h(
         "a backward pass starts this many frames inside the later model and runs this many frames into the "
         "earlier one, for the shared frames that align them (default 40)"))
@@ -234,6 +245,8 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
                 raise ValueError(f"{key}={getattr(self, key)} must be >= 1")
         if not 0.0 <= self.init_keep_tracked < 1.0:
             raise ValueError(f"init_keep_tracked={self.init_keep_tracked} must be in [0, 1)")
+        if self.merge_candidates < 1 or self.merge_min_agreeing < 1:
+            raise ValueError("merge_candidates and merge_min_agreeing must be >= 1")
         if self.backward_overlap < 2:
             raise ValueError(f"backward_overlap={self.backward_overlap} must be >= 2")
         from reconstructors.wildslam.working import parse_working_size

@@ -38,6 +38,7 @@ from reconstructors.wildslam.frontend.patches import sample_patches, select_patc
 from reconstructors.wildslam.graph import Edges, PatchGraph
 from reconstructors.wildslam.bridge import BridgeOptions, Track, bridge
 from reconstructors.wildslam.loops import LoopCloser
+from reconstructors.wildslam.merge import MergeOptions, merge_tracks
 from reconstructors.wildslam.sweep import FrameInput, FrameOutcome, PassModel, PassResult, track_frames
 from reconstructors.wildslam.working import working_frame
 from reconstructors.wildslam.lie import relative, se3_exp, se3_log, so3_exp, so3_log
@@ -745,8 +746,14 @@ class WildSlamReconstructor(Reconstructor):
 
             tracks, merges, backward_passes = bridge(tracks, run_backward, n,
                                                      BridgeOptions(overlap=cfg.backward_overlap))
-            registered_now = {int(f) for tr in tracks for f in tr.frames}
-            outcomes = {f: o for f, o in outcomes.items() if f not in registered_now}
+        merge_attempts: list[dict] = []
+        if cfg.merge == "on" and len(tracks) > 1:
+            with timer.stage("merge"):
+                tracks, place_merges, merge_attempts = merge_tracks(tracks, MergeOptions(
+                    candidates=cfg.merge_candidates, min_agreeing=cfg.merge_min_agreeing, seed=seed))
+            merges.extend(place_merges)
+        registered_now = {int(f) for tr in tracks for f in tr.frames}
+        outcomes = {f: o for f, o in outcomes.items() if f not in registered_now}
         if not tracks:
             raise ReconstructionFailed(self._why_not(forward.attempts, forward.last_error), stages=timer.stages)
         with timer.stage("output"):
@@ -795,7 +802,7 @@ class WildSlamReconstructor(Reconstructor):
                                if o.kind == "unusable"],
             "backward": {"enabled": cfg.backward == "on", "overlap": cfg.backward_overlap,
                          "passes": backward_passes},
-            "merges": merges,
+            "merges": merges, "merge": {"enabled": cfg.merge == "on", "attempts": merge_attempts},
             "depth_prior": {
                 "used": depth_source is not None, "weight": cfg.depth_weight if depth_source is not None else 0.0,
                 "residual": "mu * (P[d] - v) / v on inverse depth, v = 1 / (alpha_i * D_ik)",
