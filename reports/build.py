@@ -11,7 +11,7 @@ from pathlib import Path
 from reports.columns import ACCURACY, PSNR, ROBUSTNESS
 from reports.latex import document, psnr_table, robustness_table
 from reports.load import CompareResults, load_compare
-from reports.tables import SequenceTable, build_tables, markdown_table
+from reports.tables import INPUT_TAGS, SequenceTable, build_tables, display_label, markdown_table, method_inputs
 from wildbench.fsutil import atomic_write_text
 
 FORMATS = ("md", "html", "latex")
@@ -26,7 +26,7 @@ class Report:
     accuracy: list[SequenceTable]
     psnr: list[SequenceTable]
     definitions: list[str]
-    methods: dict[str, str]  # method label -> description (reconstructor, config, priors, reference)
+    methods: dict[str, str]  # method label (with its input tag when not monocular) -> description
     failures: list[tuple[str, str, int, str]]  # sequence, method, seed, reason
     plots: dict[str, Path] = field(default_factory=dict)  # caption -> PNG
 
@@ -56,6 +56,7 @@ def _definitions() -> list[str]:
 
 def _method_descriptions(results: CompareResults) -> dict[str, str]:
     out: dict[str, str] = {}
+    inputs = method_inputs(results.runs)
     for method, group in results.runs.groupby("method", sort=False):
         row = group.iloc[0]
         name = row.get("method_name", method)
@@ -63,9 +64,15 @@ def _method_descriptions(results: CompareResults) -> dict[str, str]:
         text = f"reconstructor `{name}`"
         if isinstance(config, str) and config not in ("", "{}"):
             text += f", config {config}"
+        conditions = [str(v) for v in dict.fromkeys(group["input"].dropna())] if "input" in group else []
+        conditions = [c for c in conditions if c and c != "monocular"]
+        if conditions:
+            text += " — input " + "; ".join(
+                f"{INPUT_TAGS[c][0]}: {INPUT_TAGS[c][1]}" if c in INPUT_TAGS else c for c in conditions) + \
+                ", not monocular"
         if bool(row.get("reference", False)):
             text += " — REFERENCE (ground truth, not a method to rank)"
-        out[str(method)] = text
+        out[display_label(str(method), inputs)] = text
     return out
 
 
@@ -156,7 +163,7 @@ def to_html(report: Report) -> str:
         for table in shown:
             frames = f" ({table.n_frames} frames)" if table.n_frames else ""
             body.append(f"<h3>{html.escape(table.sequence + frames)}</h3><table><tr><th>Metric</th>"
-                        + "".join(f"<th>{html.escape(m)}</th>" for m in table.methods) + "</tr>")
+                        + "".join(f"<th>{html.escape(table.header(m))}</th>" for m in table.methods) + "</tr>")
             for spec in specs:
                 row = table.cells.get(spec.column)
                 if row is None:

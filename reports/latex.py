@@ -58,7 +58,7 @@ def robustness_table(tables: list[SequenceTable], specs: tuple[MetricSpec, ...],
     lines = [r"\begin{table*}", r"\centering", rf"\caption{{{escape(caption)}}}",
              r"\begin{tabular}[t]{ll l" + "c" * len(methods) + "}", r"\toprule",
              r"\textbf{Sequence} & \textbf{\#frames} & \textbf{Metrics} & "
-             + " & ".join(r"\textit{" + escape(m) + "}" for m in methods) + r" \\", r"\midrule"]
+             + " & ".join(r"\textit{" + escape(tables[0].header(m)) + "}" for m in methods) + r" \\", r"\midrule"]
     time_means: dict[str, list[float]] = {m: [] for m in methods}
     for k, table in enumerate(tables):
         rows = [spec for spec in specs if spec.column in table.cells]
@@ -95,7 +95,8 @@ def psnr_table(tables: list[SequenceTable], specs: tuple[MetricSpec, ...], capti
     methods = tables[0].methods if tables else []
     lines = [r"\begin{table}", r"\centering", rf"\caption{{{escape(caption)}}}",
              r"\begin{tabular}[t]{l" + "c" * (len(methods) + 1) + "}", r"\toprule",
-             r"\textbf{Sequence} & & " + " & ".join(r"\textit{" + escape(m) + "}" for m in methods) + r" \\",
+             r"\textbf{Sequence} & & " + " & ".join(r"\textit{" + escape(tables[0].header(m)) + "}" for m in methods)
+             + r" \\",
              r"\midrule"]
     for k, table in enumerate(tables):
         rows = [spec for spec in specs if spec.column in table.cells]

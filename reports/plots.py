@@ -20,6 +20,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from reports.load import CompareResults  # noqa: E402
+from reports.tables import display_label, method_inputs  # noqa: E402
 
 MODEL_COLOURS = plt.get_cmap("tab10").colors
 
@@ -95,6 +96,7 @@ def trajectory_figure(results: CompareResults, sequence_name: str, out: Path) ->
     chosen = _first_ok_runs(results, sequence_name)
     if not chosen:
         return None
+    inputs = method_inputs(results.runs)
     sequence = _load_sequence(chosen[0][1])
     if sequence is None:
         return None
@@ -104,7 +106,7 @@ def trajectory_figure(results: CompareResults, sequence_name: str, out: Path) ->
     if gt is not None and len(gt) >= 3:
         projection = _plane(gt.centers)
     for ax, (method, row) in zip(axes[0], chosen):
-        ax.set_title(f"{method} (seed {int(row['seed'])})", fontsize=9)
+        ax.set_title(f"{display_label(method, inputs)} (seed {int(row['seed'])})", fontsize=9)
         ax.set_aspect("equal", adjustable="datalim")
         run_dir = results.run_dir(row)
         if row["status"] != "ok" or run_dir is None or not run_dir.is_dir():
@@ -166,6 +168,7 @@ def ate_figure(results: CompareResults, sequence_name: str, out: Path) -> Path |
     chosen = [(m, r) for m, r in _first_ok_runs(results, sequence_name) if r["status"] == "ok"]
     if not chosen:
         return None
+    inputs = method_inputs(results.runs)
     sequence = _load_sequence(chosen[0][1])
     gt = sequence.groundtruth() if sequence is not None else None
     if gt is None:
@@ -183,7 +186,7 @@ def ate_figure(results: CompareResults, sequence_name: str, out: Path) -> Path |
         centres, frames = _aligned_centres(models[0], gt)
         known = np.array([int(f) in gt_centres for f in frames])
         errors = np.linalg.norm(centres[known] - np.array([gt_centres[int(f)] for f in frames[known]]), axis=1)
-        ax.plot(frames[known], errors, lw=1, label=method)
+        ax.plot(frames[known], errors, lw=1, label=display_label(method, inputs))
         drawn = True
     if not drawn:
         plt.close(fig)

@@ -4,6 +4,11 @@ Input is the compare results table: one row per run with at least the
 columns ``sequence``, ``method`` (the method label), ``seed``, ``status``,
 ``error`` and metric columns (see :mod:`reports.columns`).  Failed runs stay
 in the tables as *failed* with their reason; they never get a rank.
+
+A method whose runs are not monocular (column ``input``: ``rgbd``,
+``simulated-depth``, ``learned-depth``; see :mod:`reconstructors.priors.settings`)
+is shown with its input beside its label, e.g. ``wildslam [RGB-D]``
+(:data:`INPUT_TAGS`, :func:`method_inputs`, :meth:`SequenceTable.header`).
 """
 
 from __future__ import annotations
@@ -16,6 +21,35 @@ import pandas as pd
 from reports.columns import MetricSpec
 
 ID_COLUMNS = ("sequence", "method")
+#: Input condition (results column ``input``) -> (tag shown beside the method label, what it means).
+#: Monocular runs (and methods that record no priors) are not tagged.
+INPUT_TAGS = {
+    "rgbd": ("RGB-D", "depth files read beside the images (depth=file: a sensor's depth/, or depth_folder=)"),
+    "simulated-depth": ("simulated depth", "ground-truth depth corrupted like a learned model (depth=oracle)"),
+    "learned-depth": ("learned depth", "a monocular depth model run on the images (depth=learned)"),
+}
+
+
+def method_inputs(runs: pd.DataFrame) -> dict[str, str]:
+    """Method label -> the tag of its input condition, for methods whose runs are not monocular.
+
+    Several conditions in one label's runs are joined with ``/``; unknown
+    conditions are shown as recorded.
+    """
+    if "input" not in runs:
+        return {}
+    out: dict[str, str] = {}
+    for method, values in runs.groupby("method", sort=False)["input"]:
+        conditions = [str(v) for v in dict.fromkeys(values.dropna()) if str(v) and str(v) != "monocular"]
+        if conditions:
+            out[str(method)] = "/".join(INPUT_TAGS.get(c, (c, ""))[0] for c in conditions)
+    return out
+
+
+def display_label(method: str, inputs: dict[str, str]) -> str:
+    """``method``, with its input tag in brackets when it is not monocular (``wildslam [RGB-D]``)."""
+    tag = inputs.get(method)
+    return f"{method} [{tag}]" if tag else method
 
 
 @dataclass(kw_only=True)
@@ -59,6 +93,12 @@ class SequenceTable:
     cells: dict[str, dict[str, Cell]] = field(default_factory=dict)
     #: Methods that are references (ground truth): shown, never ranked.
     references: set[str] = field(default_factory=set)
+    #: Method -> input tag where it is not monocular (:func:`method_inputs`).
+    inputs: dict[str, str] = field(default_factory=dict)
+
+    def header(self, method: str) -> str:
+        """The column heading of ``method``: its label, with its input tag when it is not monocular."""
+        return display_label(method, self.inputs)
 
 
 def first_failure(errors: pd.Series) -> str | None:
@@ -88,13 +128,14 @@ def build_tables(runs: pd.DataFrame, specs: tuple[MetricSpec, ...], methods: lis
     # references (the oracle: ground truth) are shown but never ranked against methods
     references = set(runs.loc[pd.to_numeric(runs["reference"], errors="coerce").fillna(0) > 0, "method"]) \
         if "reference" in runs else set()
+    inputs = method_inputs(runs)
     tables = []
     for sequence, group in runs.groupby("sequence", sort=False):
         ok = group[group["status"] == "ok"]
         n_frames = int(group["n_frames"].dropna().iloc[0]) if "n_frames" in group and group["n_frames"].notna().any() \
             else None
         table = SequenceTable(sequence=str(sequence), n_frames=n_frames, methods=list(methods),
-                              references=set(references))
+                              references=set(references), inputs=dict(inputs))
         pub = (published or {}).get(str(sequence), {})
         pub_methods = [f"{m} (published)" for m in pub]
         table.methods = list(methods) + pub_methods
@@ -134,7 +175,7 @@ def markdown_table(table: SequenceTable, specs: tuple[MetricSpec, ...]) -> str:
     ranked). Failure reasons are listed
     separately (see :mod:`reports.build`)."""
     marks = {1: "**{}**¹", 2: "{}²", 3: "{}³"}
-    header = "| Metric | " + " | ".join(table.methods) + " |"
+    header = "| Metric | " + " | ".join(table.header(m).replace("|", "\\|") for m in table.methods) + " |"
     lines = [header, "|" + "---|" * (len(table.methods) + 1)]
     for spec in specs:
         row = table.cells.get(spec.column)

@@ -12,8 +12,8 @@ import pytest
 from tests.conftest import run_cli
 from wildbench.errors import InputError, WildbenchError
 from wildbench.runner.plan import make_plan
-from wildbench.runner.results import aggregate
-from wildbench.runner.suite import default_suite, load_suite, parse_suite
+from wildbench.runner.results import aggregate, input_condition
+from wildbench.runner.suite import default_suite, load_suite, methods_from_names, parse_suite
 from wildbench.runner.view import MatrixState
 
 
@@ -172,6 +172,16 @@ def test_default_suite_holds_every_builtin_but_command():
     builtins = {n for n, ep in registry.available().items() if ep.value.startswith("reconstructors.")}
     assert methods == builtins - {"command"} and "oracle" in methods
     assert suite.sequences and all(isinstance(s, str) for s in suite.sequences)
+    # wildslam as on real video (defaults) and, labelled, with the simulated priors from ground truth
+    by_label = {m.label: m for m in suite.methods}
+    assert by_label["wildslam"].method == "wildslam" and by_label["wildslam"].config == {}
+    simulated = by_label["wildslam+simulated-depth"]
+    assert simulated.method == "wildslam" and simulated.config == {"depth": "oracle"}
+    registry.build(simulated.method, simulated.config)
+    # --methods without --suite picks the default suite's labels, other names are reconstructors
+    picked = methods_from_names(["wildslam+simulated-depth", "colmap"], suite)
+    assert [(m.label, m.method, m.config) for m in picked] == [
+        ("wildslam+simulated-depth", "wildslam", {"depth": "oracle"}), ("colmap", "colmap", {})]
 
 
 def test_matrix_state_counts_cells_and_eta(seq, tmp_path):
@@ -209,6 +219,19 @@ def test_aggregate_over_seeds():
     assert agg.loc["s", "ate_rmse_mean"] == pytest.approx(0.2)  # failed runs have no ATE
     assert agg.loc["t", "n_registered_mean"] == 5 and pd.isna(agg.loc["t", "n_registered_std"])
     assert "machine_cores_mean" not in agg.columns and "seed_mean" not in agg.columns
+
+
+def test_input_condition_column_and_its_aggregate():
+    assert input_condition({"details": {"priors": {"input": "rgbd", "depth": {"depth": "file"}}}}) == "rgbd"
+    # run folders written before priors recorded their input: taken from the depth prior used
+    assert input_condition({"details": {"priors": {"depth": {"depth": "oracle"}}}}) == "simulated-depth"
+    assert input_condition({"details": {"priors": {"depth": {"depth": "off"}}}}) == "monocular"
+    assert input_condition({"details": {}}) is None and input_condition({}) is None  # no priors recorded
+    runs = pd.DataFrame({"sequence": ["s", "s", "s"], "method": ["a", "a", "b"], "method_name": ["wildslam"] * 2
+                         + ["oracle"], "seed": [0, 1, 0], "status": ["ok", "failed", "ok"],
+                         "input": ["rgbd", None, None]})
+    agg = aggregate(runs).set_index("method")
+    assert agg.loc["a", "inputs"] == "rgbd" and pd.isna(agg.loc["b", "inputs"])
 
 
 def test_code_version_follows_the_reconstructor_source(tmp_path, monkeypatch):

@@ -1,15 +1,18 @@
-"""The prior switches (mask=, depth=, depth_noise=, depth_scale_error=, calib=) and their defaults."""
+"""The prior switches (mask=, depth=, depth_noise=, depth_scale_error=, calib=), their defaults (what a real
+video would have) and the input condition each run is labelled with."""
 
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import dataclass
 
+import numpy as np
 import pytest
 
 from reconstructors.base import ReconstructorConfig
 from reconstructors.priors import ORACLE_LEARNED_LIKE, PriorSettings, is_synthetic, resolve_priors
-from wildbench.errors import ConfigError
+from wildbench.errors import ConfigError, InputError
 from wildbench.sequence import Sequence
 
 
@@ -33,30 +36,50 @@ def test_config_keys_parse_from_set_strings():
         DemoConfig.from_overrides({"calib": "guess"})
 
 
-def test_synthetic_defaults_are_corrupted_oracle_depth(tiny_sequence_dir):
+def _as_real_import(folder, depth: bool | None = None):
+    """Make a copy of the tiny room look like a real import (no generator in sequence.json); ``depth``
+    sets whether sequence.json declares a depth/ folder."""
+    data = json.loads((folder / "sequence.json").read_text())
+    data["extra"] = {}
+    if depth is not None:
+        data["ground_truth"]["depth"] = depth
+    (folder / "sequence.json").write_text(json.dumps(data))
+    return Sequence.load(folder)
+
+
+def test_synthetic_defaults_are_what_a_real_video_has(tiny_sequence_dir):
     seq = Sequence.load(tiny_sequence_dir)
-    assert is_synthetic(seq)
+    assert is_synthetic(seq) and seq.has("depth")
     priors = resolve_priors(seq, DemoConfig(), seed=3)
-    assert priors.mask.name == "off"  # the tiny room has no semantics/
-    assert priors.depth.name == "oracle"
-    levels = {k: priors.depth.describe()[k] for k in ORACLE_LEARNED_LIKE}
-    assert levels == ORACLE_LEARNED_LIKE and priors.depth.seed == 3
-    exact = resolve_priors(seq, DemoConfig(depth_noise=0.0, depth_scale_error=0.0, depth_scale_jitter=0.0,
-                                           depth_holes=0.0))
-    assert (exact.depth.depth(5) == seq.read_depth(5)).all()
-    off = resolve_priors(seq, DemoConfig(depth="off", mask="off"))
-    assert off.depth is None and off.record["depth"] == {"depth": "off"}
+    assert priors.mask.name == "classical" and priors.depth is None
+    assert priors.record["input"] == "monocular" and priors.record["depth"] == {"depth": "off"}
+    assert priors.record["requested"] == {"mask": "auto", "depth": "auto"}
+    keep = priors.mask.keep_mask(5)  # classical masks run on rendered frames
+    assert keep.shape == (seq.height, seq.width) and keep.dtype == bool
     assert json.dumps(priors.record)
 
 
-def test_real_defaults_are_classical_masks_and_file_depth(tiny_copy):
-    data = json.loads((tiny_copy / "sequence.json").read_text())
-    data["extra"] = {}
-    (tiny_copy / "sequence.json").write_text(json.dumps(data))
-    seq = Sequence.load(tiny_copy)
+def test_oracle_depth_is_explicit_and_labelled_simulated(tiny_sequence_dir):
+    seq = Sequence.load(tiny_sequence_dir)
+    priors = resolve_priors(seq, DemoConfig(depth="oracle"), seed=3)
+    assert priors.depth.name == "oracle" and priors.record["input"] == "simulated-depth"
+    levels = {k: priors.depth.describe()[k] for k in ORACLE_LEARNED_LIKE}
+    assert levels == ORACLE_LEARNED_LIKE and priors.depth.seed == 3
+    exact = resolve_priors(seq, DemoConfig(depth="oracle", depth_noise=0.0, depth_scale_error=0.0,
+                                           depth_scale_jitter=0.0, depth_holes=0.0))
+    assert (exact.depth.depth(5) == seq.read_depth(5)).all()
+    off = resolve_priors(seq, DemoConfig(depth="off", mask="off"))
+    assert off.depth is None and off.record["depth"] == {"depth": "off"} and off.mask.name == "off"
+    assert off.record["input"] == "monocular"
+    with pytest.raises(InputError, match="semantics"):  # the tiny room has no labels to take oracle masks from
+        resolve_priors(seq, DemoConfig(mask="oracle"))
+
+
+def test_real_defaults_are_classical_masks_and_no_depth(tiny_copy):
+    seq = _as_real_import(tiny_copy)
     assert not is_synthetic(seq)
     priors = resolve_priors(seq, DemoConfig())
-    assert priors.mask.name == "classical" and priors.depth.name == "file"
+    assert priors.mask.name == "classical" and priors.depth is None and priors.record["input"] == "monocular"
     assert priors.record["requested"] == {"mask": "auto", "depth": "auto"}
     with pytest.raises(ConfigError, match="mask_model"):
         resolve_priors(seq, DemoConfig(mask="learned"))
@@ -64,11 +87,43 @@ def test_real_defaults_are_classical_masks_and_file_depth(tiny_copy):
         resolve_priors(seq, DemoConfig(depth="learned"))
 
 
+def test_sensor_depth_folder_is_used_only_when_asked_and_labelled_rgbd(tiny_copy):
+    """A real import with a sensor ``depth/`` (as 7-Scenes and TUM imports write): ``auto`` ignores it,
+    ``depth=file`` reads it and the run is labelled RGB-D."""
+    shutil.rmtree(tiny_copy / "depth")
+    seq = _as_real_import(tiny_copy, depth=False)
+    with pytest.raises(InputError, match="depth/"):
+        resolve_priors(seq, DemoConfig(depth="file"))
+    (tiny_copy / "depth").mkdir()
+    sensor = {}
+    for i, frame in enumerate(seq.frames):
+        d = np.full((seq.height, seq.width), 1.5 + 0.01 * i, np.float32)
+        d[:, :4] = np.nan  # no reading at the border, as a sensor has
+        np.save(tiny_copy / "depth" / f"{frame.stem}.npy", d)
+        sensor[i] = d
+    seq = _as_real_import(tiny_copy, depth=True)
+    assert seq.has("depth") and not is_synthetic(seq)
+    auto = resolve_priors(seq, DemoConfig())
+    assert auto.depth is None and auto.record["input"] == "monocular" and auto.record["depth"] == {"depth": "off"}
+    used = resolve_priors(seq, DemoConfig(depth="file"))
+    assert used.depth.name == "file" and used.record["input"] == "rgbd"
+    assert used.record["depth"]["depth"] == "file" and used.record["requested"]["depth"] == "file"
+    np.testing.assert_array_equal(used.depth.depth(3), sensor[3])
+    assert json.dumps(used.record)
+
+
 @pytest.mark.slow
-def test_synthetic_world_defaults_use_oracle_masks(request):
+def test_synthetic_world_defaults_use_classical_masks(request):
     from tests.test_priors_masks import synth_or_skip
 
     seq = synth_or_skip(request, "crowd")
-    priors = resolve_priors(seq, DemoConfig(mask_classes="person", mask_dilate=2))
-    assert priors.mask.name == "oracle" and priors.mask.classes == ("pedestrian",) and priors.mask.dilate == 2
-    assert priors.depth.name == "oracle"
+    assert seq.has("semantics") and seq.has("depth")
+    priors = resolve_priors(seq, DemoConfig())
+    assert priors.mask.name == "classical" and priors.depth is None and priors.record["input"] == "monocular"
+    for i in (0, len(seq) // 2, len(seq) - 1):  # the classical masks work on rendered frames
+        keep = priors.mask.keep_mask(i)
+        assert keep.shape == (seq.height, seq.width) and keep.mean() > 0.05
+    simulated = resolve_priors(seq, DemoConfig(mask="oracle", depth="oracle", mask_classes="person", mask_dilate=2))
+    assert simulated.mask.name == "oracle" and simulated.mask.classes == ("pedestrian",)
+    assert simulated.mask.dilate == 2
+    assert simulated.depth.name == "oracle" and simulated.record["input"] == "simulated-depth"

@@ -10,7 +10,7 @@ import pytest
 from reports.columns import ROBUSTNESS
 from reports.latex import document, robustness_table
 from reports.regress import baseline_from_runs, compare_to_baseline, gate_metrics, verdict_for
-from reports.tables import build_tables, dense_ranks
+from reports.tables import build_tables, dense_ranks, markdown_table
 from tests.conftest import run_cli
 
 
@@ -74,6 +74,28 @@ def test_latex_compiles(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout[-2000:]
     assert (tmp_path / "t.pdf").stat().st_size > 1000
+
+
+def test_input_condition_is_shown_beside_labels_that_are_not_monocular(tmp_path):
+    """A run labelled RGB-D (depth=file) or with a simulated depth prior says so in every report format."""
+    from reports.build import collect, to_html, to_latex, to_markdown
+    from reports.load import CompareResults
+
+    runs = _runs()
+    runs["input"] = runs["method"].map({"A": "monocular", "B": "rgbd", "C": "simulated-depth"})
+    runs["reference"] = 0
+    tables = build_tables(runs, ROBUSTNESS)
+    assert tables[0].header("A") == "A" and tables[0].header("B") == "B [RGB-D]"
+    assert tables[0].header("C") == "C [simulated depth]"
+    header = markdown_table(tables[0], ROBUSTNESS).splitlines()[0]
+    assert header == "| Metric | A | B [RGB-D] | C [simulated depth] |"
+    report = collect(CompareResults(root=tmp_path, runs=runs))
+    assert set(report.methods) == {"A", "B [RGB-D]", "C [simulated depth]"}
+    assert "depth=file" in report.methods["B [RGB-D]"] and "depth=oracle" in report.methods["C [simulated depth]"]
+    assert "B [RGB-D]" in to_markdown(report) and "<th>B [RGB-D]</th>" in to_html(report)
+    assert r"\textit{B [RGB-D]}" in to_latex(report) and r"\textit{A}" in to_latex(report)
+    legacy = _runs()  # a results table written before the input column: no tags
+    assert build_tables(legacy, ROBUSTNESS)[0].header("B") == "B"
 
 
 def test_regress_verdicts():

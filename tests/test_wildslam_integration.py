@@ -35,7 +35,9 @@ def test_priors_and_calib_are_recorded(tiny_sequence_dir, tmp_path):
     d = out.details
     assert d["priors"]["synthetic"] is True
     assert d["priors"]["requested"] == {"mask": "auto", "depth": "auto"}
-    assert d["priors"]["depth"]["depth"] == "oracle"  # tiny room has depth/: corrupted oracle by default
+    # defaults are what a real video would have: the tiny room's depth/ is not used, masks are the classical ones
+    assert d["priors"]["depth"] == {"depth": "off"} and d["priors"]["input"] == "monocular"
+    assert d["priors"]["mask"]["mask"] == "classical"
     assert d["calib"]["path"] == "sequence"  # known intrinsics skip the self-calibration
     assert d["skipped_frames"] == []
 
@@ -296,7 +298,9 @@ def test_depth_start_without_a_prior_fails_clearly(tiny_sequence_dir, tmp_path):
 
 def test_init_auto_starts_from_the_depth_prior_when_there_is_one(tiny_sequence_dir, tmp_path):
     seq = Sequence.load(tiny_sequence_dir)
-    assert _run(seq, tmp_path / "auto").details["init"][0] == {"method": "depth", "note": ""}
+    # a depth prior only when asked for (defaults have none): the simulated one from the tiny room's depth/
+    assert _run(seq, tmp_path / "auto", depth="oracle").details["init"][0] == {"method": "depth", "note": ""}
+    assert _run(seq, tmp_path / "default").details["init"][0]["method"] == "two_view"
     assert _run(seq, tmp_path / "off", depth="off").details["init"][0]["method"] == "two_view"
     assert _run(seq, tmp_path / "two", init="two_view").details["init"][0]["method"] == "two_view"
 

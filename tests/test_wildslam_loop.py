@@ -8,7 +8,11 @@
   designs, never revisiting a place): the place recognition does propose candidates (the test is not
   vacuous) but no loop may be accepted.
 
-Rendered once per session by the ``synth_sequence`` fixture (skipped without mitsuba).
+Rendered once per session by the ``synth_sequence`` fixture (skipped without mitsuba).  Both measure the
+simulated-prior condition (:data:`SIMULATED`: ground-truth depth corrupted like a learned model and
+semantic-label masks, the defaults on synthetic sequences when the figures above were measured); with
+wildslam's defaults (classical masks, no depth prior) the loop's drift fell only 1.41 -> 1.02 m and the
+lookalike street proposed no candidate.
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ from wildbench.progress import null_progress
 from wildbench.sequence import Sequence
 
 FRAMES = {"loop": 160, "lookalike": 200}
+#: The simulated-prior condition: oracle depth corrupted like a learned model, oracle (semantic-label) masks.
+SIMULATED = {"depth": "oracle", "mask": "oracle"}
 SIZE = (256, 144)
 
 
@@ -35,8 +41,8 @@ def render(synth_loaded):
 
 
 def _run(seq: Sequence, workdir, **overrides):
-    out = WildSlamReconstructor(WildSlamConfig(refine="off", **overrides)).reconstruct(seq, workdir, 0,
-                                                                                      null_progress)
+    config = WildSlamConfig(refine="off", **{**SIMULATED, **overrides})
+    out = WildSlamReconstructor(config).reconstruct(seq, workdir, 0, null_progress)
     assert len(out.reconstructions) == 1, out.details
     poses = model_poses(out.reconstructions[0], seq)
     assert poses.frame_indices.tolist() == list(range(len(seq)))

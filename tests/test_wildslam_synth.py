@@ -7,6 +7,11 @@ fixture (skipped when the synthetic world or mitsuba is unavailable) with
 the issue's 512x288 (at 256x144 its scale drifts to ~3.3 % ATE with the
 classical LK frontend; measured, not hidden).  Criteria: one model, every
 frame registered, zero breaks, Sim(3) ATE below 2 % of the path length.
+
+``forward`` and ``textureless`` meet them with wildslam's defaults (what a real video would have:
+classical masks, no depth prior).  ``loop`` and the depth-prior tests measure the simulated-prior
+condition (:data:`SIMULATED`: ground-truth depth corrupted like a learned model and semantic-label masks,
+the defaults on synthetic sequences when they were written); with the defaults ``loop`` measured 7.4 % ATE.
 """
 
 from __future__ import annotations
@@ -23,6 +28,10 @@ from wildbench.progress import null_progress
 from wildbench.sequence import Sequence
 
 FRAMES = 100
+#: The simulated-prior condition: oracle depth corrupted like a learned model, oracle (semantic-label) masks.
+SIMULATED = {"depth": "oracle", "mask": "oracle"}
+#: Priors per preset of the accuracy test: defaults (real-video condition) unless the preset needs the simulated ones.
+PRIORS = {"forward": {}, "textureless": {}, "loop": SIMULATED}
 SIZES = {"forward": (256, 144), "loop": (256, 144), "textureless": (512, 288), "rotation": (256, 144),
          "far": (256, 144)}
 
@@ -36,7 +45,8 @@ def render(synth_loaded):
 @pytest.mark.parametrize("preset", ["forward", "loop", "textureless"])
 def test_synthetic_preset_one_model_low_ate(render, preset, tmp_path):
     seq = render(preset)
-    out = WildSlamReconstructor(WildSlamConfig(refine="off")).reconstruct(seq, tmp_path, 0, null_progress)
+    out = WildSlamReconstructor(WildSlamConfig(refine="off", **PRIORS[preset])).reconstruct(seq, tmp_path, 0,
+                                                                                            null_progress)
     assert len(out.reconstructions) == 1 and out.details["breaks"] == [], out.details
     poses = model_poses(out.reconstructions[0], seq)
     assert poses.frame_indices.tolist() == list(range(len(seq)))
@@ -60,11 +70,12 @@ def _ate_pct_of_path(poses, seq: Sequence) -> tuple[float, float]:
 def test_depth_prior_keeps_rotation_and_low_parallax_in_one_model(render, preset, tmp_path):
     """Issue 7: with the oracle depth prior at 10 % smooth noise (plus the default learned-like scale error,
     jitter and holes), pure rotation and low parallax give one model, zero breaks, every frame, ATE < 2 %,
-    clearly better than with ``depth=off`` (worse ATE by 1.5x or frames lost)."""
+    clearly better than with ``depth=off`` (worse ATE by 1.5x or frames lost).  Both runs use the oracle masks
+    (the simulated-prior condition), so that only the depth prior differs."""
     seq = render(preset)
     results = {}
     for depth in ("oracle", "off"):
-        cfg = WildSlamConfig.from_overrides({"refine": "off", "depth": depth, "depth_noise": "0.1"})
+        cfg = WildSlamConfig.from_overrides({"refine": "off", "depth": depth, "depth_noise": "0.1", "mask": "oracle"})
         out = WildSlamReconstructor(cfg).reconstruct(seq, tmp_path / depth, 0, null_progress)
         poses = model_poses(out.reconstructions[0], seq)
         results[depth] = (out, len(poses), _ate_pct_of_path(poses, seq)[0])
@@ -79,9 +90,10 @@ def test_depth_prior_keeps_rotation_and_low_parallax_in_one_model(render, preset
 @pytest.mark.slow
 def test_depth_start_needs_no_parallax(render, tmp_path):
     """``init=depth`` starts the model from the prior (PnP on the first frame's depths): on the rotation preset
-    every frame is registered in one model and the prior holds the scale through the turns."""
+    every frame is registered in one model and the prior holds the scale through the turns.  Measures the
+    simulated-prior condition (a depth prior is used only when asked for)."""
     seq = render("rotation")
-    cfg = WildSlamConfig.from_overrides({"refine": "off", "init": "depth"})
+    cfg = WildSlamConfig.from_overrides({"refine": "off", "init": "depth", **SIMULATED})
     out = WildSlamReconstructor(cfg).reconstruct(seq, tmp_path, 0, null_progress)
     assert [i["method"] for i in out.details["init"]] == ["depth"]
     assert len(out.reconstructions) == 1 and out.details["breaks"] == []

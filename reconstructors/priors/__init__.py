@@ -1,5 +1,13 @@
 """Priors any reconstructor can use: keep-masks (:mod:`.masks`), depth maps (:mod:`.depth`)
-and the per-frame scale alignment of a depth map to a reconstruction (:mod:`.scale`)."""
+and the per-frame scale alignment of a depth map to a reconstruction (:mod:`.scale`).
+
+:mod:`.settings` holds the config keys (``mask=``, ``depth=`` ...) and their
+resolution: by default (``auto``) what a real video would have on every
+sequence (classical masks, no depth prior); ground truth (``oracle``) and a
+sensor ``depth/`` folder (``file``) only when asked for, and every run records
+its input condition (``monocular``, ``rgbd``, ``simulated-depth``,
+``learned-depth``).
+"""
 
 from reconstructors.priors.depth import (
     ORACLE_LEARNED_LIKE,
@@ -29,7 +37,7 @@ from reconstructors.priors.scale import (
     prior_inverse_depths,
     sample_depth,
 )
-from reconstructors.priors.settings import PriorSettings, Priors, is_synthetic, resolve_priors
+from reconstructors.priors.settings import INPUT_CONDITIONS, PriorSettings, Priors, is_synthetic, resolve_priors
 
 __all__ = [
     "ORACLE_LEARNED_LIKE", "DepthProvider", "FileDepth", "LearnedDepth", "OracleDepth", "make_depth_provider",
@@ -37,5 +45,5 @@ __all__ = [
     "ClassicalMasks", "FileMasks", "LearnedMasks", "MaskProvider", "NoMask", "OracleMasks", "make_mask_provider",
     "patch_keep_mask", "sample_patch_centres", "segment_sky",
     "ScaleAlignment", "align_scale_median", "align_scale_pairs", "prior_inverse_depths", "sample_depth",
-    "PriorSettings", "Priors", "is_synthetic", "resolve_priors",
+    "INPUT_CONDITIONS", "PriorSettings", "Priors", "is_synthetic", "resolve_priors",
 ]

@@ -1,24 +1,34 @@
-"""The prior switches of issue 7 as one config mixin, and their resolution for a sequence.
+"""The prior switches as one config mixin, and their resolution for a sequence.
 
 A reconstructor's ``Config`` inherits :class:`PriorSettings` to get the
 contract keys (``--set mask=... depth=... depth_noise=... depth_scale_error=...
 calib=...``) and calls :func:`resolve_priors` once per run; the returned
 :class:`Priors` carries the providers and a record of what was used, which
-goes into ``result.json`` so no comparison hides that a method had a prior the
-others lacked.
+goes into ``result.json`` (``details.priors``) so no comparison hides that a
+method had a prior the others lacked.
 
-Defaults (``auto``):
+Defaults (``auto``) are what a real video would have, on every sequence,
+synthetic or real:
 
-- synthetic sequences (``sequence.json`` ``extra.generator`` is
-  ``wildbench.synth`` or ``wildbench.tiny``): oracle masks when the sequence
-  has ``semantics/`` (else none), and oracle depth corrupted like a learned
-  model (:data:`~reconstructors.priors.depth.ORACLE_LEARNED_LIKE`: 10% smooth
-  noise, 5% per-frame scale jitter, 2% holes, global scale 25% off);
-- real sequences: classical masks (HOG people + sky), and file depth when the
-  sequence has ``depth/`` (e.g. 7-Scenes' sensor), else no depth prior.
+- ``mask=auto`` is ``classical`` (HOG people + a colour sky segmenter, no
+  model and no ground truth);
+- ``depth=auto`` is ``off``: no depth prior, even when the sequence has a
+  ``depth/`` folder (the synthetic ground truth, or the sensor depth that
+  7-Scenes and TUM imports write, which is not registered to the colour
+  camera).
 
-An oracle level left unset (``None``) takes the learned-like value; set it to
-0 for exact ground truth.
+Oracle information is used only when asked for: ``mask=oracle`` (semantic
+labels), ``depth=oracle`` (ground-truth depth corrupted like a learned model,
+:data:`~reconstructors.priors.depth.ORACLE_LEARNED_LIKE`: 10% smooth noise,
+5% per-frame scale jitter, 2% holes, global scale 25% off), and the sensor
+depth only with ``depth=file``.  An oracle level left unset (``None``) takes
+the learned-like value; set it to 0 for exact ground truth.
+
+The record's ``input`` names the input condition of the run, for tables and
+reports (:data:`INPUT_CONDITIONS`): ``monocular`` (images only, masks from
+any provider), ``rgbd`` (``depth=file``: a depth sensor), ``simulated-depth``
+(``depth=oracle``: a simulated learned prior from ground truth) or
+``learned-depth`` (``depth=learned``: a depth model run on the images).
 """
 
 from __future__ import annotations
@@ -32,6 +42,11 @@ from wildbench.errors import ConfigError
 from wildbench.sequence import Sequence
 
 SYNTHETIC_GENERATORS = ("wildbench.synth", "wildbench.tiny")
+#: What ``mask=auto`` and ``depth=auto`` resolve to, on every sequence: what a real video would have.
+AUTO_MASK = "classical"
+AUTO_DEPTH = "off"
+#: ``depth=`` value -> the input condition recorded as ``details.priors.input``.
+INPUT_CONDITIONS = {"off": "monocular", "file": "rgbd", "oracle": "simulated-depth", "learned": "learned-depth"}
 
 
 def _h(text: str) -> dict[str, str]:
@@ -43,15 +58,17 @@ class PriorSettings:
     """Config fields for masks, depth priors and calibration (mix into a reconstructor's ``Config``)."""
 
     mask: Literal["auto", "off", "oracle", "file", "classical", "learned"] = field(default="auto", metadata=_h(
-        "keep-masks: auto (synthetic: oracle; real: classical), off, oracle, file, classical, learned"))
+        "keep-masks: auto (= classical, on every sequence: what a real video would have), off, oracle (the "
+        "sequence's semantics/ labels), file, classical (HOG people + sky from colour), learned"))
     mask_classes: str = field(default="", metadata=_h(
         "masked classes, comma-separated (default pedestrian,rider,vehicle,animal,sky)"))
     mask_dilate: int = field(default=0, metadata=_h("grow masked areas by this many pixels"))
     mask_folder: str = field(default="", metadata=_h("mask=file: folder of PNGs (default: the sequence's masks/)"))
     mask_model: str = field(default="", metadata=_h("mask=learned: local transformers segmentation model folder"))
     depth: Literal["auto", "off", "oracle", "file", "learned"] = field(default="auto", metadata=_h(
-        "depth prior: auto (synthetic: corrupted oracle; real: file when depth/ exists, else off), off, oracle, "
-        "file, learned"))
+        "depth prior: auto (= off, on every sequence: what a real video would have), off, oracle (ground truth "
+        "corrupted like a learned model; recorded as input simulated-depth), file (the sequence's depth/, e.g. "
+        "a 7-Scenes/TUM sensor; recorded as input rgbd), learned (recorded as input learned-depth)"))
     depth_noise: float | None = field(default=None, metadata=_h(
         "oracle: smooth multiplicative noise (relative std; unset = 0.10)"))
     depth_scale_error: float | None = field(default=None, metadata=_h(
@@ -86,12 +103,11 @@ def resolve_priors(sequence: Sequence, settings: PriorSettings, *, seed: int = 0
     """The mask and depth providers ``settings`` ask for on ``sequence`` (``auto`` resolved, see module doc).
 
     Raises ConfigError for inconsistent settings (e.g. ``mask=learned`` without
-    ``mask_model``) and InputError when the sequence lacks what a provider needs.
+    ``mask_model``) and InputError when the sequence lacks what a provider needs
+    (``mask=oracle`` without ``semantics/``, ``depth=file`` without ``depth/``).
     """
     synthetic = is_synthetic(sequence)
-    mask = settings.mask
-    if mask == "auto":
-        mask = ("oracle" if sequence.has("semantics") else "off") if synthetic else "classical"
+    mask = AUTO_MASK if settings.mask == "auto" else settings.mask
     mask_options: dict[str, Any] = {"dilate": settings.mask_dilate}
     if mask in ("oracle", "learned") and settings.mask_classes:
         mask_options["classes"] = settings.mask_classes
@@ -103,9 +119,7 @@ def resolve_priors(sequence: Sequence, settings: PriorSettings, *, seed: int = 0
         mask_options["model"] = settings.mask_model
     mask_provider = make_mask_provider(mask, sequence, **mask_options)
 
-    depth = settings.depth
-    if depth == "auto":
-        depth = ("oracle" if synthetic else "file") if sequence.has("depth") else "off"
+    depth = AUTO_DEPTH if settings.depth == "auto" else settings.depth
     depth_options: dict[str, Any] = {}
     if depth == "oracle":
         levels = {"noise": settings.depth_noise, "scale_error": settings.depth_scale_error,
@@ -120,7 +134,7 @@ def resolve_priors(sequence: Sequence, settings: PriorSettings, *, seed: int = 0
         depth_options["model"] = settings.depth_model
     depth_provider = make_depth_provider(depth, sequence, **depth_options)
 
-    record = {"synthetic": synthetic, "mask": mask_provider.describe(),
+    record = {"synthetic": synthetic, "input": INPUT_CONDITIONS[depth], "mask": mask_provider.describe(),
               "depth": depth_provider.describe() if depth_provider is not None else {"depth": "off"},
               "calib": settings.calib, "requested": {"mask": settings.mask, "depth": settings.depth}}
     return Priors(mask=mask_provider, depth=depth_provider, record=record)

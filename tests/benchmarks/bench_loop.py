@@ -10,13 +10,15 @@ Run with ``.venv/bin/python -m pytest tests/benchmarks/bench_loop.py -s`` (rende
 
 The same figures from the command line::
 
-    wildbench run wildslam "synth:loop?frames=600&size=256x144" --out /tmp/loop_on --set refine=off
-    wildbench run wildslam "synth:loop?frames=600&size=256x144" --out /tmp/loop_off --set refine=off --set loop=off
+    wildbench run wildslam "synth:loop?frames=600&size=256x144" --out /tmp/loop_on --set refine=off \
+        --set depth=oracle --set mask=oracle
+    wildbench run wildslam "synth:loop?frames=600&size=256x144" --out /tmp/loop_off --set refine=off --set loop=off \
+        --set depth=oracle --set mask=oracle
     python tests/benchmarks/bench_loop.py /tmp/loop_on /tmp/loop_off
 
 Measured 2026-12-13 13:55-14:00 UTC with ``pytest tests/benchmarks/bench_loop.py -s`` (shared 2-core
-machine, 5.0 min in all; 256x144, refine=off, default depth prior = corrupted oracle, loop_lift=best, VO
-with the depth start and frozen alpha):
+machine, 5.0 min in all; 256x144, refine=off, the simulated priors (depth=oracle: corrupted like a learned
+model; mask=oracle), loop_lift=best, VO with the depth start and frozen alpha):
 
 * loop seed 0: loop=off drift 0.770 m (0.91 % of the 85.1 m path), Sim(3) ATE 0.479 m; loop=on 9 loops
   accepted (40 candidates rejected), drift 0.064 m (0.075 %, 12.0x lower), ATE 0.079 m;
@@ -79,8 +81,9 @@ def _reconstruct(preset: str, workdir: Path, seed: int = 0, **overrides):
 
     seq = Sequence.load(render_cached(RenderConfig(preset=preset, frames=FRAMES, width=SIZE[0], height=SIZE[1],
                                                             seed=seed)))
-    out = WildSlamReconstructor(WildSlamConfig(refine="off", **overrides)).reconstruct(seq, workdir, 0,
-                                                                                      null_progress)
+    # the simulated-prior condition these figures were measured in (wildslam's defaults have no depth prior)
+    config = WildSlamConfig(refine="off", **{"depth": "oracle", "mask": "oracle", **overrides})
+    out = WildSlamReconstructor(config).reconstruct(seq, workdir, 0, null_progress)
     model = max((model_poses(r, seq) for r in out.reconstructions), key=lambda m: len(m.frame_indices))
     gt = seq.groundtruth()
     ref_R, ref_C = invert(gt.R[model.frame_indices], gt.t[model.frame_indices])

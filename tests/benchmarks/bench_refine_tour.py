@@ -12,7 +12,8 @@ Until commit 0b59675 (2026-12-13) ``slam.py`` handed the calibration a bound met
 provider whenever masks were on (every synthetic sequence): the GLOMAP extraction failed and the 65 deg
 field-of-view prior was used (``calib.path == "fov_prior"``, +9.9 % on the tour); the record shows the path.
 
-Measured 2026-12-13, 300 frames 256x144, shared 2-core machine (load 3-5), SLAM of the working tree at
+Measured 2026-12-13 with the simulated priors (``depth=oracle mask=oracle``, then the defaults on synthetic
+sequences), 300 frames 256x144, shared 2-core machine (load 3-5), SLAM of the working tree at
 10:00 (300/300 registered, one model, no breaks, ATE 2.3-3.0 %):
 - GLOMAP init (calib bug worked around), +7.5 %: triangulate 300 -> 300, focal +7.5 % -> +7.0 %, extract 18 s,
   match 36 s, triangulate 9 s; ba 300 -> 300, +7.5 % -> +1.6 %, ba 93 s.
@@ -51,8 +52,9 @@ frames, width, height, mode, work = int(sys.argv[1]), int(sys.argv[2]), int(sys.
 seq = Sequence.load(render_cached(RenderConfig(preset="tour", frames=frames, width=width, height=height, seed=0,
                                                spp=4, fps=10.0)))
 f_gt = float(seq.intrinsics.params[0])
-out = WildSlamReconstructor(WildSlamConfig(calib="images", refine=mode)).reconstruct(seq, Path(work), 0,
-                                                                                      null_progress)
+# the simulated-prior condition the figures were measured in (wildslam's defaults have no depth prior)
+config = WildSlamConfig(calib="images", refine=mode, depth="oracle", mask="oracle")
+out = WildSlamReconstructor(config).reconstruct(seq, Path(work), 0, null_progress)
 d = out.details
 models = []
 for m in d["refine"]["models"]:

@@ -45,7 +45,8 @@ def _raise_interrupt(signum: int, frame: object) -> None:
 @click.command("compare", cls=_MultiValueCommand)
 @click.option("--sequences", multiple=True, metavar="SEQ...", help="sequence folders or dataset names")
 @click.option("--methods", multiple=True, metavar="METHOD...",
-              help="reconstructor names (default configs), or method labels of --suite")
+              help="reconstructor names (default configs), or method labels of --suite (without it, of the "
+                   "embedded default suite, e.g. wildslam+simulated-depth)")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help=f"compare folder (default {DEFAULT_OUT})")
 @click.option("--suite", type=click.Path(path_type=Path), default=None, help="suite TOML file")
@@ -82,7 +83,7 @@ def compare_command(sequences: tuple[str, ...], methods: tuple[str, ...], out: P
     if sequences:
         base.sequences, base.base_dir = list(sequences), None
     if methods:
-        base.methods = suites.methods_from_names(methods, base if suite else None)
+        base.methods = suites.methods_from_names(methods, base)
     if suite is None and not sequences and not methods:
         click.echo(f"compare: the embedded default suite ({', '.join(base.sequences)} x "
                    f"{', '.join(m.label for m in base.methods)})", err=True)

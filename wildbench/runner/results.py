@@ -7,13 +7,20 @@ Columns of a row:
   overrides as JSON), ``config_hash``, ``code_version``, ``run_key``,
   ``sequence_hash``, ``sequence_spec``, ``sequence_path``, ``n_frames``, ``run_dir``
   (relative to the compare folder);
-* the run: ``status``, ``error``, ``reference``, ``n_models``,
-  ``n_registered``, timings ``wall_s``, ``cpu_s``, ``peak_rss_mb``,
-  ``started_at``, ``finished_at``;
+* the run: ``status``, ``error``, ``reference``, ``input`` (the input
+  condition the run recorded in ``details.priors``: ``monocular``, ``rgbd``,
+  ``simulated-depth`` or ``learned-depth``, see
+  :mod:`reconstructors.priors.settings`; empty for methods that record no
+  priors), ``n_models``, ``n_registered``, timings ``wall_s``, ``cpu_s``,
+  ``peak_rss_mb``, ``started_at``, ``finished_at``;
 * every column of ``metrics.evaluate.evaluate_run(run_dir, sequence).to_flat()``
   (they take precedence over the run columns of the same name), per-stage
   timings ``time_<stage>_s`` / ``cpu_<stage>_s`` among them;
 * ``machine_<key>`` (where the run ran) and ``version_<package>``.
+
+The aggregate has ``n_runs``, ``n_ok``, ``seeds``, ``statuses``, ``inputs``
+(the input conditions of the label's runs) and ``<column>_mean/std/min/max``
+per numeric column.
 
 Rows are cached in ``.rows/<key>.json`` beside the run folders, keyed by the
 bytes of ``result.json`` and the metrics code, so a rerun does not
@@ -40,6 +47,10 @@ AGGREGATE = "aggregate"
 GROUP_COLUMNS = ["sequence", "method", "method_name"]
 #: Numeric columns that are not results to aggregate over seeds (also every ``machine_`` and ``version_`` column).
 NOT_AGGREGATED = {"seed", "n_frames", "reference", "has_gt", "n_gt_frames"}
+#: Version of the row layout: part of a cached row's fingerprint, so rows cached before a column was added are redone.
+ROW_FORMAT = "2"
+#: ``details.priors.depth.depth`` -> input condition, for run folders written before priors recorded ``input``.
+INPUT_OF_DEPTH = {"off": "monocular", "file": "rgbd", "oracle": "simulated-depth", "learned": "learned-depth"}
 IDENTITY_COLUMNS = ("sequence", "method", "method_name", "seed", "config", "config_hash", "code_version",
                     "run_key", "sequence_hash", "sequence_spec", "sequence_path", "n_frames", "run_dir")
 
@@ -61,6 +72,17 @@ def _first_line(text: str | None) -> str | None:
     return text.strip().splitlines()[0] if text and text.strip() else None
 
 
+def input_condition(result: dict[str, Any]) -> str | None:
+    """The input condition a run recorded (``details.priors.input``), or ``None`` when it records no priors."""
+    priors = (result.get("details") or {}).get("priors")
+    if not isinstance(priors, dict):
+        return None
+    if priors.get("input"):
+        return str(priors["input"])
+    depth = (priors.get("depth") or {}).get("depth") if isinstance(priors.get("depth"), dict) else None
+    return INPUT_OF_DEPTH.get(str(depth)) if depth is not None else None
+
+
 def base_row(task: "RunTask", result: dict[str, Any]) -> dict[str, Any]:
     """The columns that come from the task and ``result.json``."""
     row: dict[str, Any] = {
@@ -70,7 +92,7 @@ def base_row(task: "RunTask", result: dict[str, Any]) -> dict[str, Any]:
         "sequence_spec": task.sequence_spec, "sequence_path": task.sequence_path, "n_frames": task.n_frames,
         "run_dir": task.rel_dir,
         "status": result.get("status"), "error": _first_line(result.get("error")),
-        "reference": int(bool(result.get("reference", False))),
+        "reference": int(bool(result.get("reference", False))), "input": input_condition(result),
         "n_models": len(result.get("models") or []),
         "n_registered": (result.get("models") or [{}])[0].get("n_images", 0) if result.get("models") else 0,
         "wall_s": result.get("wall_s"), "cpu_s": result.get("cpu_s"), "peak_rss_mb": result.get("peak_rss_mb"),
@@ -131,7 +153,7 @@ def _fingerprint(task: "RunTask") -> str:
     psnr_file = task.run_dir / "psnr.json"
     if task.psnr or psnr_file.is_file():  # a row with PSNR columns is current only with the same psnr.json
         data += b"psnr:" + (psnr_file.read_bytes() if psnr_file.is_file() else b"to compute")
-    return hashlib.sha256(data).hexdigest()[:16] + "-" + metrics_fingerprint()
+    return hashlib.sha256(data).hexdigest()[:16] + "-" + metrics_fingerprint() + "-r" + ROW_FORMAT
 
 
 def cached_row(task: "RunTask", sequence: "Sequence | None") -> dict[str, Any]:
@@ -195,6 +217,9 @@ def aggregate(runs: "pd.DataFrame") -> "pd.DataFrame":
     out = grouped.agg(n_runs=("seed", "size"), n_ok=("status", lambda s: int((s == "ok").sum())),
                       seeds=("seed", lambda s: ",".join(str(int(v)) for v in sorted(s))),
                       statuses=("status", lambda s: ",".join(sorted(set(map(str, s)))))).reset_index()
+    if "input" in runs.columns:  # the input conditions of the label's runs (one, unless its runs differ)
+        inputs = grouped["input"].agg(lambda s: ",".join(sorted(set(map(str, s.dropna())))) or None)
+        out = out.merge(inputs.rename("inputs").reset_index(), on=GROUP_COLUMNS, how="left")
     if numeric:
         stats = grouped[numeric].agg(["mean", "std", "min", "max"])
         stats.columns = [f"{col}_{stat}" for col, stat in stats.columns]
