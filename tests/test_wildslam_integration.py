@@ -299,7 +299,8 @@ def test_depth_start_without_a_prior_fails_clearly(tiny_sequence_dir, tmp_path):
 def test_init_auto_starts_from_the_depth_prior_when_there_is_one(tiny_sequence_dir, tmp_path):
     seq = Sequence.load(tiny_sequence_dir)
     # a depth prior only when asked for (defaults have none): the simulated one from the tiny room's depth/
-    assert _run(seq, tmp_path / "auto", depth="oracle").details["init"][0] == {"method": "depth", "note": ""}
+    start = _run(seq, tmp_path / "auto", depth="oracle").details["init"][0]
+    assert (start["method"], start["note"], start["start_frame"]) == ("depth", "", 0)
     assert _run(seq, tmp_path / "default").details["init"][0]["method"] == "two_view"
     assert _run(seq, tmp_path / "off", depth="off").details["init"][0]["method"] == "two_view"
     assert _run(seq, tmp_path / "two", init="two_view").details["init"][0]["method"] == "two_view"
