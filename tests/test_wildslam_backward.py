@@ -136,3 +136,23 @@ def test_the_outcome_does_not_depend_on_the_input_size(tmp_path):
     ate_a = evaluate_run(tmp_path / "a").to_flat()["ate_rmse_pct_path"]
     ate_b = evaluate_run(tmp_path / "b").to_flat()["ate_rmse_pct_path"]
     assert ate_b < max(2.0 * ate_a, 1.0)
+
+
+def test_the_self_calibration_model_starts_a_pan_that_two_view_cannot(pan_then_walk, tmp_path):
+    proc = run_cli("run", "wildslam", str(pan_then_walk), "--out", str(tmp_path / "sfm"), "--set", "refine=off",
+                   "--set", "calib=images", "--set", "backward=off")
+    assert proc.returncode == 0, proc.stderr
+    details = json.loads((tmp_path / "sfm" / "result.json").read_text())["details"]
+    (start,) = details["init"]
+    # init=auto: the two-view start fails in the pan (no parallax), the model of the self-calibration does not
+    assert start["method"] == "sfm" and start["start_frame"] == 0 and "two-view: median parallax" in start["note"]
+    assert details["frames_per_model"] == [PAN + WALK]
+    flat = evaluate_run(tmp_path / "sfm").to_flat()
+    assert flat["n_breaks"] == 0 and flat["ate_rmse_pct_path"] < 3.0  # 0.8 % measured
+
+
+def test_init_sfm_without_a_self_calibration_fails_with_the_reason(tmp_path):
+    proc = run_cli("run", "wildslam", "tiny", "--out", str(tmp_path / "r"), "--set", "init=sfm")
+    assert proc.returncode == 1
+    result = json.loads((tmp_path / "r" / "result.json").read_text())
+    assert "init=sfm needs the self-calibration's model" in result["error"] and "calib=images" in result["error"]

@@ -3,6 +3,7 @@
 from reconstructors.calib.init import (
     CalibConfig,
     CalibResult,
+    SfmStart,
     fov_prior_intrinsics,
     initialise_intrinsics,
     parse_intrinsics,
@@ -12,5 +13,5 @@ from reconstructors.calib.init import (
 )
 
 __all__ = ["CalibConfig", "CalibResult", "fov_prior_intrinsics", "initialise_intrinsics", "parse_intrinsics",
-           "resolve_intrinsics",
+           "resolve_intrinsics", "SfmStart",
            "select_init_frames", "sharpness"]

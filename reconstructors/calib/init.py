@@ -133,6 +133,31 @@ class CalibConfig:
             raise ValueError(f"fov_prior_deg must be in (0, 180), got {self.fov_prior_deg}")
 
 
+@dataclass(frozen=True, kw_only=True)
+class SfmStart:
+    """The chosen mapper's poses of the selected frames (world-to-camera, the model's own world and scale)
+    and the median depth of its points in those cameras: a start for a SLAM that needs no parallax of its own."""
+
+    frames: np.ndarray  # (N,) sequence frame indices, sorted
+    R: np.ndarray  # (N, 3, 3)
+    t: np.ndarray  # (N, 3)
+    median_depth: float
+
+    @classmethod
+    def from_model(cls, model: Any, sequence: Sequence) -> "SfmStart | None":
+        from wildbench.colmap_model import model_poses
+
+        poses = model_poses(model, sequence)
+        if len(poses) < 2:
+            return None
+        xyz = np.array([p.xyz for p in model.points3D.values()], dtype=np.float64).reshape(-1, 3)
+        z = (np.einsum("nij,mj->nmi", poses.R, xyz) + poses.t[:, None, :])[..., 2] if len(xyz) else np.zeros((1, 0))
+        z = z[z > 0]
+        if len(z) == 0:
+            return None
+        return cls(frames=poses.frame_indices, R=poses.R, t=poses.t, median_depth=float(np.median(z)))
+
+
 @dataclass(kw_only=True)
 class CalibResult:
     """Outcome of :func:`resolve_intrinsics`: the camera, the path taken and why, with timing."""
@@ -146,6 +171,8 @@ class CalibResult:
     selection: dict[str, Any] = field(default_factory=dict)  # frame-selection statistics
     stages: list[StageTiming] = field(default_factory=list)
     wall_s: float = 0.0
+    #: The chosen mapper's model as a start (:class:`SfmStart`), when a mapper's answer was used.
+    start: SfmStart | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary for ``result.json``."""
@@ -443,9 +470,11 @@ def initialise_intrinsics(sequence: Sequence, workdir: str | Path, config: Calib
                     attempt, camera, _ = max(accepted, key=lambda a: (a[0]["n_registered"],
                                                                       -a[0]["reprojection_error_px"]))
                 why = "; ".join(reasons + [f"using {attempt['mapper']}: {attempt['reason']}"])
+                model = next(m for a, _c, m in accepted if a is attempt)
                 return CalibResult(intrinsics=camera, path=attempt["mapper"], reason=why, frames=frames,
                                    n_registered=attempt["n_registered"], attempts=attempts, selection=selection,
-                                   stages=watch.stages, wall_s=time.perf_counter() - t0)
+                                   stages=watch.stages, wall_s=time.perf_counter() - t0,
+                                   start=SfmStart.from_model(model, sequence))
     prior = fov_prior_intrinsics(W, H, config.fov_prior_deg, config.camera_model)
     reasons.append(f"using the {config.fov_prior_deg:g}° field-of-view prior (f = {prior.focal:.1f} px)")
     return CalibResult(intrinsics=prior, path="fov_prior", reason="; ".join(reasons), frames=frames,

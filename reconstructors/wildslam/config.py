@@ -115,15 +115,12 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "pose prediction for a new frame (default damped_linear; DPVO MOTION_MODEL DAMPED_LINEAR)"))
     motion_damping: float = field(default=0.5, metadata=_h("damping of the linear motion model (default 0.5; DPVO MOTION_DAMPING 0.5)"))
     # initialisation and failure
-    init: Literal["auto", "two_view", "depth"] = field(default="auto", metadata=_h(
-        "how a model starts: auto (from the depth maps when the run has a depth prior: PnP on the first kept "
-        "frame's prior depths, no parallax needed; two-view essential matrix when that fails or there is no "
-        "prior), two_view (never from depth), depth (always from depth; needs a depth prior).  Synthetic "
-        "256x144, default priors, refine=off, 16 sequences (rotation, far, forward, crowd, drone, loop, tour; "
-        "100 and 300 frames): a two-view start on a walk towards distant points left a 19-20 deg error in the "
-        "first walking direction (rotation 300 frames seeds 0/2: 8.1/3.8 % ATE), the depth start 0.59/0.79 %; "
-        "two-view first -> depth first: mean ATE 1.11 -> 0.48 %, worst 8.08 -> 0.79 %, 5 better, 6 worse "
-        "(by at most 0.42 points: rotation 300 frames seed 1 0.27 -> 0.69 %)"))
+    init: Literal["auto", "two_view", "depth", "sfm"] = field(default="auto", metadata=_h(
+        "how a model starts: auto tries, in this order, depth (when the run has a depth prior: PnP on the first "
+        "kept frame's prior depths, no parallax needed), two_view (essential matrix between kept frames), sfm "
+        "(the self-calibration's GLOMAP/incremental model of selected frames: its poses for the kept frames, "
+        "interpolated between them, depths fitted to them; only when the run self-calibrated); "
+        "two_view, depth, sfm: that method only.  details.init records the method and the start frame"))
     init_frames: int = field(default=10, metadata=_h(
         "frames with enough motion before initialising (default 10 as in the paper's code; DPVO 8)"))
     init_motion_px: float = field(default=2.0, metadata=_h(

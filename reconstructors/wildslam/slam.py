@@ -109,8 +109,12 @@ class PatchVO:
         #: Frame whose prior keeps its alpha (1) in every BA: it carries the scale of a model started from the
         #: depth prior (:meth:`_initialize_from_depth`); None for a two-view start.
         self._scale_frame: int | None = None
-        #: How the model started: "two_view" or "depth" (see :meth:`_initialize`).
+        #: How the model started: "depth", "two_view" or "sfm" (see :meth:`_initialize`).
         self.init_method = ""
+        #: Poses of a structure-from-motion model by VO frame number, and its median scene depth, for
+        #: ``init=sfm`` (:meth:`_initialize_from_sfm`); empty when the run has none.
+        self.sfm_poses: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.sfm_depth = 1.0
         #: Loop closure of this model (:class:`~reconstructors.wildslam.loops.LoopCloser`), when ``loop=on``.
         self.loops: Any = None
         self.min_distance = 0.5 * np.sqrt(width * height / cfg.n_patches)
@@ -380,16 +384,21 @@ class PatchVO:
         ``init_max_frames``."""
         cfg, g = self.cfg, self.graph
         if cfg.init == "auto":
-            methods = ("depth", "two_view") if self._prior_enabled else ("two_view",)
+            methods = ("depth", "two_view", "sfm") if self._prior_enabled else ("two_view", "sfm")
         else:
             methods = (cfg.init,)
+        starts = {"depth": self._initialize_from_depth, "two_view": self._initialize_two_view,
+                  "sfm": self._initialize_from_sfm}
         failures: list[str] = []
         for method in methods:
             if method == "depth" and not self._prior_enabled:
                 failures.append("depth: the run has no depth prior")
                 continue
+            if method == "sfm" and not self.sfm_poses:
+                failures.append("sfm: the run has no structure-from-motion model (known intrinsics skip it)")
+                continue
             with self.timer.stage("init"):
-                reason = self._initialize_from_depth() if method == "depth" else self._initialize_two_view()
+                reason = starts[method]()
             if reason is None:
                 self.stats.init_error = "; ".join(failures)
                 self.init_method = method
@@ -430,6 +439,41 @@ class PatchVO:
         res = self._residuals()
         if len(res) == 0 or np.median(res) > 1.0:
             return f"initial BA did not converge (median residual {np.median(res) if len(res) else np.inf:.2f} px)"
+        return None
+
+    def _initialize_from_sfm(self) -> str | None:
+        """Start from the self-calibration's model (no parallax of the VO's own needed): the kept frames it
+        registered take its poses, the others the pose interpolated between their nearest registered ones by
+        frame number (the nearest one outside them); every patch starts at the model's median scene depth,
+        the depths are fitted with the poses held, then the BA refines all.  Returns None on success, else why
+        it failed."""
+        cfg, g = self.cfg, self.graph
+        kf = np.asarray(g.keyframes)
+        known = np.asarray([k for k in kf if int(k) in self.sfm_poses])
+        if len(known) < 2:
+            return f"{len(known)} of the {len(kf)} kept frames are in the model (need 2)"
+        C = np.stack([-self.sfm_poses[int(k)][0].T @ self.sfm_poses[int(k)][1] for k in known])
+        if np.max(np.linalg.norm(C - C[0], axis=1)) < 1e-6 * self.sfm_depth:
+            return "the model's cameras of the kept frames coincide (no baseline)"
+        for k in kf:
+            hi = int(np.searchsorted(known, k))
+            a, b = known[max(hi - 1, 0)], known[min(hi, len(known) - 1)]
+            if k <= known[0] or k >= known[-1] or a == b:
+                g.R[k], g.t[k] = self.sfm_poses[int(known[0] if k <= known[0] else known[-1])]
+                continue
+            Ra, ta = self.sfm_poses[int(a)]
+            Rb, tb = self.sfm_poses[int(b)]
+            dR, dt = relative(Rb, tb, Ra, ta)
+            ER, Et = se3_exp((k - a) / (b - a) * se3_log(dR, dt))
+            g.R[k], g.t[k] = ER[0] @ Ra, ER[0] @ ta + Et[0]
+        # the model's world becomes the VO's: the first kept frame (the BA's fixed pose) keeps its place
+        g.inv_depth[g.patch_ids(kf)] = 1.0 / self.sfm_depth
+        self._optimize(8, poses=False, reject=False)
+        self._optimize(cfg.init_iterations, reject=False)
+        self._optimize(cfg.init_iterations)
+        res = self._residuals()
+        if len(res) == 0 or np.median(res) > 1.0:
+            return f"BA did not converge (median residual {np.median(res) if len(res) else np.inf:.2f} px)"
         return None
 
     def _finish_initialization(self) -> None:
@@ -701,6 +745,9 @@ class WildSlamReconstructor(Reconstructor):
         if cfg.init == "depth" and depth_source is None:
             raise ReconstructionFailed("init=depth needs a depth prior, but the run has none (depth=off, or a real "
                                        "sequence without depth/): use init=auto or set depth=")
+        if cfg.init == "sfm" and calib.start is None:
+            raise ReconstructionFailed(f"init=sfm needs the self-calibration's model, but the camera came from "
+                                       f"{calib.path} ({calib.reason}): use calib=images, or init=auto")
         frames_without_depth: set[int] = set()
 
         def read(f: int) -> FrameInput:
@@ -717,9 +764,16 @@ class WildSlamReconstructor(Reconstructor):
                     frames_without_depth.add(f)
             return FrameInput(image=working.image(image), mask=working.mask(mask), depth=working.depth(depth))
 
-        def new_vo(n_frames: int, loops: bool) -> PatchVO:
-            v = PatchVO(cfg, K, working.work_width, working.work_height, n_frames,
+        start = calib.start
+
+        def new_vo(order: np.ndarray, loops: bool) -> PatchVO:
+            v = PatchVO(cfg, K, working.work_width, working.work_height, len(order),
                         make_estimator(cfg.estimator, cfg), timer)
+            if start is not None:
+                position = {int(f): i for i, f in enumerate(order)}
+                v.sfm_poses = {position[int(f)]: (R, t) for f, R, t in zip(start.frames, start.R, start.t)
+                               if int(f) in position}
+                v.sfm_depth = start.median_depth
             if depth_source is not None:
                 v.enable_depth_prior()
             if loops and cfg.loop == "on":
@@ -732,7 +786,8 @@ class WildSlamReconstructor(Reconstructor):
                     v.loops.after_step(i, fi.image, fi.depth)
 
         t0 = time.perf_counter()
-        forward = track_frames(np.arange(n), read, lambda: new_vo(n, loops=True), progress, offered=offered)
+        forward = track_frames(np.arange(n), read, lambda: new_vo(np.arange(n), loops=True), progress,
+                               offered=offered)
         vo_fps = round(n / max(time.perf_counter() - t0, 1e-9), 2)
         tracks = [Track.of(m) for m in forward.models]
         merges: list[dict] = []
@@ -741,7 +796,7 @@ class WildSlamReconstructor(Reconstructor):
         if cfg.backward == "on" and tracks:
             def run_backward(order: np.ndarray) -> PassResult:
                 with timer.stage("backward"):
-                    return track_frames(order, read, lambda: new_vo(len(order), loops=False), progress,
+                    return track_frames(order, read, lambda: new_vo(order, loops=False), progress,
                                         stage="wildslam/backward")
 
             tracks, merges, backward_passes = bridge(tracks, run_backward, n,
