@@ -821,12 +821,17 @@ class WildSlamReconstructor(Reconstructor):
         # known intrinsics are held by default (refine_focal=auto): refining them only adds the SLAM's errors
         refine_focal = cfg.refine_focal == "on" or (cfg.refine_focal == "auto"
                                                     and calib.path not in ("given", "sequence"))
+        # the refinement reads masks only from the sequence's masks/ folder: use it only when the run's own
+        # masks are that folder's (oracle labels or mask=file), never behind a classical or learned mask's back
+        # (a provider given to the constructor keeps the folder's masks on, as before)
+        refine_masks = self.mask_provider is not None or (prior_masks and priors.mask.name in ("oracle", "file"))
         loop_pairs = [(a["query"], a["match"]) for v in vos if v.loops is not None for a in v.loops.accepted]
         if cfg.refine != "off":
             for k, rec in enumerate(reconstructions):
                 try:
                     res = refine_reconstruction(sequence, rec, workdir / "refine" / str(k), loop_pairs=loop_pairs,
-                                                config=RefineConfig(mode=cfg.refine, refine_focal=refine_focal),
+                                                config=RefineConfig(mode=cfg.refine, refine_focal=refine_focal,
+                                                                    use_masks=refine_masks),
                                                 seed=seed, progress=progress)
                 except ReconstructionFailed as exc:
                     refine_records.append({"model": k, "refined": False, "reason": f"kept unrefined: {exc}"})
@@ -868,7 +873,8 @@ class WildSlamReconstructor(Reconstructor):
                       "accepted": sum(len(v.loops.accepted) for v in vos if v.loops is not None),
                       "rejected": sum(len(v.loops.rejected) for v in vos if v.loops is not None),
                       "models": [v.loops.summary() for v in vos if v.loops is not None]},
-            "refine": {"mode": cfg.refine, "refine_focal": refine_focal, "models": refine_records,
+            "refine": {"mode": cfg.refine, "refine_focal": refine_focal, "masks": refine_masks,
+                       "models": refine_records,
                        "lost_frames": sorted(f["frame_index"] for r in refine_records for f in r.get("lost", []))},
             "unregistered_frames": [o.to_dict(f) for f, o in sorted(outcomes.items())],
         }
