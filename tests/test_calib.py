@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import types
 from pathlib import Path
 
 import numpy as np
@@ -174,10 +175,16 @@ def test_fov_prior_and_config_validation():
         CalibConfig(n_init=1)
 
 
+def _fake_image(name: str) -> types.SimpleNamespace:
+    """A registered image of a fake mapper answer (identity pose; the answers have no points)."""
+    import pycolmap
+
+    return types.SimpleNamespace(name=name, has_pose=True, cam_from_world=lambda: pycolmap.Rigid3d())
+
+
 def test_a_partial_answer_lets_the_next_mapper_try_and_the_better_one_wins(room, tmp_path, monkeypatch):
     """Without the cross-check: GLOMAP registering under ``good_registered_ratio`` of the frames lets
     incremental run too; more frames win, between equals the lower mean reprojection error."""
-    import types
 
     import reconstructors.calib.init as init
     from wildbench.colmap_model import image_name
@@ -187,8 +194,8 @@ def test_a_partial_answer_lets_the_next_mapper_try_and_the_better_one_wins(room,
     def fake_model(focal: float, n_reg: int, error: float, frames: list[int]):
         cam = types.SimpleNamespace(model=types.SimpleNamespace(name="SIMPLE_PINHOLE"), width=W, height=H,
                                     params=[focal, W / 2, H / 2])
-        images = {i: types.SimpleNamespace(name=image_name(room, f), has_pose=True) for i, f in enumerate(frames[:n_reg])}
-        return types.SimpleNamespace(num_reg_images=lambda: n_reg, cameras={1: cam}, images=images,
+        images = {i: _fake_image(image_name(room, f)) for i, f in enumerate(frames[:n_reg])}
+        return types.SimpleNamespace(num_reg_images=lambda: n_reg, cameras={1: cam}, images=images, points3D={},
                                      num_points3D=lambda: 100, compute_mean_reprojection_error=lambda: error)
 
     answers = {}
@@ -214,7 +221,6 @@ def test_a_partial_answer_lets_the_next_mapper_try_and_the_better_one_wins(room,
 def test_the_cross_check_scores_every_answer_on_the_common_frames(room, tmp_path, monkeypatch):
     """Every mapper runs; answers with too few frames are out; the rest are scored on the frames all of them
     registered, and the lowest common-ground error wins whatever the mappers' own errors say."""
-    import types
 
     import reconstructors.calib.init as init
     from wildbench.colmap_model import image_name
@@ -227,8 +233,9 @@ def test_the_cross_check_scores_every_answer_on_the_common_frames(room, tmp_path
     def fake_model(focal: float, registered: list[int], error: float):
         cam = types.SimpleNamespace(model=types.SimpleNamespace(name="SIMPLE_PINHOLE"), width=W, height=H,
                                     params=[focal, W / 2, H / 2])
-        images = {i: types.SimpleNamespace(name=image_name(room, f), has_pose=True) for i, f in enumerate(registered)}
+        images = {i: _fake_image(image_name(room, f)) for i, f in enumerate(registered)}
         return types.SimpleNamespace(num_reg_images=lambda: len(registered), cameras={1: cam}, images=images,
+                                     points3D={},
                                      num_points3D=lambda: 100, compute_mean_reprojection_error=lambda: error,
                                      focal=focal)
 
