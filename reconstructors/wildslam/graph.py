@@ -263,7 +263,7 @@ class PatchGraph:
     def all_poses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Poses of every added frame (keyframes directly, others through their relative poses or, for
         frames dropped before initialisation, interpolated by frame index): returns (frames, R, t)."""
-        from reconstructors.wildslam.lie import se3_exp, se3_log
+        from reconstructors.wildslam.lie import interpolate
 
         frames = np.flatnonzero(self.added)
         R, t = self.R.copy(), self.t.copy()
@@ -276,9 +276,7 @@ class PatchGraph:
             t[f] = self.rel_R[f] @ t[r] + self.rel_t[f]
         for f in others[self.interp_next[others] >= 0]:
             r, nxt = self.ref[f], self.interp_next[f]
-            dR, dt = relative(R[nxt], t[nxt], R[r], t[r])  # T = exp(s log(T_n T_r^-1)) T_r
-            ER, Et = se3_exp((f - r) / (nxt - r) * se3_log(dR, dt))
-            R[f], t[f] = ER[0] @ R[r], ER[0] @ t[r] + Et[0]
+            R[f], t[f] = interpolate(R[r], t[r], R[nxt], t[nxt], (f - r) / (nxt - r))
         return frames, R[frames], t[frames]
 
     def apply_similarity(self, frames: np.ndarray, R: np.ndarray, t: np.ndarray, scale: np.ndarray) -> None:

@@ -70,3 +70,11 @@ def relative(R_a: np.ndarray, t_a: np.ndarray, R_b: np.ndarray, t_b: np.ndarray)
     """``T_a * T_b^-1`` (maps camera b to camera a for world-to-camera poses)."""
     R = R_a @ np.swapaxes(R_b, -1, -2)
     return R, t_a - np.einsum("...ij,...j->...i", R, t_b)
+
+
+def interpolate(Ra: np.ndarray, ta: np.ndarray, Rb: np.ndarray, tb: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pose a fraction ``s`` of the way from pose a to pose b on the SE(3) geodesic:
+    ``exp(s log(T_b T_a^-1)) T_a`` (world-to-camera poses)."""
+    dR, dt = relative(Rb, tb, Ra, ta)
+    ER, Et = se3_exp(s * se3_log(dR, dt))
+    return ER[0] @ Ra, ER[0] @ ta + Et[0]

@@ -41,7 +41,7 @@ from reconstructors.wildslam.loops import LoopCloser
 from reconstructors.wildslam.merge import MergeOptions, merge_tracks
 from reconstructors.wildslam.sweep import FrameInput, FrameOutcome, PassModel, PassResult, track_frames
 from reconstructors.wildslam.working import working_frame
-from reconstructors.wildslam.lie import relative, se3_exp, se3_log, so3_exp, so3_log
+from reconstructors.wildslam.lie import interpolate, relative, se3_exp, se3_log, so3_exp, so3_log
 from wildbench.colmap_model import build_reconstruction, image_name
 from wildbench.progress import Progress
 from wildbench.sequence import Sequence
@@ -434,8 +434,13 @@ class PatchVO:
             self._localize(k, hosts_before=k)
             self._optimize(5, poses=False, reject=False, upto=k)
             self._optimize(3, reject=False, upto=k)
-        self._optimize(cfg.init_iterations, reject=False)
-        self._optimize(cfg.init_iterations)
+        return self._settle()
+
+    def _settle(self) -> str | None:
+        """The last BA of every start: all kept frames, then once more with outliers dropped; None when it
+        converged, else why not."""
+        self._optimize(self.cfg.init_iterations, reject=False)
+        self._optimize(self.cfg.init_iterations)
         res = self._residuals()
         if len(res) == 0 or np.median(res) > 1.0:
             return f"initial BA did not converge (median residual {np.median(res) if len(res) else np.inf:.2f} px)"
@@ -447,7 +452,7 @@ class PatchVO:
         frame number (the nearest one outside them); every patch starts at the model's median scene depth,
         the depths are fitted with the poses held, then the BA refines all.  Returns None on success, else why
         it failed."""
-        cfg, g = self.cfg, self.graph
+        g = self.graph
         kf = np.asarray(g.keyframes)
         known = np.asarray([k for k in kf if int(k) in self.sfm_poses])
         if len(known) < 2:
@@ -461,20 +466,11 @@ class PatchVO:
             if k <= known[0] or k >= known[-1] or a == b:
                 g.R[k], g.t[k] = self.sfm_poses[int(known[0] if k <= known[0] else known[-1])]
                 continue
-            Ra, ta = self.sfm_poses[int(a)]
-            Rb, tb = self.sfm_poses[int(b)]
-            dR, dt = relative(Rb, tb, Ra, ta)
-            ER, Et = se3_exp((k - a) / (b - a) * se3_log(dR, dt))
-            g.R[k], g.t[k] = ER[0] @ Ra, ER[0] @ ta + Et[0]
+            g.R[k], g.t[k] = interpolate(*self.sfm_poses[int(a)], *self.sfm_poses[int(b)], (k - a) / (b - a))
         # the model's world becomes the VO's: the first kept frame (the BA's fixed pose) keeps its place
         g.inv_depth[g.patch_ids(kf)] = 1.0 / self.sfm_depth
         self._optimize(8, poses=False, reject=False)
-        self._optimize(cfg.init_iterations, reject=False)
-        self._optimize(cfg.init_iterations)
-        res = self._residuals()
-        if len(res) == 0 or np.median(res) > 1.0:
-            return f"BA did not converge (median residual {np.median(res) if len(res) else np.inf:.2f} px)"
-        return None
+        return self._settle()
 
     def _finish_initialization(self) -> None:
         self.initialized = True
@@ -515,12 +511,10 @@ class PatchVO:
             self._scale_frame = None
             return f"PnP on the prior depths localised only {localized} of {len(kf) - 1} kept frames"
         self._optimize(5, poses=False, reject=False)
-        self._optimize(cfg.init_iterations, reject=False)
-        self._optimize(cfg.init_iterations)
-        res = self._residuals()
-        if len(res) == 0 or np.median(res) > 1.0:
+        failed = self._settle()
+        if failed is not None:
             self._scale_frame = None
-            return f"BA did not converge (median residual {np.median(res) if len(res) else np.inf:.2f} px)"
+            return failed
         self._pending_depth.clear()
         return None
 
