@@ -234,13 +234,19 @@ def test_tracking_loss_starts_a_new_model_and_says_why(tiny_long, tmp_path):
     frames = [tiny_long.read_image(i) for i in range(40)]
     frames[16] = np.zeros_like(frames[16])  # a black frame: nothing can be tracked into it
     seq = _write(tmp_path, frames, name="gap")
-    out = _run(seq, tmp_path)
+    out = _run(seq, tmp_path, merge="off")
     assert out.details["models"] == 2 and len(out.details["breaks"]) == 1, out.details
     brk = out.details["breaks"][0]
     assert brk["frame"] == 16 and "tracked" in brk["reason"]
     first, second = (model_poses(r, seq).frame_indices.tolist() for r in out.reconstructions)
     assert first == list(range(16))  # the lost frame is in neither model
     assert 16 not in second and second[-1] == 39 and out.details["registered"] == 16 + len(second)
+    assert [(u["frame"], u["kind"]) for u in out.details["unregistered_frames"]] == [(16, "tracking_lost")]
+    # merge=on (the default): the model after the break sees the places of the one before and joins it
+    merged = _run(seq, tmp_path / "merged")
+    assert merged.details["models"] == 1 and merged.details["merges"][0]["via"] == "place recognition"
+    (only,) = [model_poses(r, seq).frame_indices.tolist() for r in merged.reconstructions]
+    assert only == first + second
 
 
 def test_patch_grid_spreads_patches_to_weakly_textured_regions():
