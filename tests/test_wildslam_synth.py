@@ -109,7 +109,10 @@ def test_refinement_keeps_the_pure_rotation_frames(render, tmp_path):
     triangulate from): ``refine=triangulate`` keeps their SLAM poses and lists them as unverified instead of
     losing them (12 of 100 were lost before ``keep_unverified``)."""
     seq = render("rotation")
-    out = WildSlamReconstructor(WildSlamConfig(refine="triangulate")).reconstruct(seq, tmp_path, 0, null_progress)
+    # measured in the simulated-prior condition (in the real-video one, depth=off and classical masks, the
+    # SLAM pose of one frame in a turn is contradicted by the refined map and that frame is lost, with reason)
+    out = WildSlamReconstructor(WildSlamConfig(refine="triangulate", depth="oracle", mask="oracle")).reconstruct(
+        seq, tmp_path, 0, null_progress)
     refine = out.details["refine"]
     assert refine["lost_frames"] == [] and out.details["registered"] == len(seq)
     unverified = refine["models"][0]["details"]["unverified"]

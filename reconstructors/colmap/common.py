@@ -47,7 +47,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Literal
+from typing import Any, Callable, Iterable, Iterator, Literal
 
 import cv2  # noqa: F401  - must be loaded before pycolmap: the other order crashes cv2's PNG writer
 import numpy as np
@@ -251,10 +251,12 @@ def _seed(seed: int) -> int:
 
 
 def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progress: Progress,
-            log: ColmapLog, *, image_names: list[str] | None = None) -> tuple[Path, dict[str, Any]]:
+            log: ColmapLog, *, image_names: list[str] | None = None,
+            keep_mask: "Callable[[int], np.ndarray | None] | None" = None) -> tuple[Path, dict[str, Any]]:
     """SIFT extraction into a new database; returns it and the extraction details.
 
-    ``image_names`` restricts extraction to those frames (COLMAP image names); default every frame."""
+    ``image_names`` restricts extraction to those frames (COLMAP image names); default every frame.
+    ``keep_mask(frame)`` (a keep-mask, True = usable, or None for no mask) replaces the sequence's masks/."""
     import pycolmap
 
     database = workdir / "database.db"
@@ -276,12 +278,17 @@ def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progre
         details["intrinsics_source"] = f"none in sequence: self-calibrated from f = {FOCAL_PRIOR_FACTOR} max(W, H)"
     else:
         details["intrinsics_source"] = f"known_intrinsics=false: self-calibrated from f = {FOCAL_PRIOR_FACTOR} max(W, H)"
-    if cfg.use_masks and sequence.has("masks"):
+    if keep_mask is None and cfg.use_masks and sequence.has("masks"):
+        keep_mask = sequence.read_mask
+    if keep_mask is not None:
         mask_dir = workdir / "masks"
-        for i, name in enumerate(names):
+        index_of = {image_name(sequence, i): i for i in range(len(sequence))}
+        for name in names:
+            keep = keep_mask(index_of[name])
+            keep = np.ones((sequence.height, sequence.width), bool) if keep is None else keep
             target = mask_dir / f"{name}.png"
             target.parent.mkdir(parents=True, exist_ok=True)
-            if not cv2.imwrite(str(target), sequence.read_mask(i).astype(np.uint8) * 255):
+            if not cv2.imwrite(str(target), keep.astype(np.uint8) * 255):
                 raise OSError(f"cannot write {target}")
         reader.mask_path = str(mask_dir)
         details["masks"] = True

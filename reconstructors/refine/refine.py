@@ -77,7 +77,7 @@ from __future__ import annotations
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Literal
+from typing import Any, Callable, Iterable, Literal
 
 import cv2  # noqa: F401  - load before pycolmap (see reconstructors.colmap.common)
 import numpy as np
@@ -592,14 +592,16 @@ def _triangulation_options(cfg: RefineConfig, seed: int):
 
 def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Path, *,
                           loop_pairs: Iterable[tuple[int, int]] = (), config: RefineConfig | None = None,
-                          seed: int = 0, progress: Progress = null_progress) -> RefineResult:
+                          seed: int = 0, progress: Progress = null_progress,
+                          keep_mask: "Callable[[int], np.ndarray | None] | None" = None) -> RefineResult:
     """Post-refine a SLAM model of ``sequence`` (see the module docs).
 
     ``reconstruction``: a ``pycolmap.Reconstruction`` with the SLAM poses and one camera shared by every
     registered image, named as :func:`wildbench.colmap_model.image_name` names frames (e.g. built with
     :func:`wildbench.colmap_model.build_reconstruction`); it is not modified.  ``loop_pairs``: frame-index
     pairs of accepted loops, matched besides the sequential pairs (pairs with a frame outside the model
-    are skipped and counted).  ``workdir``: scratch folder (``database.db``, ``refine.log``, ``sparse/``;
+    are skipped and counted).  ``keep_mask(frame)``: keep-masks for feature extraction (the run's own masks,
+    e.g. classical ones) instead of the sequence's masks/.  ``workdir``: scratch folder (``database.db``, ``refine.log``, ``sparse/``;
     an old database there is replaced).  Bad input raises :class:`wildbench.errors.InputError`; a
     refinement that cannot triangulate anything raises :class:`ReconstructionFailed`.
     """
@@ -638,7 +640,8 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     sfm = cfg.sfm_config(working.model)
 
     with timer.stage("extract"):
-        database, extraction = extract(sequence, workdir, sfm, seed, progress, log, image_names=names)
+        database, extraction = extract(sequence, workdir, sfm, seed, progress, log, image_names=names,
+                                       keep_mask=keep_mask)
     with pycolmap.Database.open(database) as db:
         id_of = {im.name: int(im.image_id) for im in db.read_all_images()}
         db_cameras = db.read_all_cameras()

@@ -815,10 +815,9 @@ class WildSlamReconstructor(Reconstructor):
         # known intrinsics are held by default (refine_focal=auto): refining them only adds the SLAM's errors
         refine_focal = cfg.refine_focal == "on" or (cfg.refine_focal == "auto"
                                                     and calib.path not in ("given", "sequence"))
-        # the refinement reads masks only from the sequence's masks/ folder: use it only when the run's own
-        # masks are that folder's (oracle labels or mask=file), never behind a classical or learned mask's back
-        # (a provider given to the constructor keeps the folder's masks on, as before)
-        refine_masks = self.mask_provider is not None or (prior_masks and priors.mask.name in ("oracle", "file"))
+        # the refinement extracts its features with the run's own masks (none with mask=off), never with a
+        # sequence's ground-truth masks/ behind a classical mask's back
+        refine_masks = masks is not None
         loop_pairs = [(a["query"], a["match"]) for v in vos if v.loops is not None for a in v.loops.accepted]
         if cfg.refine != "off":
             for k, rec in enumerate(reconstructions):
@@ -826,7 +825,7 @@ class WildSlamReconstructor(Reconstructor):
                     res = refine_reconstruction(sequence, rec, workdir / "refine" / str(k), loop_pairs=loop_pairs,
                                                 config=RefineConfig(mode=cfg.refine, refine_focal=refine_focal,
                                                                     use_masks=refine_masks),
-                                                seed=seed, progress=progress)
+                                                seed=seed, progress=progress, keep_mask=masks)
                 except ReconstructionFailed as exc:
                     refine_records.append({"model": k, "refined": False, "reason": f"kept unrefined: {exc}"})
                     continue
