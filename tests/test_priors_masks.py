@@ -390,3 +390,20 @@ def test_learned_masks_with_a_mask2former_model(street, tmp_path):
     else:  # the random model predicts one class everywhere: the frame is wholly masked
         with pytest.raises(FrameUnusable):
             only.keep_mask(0, image)
+
+
+def test_mask_cache_computes_each_frame_once(tmp_path):
+    from reconstructors.priors.masks import MaskCache
+
+    calls = []
+    keep = np.zeros((6, 8), bool)
+    keep[2:, 3:] = True
+
+    def compute(index):
+        calls.append(index)
+        return None if index == 1 else keep
+
+    cache = MaskCache(compute, tmp_path / "cache")
+    for _ in range(2):
+        assert np.array_equal(cache(0), keep) and cache(1) is None
+    assert calls == [0, 1]

@@ -28,7 +28,7 @@ from __future__ import annotations
 import warnings
 from abc import ABC, abstractmethod
 from pathlib import Path
-from typing import Any, ClassVar, Iterable
+from typing import Any, Callable, ClassVar, Iterable
 
 import numpy as np
 
@@ -547,3 +547,34 @@ def make_mask_provider(name: str, sequence: Sequence, **options: Any) -> MaskPro
         return MASK_PROVIDERS[name](sequence, **options)
     except TypeError as exc:
         raise ConfigError(f"mask={name}: {exc}") from None
+
+
+class MaskCache:
+    """A keep-mask function (frame -> mask, or None for an unusable frame) computed once per frame.
+
+    Masks are kept as PNG files in ``folder`` (a run's scratch space), so later passes over the same frames
+    (a backward pass of the VO, the feature extraction of a post-refinement) read them instead of running
+    the provider again, and an unusable frame warns once.
+    """
+
+    def __init__(self, compute: "Callable[[int], np.ndarray | None]", folder: str | Path):
+        self.compute = compute
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self._unusable: set[int] = set()
+
+    def __call__(self, index: int) -> np.ndarray | None:
+        import cv2
+
+        path = self.folder / f"{index:06d}.png"
+        if path.is_file():
+            return cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) > 0
+        if index in self._unusable:
+            return None
+        mask = self.compute(index)
+        if mask is None:
+            self._unusable.add(index)
+            return None
+        if not cv2.imwrite(str(path), mask.astype(np.uint8) * 255):
+            raise OSError(f"cannot write {path}")
+        return mask

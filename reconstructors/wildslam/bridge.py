@@ -179,7 +179,7 @@ def _append(dst: Track, src: Track, S: Sim3) -> np.ndarray:
     return added
 
 
-def bridge(tracks: list[Track], run_backward: Callable[[np.ndarray], PassResult], n_frames: int,
+def bridge(tracks: list[Track], run_backward: Callable[[np.ndarray], PassResult],
            options: BridgeOptions) -> tuple[list[Track], list[dict], list[dict]]:
     """Register the frames before each track's start by a backward pass, merging tracks it connects.
 

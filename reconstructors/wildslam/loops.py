@@ -306,6 +306,19 @@ class LoopCloser:
         info[6, 6] = self.cfg.loop_scale_weight
         return info
 
+    # -- what other models' checks read -----------------------------------------
+    def described(self) -> list[int]:
+        """The described keyframes (VO frame numbers) that are still keyframes, in order."""
+        return [k for k in sorted(self._stored) if self.vo.graph.is_keyframe[k]]
+
+    def features(self, k: int) -> Features:
+        """The verification features kept of described keyframe ``k``."""
+        return self._stored[k].features
+
+    def depth_lookup(self, k: int):
+        """The z-depth lookup keyframe ``k``'s matches are lifted with, in the reconstruction's current scale."""
+        return self._lookup(k)[0]
+
     def summary(self) -> dict[str, Any]:
         return {"vocabulary": {**self.vocab.info(), "trained_on_keyframes": self.cfg.loop_vocab_frames,
                                "fitted": self.fitted},

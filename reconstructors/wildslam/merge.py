@@ -15,6 +15,7 @@ is recorded.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +23,7 @@ import numpy as np
 from reconstructors.loop.sim3 import Sim3
 from reconstructors.loop.verify import relative_sim3
 from reconstructors.retrieval import make_descriptor
+from reconstructors.wildslam.loops import LoopCloser
 from reconstructors.wildslam.bridge import Track, transform_poses
 from wildbench.geometry import camera_centers
 
@@ -41,8 +43,9 @@ class MergeOptions:
 
 @dataclass(frozen=True, kw_only=True)
 class _Keyframe:
-    frame: int
-    closer: object  # the LoopCloser that stored it
+    frame: int  # sequence frame
+    key: int  # its VO frame number, the loop closer's key
+    closer: LoopCloser  # the loop closer that described it
     scale: float  # its model's units -> the track's
 
 
@@ -53,13 +56,13 @@ def _keyframes(track: Track) -> list[_Keyframe]:
         closer = model.vo.loops
         if closer is None:
             continue
-        out.extend(_Keyframe(frame=int(model.order[k]), closer=closer, scale=scale)
-                   for k in sorted(closer._stored) if model.vo.graph.is_keyframe[k])
+        out.extend(_Keyframe(frame=int(model.order[k]), key=k, closer=closer, scale=scale)
+                   for k in closer.described())
     return out
 
 
 def _descriptors(kf: _Keyframe) -> np.ndarray:
-    return kf.closer._stored[kf.frame].features.descriptors.astype(np.float32)
+    return kf.closer.features(kf.key).descriptors.astype(np.float32)
 
 
 def _pose(track: Track, frame: int) -> Sim3:
@@ -73,9 +76,9 @@ def _scaled(lookup, scale: float):
 
 def _verify(a: Track, m: _Keyframe, b: Track, q: _Keyframe, seed: int) -> tuple[Sim3 | None, dict]:
     """Verify keyframe ``q`` of ``b`` against ``m`` of ``a``; the world similarity b -> a when accepted."""
-    look_q = _scaled(q.closer._lookup(q.frame)[0], q.scale)
-    look_m = _scaled(m.closer._lookup(m.frame)[0], m.scale)
-    fq, fm = q.closer._stored[q.frame].features, m.closer._stored[m.frame].features
+    look_q = _scaled(q.closer.depth_lookup(q.key), q.scale)
+    look_m = _scaled(m.closer.depth_lookup(m.key), m.scale)
+    fq, fm = q.closer.features(q.key), m.closer.features(m.key)
     ver = relative_sim3(fq, fm, look_q, look_m, q.closer.vo.graph.K, q.closer.verify_config, seed=seed)
     rec = {"query": q.frame, "match": m.frame, "matches": ver.n_matches, "inliers": ver.n_inliers,
            "reason": ver.reason}
@@ -141,7 +144,7 @@ def merge_tracks(tracks: list[Track], options: MergeOptions) -> tuple[list[Track
     if len(tracks) < 2 or len({id(kf.closer) for kf in everyone}) < 2:
         return tracks, merges, attempts
     vocab = make_descriptor("vlad", options.words, input_norm="rootsift")
-    vocab.fit([_descriptors(kf) for kf in everyone if len(kf.closer._stored[kf.frame].features.descriptors)],
+    vocab.fit([_descriptors(kf) for kf in everyone if len(kf.closer.features(kf.key).descriptors)],
               seed=options.seed)
     vectors = {id(tr): (vocab.describe_all([_descriptors(kf) for kf in kfs[id(tr)]]) if kfs[id(tr)]
                         else np.zeros((0, vocab.dim), np.float32)) for tr in tracks}
@@ -160,8 +163,7 @@ def merge_tracks(tracks: list[Track], options: MergeOptions) -> tuple[list[Track
                 a.add(b.frames, R, t)
                 a.parts.extend((m, sc * float(W.s[0])) for m, sc in b.parts)
                 a.backward_frames.extend(b.backward_frames)
-                kfs[id(a)] = kfs[id(a)] + [_Keyframe(frame=k.frame, closer=k.closer, scale=k.scale * float(W.s[0]))
-                                           for k in kfs[id(b)]]
+                kfs[id(a)] = kfs[id(a)] + [dataclasses.replace(k, scale=k.scale * float(W.s[0])) for k in kfs[id(b)]]
                 vectors[id(a)] = np.vstack([vectors[id(a)], vectors[id(b)]])
                 best = max(rec["verified"], key=lambda v: v["inliers"])
                 merges.append({"via": "place recognition", "into_start": a.start, "merged_start": b.start,

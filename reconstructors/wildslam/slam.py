@@ -26,6 +26,7 @@ import numpy as np
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor
 from reconstructors.calib import CalibConfig, CalibResult, parse_intrinsics, resolve_intrinsics
+from reconstructors.priors.masks import MaskCache
 from reconstructors.priors.scale import align_scale_median, align_scale_pairs, prior_inverse_depths, sample_depth
 from reconstructors.priors.settings import resolve_priors
 from reconstructors.refine import RefineConfig, refine_reconstruction
@@ -725,7 +726,8 @@ class WildSlamReconstructor(Reconstructor):
         if self.mask_provider is not None:
             masks = self.mask_provider
         elif cfg.use_masks and priors.mask.name != "off":
-            masks, prior_masks = priors.mask.keep_mask_or_none, True
+            # computed once per frame: the backward passes and the refinement read the same masks again
+            masks, prior_masks = MaskCache(priors.mask.keep_mask_or_none, workdir / "mask_cache"), True
         calib = self._calibrate(sequence, workdir, seed, progress, priors.mask if prior_masks else None)
         for st in calib.stages:
             timer.add(f"calib/{st.name}", st.wall_s, st.cpu_s)
@@ -793,8 +795,7 @@ class WildSlamReconstructor(Reconstructor):
                     return track_frames(order, read, lambda: new_vo(order, loops=False), progress,
                                         stage="wildslam/backward")
 
-            tracks, merges, backward_passes = bridge(tracks, run_backward, n,
-                                                     BridgeOptions(overlap=cfg.backward_overlap))
+            tracks, merges, backward_passes = bridge(tracks, run_backward, BridgeOptions(overlap=cfg.backward_overlap))
         merge_attempts: list[dict] = []
         if cfg.merge == "on" and len(tracks) > 1:
             with timer.stage("merge"):
