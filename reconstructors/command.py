@@ -7,7 +7,10 @@ replaced by a shell-quoted value:
 (DPVO's calibration format), ``{intrinsics_json}`` the same as JSON,
 ``{out}`` an empty output folder, ``{sequence}`` the sequence folder,
 ``{seed}``, ``{fx} {fy} {cx} {cy} {width} {height}``, ``{timestamps}`` a
-file with one ``timestamp image_name`` line per frame.
+file with one ``timestamp image_name`` line per frame.  Paths are absolute
+(the program runs inside the run's scratch folder).  A template with an
+unknown placeholder or an unbalanced brace is refused when the config is
+built, before any run starts; write a literal brace as ``{{`` or ``}}``.
 
 The program must leave in ``{out}`` either ``trajectory.txt`` (TUM,
 camera-to-world; timestamps in seconds, or frame indices with
@@ -23,6 +26,7 @@ import json
 import os
 import shlex
 import signal
+import string
 import subprocess
 import time
 from dataclasses import dataclass, field
@@ -41,6 +45,9 @@ from wildbench.timing import Stopwatch
 from wildbench.trajectory import associate, read_tum
 
 LOG_TAIL_CHARS = 4000
+#: Every placeholder the command template may use.
+PLACEHOLDERS = ("images", "intrinsics", "intrinsics_json", "out", "sequence", "seed", "fx", "fy", "cx", "cy",
+                "width", "height", "timestamps")
 #: Focal length prior when the sequence has no intrinsics: COLMAP's default, 1.2 max(W, H).
 FOCAL_PRIOR_FACTOR = 1.2
 
@@ -57,6 +64,24 @@ class CommandConfig(ReconstructorConfig):
     def __post_init__(self) -> None:
         if self.timeout <= 0:
             raise ValueError(f"timeout={self.timeout} must be positive")
+        check_template(self.command)
+
+
+def check_template(template: str) -> None:
+    """Raise ValueError unless ``template`` fills with the known placeholders (braces balanced, names known)."""
+    try:
+        fields = [name for _, name, _, _ in string.Formatter().parse(template) if name is not None]
+    except ValueError as exc:
+        raise ValueError(f"command {template!r}: {exc} (write a literal brace as {{{{ or }}}})") from None
+    unknown = sorted({name for name in fields if name not in PLACEHOLDERS})
+    if unknown:
+        raise ValueError(f"command {template!r}: unknown placeholder(s) "
+                         f"{', '.join('{' + n + '}' for n in unknown)}; known: "
+                         f"{', '.join('{' + n + '}' for n in PLACEHOLDERS)} (write a literal brace as {{{{ or }}}})")
+    try:
+        template.format(**{name: "x" for name in PLACEHOLDERS})
+    except (KeyError, IndexError, ValueError, AttributeError) as exc:
+        raise ValueError(f"command {template!r}: cannot be filled ({type(exc).__name__}: {exc})") from None
 
 
 def _tail(path: Path) -> str:
@@ -91,6 +116,7 @@ class CommandReconstructor(Reconstructor):
         if not cfg.command.strip():
             raise ReconstructionFailed("command: no command given (--set command='prog {images} {out}')")
         timer = Stopwatch()
+        workdir = Path(workdir).resolve()  # the program runs inside workdir: its paths must not be relative
         intrinsics, intrinsics_source = self._intrinsics(sequence)
         out = workdir / "out"
         out.mkdir(parents=True, exist_ok=True)

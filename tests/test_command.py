@@ -92,5 +92,5 @@ def test_no_output_becomes_failed(tiny_sequence_dir, tmp_path):
 
 
 def test_bad_placeholder(tiny_sequence_dir, tmp_path):
-    _, result = _execute(tiny_sequence_dir, tmp_path, "prog {nosuch}")
-    assert result.status == "failed" and "placeholder" in result.error
+    with pytest.raises(ValueError, match="placeholder"):
+        _execute(tiny_sequence_dir, tmp_path, "prog {nosuch}")

@@ -1,0 +1,78 @@
+"""Reliability and input handling: relative paths, file modes, no silent overwrite, bad values caught up front."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import run_cli
+
+WILDBENCH = str(Path(sys.executable).with_name("wildbench"))
+
+
+def _cli(*args: str, cwd: Path | None = None) -> "subprocess.CompletedProcess[str]":
+    return subprocess.run([WILDBENCH, *args], capture_output=True, text=True, timeout=600, cwd=cwd)
+
+
+def _one_error_line(proc: "subprocess.CompletedProcess[str]") -> str:
+    assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:"), proc.stderr
+    assert "Traceback" not in proc.stderr
+    return lines[0]
+
+
+# --- the command plugin with a relative --out ---------------------------------------------------------------
+
+
+def test_command_run_with_relative_out(tiny_sequence_dir, tmp_path):
+    command = ("test -s {intrinsics} && test -s {timestamps} && "
+               "grep -v '^#' {sequence}/groundtruth.txt > {out}/trajectory.txt")
+    proc = _cli("run", "command", str(tiny_sequence_dir), "--out", "runs/x", "--set", f"command={command}",
+                cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "runs" / "x" / "trajectory.txt").is_file()
+
+
+def test_command_placeholders_are_absolute(tiny_sequence_dir, tmp_path, monkeypatch):
+    from reconstructors.command import CommandConfig, CommandReconstructor
+    from wildbench.execute import execute
+    from wildbench.sequence import Sequence
+
+    monkeypatch.chdir(tmp_path)
+    command = "echo {out} {intrinsics} {timestamps} {intrinsics_json}; false"
+    result = execute(CommandReconstructor(CommandConfig(command=command)), Sequence.load(tiny_sequence_dir),
+                     Path("runs") / "y")
+    filled = result.details["command"].split(";")[0].split()[1:]
+    assert len(filled) == 4 and all(Path(p).is_absolute() for p in filled), filled
+
+
+# --- command templates are checked before any run starts ------------------------------------------------------
+
+
+@pytest.mark.parametrize("template", ["prog {out", "prog }", "prog {nosuch} {out}", "awk '{print $1}' {out}",
+                                      "prog {}", "prog {fx:.2f}"])
+def test_command_template_refused_before_running(tiny_sequence_dir, tmp_path, template):
+    out = tmp_path / "run"
+    line = _one_error_line(run_cli("run", "command", str(tiny_sequence_dir), "--out", str(out),
+                                   "--set", f"command={template}"))
+    assert "command" in line
+    assert not out.exists() and not any(p.name.startswith(".run") for p in tmp_path.iterdir())
+
+
+def test_command_template_refused_in_compare_preflight(tiny_sequence_dir, tmp_path):
+    suite = tmp_path / "suite.toml"
+    suite.write_text(f'sequences = ["{tiny_sequence_dir}"]\n\n[methods.ext]\nmethod = "command"\n'
+                     f'command = "prog {{out"\n')
+    out = tmp_path / "cmp"
+    line = _one_error_line(run_cli("compare", "--suite", str(suite), "--out", str(out), "--no-report"))
+    assert str(suite) in line and "command" in line
+    assert not (out / "runs").exists()
+
+
+def test_command_template_with_escaped_braces_is_accepted():
+    from reconstructors.command import CommandConfig
+
+    CommandConfig(command="awk '{{print $1}}' {timestamps} > {out}/list.txt")
