@@ -76,3 +76,33 @@ def test_command_template_with_escaped_braces_is_accepted():
     from reconstructors.command import CommandConfig
 
     CommandConfig(command="awk '{{print $1}}' {timestamps} > {out}/list.txt")
+
+
+# --- outputs follow the umask ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o002, 0o077])
+def test_atomic_writes_follow_the_umask(tmp_path, umask):
+    from wildbench.fsutil import atomic_write_json, atomic_write_text, current_umask
+
+    previous = os.umask(umask)
+    try:
+        assert current_umask() == umask
+        atomic_write_text(tmp_path / "a.txt", "hello\n")
+        atomic_write_json(tmp_path / "b.json", {"x": 1})
+        assert current_umask() == umask
+    finally:
+        os.umask(previous)
+    for name in ("a.txt", "b.json"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == 0o666 & ~umask, name
+
+
+def test_run_folder_files_are_readable_by_others(tiny_sequence_dir, tmp_path):
+    previous = os.umask(0o022)
+    try:
+        proc = run_cli("run", "oracle", str(tiny_sequence_dir), "--out", str(tmp_path / "run"))
+    finally:
+        os.umask(previous)
+    assert proc.returncode == 0, proc.stderr
+    for name in ("result.json", "trajectory.txt"):
+        assert (tmp_path / "run" / name).stat().st_mode & 0o777 == 0o644, name
