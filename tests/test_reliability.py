@@ -106,3 +106,89 @@ def test_run_folder_files_are_readable_by_others(tiny_sequence_dir, tmp_path):
     assert proc.returncode == 0, proc.stderr
     for name in ("result.json", "trajectory.txt"):
         assert (tmp_path / "run" / name).stat().st_mode & 0o777 == 0o644, name
+
+
+# --- run --out onto another method's run folder -------------------------------------------------------------
+
+
+def test_run_refuses_to_replace_another_methods_run(tiny_sequence_dir, tmp_path):
+    out = tmp_path / "run"
+    assert run_cli("run", "oracle", str(tiny_sequence_dir), "--out", str(out)).returncode == 0
+    before = (out / "result.json").read_bytes()
+    line = _one_error_line(run_cli("run", "command", str(tiny_sequence_dir), "--out", str(out),
+                                   "--set", "command=true"))
+    assert str(out / "result.json") in line and "oracle" in line and "--overwrite" in line
+    assert (out / "result.json").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_run_replaces_another_methods_run_with_overwrite(tiny_sequence_dir, tmp_path):
+    out = tmp_path / "run"
+    assert run_cli("run", "oracle", str(tiny_sequence_dir), "--out", str(out)).returncode == 0
+    proc = run_cli("run", "command", str(tiny_sequence_dir), "--out", str(out), "--set", "command=true",
+                   "--overwrite")
+    assert proc.returncode == 1, proc.stderr  # the command wrote nothing: a failed run, published
+    assert '"method": "command"' in (out / "result.json").read_text()
+
+
+def test_run_replaces_its_own_methods_run(tiny_sequence_dir, tmp_path):
+    out = tmp_path / "run"
+    for _ in range(2):
+        proc = run_cli("run", "oracle", str(tiny_sequence_dir), "--out", str(out))
+        assert proc.returncode == 0, proc.stderr
+
+
+# --- bad values caught up front --------------------------------------------------------------------------
+
+
+def test_negative_seed_exits_2_before_any_folder(tiny_sequence_dir, tmp_path):
+    out = tmp_path / "run"
+    line = _one_error_line(run_cli("run", "oracle", str(tiny_sequence_dir), "--out", str(out), "--seed", "-1"))
+    assert "--seed" in line
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("command", ["run", "compare", "export", "ingest", "import"])
+def test_out_under_a_regular_file(tiny_sequence_dir, tmp_path, command):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    out = blocker / "sub" / "out"
+    if command == "export":
+        assert run_cli("run", "oracle", str(tiny_sequence_dir), "--out", str(tmp_path / "r")).returncode == 0
+    args = {"run": ["run", "oracle", str(tiny_sequence_dir)],
+            "compare": ["compare", "--sequences", str(tiny_sequence_dir), "--methods", "oracle", "--no-report"],
+            "export": ["export", "nerfstudio", str(tmp_path / "r")],
+            "ingest": ["datasets", "ingest", str(tiny_sequence_dir / "images"), "--fps", "10"],
+            "import": ["datasets", "import", "tum", str(tmp_path / "nosuch")]}[command]
+    line = _one_error_line(run_cli(*args, "--out", str(out)))
+    assert str(out) in line and "--out" in line and str(blocker) in line
+
+
+def test_out_in_an_immutable_folder(tiny_sequence_dir, tmp_path):
+    folder = tmp_path / "locked"
+    folder.mkdir()
+    if subprocess.run(["chattr", "+i", str(folder)], capture_output=True).returncode != 0:
+        if os.geteuid() == 0:
+            pytest.skip("chattr +i is not available here")
+        folder.chmod(0o500)
+    try:
+        for out in (folder / "run", folder):
+            line = _one_error_line(run_cli("run", "oracle", str(tiny_sequence_dir), "--out", str(out)))
+            assert str(folder) in line
+        line = _one_error_line(run_cli("compare", "--sequences", str(tiny_sequence_dir), "--methods", "oracle",
+                                       "--no-report", "--out", str(folder / "cmp")))
+        assert str(folder) in line
+    finally:
+        subprocess.run(["chattr", "-i", str(folder)], capture_output=True)
+        folder.chmod(0o755)
+    assert list(folder.iterdir()) == [] and sorted(p.name for p in tmp_path.iterdir()) == ["locked"]
+
+
+@pytest.mark.parametrize("frames", ["0", "-5"])
+def test_export_segment_frames_must_be_positive(tiny_sequence_dir, tmp_path, frames):
+    run = tmp_path / "r"
+    assert run_cli("run", "oracle", str(tiny_sequence_dir), "--out", str(run)).returncode == 0
+    line = _one_error_line(run_cli("export", "nerfstudio", str(run), "--out", str(tmp_path / "ns"),
+                                   "--segment-frames", frames))
+    assert "--segment-frames" in line
+    assert not (tmp_path / "ns").exists()

@@ -46,6 +46,34 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         raise
 
 
+def check_writable(path: Path, flag: str = "--out", replace: bool = False) -> None:
+    """Raise :class:`InputError` unless the folder ``path`` can be created or written (nothing is left behind).
+
+    The folder that receives the new files (``path`` itself when it exists, or with ``replace`` its
+    parent, where a replacement is staged; else the nearest existing ancestor) must accept a new
+    file: this catches a path under a regular file and a read-only or immutable folder, also for root.
+    """
+    from wildbench.errors import InputError
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(path, f"{flag} exists and is not a folder")
+    if replace and path.is_dir() and not os.access(path, os.W_OK | os.X_OK):
+        raise InputError(path, f"{flag} cannot be replaced: the folder is read-only or immutable")
+    target = path if path.is_dir() and not replace else path.parent
+    while not target.exists() and target != target.parent:
+        target = target.parent
+    if not target.is_dir():
+        raise InputError(path, f"{flag} cannot be created: {target} is not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".wildbench-probe-", dir=target)
+    except OSError as exc:
+        raise InputError(path, f"{flag} cannot be written: {target} does not accept new files "
+                               f"({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
 def atomic_write_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
@@ -94,13 +122,20 @@ def staged_directory(final: Path, overwrite: bool = True) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
-    if final.exists():
-        if not overwrite:
-            shutil.rmtree(stage, ignore_errors=True)
-            raise FileExistsError(f"{final} already exists")
-        trash = final.parent / f".{final.name}.old-{uuid.uuid4().hex[:8]}"
-        os.replace(final, trash)
-        os.replace(stage, final)
-        shutil.rmtree(trash, ignore_errors=True)
-    else:
-        os.replace(stage, final)
+    try:
+        if final.exists():
+            if not overwrite:
+                raise FileExistsError(f"{final} already exists")
+            trash = final.parent / f".{final.name}.old-{uuid.uuid4().hex[:8]}"
+            os.replace(final, trash)
+            try:
+                os.replace(stage, final)
+            except BaseException:
+                os.replace(trash, final)
+                raise
+            shutil.rmtree(trash, ignore_errors=True)
+        else:
+            os.replace(stage, final)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise

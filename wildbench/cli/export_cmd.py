@@ -7,6 +7,8 @@ from pathlib import Path
 import click
 
 from wildbench.datasets import resolve_sequence
+from wildbench.errors import InputError
+from wildbench.fsutil import check_writable
 
 
 @click.group("export")
@@ -36,6 +38,9 @@ def nerfstudio_command(run_dir: Path, out: Path, sequence: str | None, unregiste
     """
     from wildbench.export.nerfstudio import NS_TRAIN_COMMAND, export_nerfstudio
 
+    if segment_frames is not None and segment_frames < 1:
+        raise InputError(None, f"--segment-frames {segment_frames}: expected a positive number of frames per segment")
+    check_writable(out)
     seq = resolve_sequence(sequence) if sequence else None
     folders = export_nerfstudio(run_dir, out, sequence=seq, unregistered=unregistered,  # type: ignore[arg-type]
                                 segment_frames=segment_frames, images="symlink" if symlink else "copy")

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from wildbench.fsutil import check_writable
 from wildbench.progress import PrintProgress
 
 
@@ -34,6 +35,7 @@ def ingest_command(source: Path, fps: float, size: str, start: float, duration: 
     """
     from wildbench.ingest.core import IngestConfig, ingest, parse_size
 
+    check_writable(out)
     width, height = parse_size(size)
     config = IngestConfig(fps=fps, width=width, height=height, start=start, duration=duration,
                           max_frames=max_frames, resize=resize, image_format=image_format, name=name)
@@ -54,6 +56,8 @@ def fetch_command(name: str, from_file: Path | None, start: float | None, out: P
     """Download manifest entry NAME with yt-dlp (or take --from-file) and ingest it with its manifest settings."""
     from wildbench.ingest.fetch import fetch
 
+    if out is not None:
+        check_writable(out)
     result = fetch(name, from_file=from_file, start=start, out=out, progress=PrintProgress(), overwrite=overwrite)
     for warning in result.warnings:
         click.echo(f"warning: {warning}", err=True)
@@ -89,6 +93,7 @@ def import_command(format: str, path: Path, out: Path, first: int, stride: int, 
     from wildbench.errors import InputError
     from wildbench.ingest.readers import READERS, ReaderConfig
 
+    check_writable(out)
     camera_params = None
     if intrinsics is not None:
         try:

@@ -12,7 +12,9 @@ from wildbench import registry
 from wildbench.datasets import resolve_sequence
 from wildbench.errors import InputError
 from wildbench.execute import execute
+from wildbench.fsutil import check_writable
 from wildbench.progress import PrintProgress
+from wildbench.run import RunFolder
 from wildbench.sequence import Sequence
 
 
@@ -23,24 +25,49 @@ from wildbench.sequence import Sequence
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="config override (repeatable)")
 @click.option("--seed", default=0, show_default=True, help="random seed")
 @click.option("--keep-work", is_flag=True, help="keep the scratch folder (databases, features)")
-def run_command(method: str, sequence: str, out: Path, overrides: tuple[str, ...], seed: int, keep_work: bool) -> None:
+@click.option("--overwrite", is_flag=True, help="replace an existing run folder of another method")
+def run_command(method: str, sequence: str, out: Path, overrides: tuple[str, ...], seed: int, keep_work: bool,
+                overwrite: bool) -> None:
     """Run METHOD on SEQUENCE (a sequence folder or dataset name) and write a run folder.
 
-    Exit code 0 when the run succeeded, 1 when the method failed or timed out
-    (the run folder says why), 2 for bad input.
+    An existing run folder of the same method is replaced; one of another
+    method only with --overwrite.  Exit code 0 when the run succeeded, 1 when
+    the method failed or timed out (the run folder says why), 2 for bad input.
     """
+    if seed < 0:
+        raise InputError(None, f"--seed {seed}: expected a non-negative integer")
     reconstructor = registry.build(method, parse_set_options(overrides))
     seq = Sequence.load(resolve_sequence(sequence), check="decode")
-    if out.exists() and not (out / "result.json").is_file() and any(out.iterdir()):
-        raise InputError(out, "exists and is not a run folder; refusing to replace it")
-    result = execute(reconstructor, seq, out, seed=seed, progress=PrintProgress(prefix=f"[{method}] "),
-                     keep_work=keep_work)
+    check_out(out, reconstructor.name, overwrite)
+    try:
+        result = execute(reconstructor, seq, out, seed=seed, progress=PrintProgress(prefix=f"[{method}] "),
+                         keep_work=keep_work)
+    except OSError as exc:  # the method's own errors are in the run folder: this is the folder itself
+        raise InputError(out, f"--out cannot be written ({exc.strerror or exc}: {exc.filename})") from None
     registered = result.n_registered
     click.echo(f"{method} on {seq.name}: {result.status}, {len(result.models)} model(s), "
                f"{registered}/{len(seq)} registered, {result.wall_s:.1f} s -> {out}")
     if result.status != "ok":
         click.echo(f"reason: {(result.error or '').splitlines()[0] if result.error else 'unknown'}", err=True)
         sys.exit(1)
+
+
+def check_out(out: Path, method: str, overwrite: bool) -> None:
+    """Raise :class:`InputError` unless ``out`` can be written as ``method``'s run folder."""
+    check_writable(out, replace=True)
+    if not out.is_dir():
+        return
+    if not (out / "result.json").is_file():
+        if any(out.iterdir()):
+            raise InputError(out, "exists and is not a run folder; refusing to replace it")
+        return
+    try:
+        previous = RunFolder(out).result.method
+    except InputError:
+        previous = None
+    if previous != method and not overwrite:
+        raise InputError(out / "result.json", f"method: the folder holds a run of {previous or 'an unknown method'!r}, "
+                         f"not {method!r}; refusing to replace it (--overwrite to replace it, or choose another --out)")
 
 
 def register(main: click.Group) -> None:

@@ -78,6 +78,8 @@ def export_nerfstudio(run_dir: str | Path, out: str | Path, *, sequence: Sequenc
     from metrics.psnr.protocol import run_frame_poses, segment_bounds
     from wildbench.run import RunFolder
 
+    if segment_frames is not None and segment_frames < 1:
+        raise InputError(None, f"--segment-frames {segment_frames}: expected a positive number of frames per segment")
     run = RunFolder(run_dir)
     if sequence is None:
         sequence = run.result.sequence.get("path")

@@ -28,7 +28,7 @@ from typing import Any, Protocol, TextIO
 import pandas as pd
 
 from wildbench.errors import InputError
-from wildbench.fsutil import atomic_write_json
+from wildbench.fsutil import atomic_write_json, check_writable
 from wildbench.runner.isolate import kill_tree, run_isolated, run_on_dask_worker
 from wildbench.runner.plan import Plan, RunTask, is_done
 from wildbench.runner.view import FINAL, LiveView, MatrixState
@@ -164,7 +164,8 @@ class OutputLock:
 
 
 def check_out_dir(out_dir: Path) -> None:
-    """``out_dir`` must be new, empty, or an earlier compare folder."""
+    """``out_dir`` must be new (and creatable), empty, or an earlier compare folder."""
+    check_writable(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(out_dir, "exists and is not a folder")
     if out_dir.is_dir() and any(out_dir.iterdir()) and not (out_dir / MARKER).is_file():
