@@ -192,3 +192,40 @@ def test_export_segment_frames_must_be_positive(tiny_sequence_dir, tmp_path, fra
                                    "--segment-frames", frames))
     assert "--segment-frames" in line
     assert not (tmp_path / "ns").exists()
+
+
+# --- compare of a subset keeps the rows of the runs still on disk ------------------------------------------
+
+
+def test_compare_of_a_subset_keeps_earlier_rows(tiny_sequence_dir, tmp_path):
+    import pandas as pd
+
+    suite = tmp_path / "suite.toml"
+    suite.write_text(f'sequences = ["{tiny_sequence_dir}"]\n\n[methods.a]\nmethod = "oracle"\n\n'
+                     '[methods.b]\nmethod = "oracle"\nsplit = 2\n')
+    out = tmp_path / "cmp"
+    base = ["compare", "--suite", str(suite), "--out", str(out), "--no-report"]
+    assert run_cli(*base).returncode == 0
+    full = pd.read_csv(out / "results.csv")
+    assert sorted(full["method"]) == ["a", "b"]
+
+    proc = run_cli(*base, "--methods", "a")
+    assert proc.returncode == 0, proc.stderr
+    assert "1 finished before, 0 to run" in proc.stderr
+    for stem in ("results", "aggregate"):
+        table = pd.read_csv(out / f"{stem}.csv")
+        assert sorted(table["method"]) == ["a", "b"], stem
+    kept = pd.read_parquet(out / "results.parquet").set_index("method")
+    assert kept.loc["b", "config"] == full.set_index("method").loc["b", "config"] == '{"split": 2}'
+    assert kept.loc["b", "n_models"] == 2
+
+    proc = run_cli(*base, "--methods", "a", "--seeds", "2")  # seed 1 of a: a new run beside the old rows
+    assert proc.returncode == 0, proc.stderr
+    table = pd.read_csv(out / "results.csv")
+    assert sorted(zip(table["method"], table["seed"])) == [("a", 0), ("a", 1), ("b", 0)]
+
+    import shutil
+
+    shutil.rmtree(out / "runs" / "tiny" / "b")  # a run deleted by hand: its row goes
+    assert run_cli(*base, "--methods", "a").returncode == 0
+    assert sorted(pd.read_csv(out / "results.csv")["method"]) == ["a", "a"]

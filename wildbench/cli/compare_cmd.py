@@ -69,7 +69,9 @@ def compare_command(sequences: tuple[str, ...], methods: tuple[str, ...], out: P
     suite. Runs finished before (same sequence, method, config, seed and
     code version) are skipped. Writes DIR/results.{parquet,csv} (a row per
     run), DIR/aggregate.{parquet,csv} (mean/std/min/max over seeds) and the
-    run folders DIR/runs/SEQUENCE/METHOD/seed-K.
+    run folders DIR/runs/SEQUENCE/METHOD/seed-K. The tables keep the rows of
+    the finished runs earlier compares left in DIR (other methods, sequences
+    or seeds).
 
     Exit code 0 when every run has a run folder (whatever its status), 1
     when the harness could not run some, 2 for bad input (nothing runs),

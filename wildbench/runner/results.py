@@ -22,6 +22,11 @@ The aggregate has ``n_runs``, ``n_ok``, ``seeds``, ``statuses``, ``inputs``
 (the input conditions of the label's runs) and ``<column>_mean/std/min/max``
 per numeric column.
 
+The table holds the rows of the compare's own runs, then those of the other
+finished run folders earlier compares left under ``runs/`` (a compare of a
+subset of methods, sequences or seeds keeps them; delete a run folder to
+drop its row).
+
 Rows are cached in ``.rows/<key>.json`` beside the run folders, keyed by the
 bytes of ``result.json`` and the metrics code, so a rerun does not
 recompute metrics of finished runs.
@@ -172,24 +177,78 @@ def cached_row(task: "RunTask", sequence: "Sequence | None") -> dict[str, Any]:
 
 
 def collect(plan: "Plan") -> "pd.DataFrame":
-    """One row per finished run of ``plan`` (plan order); runs not finished are left out."""
+    """One row per finished run of ``plan`` (plan order); runs not finished are left out.
+
+    The rows of finished runs that earlier compares left in the same folder (other methods,
+    sequences or seeds) follow, so a compare of a subset does not drop them from the table.
+    """
     import pandas as pd
 
     from wildbench.runner.plan import is_done
     from wildbench.sequence import Sequence
 
     sequences: dict[str, Sequence | None] = {}
+
+    def sequence_of(task: "RunTask") -> "Sequence | None":
+        if task.sequence_path not in sequences:
+            try:
+                sequences[task.sequence_path] = Sequence.load(task.sequence_path, check="none")
+            except Exception:  # noqa: BLE001 - the sequence may have moved; metrics then go without it
+                sequences[task.sequence_path] = None
+        return sequences[task.sequence_path]
+
     rows = []
     for task in plan.tasks:
-        if not is_done(task):
+        if is_done(task):
+            rows.append(cached_row(task, sequence_of(task)))
+    for task in earlier_tasks(plan):
+        try:
+            rows.append(cached_row(task, sequence_of(task)))
+        except (OSError, ValueError):  # the folder went away or was rewritten meanwhile
             continue
-        if task.sequence not in sequences:
-            try:
-                sequences[task.sequence] = Sequence.load(task.sequence_path, check="none")
-            except Exception:  # noqa: BLE001 - the sequence may have moved; metrics then go without it
-                sequences[task.sequence] = None
-        rows.append(cached_row(task, sequences[task.sequence]))
     return pd.DataFrame(rows, columns=_column_order(rows))
+
+
+def earlier_tasks(plan: "Plan") -> list["RunTask"]:
+    """Tasks of the finished run folders under ``plan.out_dir/runs`` that are not runs of ``plan``.
+
+    A task is rebuilt from the run's cached row (``.rows/<key>.json``, which holds the suite's
+    overrides) or, without one, from the identity its ``result.json`` records.
+    """
+    from wildbench.runner.plan import RunTask, completed_key
+
+    out = Path(plan.out_dir)
+    own = {task.rel_dir for task in plan.tasks}
+    tasks = []
+    for result_file in sorted((out / "runs").glob("*/*/seed-*/result.json")):
+        run_dir = result_file.parent
+        rel = run_dir.relative_to(out).as_posix()
+        key = completed_key(run_dir)
+        if rel in own or key is None:
+            continue
+        try:
+            result = json.loads(result_file.read_text())
+            identity = result["details"]["compare"]
+            try:
+                cached = json.loads((out / ".rows" / f"{key}.json").read_text())["row"]
+            except (OSError, ValueError, KeyError, TypeError):
+                cached = {}
+            if cached.get("run_key") != key or cached.get("run_dir") != rel:
+                cached = {}
+            sequence = result.get("sequence") or {}
+            tasks.append(RunTask(
+                key=key, sequence=identity["sequence"], sequence_spec=identity.get("sequence_spec", ""),
+                sequence_path=cached.get("sequence_path") or sequence.get("path", ""),
+                sequence_hash=identity["sequence_hash"], n_frames=int(sequence.get("n_frames", 0)),
+                label=identity["label"], method=identity["method"],
+                overrides=json.loads(cached["config"]) if cached.get("config") else {},
+                config=result.get("config") or {}, config_hash=identity["config_hash"], seed=int(identity["seed"]),
+                code_version=identity["code_version"], out_dir=str(out), timeout_s=0.0))
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if tasks[-1].rel_dir != rel:  # not where this identity's runs live: not a run of a compare here
+            tasks.pop()
+    return tasks
 
 
 def _column_order(rows: list[dict[str, Any]]) -> list[str]:
