@@ -1,4 +1,4 @@
-"""End-to-start drift of a trajectory that returns to its start (loop closure, issue 8).
+"""End-to-start drift of a trajectory that returns to its start (loop closure).
 
 On a loop that closes, the first and the last frame are (nearly) at the same place.  A VO that drifts puts
 them apart; a loop closure that works brings them back together.  The *end-to-start drift* is the error of

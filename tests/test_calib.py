@@ -21,7 +21,7 @@ from reconstructors.calib import (
 from wildbench.errors import ConfigError
 from wildbench.sequence import Intrinsics, Sequence
 
-#: Focal accuracy required by issue 7.
+#: Focal accuracy the self-calibration must reach.
 MAX_FOCAL_ERROR = 0.03
 
 

@@ -246,7 +246,7 @@ def test_calib_rule(tiny_sequence_dir, tmp_path, monkeypatch, calib, has_intrins
 
 @pytest.mark.parametrize("calib", ["auto", "sequence", "images"])
 def test_intrinsics_key_wins_over_every_calib_mode(tiny_sequence_dir, tmp_path, calib):
-    """``--set intrinsics=`` (issue 7: "known intrinsics from the sequence or --set skip it")."""
+    """``--set intrinsics=`` (known intrinsics from the sequence or --set skip the self-calibration)."""
     seq = Sequence.load(tiny_sequence_dir)
     recon = WildSlamReconstructor(WildSlamConfig.from_overrides({"calib": calib, "intrinsics": "100"}))
     res = recon._calibrate(seq, tmp_path, 0, null_progress, None)

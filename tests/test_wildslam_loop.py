@@ -1,9 +1,9 @@
-"""wildslam loop closure on rendered synthetic sequences (issue 8 "done when" 1 and 2, at test size).
+"""wildslam loop closure on rendered synthetic sequences (the loop-closure acceptance, at test size).
 
 * ``loop`` (160 frames, 256x144: two laps of a 20 m loop, 0.25 m a frame; at 100 frames a lap is as
   long as the 50-frame skip window and only one candidate came up): a loop must be found and accepted,
   and the end-to-start drift (:mod:`metrics.drift`) with ``loop=on`` must be at most half of
-  ``loop=off``'s (measured: 3 loops, drift 0.97 -> 0.31 m, Sim(3) ATE 0.28 -> 0.11 m).  The issue's full-size check (>= 600 frames) is ``tests/benchmarks/bench_loop.py``.
+  ``loop=off``'s (measured: 3 loops, drift 0.97 -> 0.31 m, Sim(3) ATE 0.28 -> 0.11 m).  The full-size check (>= 600 frames) is ``tests/benchmarks/bench_loop.py``.
 * ``lookalike`` (200 frames, 256x144, 30 m; at 100 frames no candidate came up: a straight street whose buildings all wear the same two facade
   designs, never revisiting a place): the place recognition does propose candidates (the test is not
   vacuous) but no loop may be accepted.

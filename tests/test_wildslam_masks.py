@@ -1,4 +1,4 @@
-"""Issue 7 "done when" (masks), at test size: on the synthetic ``crowd`` preset with masks on, no patch wildslam
+"""The masks' acceptance, at test size: on the synthetic ``crowd`` preset with masks on, no patch wildslam
 samples lies on a dynamic object (pedestrian, rider, vehicle, animal) or on sky.
 
 Every patch that enters wildslam's patch graph is recorded through :meth:`PatchGraph.add_frame` (a wrapper

@@ -1,4 +1,4 @@
-"""Issue 8 "done when" (post-refinement), at test size: on the synthetic ``tour`` preset the post-refinement keeps
+"""The post-refinement's acceptance, at test size: on the synthetic ``tour`` preset the post-refinement keeps
 every frame wildslam registered, and the full bundle adjustment (``refine=ba``) reduces the focal error of the
 initial intrinsics.
 

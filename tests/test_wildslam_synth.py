@@ -1,10 +1,10 @@
-"""wildslam on small sequences of the synthetic mitsuba world (issue 6 "done when", at test size).
+"""wildslam on small sequences of the synthetic mitsuba world (the VO's acceptance, at test size).
 
 Each preset is rendered once per session through the ``synth_sequence``
 fixture (skipped when the synthetic world or mitsuba is unavailable) with
 100 frames (10 fps: the presets then move ~0.24 m per frame, faster than the
 300-frame versions): ``forward`` and ``loop`` at 256x144, ``textureless`` at
-the issue's 512x288 (at 256x144 its scale drifts to ~3.3 % ATE with the
+the full 512x288 (at 256x144 its scale drifts to ~3.3 % ATE with the
 classical LK frontend; measured, not hidden).  Criteria: one model, every
 frame registered, zero breaks, Sim(3) ATE below 2 % of the path length.
 
@@ -68,7 +68,7 @@ def _ate_pct_of_path(poses, seq: Sequence) -> tuple[float, float]:
 @pytest.mark.slow
 @pytest.mark.parametrize("preset", ["rotation", "far"])
 def test_depth_prior_keeps_rotation_and_low_parallax_in_one_model(render, preset, tmp_path):
-    """Issue 7: with the oracle depth prior at 10 % smooth noise (plus the default learned-like scale error,
+    """With the oracle depth prior at 10 % smooth noise (plus the default learned-like scale error,
     jitter and holes), pure rotation and low parallax give one model, zero breaks, every frame, ATE < 2 %,
     clearly better than with ``depth=off`` (worse ATE by 1.5x or frames lost).  Both runs use the oracle masks
     (the simulated-prior condition), so that only the depth prior differs."""

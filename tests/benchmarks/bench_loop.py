@@ -1,4 +1,4 @@
-"""wildslam loop closure at the issue's size (issue 8 "done when" 1 and 2): >= 600 frames.
+"""wildslam loop closure at the acceptance size: >= 600 frames.
 
 Run with ``.venv/bin/python -m pytest tests/benchmarks/bench_loop.py -s`` (renders into the user cache,
 ~1-2 min per sequence the first time; each wildslam run ~1.5 min on the shared 2-core machine).

@@ -1,4 +1,4 @@
-"""Post-refinement on the synthetic tour with self-calibration (issue 8's "done when" at full size).
+"""Post-refinement on the synthetic tour with self-calibration (its acceptance at full size).
 
 Run with ``.venv/bin/python -m pytest tests/benchmarks/bench_refine_tour.py --benchmark-enable -s``
 (``REFINE_BENCH_TOUR=300x256x144`` sets frames x width x height).  Each mode runs wildslam end to end with

@@ -7,7 +7,7 @@ frames); longer sequences walk it back and forth (frame k shows image
 ``pingpong(k)``, as symlinks), which is a valid camera path that keeps the
 VO busy without rendering thousands of frames.  Each memory run is a fresh
 process, so its peak RSS is its own.  ``test_bench_synthetic_300_frames_512x288``
-is the issue's acceptance check at full size (renders 3 x 300 frames).
+is the acceptance check at full size (renders 3 x 300 frames).
 
 Measured 2026-12-13 on the shared 2-core machine (load average 5-15 from
 other sessions, so wall rates are pessimistic; CPU rates count OpenCV's
@@ -117,7 +117,7 @@ def test_bench_vo_memory_vs_length(benchmark, base_room, tmp_path, frames):
 @pytest.mark.timeout(7200)
 @pytest.mark.parametrize("preset", ["forward", "loop", "textureless"])
 def test_bench_synthetic_300_frames_512x288(benchmark, request, preset, tmp_path):
-    """Issue 6 "done when" at full size: one model, all frames, zero breaks, Sim(3) ATE < 2 % of the path."""
+    """The VO's acceptance at full size: one model, all frames, zero breaks, Sim(3) ATE < 2 % of the path."""
     import numpy as np
 
     from metrics.align import umeyama
