@@ -229,3 +229,63 @@ def test_compare_of_a_subset_keeps_earlier_rows(tiny_sequence_dir, tmp_path):
     shutil.rmtree(out / "runs" / "tiny" / "b")  # a run deleted by hand: its row goes
     assert run_cli(*base, "--methods", "a").returncode == 0
     assert sorted(pd.read_csv(out / "results.csv")["method"]) == ["a", "a"]
+
+
+# --- metrics refuses a sequence that is not the run's, and a deleted one -----------------------------------
+
+
+@pytest.fixture
+def scored_run(tiny_copy, tmp_path):
+    run = tmp_path / "run"
+    assert run_cli("run", "oracle", str(tiny_copy), "--out", str(run)).returncode == 0
+    assert run_cli("metrics", str(run)).returncode == 0
+    return run, tiny_copy
+
+
+def _other_sequence(seq: Path, tmp_path: Path, change: str) -> Path:
+    import json
+    import shutil
+
+    other = tmp_path / f"other-{change}"
+    shutil.copytree(seq, other)
+    info = json.loads((other / "sequence.json").read_text())
+    if change == "name":
+        info["name"] = "another"
+    elif change == "frames":
+        info["frames"] = info["frames"][:10]
+    else:
+        info.setdefault("extra", {})["note"] = "edited"
+    (other / "sequence.json").write_text(json.dumps(info))
+    return other
+
+
+@pytest.mark.parametrize("change", ["name", "frames", "content"])
+def test_metrics_refuses_another_sequence(scored_run, tmp_path, change):
+    run, seq = scored_run
+    before = (run / "metrics.json").read_bytes()
+    other = _other_sequence(seq, tmp_path, change)
+    line = _one_error_line(run_cli("metrics", str(run), "--sequence", str(other)))
+    assert str(run / "result.json") in line and "sequence." in line and str(other) in line
+    assert (run / "metrics.json").read_bytes() == before
+    proc = run_cli("metrics", str(run), "--sequence", str(other), "--other-sequence")
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_metrics_accepts_the_same_sequence_moved(scored_run, tmp_path):
+    run, seq = scored_run
+    moved = tmp_path / "moved"
+    seq.rename(moved)
+    proc = run_cli("metrics", str(run), "--sequence", str(moved), "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert '"ate_rmse": null' not in proc.stdout
+
+
+def test_metrics_refuses_when_the_sequence_is_gone(scored_run):
+    import shutil
+
+    run, seq = scored_run
+    before = (run / "metrics.json").read_bytes()
+    shutil.rmtree(seq)
+    line = _one_error_line(run_cli("metrics", str(run)))
+    assert str(run / "result.json") in line and "sequence.path" in line and str(seq.resolve()) in line
+    assert (run / "metrics.json").read_bytes() == before

@@ -37,16 +37,22 @@ def _table(rows: dict) -> str:
               help="also the PSNR proxy (metrics.psnr, about a minute per 500 frames); writes RUN_DIR/psnr.json")
 @click.option("--psnr-set", "psnr_overrides", multiple=True, metavar="KEY=VALUE",
               help="PSNR proxy config override (repeatable), e.g. iterations=600")
+@click.option("--other-sequence", "other_sequence", is_flag=True,
+              help="score against --sequence even when it is not the sequence the run recorded")
 def metrics_command(run_dir: Path, sequence_dir: Path | None, overrides: tuple[str, ...], as_json: bool,
-                    describe: bool, with_psnr: bool = False, psnr_overrides: tuple[str, ...] = ()) -> None:
-    """Score RUN_DIR, write RUN_DIR/metrics.json and print the figures."""
+                    describe: bool, with_psnr: bool = False, psnr_overrides: tuple[str, ...] = (),
+                    other_sequence: bool = False) -> None:
+    """Score RUN_DIR, write RUN_DIR/metrics.json and print the figures.
+
+    Refuses (exit 2, metrics.json untouched) when the run's sequence is gone
+    or --sequence is not the sequence the run was made on.
+    """
     from metrics.evaluate import MetricsConfig, evaluate_run, write_metrics
     from metrics.unregistered import counts_line
     from reconstructors.base import parse_set_options
-    from wildbench.sequence import Sequence
 
     config = MetricsConfig.from_overrides(parse_set_options(overrides))
-    sequence = Sequence.load(sequence_dir, check="none") if sequence_dir is not None else None
+    sequence = run_sequence(run_dir, sequence_dir, other_sequence)
     result = evaluate_run(run_dir, sequence, config)
     path = write_metrics(run_dir, result, config)
     flat = result.to_flat()
@@ -73,6 +79,43 @@ def metrics_command(run_dir: Path, sequence_dir: Path | None, overrides: tuple[s
         click.echo(f"-> {path}" + (f", {psnr_path}" if psnr_path is not None else ""))
     if describe:
         click.echo(config.describe())
+
+
+def run_sequence(run_dir: Path, sequence_dir: Path | None, other_sequence: bool = False):
+    """The sequence to score ``run_dir`` against: ``sequence_dir``, else the one ``result.json`` records.
+
+    Raises :class:`InputError` when the recorded folder no longer exists, or when the sequence
+    is not the one the run was made on (name, frame count or content hash differ) unless
+    ``other_sequence``.  ``None`` for a run that records no sequence folder.
+    """
+    from wildbench.run import RunFolder
+    from wildbench.sequence import Sequence
+
+    run = RunFolder(run_dir)
+    recorded = run.result.sequence or {}
+    where = run.root / "result.json"
+    if sequence_dir is None:
+        path = recorded.get("path")
+        if not path:
+            return None
+        if not Path(path).is_dir():
+            raise InputError(where, f"sequence.path: the run's sequence folder {path} no longer exists; "
+                                    "pass --sequence SEQUENCE_DIR")
+        sequence_dir, given = Path(path), "its recorded folder"
+    else:
+        given = "--sequence"
+    sequence = Sequence.load(sequence_dir, check="none")
+    if other_sequence or not recorded:
+        return sequence
+    found = {"name": sequence.name, "n_frames": len(sequence), "hash": sequence.content_hash()}
+    differ = [key for key in ("name", "n_frames", "hash") if key in recorded and recorded[key] != found[key]]
+    if differ:
+        def describe(info: dict) -> str:
+            return f"{info.get('name')!r} ({info.get('n_frames')} frames, hash {info.get('hash')})"
+
+        raise InputError(where, f"sequence.{differ[0]}: the run was made on {describe(recorded)}, not on "
+                                f"{describe(found)} ({given}: {sequence_dir}); --other-sequence to score it anyway")
+    return sequence
 
 
 def _pair(ref: Path, est: Path, fmt: str, est_fmt: str | None, max_diff: float):
