@@ -289,3 +289,66 @@ def test_metrics_refuses_when_the_sequence_is_gone(scored_run):
     line = _one_error_line(run_cli("metrics", str(run)))
     assert str(run / "result.json") in line and "sequence.path" in line and str(seq.resolve()) in line
     assert (run / "metrics.json").read_bytes() == before
+
+
+# --- sequence.json values ------------------------------------------------------------------------------------
+
+
+def _set(key: str, value):
+    def change(info: dict) -> None:
+        target = info
+        *parents, last = key.split(".")
+        for part in parents:
+            target = target[part]
+        target[last] = value
+    return change
+
+
+def _set_param(i: int, value):
+    def change(info: dict) -> None:
+        info["intrinsics"]["params"][i] = value
+    return change
+
+
+SEQUENCE_MUTATIONS = {
+    "zero focal": (_set_param(0, 0.0), "fx"),
+    "negative focal": (_set_param(1, -144.0), "fy"),
+    "text focal": (_set_param(0, "long"), "intrinsics.params[0]"),
+    "zero fps": (_set("fps", 0), "fps"),
+    "negative fps": (_set("fps", -10.0), "fps"),
+    "text fps": (_set("fps", "fast"), "fps"),
+    "text width": (_set("width", "wide"), "width"),
+    "fractional height": (_set("height", 120.5), "height"),
+    "text intrinsics width": (_set("intrinsics.width", "wide"), "intrinsics.width"),
+    "unknown camera model": (_set("intrinsics.model", "FISHEYE"), "intrinsics.model"),
+    "short params": (_set("intrinsics.params", [144.0]), "intrinsics.params"),
+    "text timestamp": (lambda info: info["frames"][3].update(timestamp="soon"), "frames[3].timestamp"),
+    "frame without image": (lambda info: info["frames"][2].pop("image"), "frames[2]"),
+    "ground_truth list": (_set("ground_truth", ["poses"]), "ground_truth"),
+}
+
+
+@pytest.mark.parametrize("case", list(SEQUENCE_MUTATIONS))
+def test_bad_sequence_json_values_name_the_key(tiny_copy, tmp_path, case):
+    import json
+
+    change, key = SEQUENCE_MUTATIONS[case]
+    meta = tiny_copy / "sequence.json"
+    info = json.loads(meta.read_text())
+    change(info)
+    meta.write_text(json.dumps(info))
+    out = tmp_path / "run"
+    line = _one_error_line(run_cli("run", "oracle", str(tiny_copy), "--out", str(out)))
+    assert str(meta) in line and key in line, line
+    assert not out.exists()
+
+
+def test_writer_records_a_rate_when_the_source_has_none(tmp_path):
+    import numpy as np
+
+    from wildbench.sequence import Sequence, SequenceWriter
+
+    with SequenceWriter(tmp_path / "s", name="s", source="test", fps=0.0, width=8, height=6) as writer:
+        for k in range(5):
+            writer.add_frame(timestamp=0.5 * k, image=np.zeros((6, 8, 3), np.uint8))
+    assert Sequence.load(tmp_path / "s").info.fps == pytest.approx(2.0)

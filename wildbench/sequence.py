@@ -131,6 +131,57 @@ class SequenceInfo:
         }
 
 
+def _integer(path: Path, key: str, value: Any) -> int:
+    """``value`` as an integer (an integral number or numeric text), else InputError naming ``key``."""
+    if isinstance(value, bool):
+        raise InputError(path, f"{key}: {value!r} is not an integer")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InputError(path, f"{key}: {value!r} is not an integer") from None
+    if not np.isfinite(number) or number != int(number):
+        raise InputError(path, f"{key}: {value!r} is not an integer")
+    return int(number)
+
+
+def _number(path: Path, key: str, value: Any) -> float:
+    """``value`` as a finite number, else InputError naming ``key``."""
+    if isinstance(value, bool):
+        raise InputError(path, f"{key}: {value!r} is not a number")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InputError(path, f"{key}: {value!r} is not a number") from None
+    if not np.isfinite(number):
+        raise InputError(path, f"{key}: {value!r} is not a finite number")
+    return number
+
+
+def _parse_intrinsics(path: Path, data: Any) -> Intrinsics:
+    """The ``intrinsics`` entry; every problem names its key (``intrinsics.params[0] (fx)`` ...)."""
+    if not isinstance(data, dict):
+        raise InputError(path, f"intrinsics: expected an object with model, width, height, params, got {data!r}")
+    for key in ("model", "width", "height", "params"):
+        if key not in data:
+            raise InputError(path, f"intrinsics.{key}: missing")
+    model = str(data["model"])
+    if model not in CAMERA_MODELS:
+        raise InputError(path, f"intrinsics.model: unknown camera model {model!r}; known: {', '.join(CAMERA_MODELS)}")
+    params = data["params"]
+    if not isinstance(params, list) or len(params) != CAMERA_MODELS[model]:
+        raise InputError(path, f"intrinsics.params: {model} takes {CAMERA_MODELS[model]} parameters, got {params!r}")
+    names = ("fx", "fy", "cx", "cy") if model in ("PINHOLE", "OPENCV") else ("f", "cx", "cy")
+    values = [_number(path, f"intrinsics.params[{i}]", v) for i, v in enumerate(params)]
+    for i in range(2 if model in ("PINHOLE", "OPENCV") else 1):
+        if not values[i] > 0:
+            raise InputError(path, f"intrinsics.params[{i}] ({names[i]}): focal length {values[i]:g} must be positive")
+    width = _integer(path, "intrinsics.width", data["width"])
+    height = _integer(path, "intrinsics.height", data["height"])
+    if width <= 0 or height <= 0:
+        raise InputError(path, f"intrinsics.width/height: {width}x{height} is not positive")
+    return Intrinsics(model=model, width=width, height=height, params=tuple(values))
+
+
 def _parse_info(path: Path) -> SequenceInfo:
     try:
         data = json.loads(path.read_text())
@@ -148,21 +199,28 @@ def _parse_info(path: Path) -> SequenceInfo:
     frames_raw = data["frames"]
     if not isinstance(frames_raw, list) or not frames_raw:
         raise InputError(path, "empty frame list")
-    try:
-        width, height, fps = int(data["width"]), int(data["height"]), float(data["fps"])
-        frames = [Frame(index=i, image=str(f["image"]), timestamp=float(f["timestamp"]))
-                  for i, f in enumerate(frames_raw)]
-        intrinsics = Intrinsics.from_dict(data["intrinsics"]) if data.get("intrinsics") else None
-    except (KeyError, TypeError, ValueError) as exc:
-        raise InputError(path, f"malformed entry: {exc}") from None
+    width, height = _integer(path, "width", data["width"]), _integer(path, "height", data["height"])
+    fps = _number(path, "fps", data["fps"])
+    if not fps > 0:
+        raise InputError(path, f"fps: {fps:g} must be positive")
+    frames = []
+    for i, f in enumerate(frames_raw):
+        if not isinstance(f, dict) or "image" not in f or "timestamp" not in f:
+            raise InputError(path, f"frames[{i}]: expected an object with image and timestamp, got {f!r}")
+        frames.append(Frame(index=i, image=str(f["image"]), timestamp=_number(path, f"frames[{i}].timestamp",
+                                                                                f["timestamp"])))
+    intrinsics = _parse_intrinsics(path, data["intrinsics"]) if data.get("intrinsics") else None
     if width <= 0 or height <= 0:
-        raise InputError(path, f"image size {width}x{height} is not positive")
+        raise InputError(path, f"width/height: image size {width}x{height} is not positive")
     stamps = np.array([f.timestamp for f in frames])
     if np.any(np.diff(stamps) <= 0):
         bad = int(np.argmax(np.diff(stamps) <= 0)) + 1
         raise InputError(path, f"frame {bad} ({frames[bad].image}): timestamps are not strictly increasing")
     if intrinsics is not None and (intrinsics.width, intrinsics.height) != (width, height):
         raise InputError(path, f"intrinsics are for {intrinsics.width}x{intrinsics.height}, images are {width}x{height}")
+    for key in ("ground_truth", "extra"):
+        if not isinstance(data.get(key, {}), dict):
+            raise InputError(path, f"{key}: expected an object, got {data[key]!r}")
     return SequenceInfo(name=str(data["name"]), source=str(data.get("source", "")), fps=fps, width=width,
                         height=height, frames=frames, intrinsics=intrinsics,
                         ground_truth={k: bool(v) for k, v in dict(data.get("ground_truth", {})).items()},
@@ -414,6 +472,11 @@ class SequenceWriter:
         """Write ``sequence.json`` (and ``groundtruth.txt``) and move the folder into place."""
         if not self.info.frames:
             raise InputError(self.root, "no frames were written")
+        if not (np.isfinite(self.info.fps) and self.info.fps > 0):  # the source did not say its rate
+            stamps = np.array([f.timestamp for f in self.info.frames])
+            span = float(stamps[-1] - stamps[0])
+            self.info.fps = (len(stamps) - 1) / span if len(stamps) > 1 and span > 0 else 1.0
+            self.info.extra["fps_source"] = "frame timestamps" if len(stamps) > 1 and span > 0 else "unknown (1.0)"
         if self._poses:
             stamps = np.array([p[0] for p in self._poses])
             R = np.stack([p[1] for p in self._poses])
