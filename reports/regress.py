@@ -107,11 +107,38 @@ def read_baseline(path: Path) -> dict:
         data = json.loads(path.read_text())
     except FileNotFoundError:
         raise InputError(path, "baseline file does not exist (create it with --update)") from None
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputError(path, f"cannot read baseline ({exc})") from None
-    if data.get("format") != FORMAT or not isinstance(data.get("entries"), dict):
-        raise InputError(path, f"not a {FORMAT} file")
+    if not isinstance(data, dict):
+        raise InputError(path, f"not a {FORMAT} file: expected a JSON object with format and entries, "
+                               f"got a {type(data).__name__} (write one with --update)")
+    if data.get("format") != FORMAT:
+        raise InputError(path, f"format: {data.get('format')!r}, expected {FORMAT!r} (write one with --update)")
+    if not isinstance(data.get("entries"), dict):
+        raise InputError(path, f"entries: expected an object of 'sequence|method' entries, got {data.get('entries')!r}")
+    for key, entry in data["entries"].items():
+        _check_entry(path, key, entry)
     return data
+
+
+def _check_entry(path: Path, key: str, entry: object) -> None:
+    """Raise :class:`InputError` naming ``entries.<key>.<field>`` unless ``entry`` is a well-formed entry."""
+    where = f"entries.{key}"
+    if not isinstance(entry, dict):
+        raise InputError(path, f"{where}: expected an object with seeds and status, got {entry!r}")
+    seeds, status = entry.get("seeds"), entry.get("status")
+    if not isinstance(seeds, list) or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+        raise InputError(path, f"{where}.seeds: expected a list of integer seeds, got {seeds!r}")
+    if not isinstance(status, list) or len(status) != len(seeds) or not all(isinstance(v, str) for v in status):
+        raise InputError(path, f"{where}.status: expected a list of {len(seeds)} status names, got {status!r}")
+    for metric in DEFAULT_GATE:
+        values = entry.get(metric.column)
+        if values is None:
+            continue
+        if (not isinstance(values, list) or len(values) != len(seeds)
+                or not all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)) for v in values)):
+            raise InputError(path, f"{where}.{metric.column}: expected a list of {len(seeds)} numbers or nulls, "
+                                   f"got {values!r}")
 
 
 def _signed_change(metric: GateMetric, base: np.ndarray, cur: np.ndarray) -> np.ndarray:

@@ -352,3 +352,30 @@ def test_writer_records_a_rate_when_the_source_has_none(tmp_path):
         for k in range(5):
             writer.add_frame(timestamp=0.5 * k, image=np.zeros((6, 8, 3), np.uint8))
     assert Sequence.load(tmp_path / "s").info.fps == pytest.approx(2.0)
+
+
+# --- regress baseline files ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("content, key", [("[]", "not a wildbench-baseline/1 file"), ("3", "not a"),
+                                          ('{"format": "other", "entries": {}}', "format"),
+                                          ('{"format": "wildbench-baseline/1", "entries": []}', "entries"),
+                                          ('{"format": "wildbench-baseline/1", "entries": {"s|m": 5}}',
+                                           "entries.s|m"),
+                                          ('{"format": "wildbench-baseline/1", "entries": {"s|m": '
+                                           '{"seeds": [0], "status": ["ok"], "n_breaks": ["x"]}}}',
+                                           "entries.s|m.n_breaks"),
+                                          ('{"format": "wildbench-baseline/1", "entries": {"s|m": '
+                                           '{"seeds": [0, 1], "status": ["ok"]}}}', "entries.s|m.status")])
+def test_regress_bad_baseline_file(tmp_path, content, key):
+    import pandas as pd
+
+    cmp = tmp_path / "cmp"
+    cmp.mkdir()
+    pd.DataFrame([{"sequence": "s", "method": "m", "method_name": "oracle", "seed": 0, "status": "ok",
+                   "n_registered": 10, "n_models": 1, "n_breaks": 0, "ate_rmse": 0.1, "wall_s": 1.0}]).to_csv(
+        cmp / "results.csv", index=False)
+    baseline = tmp_path / "baseline.json"
+    baseline.write_text(content)
+    line = _one_error_line(run_cli("regress", str(cmp), "--baseline", str(baseline)))
+    assert str(baseline) in line and key in line, line
