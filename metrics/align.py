@@ -64,7 +64,7 @@ def umeyama(x: np.ndarray, y: np.ndarray, with_scale: bool = False) -> Similarit
     cov = np.einsum("ni,nj->ij", yc, xc) / n
     u, d, v = np.linalg.svd(cov)
     if np.count_nonzero(d > np.finfo(d.dtype).eps) < m - 1:
-        raise AlignmentError("degenerate point set (all poses on one point), alignment is not possible")
+        raise AlignmentError(_degeneracy(xc, yc, with_scale))
     S = np.eye(m)
     if np.linalg.det(u) * np.linalg.det(v) < 0.0:
         S[m - 1, m - 1] = -1.0
@@ -72,6 +72,33 @@ def umeyama(x: np.ndarray, y: np.ndarray, with_scale: bool = False) -> Similarit
     s = float(np.trace(np.diag(d) @ S) / sigma_x) if with_scale else 1.0
     t = mean_y - s * (R @ mean_x)
     return Similarity(R=R, t=t, s=s)
+
+
+def _rank(centred: np.ndarray) -> int:
+    singular = np.linalg.svd(centred, compute_uv=False)
+    return int(np.count_nonzero(singular > max(1e-12, 1e-9 * float(np.abs(centred).max(initial=0.0)))))
+
+
+def _distinct(points: np.ndarray) -> int:
+    scale = max(1.0, float(np.abs(points).max(initial=0.0)))
+    return len(np.unique(np.round(points / (1e-9 * scale)), axis=0))
+
+
+def _degeneracy(xc: np.ndarray, yc: np.ndarray, with_scale: bool) -> str:
+    """Why Umeyama cannot fix a rotation for these centred point sets, in words."""
+    what = "Sim(3)" if with_scale else "SE(3)"
+    need = (f"{what} alignment needs at least 3 matched poses not on one line (the rotation about the line "
+            "is undetermined)")
+    n = len(xc)
+    for name, points in (("estimated", xc), ("reference", yc)):
+        if _rank(points) == 0:
+            return f"all {n} {name} poses are at one point; {need}"
+    for name, points in (("estimated", xc), ("reference", yc)):
+        if _rank(points) == 1:
+            k = _distinct(points)
+            where = f"only {k} distinct {name} positions" if k == 2 else f"the {n} {name} positions lie on one line"
+            return f"{where}; {need}" + ("; 2 distinct poses fix only the scale" if with_scale else "")
+    return f"degenerate point sets (the {n} matched poses do not fix a rotation); {need}"
 
 
 def align(est: np.ndarray, ref: np.ndarray, mode: Alignment = "sim3") -> Similarity:

@@ -379,3 +379,32 @@ def test_regress_bad_baseline_file(tmp_path, content, key):
     baseline.write_text(content)
     line = _one_error_line(run_cli("regress", str(cmp), "--baseline", str(baseline)))
     assert str(baseline) in line and key in line, line
+
+
+# --- ate alignment of too few distinct poses -----------------------------------------------------------------
+
+
+def _tum(path: Path, centres) -> Path:
+    path.write_text("".join(f"{0.1 * i:.3f} {x} {y} {z} 0 0 0 1\n" for i, (x, y, z) in enumerate(centres)))
+    return path
+
+
+@pytest.mark.parametrize("align", ["sim3", "se3"])
+def test_ate_alignment_of_two_distinct_poses_says_why(tmp_path, align):
+    ref = _tum(tmp_path / "ref.txt", [(0, 0, 0), (1, 0, 0)])
+    est = _tum(tmp_path / "est.txt", [(0, 0, 0), (2, 0.5, 0)])
+    line = _one_error_line(run_cli("ate", str(ref), str(est), "--align", align))
+    assert str(est) in line and "one point" not in line
+    assert "only 2 distinct" in line and "at least 3" in line and "not on one line" in line
+    assert ("fix only the scale" in line) == (align == "sim3")
+
+
+def test_ate_alignment_of_collinear_and_coincident_poses(tmp_path):
+    ref = _tum(tmp_path / "ref.txt", [(0, 0, 0), (1, 0, 0), (2, 0, 0), (3, 0, 0)])
+    est = _tum(tmp_path / "est.txt", [(0, 0, 0), (0, 1, 0), (0, 2, 0), (0, 3, 0)])
+    line = _one_error_line(run_cli("ate", str(ref), str(est), "--align", "sim3"))
+    assert "lie on one line" in line and "at least 3" in line
+    still = _tum(tmp_path / "still.txt", [(1, 1, 1)] * 4)
+    line = _one_error_line(run_cli("ate", str(ref), str(still), "--align", "se3"))
+    assert "all 4 estimated poses are at one point" in line
+    assert run_cli("ate", str(ref), str(est), "--align", "none").returncode == 0
