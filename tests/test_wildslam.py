@@ -230,11 +230,34 @@ def test_single_threaded_blas_restores_setting():
     assert [get() for get, _ in controls] == before
 
 
-def test_tracking_loss_starts_a_new_model_and_says_why(tiny_long, tmp_path):
+def _one_black_frame(tiny_long, tmp_path, at: int = 16) -> Sequence:
     frames = [tiny_long.read_image(i) for i in range(40)]
-    frames[16] = np.zeros_like(frames[16])  # a black frame: nothing can be tracked into it
-    seq = _write(tmp_path, frames, name="gap")
-    out = _run(seq, tmp_path, merge="off")
+    frames[at] = np.zeros_like(frames[at])  # a black frame: nothing can be tracked into it
+    return _write(tmp_path, frames, name="gap")
+
+
+def test_a_lost_frame_is_relocalised_and_the_model_goes_on(tiny_long, tmp_path):
+    """relocalize=on (the default): tracking is lost at the black frame, the next frame is posed by PnP
+    against the recent keyframes and tracked from there, so one model holds every other frame."""
+    seq = _one_black_frame(tiny_long, tmp_path)
+    out = _run(seq, tmp_path, merge="off", backward="off")
+    assert out.details["models"] == 1 and out.details["breaks"] == [], out.details
+    (found,) = out.details["relocalize"]["relocalized"]
+    assert found["frame"] == 17 and found["lost_at"] == 16 and found["frames_not_relocalised"] == [16]
+    assert found["inliers"] >= 30 and found["inliers"] <= found["correspondences"]
+    (only,) = [model_poses(r, seq).frame_indices.tolist() for r in out.reconstructions]
+    assert only == [f for f in range(40) if f != 16]
+    (lost,) = out.details["unregistered_frames"]
+    assert lost["frame"] == 16 and lost["kind"] == "tracking_lost" and "not relocalised" in lost["reason"]
+    # the relocalised model keeps its scale: the step across the gap is like its neighbours'
+    c = model_poses(out.reconstructions[0], seq).centers
+    steps = np.linalg.norm(np.diff(c, axis=0), axis=1)
+    assert steps[15] < 4 * np.median(steps), steps[12:20]
+
+
+def test_tracking_loss_starts_a_new_model_and_says_why(tiny_long, tmp_path):
+    seq = _one_black_frame(tiny_long, tmp_path)
+    out = _run(seq, tmp_path, merge="off", relocalize="off")
     assert out.details["models"] == 2 and len(out.details["breaks"]) == 1, out.details
     brk = out.details["breaks"][0]
     assert brk["frame"] == 16 and "tracked" in brk["reason"]
@@ -243,7 +266,7 @@ def test_tracking_loss_starts_a_new_model_and_says_why(tiny_long, tmp_path):
     assert 16 not in second and second[-1] == 39 and out.details["registered"] == 16 + len(second)
     assert [(u["frame"], u["kind"]) for u in out.details["unregistered_frames"]] == [(16, "tracking_lost")]
     # merge=on (the default): the model after the break sees the places of the one before and joins it
-    merged = _run(seq, tmp_path / "merged")
+    merged = _run(seq, tmp_path / "merged", relocalize="off")
     assert merged.details["models"] == 1 and merged.details["merges"][0]["via"] == "place recognition"
     (only,) = [model_poses(r, seq).frame_indices.tolist() for r in merged.reconstructions]
     assert only == first + second

@@ -25,7 +25,7 @@ def _h(text: str) -> dict:
 class WildSlamConfig(ReconstructorConfig, PriorSettings):
     """All ``--set`` keys of wildslam; the prior keys (``mask*``, ``depth*``) come from :class:`PriorSettings`.
 
-    ``calib`` rule (issue 7: "known intrinsics skip it"): ``auto`` uses the sequence's intrinsics when
+    ``calib`` rule (known intrinsics skip the self-calibration): ``auto`` uses the sequence's intrinsics when
     ``sequence.json`` has them and self-calibrates from the images (paper Sec. III-A) only when it has none;
     ``sequence`` requires them; ``images`` always self-calibrates, ignoring known intrinsics (the ``calib``
     ablation on sequences that know their camera, e.g. every synthetic one).
@@ -59,7 +59,7 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     patch_grid: int = field(default=24, metadata=_h(
         "spread each frame's patches over about this many grid cells of the image (each first gets its share "
         "of the strongest corners, the rest go to the strongest left; 0 or 1 = the strongest corners anywhere, "
-        "as in session 1).  Default 24: on the synthetic far plaza (300 frames 256x144, seeds 0-2) the "
+        "the first version).  Default 24: on the synthetic far plaza (300 frames 256x144, seeds 0-2) the "
         "strongest corners crowd on the distant facades and the translation is lost in the pans (Sim(3) ATE "
         "3.7/15.3/6.3 % of the path); spread over 24 cells the weaker ground corners make it observable "
         "(0.58/0.86/0.58 %).  forward/loop/crowd/drone/rotation (100 frames) and textureless (512x288) moved "
@@ -105,6 +105,9 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "rotation preset 19 of 98 mature edges gave a consistent pose 46 deg off, which PnP took).  Rotation "
         "preset, 100 frames 256x144, seeds 0-2, Sim(3) ATE: 1.84/11.13/0.72 % before, 0.82/2.25/0.67 % with "
         "it; forward/loop/crowd/drone/far unchanged"))
+    pnp_max_jump: float = field(default=10.0, metadata=_h(
+        "a PnP pose further than this many recent keyframe steps from the motion-model prediction is refused "
+        "and the prediction kept for the BA (default 10, the break test's ratio)"))
     # keyframes and motion
     keyframe_index: int = field(default=4, metadata=_h(
         "the keyframe this many from the newest is the culling candidate (default 4; DPVO KEYFRAME_INDEX 4)"))
@@ -141,6 +144,20 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "the later model into the gap and aligning it to that model on their shared frames; a backward pass "
         "that also reaches the earlier model merges the two (details.backward, details.merges); off = such "
         "frames stay unregistered, as in DPVO"))
+    relocalize: Literal["on", "off"] = field(default="on", metadata=_h(
+        "when tracking is lost, each of the next relocalize_frames frames is first matched (SIFT) against the "
+        "model's newest relocalize_keyframes keyframes and posed by PnP on their patch depths; the first that "
+        "succeeds is tracked from that pose and the model goes on (details.relocalize); only when all fail does "
+        "a new model start, from the frame where tracking was lost; off = a tracking loss starts a new model "
+        "at once, as in DPVO"))
+    relocalize_frames: int = field(default=10, metadata=_h(
+        "frames tried for relocalisation after a tracking loss before a new model starts (default 10)"))
+    relocalize_keyframes: int = field(default=4, metadata=_h(
+        "newest keyframes a lost frame is matched against (default 4)"))
+    relocalize_min_inliers: int = field(default=30, metadata=_h(
+        "PnP inliers a relocalisation needs (default 30)"))
+    relocalize_min_inlier_ratio: float = field(default=0.3, metadata=_h(
+        "fraction of the 2D-3D correspondences that must be PnP inliers (default 0.3)"))
     merge: Literal["on", "off"] = field(default="on", metadata=_h(
         "models that see each other's places are merged: their keyframes (as described for loop closure) are "
         "compared across models, the most similar pairs verified with the loop closure's Sim(3) check, and a "
@@ -160,7 +177,7 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     min_patches: int = field(default=20, metadata=_h(
         "a frame with fewer trackable patches than this cannot start a model (default 20)"))
 
-    # depth prior (issue 7, paper Eq. 2)
+    # depth prior (paper Eq. 2)
     depth_weight: float = field(default=2.0, metadata=_h(
         "mu of the BA's depth-prior residual mu * (P[d] - v) / v with v = 1 / (alpha_i * D_ik) the aligned prior "
         "inverse depth at the patch: relative, so mu means the same whatever the reconstruction's scale "
@@ -177,7 +194,7 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "0.81/2.24/0.67 -> 0.83/0.76/0.50, 300 frames 2.78/0.83/1.71 -> 3.03/0.27/1.89; far 100 frames "
         "0.21/0.64/0.21 -> 0.19/0.52/0.22, 300 frames 0.58 -> 0.55; crowd 100/300 frames 0.39/0.25 -> "
         "0.47/0.22; tour 300 frames 0.40 -> 0.35; forward, drone, loop (100 frames) within 0.05"))
-    # loop closure (issue 8, paper Sec. III-C; see reconstructors/wildslam/loops.py)
+    # loop closure (paper Sec. III-C; see reconstructors/wildslam/loops.py)
     loop: Literal["on", "off"] = field(default="on", metadata=_h(
         "loop closure: place recognition (SIFT + VLAD on the model's own keyframes), Sim(3) verification, "
         "Sim(3) pose-graph optimisation (default on)"))
@@ -224,7 +241,7 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "verifies at the wrong place).  Synthetic loop: true loops needed 0.14-1.1%"))
     loop_scale_weight: float = field(default=1.0, metadata=_h(
         "information of a loop edge's log-scale in the PGO, relative to its translation/rotation (default 1)"))
-    # post-refinement (issue 8, paper Sec. III-D)
+    # post-refinement (paper Sec. III-D)
     refine: Literal["off", "triangulate", "ba"] = field(default="triangulate", metadata=_h(
         "post-refinement of every model: off; triangulate (default, the paper's: SIFT through pycolmap, "
         "sequential +/-20 and loop pairs, re-triangulation with the SLAM poses refining the shared focal); "
@@ -244,6 +261,10 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
             raise ValueError(f"init_keep_tracked={self.init_keep_tracked} must be in [0, 1)")
         if self.merge_candidates < 1 or self.merge_min_agreeing < 1:
             raise ValueError("merge_candidates and merge_min_agreeing must be >= 1")
+        if self.relocalize_frames < 1 or self.relocalize_keyframes < 1 or self.relocalize_min_inliers < 6:
+            raise ValueError("relocalize_frames and relocalize_keyframes must be >= 1, relocalize_min_inliers >= 6")
+        if not 0.0 <= self.relocalize_min_inlier_ratio <= 1.0:
+            raise ValueError("relocalize_min_inlier_ratio must be in [0, 1]")
         if self.backward_overlap < 2:
             raise ValueError(f"backward_overlap={self.backward_overlap} must be >= 2")
         from reconstructors.wildslam.working import parse_working_size
@@ -264,3 +285,5 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
             raise ValueError("depth_weight must be >= 0")
         if not 0.0 <= self.motion_damping <= 1.0:
             raise ValueError("motion_damping must be in [0, 1]")
+        if not self.pnp_max_jump > 0:
+            raise ValueError("pnp_max_jump must be > 0")

@@ -166,6 +166,22 @@ class PatchGraph:
         return out
 
     # -- geometry ------------------------------------------------------------
+    def depth_lookup(self, f: int):
+        """``lookup(pixels (N, 2)) -> z-depths (N,)`` of frame ``f`` from its patches: linear interpolation of
+        the patch depths between patch centres, NaN outside their convex hull (and everywhere with fewer than
+        three patches)."""
+        from scipy.interpolate import LinearNDInterpolator
+
+        ids = self.patch_ids([f])
+        interp = LinearNDInterpolator(self.centre[ids], 1.0 / self.inv_depth[ids]) if len(ids) >= 3 else None
+
+        def lookup(pixels: np.ndarray) -> np.ndarray:
+            if interp is None:
+                return np.full(len(pixels), np.nan)
+            return np.asarray(interp(pixels), dtype=np.float64).reshape(-1)
+
+        return lookup
+
     def reproject(self, patch: np.ndarray, frame: np.ndarray, R: np.ndarray | None = None,
                   t: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Pixel positions of patch centres in ``frame`` (poses from the graph unless ``R``/``t`` of the

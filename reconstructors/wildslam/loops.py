@@ -1,4 +1,4 @@
-"""Loop closure of one wildslam model (issue 8, paper Sec. III-C): place recognition, Sim(3) check, PGO.
+"""Loop closure of one wildslam model (paper Sec. III-C): place recognition, Sim(3) check, PGO.
 
 Per model, a :class:`LoopCloser` sees every frame the VO accepted.  A keyframe is described once it can no
 longer be culled (older than the culling candidate, ``keyframe_index``): OpenCV SIFT (at most
@@ -151,17 +151,9 @@ class LoopCloser:
         Returns ``(dense, source, patches)``: the lookup matches are lifted with (the scaled depth prior, or
         the patch interpolation when there is no prior), its name, and the patch interpolation itself.
         """
-        from scipy.interpolate import LinearNDInterpolator
-
         g = self.vo.graph
         ids = g.patch_ids([f])
-        z_patch = 1.0 / g.inv_depth[ids]
-        interp = LinearNDInterpolator(g.centre[ids], z_patch) if len(ids) >= 3 else None
-
-        def patches(pixels: np.ndarray) -> np.ndarray:
-            if interp is None:
-                return np.full(len(pixels), np.nan)
-            return np.asarray(interp(pixels), dtype=np.float64).reshape(-1)
+        patches = g.depth_lookup(f)
 
         stored = self._stored[f]
         if stored.prior_at_patches is not None:

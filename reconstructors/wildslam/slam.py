@@ -18,6 +18,7 @@ from __future__ import annotations
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
@@ -40,6 +41,7 @@ from reconstructors.wildslam.graph import Edges, PatchGraph
 from reconstructors.wildslam.bridge import BridgeOptions, Track, bridge
 from reconstructors.wildslam.loops import LoopCloser
 from reconstructors.wildslam.merge import MergeOptions, merge_tracks
+from reconstructors.wildslam.relocalize import RelocalizeOptions, Relocalizer
 from reconstructors.wildslam.sweep import FrameInput, FrameOutcome, PassModel, PassResult, track_frames
 from reconstructors.wildslam.working import working_frame
 from reconstructors.wildslam.lie import interpolate, relative, se3_exp, se3_log, so3_exp, so3_log
@@ -67,6 +69,10 @@ class LightStopwatch(Stopwatch):
             self.add(name, time.perf_counter() - wall0, time.process_time() - cpu0)
 
 
+#: PnP leaves out patches whose inverse depth is within this factor of the BA's floor (depth not estimated).
+FAR_FACTOR = 2.0
+
+
 class TrackingLost(Exception):
     """The current model cannot continue; ``reason`` says why."""
 
@@ -83,6 +89,7 @@ class VOStats:
     max_probe_flow: float = 0.0
     max_patches: int = 0
     init_error: str = ""
+    pnp_jumps_refused: int = 0
 
 
 class PatchVO:
@@ -125,7 +132,7 @@ class PatchVO:
             cols = max(1, int(round(np.sqrt(cfg.patch_grid * width / height))))
             self.patch_grid = (cols, max(1, int(round(cfg.patch_grid / cols))))
 
-    # -- depth prior (issue 7, paper Sec. III-B.3, Eq. 2) --------------------
+    # -- depth prior (paper Sec. III-B.3, Eq. 2) -----------------------------
     def enable_depth_prior(self) -> None:
         """Use the depth maps given to :meth:`step`: per-frame alignment, patch initialisation, BA prior.
 
@@ -257,9 +264,10 @@ class PatchVO:
 
     # -- per frame ---------------------------------------------------------
     def step(self, f: int, image: np.ndarray, mask: np.ndarray | None = None,
-             depth: np.ndarray | None = None) -> bool:
+             depth: np.ndarray | None = None, pose_hint: tuple[np.ndarray, np.ndarray] | None = None) -> bool:
         """Offer frame ``f`` (with its prior depth map when :meth:`enable_depth_prior` was called); returns
-        whether it entered the graph.  Raises :class:`TrackingLost`."""
+        whether it entered the graph.  ``pose_hint`` (world-to-camera R, t, e.g. a relocalisation) replaces
+        the motion-model prediction of an initialised model.  Raises :class:`TrackingLost`."""
         cfg, g = self.cfg, self.graph
         g.counter += 1
         self.stats.frames_offered += 1
@@ -292,7 +300,7 @@ class PatchVO:
                 g.add_dropped(f, prev)
                 self.stats.frames_dropped_before_init += 1
                 return False
-        R, t = self._predict()
+        R, t = pose_hint if pose_hint is not None and self.initialized else self._predict()
         depth0 = 1.0
         if self.initialized:
             recent = g.patch_ids(g.window(3))
@@ -332,7 +340,9 @@ class PatchVO:
         with their current depths as 3D points); the prediction stays when PnP finds too few inliers.
         Edges PnP marks as outliers are dropped before the BA sees them.  Returns whether PnP succeeded."""
         cfg, g = self.cfg, self.graph
-        sel = (g.e_frame == f) & (g.e_weight > 0)
+        # a patch the BA pushed to its inverse-depth floor fits any translation: with many of them RANSAC
+        # takes a wild translation that only those far patches support (a 250x step on a turn, measured)
+        sel = (g.e_frame == f) & (g.e_weight > 0) & (g.inv_depth[g.e_patch] > FAR_FACTOR * ba.BAOptions.min_inv_depth)
         if hosts_before is not None:
             sel &= g.host(g.e_patch) < hosts_before
         # first only patches whose depth rests on several observations (a fresh patch's depth is still close
@@ -349,13 +359,31 @@ class PatchVO:
         if solution is None:
             return False
         sel, rvec, tvec, inliers = solution
-        g.R[f], g.t[f] = cv2.Rodrigues(rvec)[0], tvec.ravel()
+        R, t = cv2.Rodrigues(rvec)[0], tvec.ravel()
+        if self._implausible_jump(f, R, t):
+            self.stats.pnp_jumps_refused += 1
+            return False
+        g.R[f], g.t[f] = R, t
         drop = np.ones(len(sel), dtype=bool)
         drop[inliers.ravel()] = False
         keep = np.ones(len(g.e_patch), dtype=bool)
         keep[sel[drop]] = False
         g.keep_edges(keep)
         return True
+
+    def _implausible_jump(self, f: int, R: np.ndarray, t: np.ndarray) -> bool:
+        """Whether pose (R, t) puts frame ``f`` more than ``pnp_max_jump`` recent keyframe steps away from its
+        prediction (the current pose of ``f``); never with fewer than two keyframe steps to compare."""
+        g, kf = self.graph, self.graph.keyframes[:-1]
+        recent = kf[-11:]
+        if len(recent) < 3:
+            return False
+        centres = np.einsum("nji,nj->ni", g.R[recent], -g.t[recent])
+        mean_step = float(np.mean(np.linalg.norm(np.diff(centres, axis=0), axis=1)))
+        if mean_step <= 0.0:
+            return False
+        jump = float(np.linalg.norm(R.T @ t - g.R[f].T @ g.t[f]))
+        return jump > self.cfg.pnp_max_jump * mean_step
 
     def _pnp(self, f: int, sel: np.ndarray):
         """Robust PnP of frame ``f`` on edges ``sel`` (patches at their current depths): ``(sel, rvec, tvec,
@@ -781,9 +809,13 @@ class WildSlamReconstructor(Reconstructor):
                 with timer.stage("loop"):
                     v.loops.after_step(i, fi.image, fi.depth)
 
+        options = RelocalizeOptions(keyframes=cfg.relocalize_keyframes, min_inliers=cfg.relocalize_min_inliers,
+                                    min_inlier_ratio=cfg.relocalize_min_inlier_ratio, max_error_px=cfg.outlier_px)
+        relocalizer = partial(Relocalizer, options) if cfg.relocalize == "on" else None
+
         t0 = time.perf_counter()
         forward = track_frames(np.arange(n), read, lambda: new_vo(np.arange(n), loops=True), progress,
-                               offered=offered)
+                               offered=offered, relocalize=relocalizer, relocalize_frames=cfg.relocalize_frames)
         vo_fps = round(n / max(time.perf_counter() - t0, 1e-9), 2)
         tracks = [Track.of(m) for m in forward.models]
         merges: list[dict] = []
@@ -793,7 +825,8 @@ class WildSlamReconstructor(Reconstructor):
             def run_backward(order: np.ndarray) -> PassResult:
                 with timer.stage("backward"):
                     return track_frames(order, read, lambda: new_vo(order, loops=False), progress,
-                                        stage="wildslam/backward")
+                                        stage="wildslam/backward", relocalize=relocalizer,
+                                        relocalize_frames=cfg.relocalize_frames)
 
             tracks, merges, backward_passes = bridge(tracks, run_backward, BridgeOptions(overlap=cfg.backward_overlap))
         merge_attempts: list[dict] = []
@@ -847,6 +880,7 @@ class WildSlamReconstructor(Reconstructor):
             "models": len(tracks), "frames_per_model": sizes, "registered": registered, "frames": n,
             "breaks": forward.breaks, "keyframes": per_track(lambda v: len(v.graph.keyframes)),
             "keyframes_culled": per_track(lambda v: v.stats.keyframes_culled),
+            "pnp_jumps_refused": per_track(lambda v: v.stats.pnp_jumps_refused),
             "init": [self._init_record(tr, parts) for tr, parts in zip(tracks, forward_parts)],
             "frames_dropped_before_init": [int(sum(m.vo.stats.frames_dropped_before_init for m in parts))
                                            for parts in forward_parts],
@@ -856,6 +890,8 @@ class WildSlamReconstructor(Reconstructor):
                                if o.kind == "unusable"],
             "backward": {"enabled": cfg.backward == "on", "overlap": cfg.backward_overlap,
                          "passes": backward_passes},
+            "relocalize": {"enabled": cfg.relocalize == "on", "frames": cfg.relocalize_frames,
+                           "relocalized": forward.relocalizations},
             "merges": merges, "merge": {"enabled": cfg.merge == "on", "attempts": merge_attempts},
             "depth_prior": {
                 "used": depth_source is not None, "weight": cfg.depth_weight if depth_source is not None else 0.0,

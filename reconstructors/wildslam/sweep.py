@@ -1,7 +1,9 @@
 """One pass of the patch VO over an ordered list of frames (forward through the video, or backward).
 
 :func:`track_frames` offers the frames of ``order`` to a :class:`~reconstructors.wildslam.slam.PatchVO` in
-that order; tracking loss ends the current model and the next frame starts a new one.  The VO numbers frames
+that order.  When the current model loses tracking it first tries to relocalise the next frames against its
+recent keyframes (:mod:`reconstructors.wildslam.relocalize`); when that fails for a run of frames the model
+ends where tracking was lost, and a new one starts from that frame.  The VO numbers frames
 by their position in ``order`` (it assumes increasing indices), so a backward pass is the same code on a
 reversed list; :class:`PassModel` maps the positions back to sequence frames.  Every frame that ends in no
 model gets a kind and a reason (:class:`FrameOutcome`).
@@ -10,6 +12,7 @@ model gets a kind and a reason (:class:`FrameOutcome`).
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Callable
 
@@ -18,6 +21,7 @@ import numpy as np
 from wildbench.progress import Progress
 
 if TYPE_CHECKING:
+    from reconstructors.wildslam.relocalize import Relocalizer
     from reconstructors.wildslam.slam import PatchVO, VOStats
 
 
@@ -63,18 +67,33 @@ class PassResult:
 
     models: list[PassModel] = field(default_factory=list)
     breaks: list[dict] = field(default_factory=list)  # {"frame": sequence frame, "reason"}
+    relocalizations: list[dict] = field(default_factory=list)  # {"frame", "lost_at", ...}: lost, then found
     attempts: list["VOStats"] = field(default_factory=list)
     outcomes: dict[int, FrameOutcome] = field(default_factory=dict)  # sequence frame -> outcome
     last_error: str = ""
 
 
+@dataclass(kw_only=True)
+class _LostRun:
+    """Positions (in ``order``) offered since the current model lost tracking, none relocalised yet."""
+
+    positions: list[int]
+    reason: str
+    attempts: list[str] = field(default_factory=list)
+
+
 def track_frames(order: np.ndarray, read: Callable[[int], FrameInput], new_vo: Callable[[], "PatchVO"],
                  progress: Progress, stage: str = "wildslam",
-                 offered: Callable[["PatchVO", int, FrameInput], None] | None = None) -> PassResult:
+                 offered: Callable[["PatchVO", int, FrameInput], None] | None = None,
+                 relocalize: Callable[[], "Relocalizer"] | None = None, relocalize_frames: int = 0) -> PassResult:
     """Run the VO over the sequence frames ``order`` (see module doc).
 
     ``read(frame)`` gives a frame's input, ``new_vo()`` a fresh model, ``offered(vo, position, frame_input)``
-    (optional) is called after a frame entered a model (the loop closer's hook).
+    (optional) is called after a frame entered a model (the loop closer's hook).  With ``relocalize`` (a
+    factory of :class:`~reconstructors.wildslam.relocalize.Relocalizer`), a model that lost tracking first
+    tries to relocalise each of the next ``relocalize_frames`` usable frames against its recent keyframes and
+    goes on from the first that succeeds; only when all fail does a new model start, from the frame where
+    tracking was lost (those frames are offered to it again).
     """
     from reconstructors.wildslam.slam import TrackingLost
 
@@ -82,12 +101,15 @@ def track_frames(order: np.ndarray, read: Callable[[int], FrameInput], new_vo: C
     out = PassResult()
     seen: dict[int, list[int]] = {}  # id(vo) -> sequence frames it was offered
     vo: PatchVO | None = None
+    lost: _LostRun | None = None
+    relocalizer: Relocalizer | None = None
     n = len(order)
+    queue = deque(range(n))
     t0 = time.perf_counter()
 
-    def offer(v: PatchVO, i: int, fi: FrameInput) -> None:
+    def offer(v: PatchVO, i: int, fi: FrameInput, hint=None) -> None:
         seen.setdefault(id(v), []).append(int(order[i]))
-        if v.step(i, fi.image, fi.mask, fi.depth) and offered is not None:
+        if v.step(i, fi.image, fi.mask, fi.depth, pose_hint=hint) and offered is not None:
             offered(v, i, fi)
 
     def close(v: PatchVO, reason: str) -> None:
@@ -101,40 +123,82 @@ def track_frames(order: np.ndarray, read: Callable[[int], FrameInput], new_vo: C
         for f in seen.get(id(v), []):
             out.outcomes.setdefault(f, FrameOutcome(kind="init_failed", reason=f"no model started: {why}"))
 
-    for i in range(n):
+    def give_up() -> None:
+        """Relocalisation failed for the whole run: the model ends where it lost tracking, and the run's
+        frames are offered to a new model."""
+        nonlocal vo, lost
+        assert vo is not None and lost is not None
+        first = int(order[lost.positions[0]])
+        out.breaks.append({"frame": first, "reason": lost.reason})
+        for p in lost.positions:
+            out.outcomes.pop(int(order[p]), None)
+        close(vo, lost.reason)
+        queue.extendleft(reversed(lost.positions))
+        vo, lost = None, None
+
+    def try_relocalize(i: int, fi: FrameInput) -> bool:
+        """Relocalise position ``i`` into the lost model and track it from there; whether it entered."""
+        assert vo is not None and lost is not None and relocalizer is not None
+        f = int(order[i])
+        found, why = relocalizer(vo.graph, fi.image, fi.mask)
+        if found is not None:
+            try:
+                offer(vo, i, fi, hint=(found.R, found.t))
+            except TrackingLost as again:
+                vo.graph.forget(i)
+                seen[id(vo)].remove(f)
+                found, why = None, f"relocalised by PnP, then {again.reason}"
+        if found is None:
+            lost.attempts.append(why)
+            lost.positions.append(i)
+            out.outcomes[f] = FrameOutcome(kind="tracking_lost", reason=(
+                f"{lost.reason}; not relocalised: {why}"))
+            return False
+        skipped = [int(order[p]) for p in lost.positions]
+        out.relocalizations.append({"frame": f, "lost_at": int(order[lost.positions[0]]) if lost.positions else f,
+                                    "reason": lost.reason, "frames_not_relocalised": skipped, **found.to_dict()})
+        return True
+
+    while queue:
+        i = queue.popleft()
         f = int(order[i])
         fi = read(f)
         if fi.skip:
             out.outcomes[f] = FrameOutcome(kind="unusable", reason=fi.skip)
-            progress(stage, i + 1, n)
-            continue
-        if vo is None:
-            vo = new_vo()
-        try:
-            offer(vo, i, fi)
-        except TrackingLost as lost:
-            out.last_error = lost.reason
-            if vo.initialized:  # the model ends before this frame; a new one starts with it
-                vo.graph.forget(i)
-                seen[id(vo)].remove(f)
-                out.breaks.append({"frame": f, "reason": lost.reason})
-                close(vo, lost.reason)
+        elif lost is not None:
+            if try_relocalize(i, fi):
+                lost = None
+            elif len(lost.positions) >= relocalize_frames:
+                give_up()
+        else:
+            if vo is None:
                 vo = new_vo()
-                try:
-                    offer(vo, i, fi)
-                except TrackingLost as again:
-                    out.last_error = again.reason
+            try:
+                offer(vo, i, fi)
+            except TrackingLost as lost_now:
+                out.last_error = lost_now.reason
+                if vo.initialized:  # relocalise, or the model ends before this frame and a new one starts with it
+                    vo.graph.forget(i)
                     seen[id(vo)].remove(f)
-                    out.outcomes[f] = FrameOutcome(kind="tracking_lost", reason=again.reason)
-                    close(vo, again.reason)
+                    lost = _LostRun(positions=[], reason=lost_now.reason)
+                    if relocalize is not None and relocalize_frames > 0:
+                        relocalizer = relocalize()
+                        if try_relocalize(i, fi):
+                            lost = None
+                        elif len(lost.positions) >= relocalize_frames:
+                            give_up()
+                    else:
+                        lost.positions.append(i)
+                        give_up()
+                else:
+                    seen[id(vo)].remove(f)
+                    out.outcomes[f] = FrameOutcome(kind="tracking_lost", reason=lost_now.reason)
+                    close(vo, lost_now.reason)
                     vo = None
-            else:
-                seen[id(vo)].remove(f)
-                out.outcomes[f] = FrameOutcome(kind="tracking_lost", reason=lost.reason)
-                close(vo, lost.reason)
-                vo = None
         elapsed = time.perf_counter() - t0
         progress(stage, i + 1, n, fps=round((i + 1) / max(elapsed, 1e-9), 1))
+        if not queue and lost is not None:
+            give_up()
     if vo is not None:
         close(vo, "")
     registered = {int(f) for m in out.models for f in m.poses()[0]}
