@@ -39,6 +39,7 @@ from reconstructors.base import (ReconstructionFailed, ReconstructionOutput, Rec
                                  ReconstructorConfig)
 from wildbench.colmap_model import build_reconstruction, image_name, read_reconstruction
 from wildbench.errors import InputError
+from wildbench.logs import collapse_repeats, read_end
 from wildbench.progress import Progress
 from wildbench.sequence import Intrinsics, Sequence
 from wildbench.timing import Stopwatch
@@ -85,11 +86,8 @@ def check_template(template: str) -> None:
 
 
 def _tail(path: Path) -> str:
-    try:
-        text = path.read_text(errors="replace")
-    except OSError:
-        return ""
-    return text[-LOG_TAIL_CHARS:]
+    """The end of the program's output, repeated lines collapsed into one with a count."""
+    return collapse_repeats(read_end(path))[-LOG_TAIL_CHARS:]
 
 
 def _kill_group(process: subprocess.Popen) -> None:

@@ -5,7 +5,7 @@ Layout (``FORMAT`` = ``wildbench-run/1``)::
     result.json      RunResult: status, error, method, config, seed, versions, machine, stages, peak RSS
     models/<k>/      COLMAP binary models, one per disconnected model, largest first (k = 0, 1, ...)
     trajectory.txt   TUM trajectory of the largest model (camera-to-world)
-    log.txt          optional captured output
+    log.txt          optional captured output (repeated lines collapsed into one with a count)
 
 A run folder is published by renaming a complete staging folder into place
 (:func:`wildbench.fsutil.staged_directory`), and ``result.json`` is the
@@ -27,6 +27,7 @@ import numpy as np
 
 from wildbench.errors import InputError
 from wildbench.fsutil import atomic_write_json, staged_directory, to_jsonable
+from wildbench.logs import collapse_repeats
 from wildbench.timing import StageTiming
 from wildbench.trajectory import Trajectory, read_tum, write_tum
 
@@ -135,7 +136,7 @@ def write_run(run_dir: str | Path, result: RunResult, reconstructions: list | No
         if trajectory is not None and len(trajectory):
             write_tum(stage / "trajectory.txt", trajectory)
         if log:
-            (stage / "log.txt").write_text(log)
+            (stage / "log.txt").write_text(collapse_repeats(log))
         atomic_write_json(stage / "result.json", result.to_dict())
     return run_dir
 

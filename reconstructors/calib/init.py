@@ -67,6 +67,7 @@ import numpy as np
 
 from wildbench.colmap_model import camera_to_intrinsics, image_name
 from wildbench.errors import ConfigError
+from wildbench.logs import collapsed_stderr
 from wildbench.progress import Progress, null_progress
 from wildbench.sequence import Intrinsics, Sequence
 from wildbench.timing import StageTiming, Stopwatch
@@ -419,14 +420,23 @@ def initialise_intrinsics(sequence: Sequence, workdir: str | Path, config: Calib
 
     ``mask_provider`` (optional, a :class:`reconstructors.priors.masks.MaskProvider`)
     keeps SIFT features off masked pixels (dynamic objects, sky).
-    Scratch files go to ``workdir / "calib"``.  Never raises for a failed
-    mapper: the fallback path and the reason are in the result.
+    Scratch files go to ``workdir / "calib"``; what COLMAP and Ceres print
+    meanwhile is kept in ``calib/calib.log`` and printed afterwards with
+    repeated lines collapsed.  Never raises for a failed mapper: the fallback
+    path and the reason are in the result.
     """
     config = config or CalibConfig()
-    t0 = time.perf_counter()
-    watch = Stopwatch()
     work = Path(workdir) / "calib"
     work.mkdir(parents=True, exist_ok=True)
+    with collapsed_stderr(work / "calib.log"):
+        return _initialise_intrinsics(sequence, work, config, seed=seed, progress=progress,
+                                      mask_provider=mask_provider)
+
+
+def _initialise_intrinsics(sequence: Sequence, work: Path, config: CalibConfig, *, seed: int, progress: Progress,
+                           mask_provider: Any | None) -> CalibResult:
+    t0 = time.perf_counter()
+    watch = Stopwatch()
     W, H = sequence.width, sequence.height
     with watch.stage("calib.select"):
         frames, selection = select_init_frames(sequence, config, progress)

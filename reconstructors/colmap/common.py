@@ -55,6 +55,7 @@ import numpy as np
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor, ReconstructorConfig
 from reconstructors.retrieval import make_descriptor, top_k_pairs
 from wildbench.colmap_model import image_name
+from wildbench.logs import collapse_repeats
 from wildbench.progress import Progress
 from wildbench.sequence import Intrinsics, Sequence
 from wildbench.timing import Stopwatch
@@ -169,7 +170,8 @@ class ColmapLog:
         return text
 
     def tail(self, lines: int = LOG_TAIL_LINES) -> str:
-        return "\n".join(self.text().splitlines()[-lines:])
+        """The last ``lines`` lines, repeated lines collapsed into one with a count."""
+        return "\n".join(collapse_repeats(self.text()).splitlines()[-lines:])
 
 
 #: Informational COLMAP log messages that say why mapping stopped or failed.

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from wildbench.fsutil import atomic_write_json
+from wildbench.logs import collapse_file, collapse_repeats, read_end
 from wildbench.runner.plan import RunTask, is_done
 
 LOG_TAIL_CHARS = 4000
@@ -45,14 +46,8 @@ def memory_limit_bytes(task: RunTask) -> int:
 
 
 def log_tail(path: Path, chars: int = LOG_TAIL_CHARS) -> str:
-    try:
-        with open(path, "rb") as handle:
-            handle.seek(0, os.SEEK_END)
-            size = handle.tell()
-            handle.seek(max(0, size - chars))
-            return handle.read().decode("utf-8", errors="replace")
-    except OSError:
-        return ""
+    """The last ``chars`` characters of a log, repeated lines collapsed into one with a count."""
+    return collapse_repeats(read_end(path))[-chars:]
 
 
 def tree_rss(pid: int) -> int:
@@ -180,6 +175,7 @@ def run_isolated(task: RunTask, should_stop: Callable[[], bool] = lambda: False,
             raise
         code = proc.wait()
     wall = time.monotonic() - t0
+    collapse_file(task.log_path)
     if is_done(task) and _stamp(task) != before:  # the worker published its run folder (maybe killed after)
         shutil.rmtree(state, ignore_errors=True)
         return {"key": task.key, "status": _status_of(task), "wall_s": wall}
