@@ -14,7 +14,8 @@ from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.frontend import ESTIMATORS
 from reconstructors.wildslam.frontend.patches import select_patches
 from reconstructors.wildslam.graph import Edges, PatchGraph
-from reconstructors.wildslam.slam import PatchVO, WildSlamReconstructor
+from reconstructors.wildslam.slam import WildSlamReconstructor
+from reconstructors.wildslam.vo import PatchVO
 from wildbench.colmap_model import model_poses
 from wildbench.execute import execute
 from wildbench.geometry import camera_centers

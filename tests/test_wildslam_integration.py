@@ -120,7 +120,7 @@ def test_depth_prior_initialises_and_pulls_patch_depths(tiny_sequence_dir):
     """With exact depth, patches of a frame added after initialisation start at the aligned prior."""
     from reconstructors.priors.scale import sample_depth
     from reconstructors.wildslam.frontend import make_estimator
-    from reconstructors.wildslam.slam import PatchVO
+    from reconstructors.wildslam.vo import PatchVO
 
     seq = Sequence.load(tiny_sequence_dir)
     cfg = WildSlamConfig(depth_weight=0.0)
@@ -165,7 +165,7 @@ def test_loop_off_and_on_run_and_are_recorded(tiny_long, tmp_path):
 def _vo_over(seq: Sequence):
     """A default :class:`PatchVO` that has seen every frame of ``seq`` (no masks, no depth)."""
     from reconstructors.wildslam.frontend import make_estimator
-    from reconstructors.wildslam.slam import PatchVO
+    from reconstructors.wildslam.vo import PatchVO
 
     cfg = WildSlamConfig()
     vo = PatchVO(cfg, seq.intrinsics.K(), seq.width, seq.height, len(seq), make_estimator("klt", cfg))
@@ -266,7 +266,7 @@ def test_loop_candidate_is_verified_and_recorded(tiny_sequence_dir, with_depth):
     from reconstructors.loop.detect import LoopCandidate
     from reconstructors.wildslam.frontend import make_estimator
     from reconstructors.wildslam.loops import LoopCloser
-    from reconstructors.wildslam.slam import PatchVO
+    from reconstructors.wildslam.vo import PatchVO
 
     seq = Sequence.load(tiny_sequence_dir)
     # neighbours are no revisit: switch off the revisit and VO-consistency gates to reach the verification path

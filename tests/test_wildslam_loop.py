@@ -87,7 +87,7 @@ def test_forced_candidate_between_neighbours_is_no_revisit(tiny_sequence_dir):
     from reconstructors.loop.detect import LoopCandidate
     from reconstructors.wildslam.frontend import make_estimator
     from reconstructors.wildslam.loops import LoopCloser
-    from reconstructors.wildslam.slam import PatchVO
+    from reconstructors.wildslam.vo import PatchVO
 
     seq = Sequence.load(tiny_sequence_dir)
     cfg = WildSlamConfig(loop_vocab_frames=5)

@@ -76,7 +76,7 @@ class _StoredKeyframe:
 
 
 class LoopCloser:
-    """Place recognition and Sim(3) loop closure for one :class:`~reconstructors.wildslam.slam.PatchVO`."""
+    """Place recognition and Sim(3) loop closure for one :class:`~reconstructors.wildslam.vo.PatchVO`."""
 
     def __init__(self, vo: Any, seed: int = 0):
         cfg = vo.cfg

@@ -1,6 +1,6 @@
 """One pass of the patch VO over an ordered list of frames (forward through the video, or backward).
 
-:func:`track_frames` offers the frames of ``order`` to a :class:`~reconstructors.wildslam.slam.PatchVO` in
+:func:`track_frames` offers the frames of ``order`` to a :class:`~reconstructors.wildslam.vo.PatchVO` in
 that order.  When the current model loses tracking it first tries to relocalise the next frames against its
 recent keyframes (:mod:`reconstructors.wildslam.relocalize`); when that fails for a run of frames the model
 ends where tracking was lost, and a new one starts from that frame.  The VO numbers frames
@@ -22,7 +22,7 @@ from wildbench.progress import Progress
 
 if TYPE_CHECKING:
     from reconstructors.wildslam.relocalize import Relocalizer
-    from reconstructors.wildslam.slam import PatchVO, VOStats
+    from reconstructors.wildslam.vo import PatchVO, VOStats
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -95,7 +95,7 @@ def track_frames(order: np.ndarray, read: Callable[[int], FrameInput], new_vo: C
     goes on from the first that succeeds; only when all fail does a new model start, from the frame where
     tracking was lost (those frames are offered to it again).
     """
-    from reconstructors.wildslam.slam import TrackingLost
+    from reconstructors.wildslam.vo import TrackingLost
 
     order = np.asarray(order, dtype=np.int64)
     out = PassResult()
