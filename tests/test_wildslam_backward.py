@@ -118,7 +118,8 @@ def test_working_frame_scales_to_the_pixel_budget_without_enlarging():
 
 def test_bad_values_of_the_new_keys_exit_2_before_any_work(tmp_path):
     for setting in ("working_size=huge", "backward=maybe", "backward_overlap=1", "merge=sometimes",
-                    "merge_min_agreeing=0", "init=guess"):
+                    "merge_min_agreeing=0", "init=guess", "relocalize=perhaps", "relocalize_frames=0",
+                    "relocalize_min_inliers=3", "relocalize_min_inlier_ratio=2", "pnp_max_jump=0"):
         out = tmp_path / setting.split("=")[0]
         proc = run_cli("run", "wildslam", "tiny", "--out", str(out), "--set", setting)
         assert proc.returncode == 2, (setting, proc.stderr)
