@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from reconstructors.colmap.common import (ColmapLog, SfmConfig, camera_params, extract, log_reason_lines,
-                                          prepared_from_database, sequential_pairs)
+                                          prepared_from_database, reads_mask_folder, sequential_pairs)
 from reconstructors.colmap.incremental import FAST_PROFILE, ColmapConfig, incremental_options
 from reconstructors.colmap import incremental as incremental_module
 from wildbench import registry
@@ -205,7 +205,7 @@ def test_extraction_masks_size_cap_and_known_intrinsics(tiny_copy, tmp_path):
     keep[:, seq.width // 2:] = 255
     for frame in seq.frames:
         cv2.imwrite(str(tiny_copy / "masks" / f"{frame.stem}.png"), keep)
-    cfg = SfmConfig(max_image_size=100, camera_model="SIMPLE_RADIAL", threads=1)
+    cfg = SfmConfig(max_image_size=100, camera_model="SIMPLE_RADIAL", threads=1, use_masks=True)
     work = tmp_path / "work"
     work.mkdir()
     progress = Recorder()
@@ -227,6 +227,23 @@ def test_extraction_masks_size_cap_and_known_intrinsics(tiny_copy, tmp_path):
     assert free_details["fixed_intrinsics"] is False and free_details["masks"] is False
     assert free_details["focal_prior"]["has_prior_focal_length"] is False
     assert free_details["initial_camera"]["params"][0] == pytest.approx(1.2 * max(seq.width, seq.height))
+
+
+def test_use_masks_auto_skips_rendered_ground_truth_masks_only(tiny_copy):
+    """use_masks=auto (default): a rendered sequence's masks/ is ground truth (not used, as on a real video),
+    the same folder in a recorded sequence is used; true and false force it."""
+    (tiny_copy / "masks").mkdir()
+    keep = np.full((8, 8), 255, np.uint8)
+    for frame in Sequence.load(tiny_copy).frames:
+        cv2.imwrite(str(tiny_copy / "masks" / f"{frame.stem}.png"), keep)
+    rendered = Sequence.load(tiny_copy)
+    assert not reads_mask_folder("auto", rendered) and reads_mask_folder(True, rendered)
+    meta = json.loads((tiny_copy / "sequence.json").read_text())
+    meta.get("extra", {}).pop("generator", None)
+    (tiny_copy / "sequence.json").write_text(json.dumps(meta))
+    recorded = Sequence.load(tiny_copy)
+    assert reads_mask_folder("auto", recorded) and not reads_mask_folder(False, recorded)
+    assert SfmConfig().use_masks == "auto" and SfmConfig.from_overrides({"use_masks": "false"}).use_masks is False
 
 
 # -- failures ----------------------------------------------------------------------------------------

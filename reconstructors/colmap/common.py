@@ -12,7 +12,9 @@ Extraction (pycolmap SIFT on the CPU):
   sequence's size); keypoints are scaled back, so models keep the sequence's
   resolution;
 * the sequence's ``masks/`` (nonzero = keep) are passed to COLMAP when present
-  and ``use_masks=true``.
+  and ``use_masks=true``, or with ``use_masks=auto`` (default) when the sequence
+  is not rendered by wildbench (a rendered sequence's masks are ground truth,
+  which a real video does not have).
 
 Matching, as the paper ran the baselines (Sec. IV-A.4):
 
@@ -53,6 +55,7 @@ import cv2  # noqa: F401  - must be loaded before pycolmap: the other order cras
 import numpy as np
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor, ReconstructorConfig
+from reconstructors.priors.settings import is_synthetic
 from reconstructors.retrieval import make_descriptor, top_k_pairs
 from wildbench.colmap_model import image_name
 from wildbench.logs import collapse_repeats
@@ -65,6 +68,13 @@ CameraModel = Literal["SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "O
 FOCAL_PRIOR_FACTOR = 1.2
 #: Lines of the captured COLMAP log kept in the run folder.
 LOG_TAIL_LINES = 400
+
+
+def reads_mask_folder(use_masks: bool | str, sequence: Sequence) -> bool:
+    """Whether extraction keeps features only inside ``sequence``'s ``masks/`` (``use_masks``, see module doc)."""
+    if not sequence.has("masks") or use_masks is False:
+        return False
+    return use_masks is True or not is_synthetic(sequence)
 
 
 def _help(text: str) -> dict:
@@ -83,7 +93,9 @@ class SfmConfig(ReconstructorConfig):
         "COLMAP camera model of the one camera shared by all frames"))
     known_intrinsics: bool = field(default=True, metadata=_help(
         "start from the sequence's intrinsics and keep them fixed when it has them; false: self-calibrate"))
-    use_masks: bool = field(default=True, metadata=_help("ignore features outside the sequence's masks/ if present"))
+    use_masks: bool | Literal["auto"] = field(default="auto", metadata=_help(
+        "ignore features outside the sequence's masks/ when it has them: true, false, or auto (default: a "
+        "recorded or user-made masks/ folder yes, a rendered sequence's ground-truth masks no, as on a real video)"))
     max_num_features: int = field(default=8192, metadata=_help("SIFT features per image (COLMAP's default)"))
     overlap: int = field(default=20, metadata=_help("sequential matching: frames matched before and after each frame"))
     quadratic_overlap: bool = field(default=False, metadata=_help(
@@ -280,7 +292,7 @@ def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progre
         details["intrinsics_source"] = f"none in sequence: self-calibrated from f = {FOCAL_PRIOR_FACTOR} max(W, H)"
     else:
         details["intrinsics_source"] = f"known_intrinsics=false: self-calibrated from f = {FOCAL_PRIOR_FACTOR} max(W, H)"
-    if keep_mask is None and cfg.use_masks and sequence.has("masks"):
+    if keep_mask is None and reads_mask_folder(cfg.use_masks, sequence):
         keep_mask = sequence.read_mask
     if keep_mask is not None:
         mask_dir = workdir / "masks"
