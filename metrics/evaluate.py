@@ -14,7 +14,7 @@ Flat columns (:meth:`RunMetrics.to_flat`; every key is always present, ``None``
 when it does not apply, except that stage columns depend on the method's stages
 and AUC columns on ``auc_thresholds_deg``; lengths in ground-truth units, metres):
 
-* ``status``: run status: ok, failed, timeout, oom
+* ``status``: run status: ok, failed, timeout, oom, killed
 * ``error``: first line of the run's error, or None
 * ``method``, ``label``, ``seed``, ``reference``, ``sequence``: what was run (reference: oracle-like)
 * ``n_frames``: frames in the sequence

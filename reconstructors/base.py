@@ -4,12 +4,14 @@ A reconstructor is a class with a ``name``, a keyword-only config dataclass
 (``Config``) and ``reconstruct(sequence, workdir, seed, progress)``, which
 returns COLMAP reconstructions (largest first is not required: the harness
 sorts them).  Expected failures raise :class:`ReconstructionFailed` with a
-reason; the harness turns every exception into a failed run folder.
+reason (:class:`ReconstructionOutOfMemory` when memory ran out); the harness
+turns every exception into a failed run folder.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import re
 import types
 import typing
 from abc import ABC, abstractmethod
@@ -35,6 +37,23 @@ class ReconstructionFailed(Exception):
 
 class ReconstructionTimeout(ReconstructionFailed):
     """The method exceeded its time limit."""
+
+
+class ReconstructionOutOfMemory(ReconstructionFailed):
+    """The method (or a program it ran) could not get the memory it asked for; the run's status is ``oom``."""
+
+
+#: What programs print when an allocation fails (Python, C++, C, CUDA/PyTorch).
+OUT_OF_MEMORY_PATTERN = re.compile(r"\bMemoryError\b|std::bad_alloc|Cannot allocate memory|\bout of memory\b",
+                                   re.IGNORECASE)
+
+
+def out_of_memory_line(text: str) -> str | None:
+    """The last line of ``text`` saying that an allocation failed, or None."""
+    for line in reversed(text.splitlines()):
+        if OUT_OF_MEMORY_PATTERN.search(line):
+            return line.strip()
+    return None
 
 
 @dataclass(kw_only=True)

@@ -35,8 +35,8 @@ from typing import Literal
 
 import numpy as np
 
-from reconstructors.base import (ReconstructionFailed, ReconstructionOutput, ReconstructionTimeout, Reconstructor,
-                                 ReconstructorConfig)
+from reconstructors.base import (ReconstructionFailed, ReconstructionOutOfMemory, ReconstructionOutput,
+                                 ReconstructionTimeout, Reconstructor, ReconstructorConfig, out_of_memory_line)
 from wildbench.colmap_model import build_reconstruction, image_name, read_reconstruction
 from wildbench.errors import InputError
 from wildbench.logs import collapse_repeats, read_end
@@ -146,6 +146,10 @@ class CommandReconstructor(Reconstructor):
         log_text = _tail(log_path)
         if code != 0:
             what = f"killed by signal {-code}" if code < 0 else f"exited with code {code}"
+            memory = out_of_memory_line(log_text)
+            if memory:  # e.g. a MemoryError under the run's address-space cap
+                raise ReconstructionOutOfMemory(f"command {what} out of memory ({memory}); output tail:\n{log_text}",
+                                                details=details, stages=timer.stages)
             raise ReconstructionFailed(f"command {what}; output tail:\n{log_text}", details=details,
                                        stages=timer.stages)
         with timer.stage("read_output"):

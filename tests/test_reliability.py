@@ -408,3 +408,144 @@ def test_ate_alignment_of_collinear_and_coincident_poses(tmp_path):
     line = _one_error_line(run_cli("ate", str(ref), str(still), "--align", "se3"))
     assert "all 4 estimated poses are at one point" in line
     assert run_cli("ate", str(ref), str(est), "--align", "none").returncode == 0
+
+
+# --- failures are retried on request; killed, out-of-memory and daemonised programs ---------------------------
+
+
+def _retry_suite(tmp_path: Path, seq: Path, marker: Path) -> Path:
+    suite = tmp_path / "suite.toml"
+    command = f"test -f {marker} || exit 1; grep -v '^#' {{sequence}}/groundtruth.txt > {{out}}/trajectory.txt"
+    suite.write_text(f"sequences = ['{seq}']\n\n[methods.ext]\nmethod = 'command'\ncommand = \"{command}\"\n")
+    return suite
+
+
+def test_compare_retries_the_runs_with_the_named_statuses(tiny_sequence_dir, tmp_path):
+    import pandas as pd
+
+    marker = tmp_path / "ready"
+    out = tmp_path / "cmp"
+    base = ["compare", "--suite", str(_retry_suite(tmp_path, tiny_sequence_dir, marker)), "--out", str(out),
+            "--no-report"]
+    assert run_cli(*base).returncode == 0
+    assert pd.read_csv(out / "results.csv")["status"].tolist() == ["failed"]
+    marker.touch()
+    proc = run_cli(*base)  # a failure is kept ...
+    assert "1 finished before, 0 to run" in proc.stderr
+    proc = run_cli(*base, "--retry", "timeout,oom")  # ... unless its status is named
+    assert "1 finished before, 0 to run (0 retried)" in proc.stderr
+    proc = run_cli(*base, "--retry", "timeout", "--retry", "failed")
+    assert proc.returncode == 0, proc.stderr
+    assert "0 finished before, 1 to run (1 retried: 1 failed)" in proc.stderr
+    assert pd.read_csv(out / "results.csv")["status"].tolist() == ["ok"]
+    proc = run_cli(*base, "--retry", "all")  # an ok run is never retried
+    assert "1 finished before, 0 to run (0 retried)" in proc.stderr
+
+
+def test_compare_retry_refuses_an_unknown_status(tiny_sequence_dir, tmp_path):
+    out = tmp_path / "cmp"
+    line = _one_error_line(run_cli("compare", "--sequences", str(tiny_sequence_dir), "--methods", "oracle",
+                                   "--out", str(out), "--no-report", "--retry", "failed,crashed"))
+    assert "--retry" in line and "'crashed'" in line and "killed" in line
+    assert not out.exists()
+
+
+def test_parse_retry():
+    from wildbench.errors import ConfigError
+    from wildbench.runner.compare import RETRYABLE, parse_retry
+
+    assert parse_retry([]) == frozenset()
+    assert parse_retry(["all"]) == frozenset(RETRYABLE)
+    assert parse_retry(["oom, timeout", "KILLED"]) == {"oom", "timeout", "killed"}
+    with pytest.raises(ConfigError, match="ok"):
+        parse_retry(["ok"])
+
+
+def _isolated_task(seq: Path, tmp_path: Path, command: str, memory_limit: float | None = None, timeout=60.0):
+    from wildbench.runner.plan import make_plan
+    from wildbench.runner.suite import MethodEntry, Suite
+
+    suite = Suite(sequences=[str(seq)], methods=[MethodEntry(label="m", method="command",
+                                                             config={"command": command})])
+    return make_plan(suite, tmp_path / "out", timeout=timeout, memory_limit=memory_limit).tasks[0]
+
+
+def test_an_outside_sigkill_with_little_memory_is_killed_not_oom(tiny_sequence_dir, tmp_path):
+    from wildbench.run import RunFolder
+    from wildbench.runner.isolate import run_isolated
+
+    task = _isolated_task(tiny_sequence_dir, tmp_path, "echo about to be killed; kill -KILL $PPID; sleep 5")
+    assert run_isolated(task)["status"] == "killed"
+    result = RunFolder(task.run_dir).result
+    assert result.status == "killed" and "killed by SIGKILL" in result.error and "not for memory" in result.error
+    assert "about to be killed" in result.error
+
+
+def test_sigkill_cause_reads_the_watchdog_and_the_kernel(monkeypatch):
+    from wildbench.runner import isolate
+
+    gib = 2**30
+    monkeypatch.setattr(isolate, "cgroup_oom_kills", lambda: 3)
+    monkeypatch.setattr(isolate, "kernel_log_oom", lambda pid, text=None: None)
+    assert isolate.sigkill_cause(42, int(0.95 * gib), gib, 3)[0] == "oom"  # the watchdog saw the limit
+    assert isolate.sigkill_cause(42, gib // 10, gib, 3)[0] == "killed"
+    assert isolate.sigkill_cause(42, gib // 10, gib, 2)[0] == "oom"  # the cgroup counted an OOM kill
+    monkeypatch.setattr(isolate, "kernel_log_oom", lambda pid, text=None: "Out of memory: Killed process 42")
+    status, why = isolate.sigkill_cause(42, gib // 10, gib, None)
+    assert status == "oom" and "kernel log" in why
+
+
+def test_kernel_log_oom_finds_the_worker():
+    from wildbench.runner.isolate import kernel_log_oom
+
+    log = ("[  10.0] eth0: link up\n"
+           "[ 99.1] oom-kill:constraint=CONSTRAINT_NONE,nodemask=(null),task=python,pid=4242,uid=1000\n"
+           "[ 99.2] Out of memory: Killed process 4242 (python) total-vm:9000000kB, anon-rss:8000000kB\n")
+    assert "Killed process 4242" in kernel_log_oom(4242, log)
+    assert kernel_log_oom(424, log) is None and kernel_log_oom(4242, "[ 1.0] nothing\n") is None
+
+
+def test_a_memory_error_under_the_address_space_cap_is_oom(tiny_sequence_dir, tmp_path):
+    from wildbench.run import RunFolder
+    from wildbench.runner.isolate import run_isolated
+
+    task = _isolated_task(tiny_sequence_dir, tmp_path, f"{sys.executable} -c \"x = bytearray(2 << 30)\"",
+                          memory_limit=0.25)
+    assert run_isolated(task)["status"] == "oom"
+    error = RunFolder(task.run_dir).result.error
+    assert "out of memory (MemoryError)" in error and "Traceback" in error
+
+
+def test_a_daemonised_program_does_not_outlive_its_run(tiny_sequence_dir, tmp_path):
+    import time
+
+    import psutil
+
+    from wildbench.runner.isolate import run_isolated
+
+    pidfile = tmp_path / "daemon.pid"
+    # setsid: a session of its own; the subshell exits at once, so the daemon's parent is gone
+    command = (f"( setsid sleep 313 </dev/null >/dev/null 2>&1 & echo $! > {pidfile} ); sleep 0.5; "
+               "grep -v '^#' {sequence}/groundtruth.txt > {out}/trajectory.txt")
+    task = _isolated_task(tiny_sequence_dir, tmp_path, command)
+    assert run_isolated(task)["status"] == "ok"
+    pid = int(pidfile.read_text())
+    deadline = time.monotonic() + 5
+    while psutil.pid_exists(pid) and time.monotonic() < deadline:
+        try:
+            if psutil.Process(pid).status() == psutil.STATUS_ZOMBIE:
+                break
+        except psutil.Error:
+            break
+        time.sleep(0.1)
+    alive = psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    if alive:
+        os.kill(pid, 9)
+    assert not alive
+
+
+def test_killed_runs_are_final_in_the_view_and_tables():
+    from wildbench.run import STATUSES
+    from wildbench.runner.view import FINAL
+
+    assert "killed" in STATUSES and "killed" in FINAL

@@ -32,10 +32,10 @@ def test_memory_watchdog_kills_a_process_tree_over_the_limit(tiny_sequence_dir, 
     assert result.details["compare"]["key"] == task.key and result.details["written_by"] == "runner"
 
 
-def test_allocation_over_the_address_space_cap_fails_inside_the_run(tiny_sequence_dir, tmp_path):
+def test_allocation_over_the_address_space_cap_is_oom_inside_the_run(tiny_sequence_dir, tmp_path):
     task = _task(tiny_sequence_dir, tmp_path, memory_limit=0.25,
                  command=f"{PY} -c \"x = bytearray(2 << 30)\"")
-    assert run_isolated(task)["status"] == "failed"  # the program itself got a MemoryError
+    assert run_isolated(task)["status"] == "oom"  # the program itself got a MemoryError
     assert "MemoryError" in RunFolder(task.run_dir).result.error
 
 

@@ -15,7 +15,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Mapping
 
-from reconstructors.base import ReconstructionFailed, ReconstructionTimeout, Reconstructor
+from reconstructors.base import ReconstructionFailed, ReconstructionOutOfMemory, ReconstructionTimeout, Reconstructor
 from wildbench.colmap_model import model_poses
 from wildbench.progress import Progress, null_progress
 from wildbench.run import RunResult, machine_info, package_versions, trajectory_of, write_run
@@ -54,6 +54,10 @@ def execute(reconstructor: Reconstructor, sequence: Sequence, run_dir: str | Pat
             result.error = "the method produced no registered image"
     except ReconstructionTimeout as exc:
         result.status, result.error = "timeout", exc.reason
+        result.details.update(exc.details)
+        result.stages = exc.stages
+    except ReconstructionOutOfMemory as exc:
+        result.status, result.error = "oom", exc.reason
         result.details.update(exc.details)
         result.stages = exc.stages
     except ReconstructionFailed as exc:

@@ -32,8 +32,9 @@ from wildbench.timing import StageTiming
 from wildbench.trajectory import Trajectory, read_tum, write_tum
 
 FORMAT = "wildbench-run/1"
-Status = Literal["ok", "failed", "timeout", "oom"]
-STATUSES = ("ok", "failed", "timeout", "oom")
+Status = Literal["ok", "failed", "timeout", "oom", "killed"]
+#: ``killed``: ended by a signal from outside (SIGKILL) with no sign of running out of memory.
+STATUSES = ("ok", "failed", "timeout", "oom", "killed")
 VERSIONED_PACKAGES = ("wildbench", "numpy", "scipy", "pycolmap", "opencv-python-headless", "torch", "mitsuba")
 
 

@@ -59,15 +59,20 @@ def _raise_interrupt(signum: int, frame: object) -> None:
               help="also compute the CPU radiance-field PSNR proxy of every run (about a minute per 500 frames)")
 @click.option("--memory-limit", type=float, default=None, help="memory limit of one run, GB (GiB)")
 @click.option("--overwrite", is_flag=True, help="redo every run, also those finished before")
+@click.option("--retry", "retry", multiple=True, metavar="failed|timeout|oom|killed|all",
+              help="run again the finished runs with these statuses (repeatable or a comma list; default none), "
+                   "e.g. after raising --timeout or --memory-limit")
 @click.option("--no-report", is_flag=True, help="print the table only, write no report")
 def compare_command(sequences: tuple[str, ...], methods: tuple[str, ...], out: Path | None, suite: Path | None,
                     seeds: int | None, jobs: int, cluster: str | None, timeout: float | None,
-                    memory_limit: float | None, overwrite: bool, no_report: bool, psnr: bool | None) -> None:
+                    memory_limit: float | None, overwrite: bool, retry: tuple[str, ...], no_report: bool,
+                    psnr: bool | None) -> None:
     """Run every method on every sequence (K seeds each), then write the results table.
 
     Without --suite, --sequences and --methods, runs the embedded default
     suite. Runs finished before (same sequence, method, config, seed and
-    code version) are skipped. Writes DIR/results.{parquet,csv} (a row per
+    code version) are skipped, except those whose status is named by --retry
+    (failed, timeout, oom, killed or all). Writes DIR/results.{parquet,csv} (a row per
     run), DIR/aggregate.{parquet,csv} (mean/std/min/max over seeds) and the
     run folders DIR/runs/SEQUENCE/METHOD/seed-K. The tables keep the rows of
     the finished runs earlier compares left in DIR (other methods, sequences
@@ -78,9 +83,10 @@ def compare_command(sequences: tuple[str, ...], methods: tuple[str, ...], out: P
     130 when interrupted.
     """
     from wildbench.runner import suite as suites
-    from wildbench.runner.compare import run_compare
+    from wildbench.runner.compare import parse_retry, run_compare
     from wildbench.runner.plan import make_plan
 
+    statuses = parse_retry(retry)
     base = suites.load_suite(suite) if suite else suites.default_suite()
     if sequences:
         base.sequences, base.base_dir = list(sequences), None
@@ -93,7 +99,7 @@ def compare_command(sequences: tuple[str, ...], methods: tuple[str, ...], out: P
                      seeds=list(range(seeds)) if seeds else None, psnr=psnr or None)
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
-        summary = run_compare(plan, jobs=jobs, cluster=cluster, overwrite=overwrite)
+        summary = run_compare(plan, jobs=jobs, cluster=cluster, overwrite=overwrite, retry=statuses)
     finally:
         signal.signal(signal.SIGTERM, previous)
     runs = summary.runs

@@ -19,21 +19,24 @@ import subprocess
 import threading
 import time
 import uuid
+from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Protocol, TextIO
+from typing import Any, Collection, Iterable, Protocol, TextIO
 
 import pandas as pd
 
-from wildbench.errors import InputError
+from wildbench.errors import ConfigError, InputError
 from wildbench.fsutil import atomic_write_json, check_writable
 from wildbench.runner.isolate import kill_tree, run_isolated, run_on_dask_worker
 from wildbench.runner.plan import Plan, RunTask, is_done
 from wildbench.runner.view import FINAL, LiveView, MatrixState
 
 FORMAT = "wildbench-compare/1"
+#: Statuses of finished runs that ``--retry`` can run again (``all``: every one of them).
+RETRYABLE = ("failed", "timeout", "oom", "killed")
 MARKER = "compare.json"
 INTERRUPT_GRACE_S = 15.0
 
@@ -115,9 +118,10 @@ class DaskBackend:
 @dataclass(kw_only=True)
 class CompareSummary:
     plan: Plan
-    statuses: dict[str, str]  # key -> final status (ok/failed/timeout/oom), "skipped:<status>", or unfinished
+    statuses: dict[str, str]  # key -> final status (ok/failed/timeout/oom/killed), "skipped:<status>", or unfinished
     interrupted: bool = False
     errors: dict[str, str] = field(default_factory=dict)  # key -> harness error (no run folder)
+    retried: dict[str, str] = field(default_factory=dict)  # key -> the status it had before this compare
     runs: pd.DataFrame | None = None
     aggregate: pd.DataFrame | None = None
     written: list[Path] = field(default_factory=list)
@@ -229,13 +233,32 @@ def _result_status(task: RunTask) -> str:
         return "failed"
 
 
+def parse_retry(values: Iterable[str]) -> frozenset[str]:
+    """The statuses named by ``--retry`` values (repeated and/or comma lists; ``all``: every retryable one)."""
+    wanted: set[str] = set()
+    for value in values:
+        for name in (part.strip().lower() for part in str(value).split(",")):
+            if not name:
+                continue
+            if name == "all":
+                wanted.update(RETRYABLE)
+            elif name in RETRYABLE:
+                wanted.add(name)
+            else:
+                raise ConfigError(f"--retry {value}: {name!r} is not one of {', '.join(RETRYABLE)}, all")
+    return frozenset(wanted)
+
+
 def make_backend(jobs: int, cluster: str | None) -> Backend:
     return DaskBackend(cluster, jobs) if cluster else LocalBackend(jobs)
 
 
 def run_compare(plan: Plan, *, jobs: int = 1, cluster: str | None = None, overwrite: bool = False,
-                stream: TextIO | None = None) -> CompareSummary:
+                retry: Collection[str] = (), stream: TextIO | None = None) -> CompareSummary:
     """Run every run of ``plan`` not finished before (all with ``overwrite``), then write the tables.
+
+    ``retry``: statuses (of :data:`RETRYABLE`) whose finished runs are run
+    again, e.g. ``{"timeout", "oom"}`` after raising the limits.
 
     Ctrl-C (KeyboardInterrupt) stops the running workers, keeps what finished,
     writes the tables of the finished runs and returns with ``interrupted``.
@@ -251,13 +274,23 @@ def run_compare(plan: Plan, *, jobs: int = 1, cluster: str | None = None, overwr
         state = MatrixState(plan=plan, slots=jobs)
         for task in plan.tasks:
             if not overwrite and is_done(task):
-                state.skip(task, _result_status(task))
+                status = _result_status(task)
+                if status in retry:
+                    summary.retried[task.key] = status
+                    todo.append(task)
+                else:
+                    state.skip(task, status)
             else:
                 todo.append(task)
         view = LiveView(state, stream)
         n_skipped = len(plan.tasks) - len(todo)
+        retried = ""
+        if retry:
+            counts = Counter(summary.retried.values())
+            retried = f" ({len(summary.retried)} retried" + (": " if counts else "") + \
+                ", ".join(f"{n} {s}" for s, n in sorted(counts.items())) + ")"
         view.event(f"compare: {len(plan.tasks)} runs ({len(plan.sequences)} sequences x {len(plan.labels)} methods "
-                   f"x {len(plan.seeds)} seeds), {n_skipped} finished before, {len(todo)} to run -> {out}")
+                   f"x {len(plan.seeds)} seeds), {n_skipped} finished before, {len(todo)} to run{retried} -> {out}")
         pending: dict[Any, RunTask] = {}
         backend: Backend | None = None
         try:

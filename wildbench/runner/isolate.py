@@ -29,6 +29,8 @@ from wildbench.runner.plan import RunTask, is_done
 
 LOG_TAIL_CHARS = 4000
 POLL_S = 0.2
+#: Share of the memory limit above which a worker killed from outside counts as out of memory.
+NEAR_LIMIT = 0.9
 #: Share of the executing machine's memory that one run may use when no memory limit is set.
 DEFAULT_MEMORY_SHARE = 0.8
 
@@ -50,22 +52,72 @@ def log_tail(path: Path, chars: int = LOG_TAIL_CHARS) -> str:
     return collapse_repeats(read_end(path))[-chars:]
 
 
-def tree_rss(pid: int) -> int:
-    """Summed resident set size (bytes) of ``pid`` and all its descendants."""
-    import psutil
+class ProcessTree:
+    """A worker and every descendant seen while it ran, so that the ones that leave the tree are ended too.
 
-    try:
-        root = psutil.Process(pid)
-        procs = [root] + root.children(recursive=True)
-    except psutil.Error:
-        return 0
-    total = 0
-    for proc in procs:
+    A program that daemonises (forks and lets its parent exit, ``setsid``)
+    is reparented away from the worker; it is still ended when it was seen
+    once (:meth:`measure` runs every poll) or is still in the worker's
+    session.  A descendant born and detached between two polls, in a session
+    of its own, is not found.
+    """
+
+    def __init__(self, pid: int):
+        self.pid = pid
+        self.seen: dict[int, Any] = {}  # pid -> psutil.Process (keeps the creation time: no pid reuse)
+
+    def measure(self) -> int:
+        """Summed RSS (bytes) of the worker and its descendants now; remembers the descendants."""
+        import psutil
+
         try:
-            total += proc.memory_info().rss
+            root = psutil.Process(self.pid)
+            procs = [root] + root.children(recursive=True)
+        except psutil.Error:
+            return 0
+        total = 0
+        for proc in procs:
+            self.seen.setdefault(proc.pid, proc)
+            try:
+                total += proc.memory_info().rss
+            except psutil.Error:
+                pass
+        return total
+
+    def leftovers(self) -> list[Any]:
+        """Processes of the run still alive: descendants seen before and processes of the worker's session."""
+        import psutil
+
+        alive = [proc for pid, proc in self.seen.items() if pid != self.pid and proc.is_running()]
+        try:
+            for proc in psutil.process_iter():
+                if proc.pid not in self.seen and proc.pid != self.pid and _session(proc.pid) == self.pid:
+                    alive.append(proc)
         except psutil.Error:
             pass
-    return total
+        return alive
+
+    def kill(self) -> list[int]:
+        """SIGKILL the worker, its descendants and every leftover; returns the pids of the leftovers killed."""
+        import psutil
+
+        kill_tree(self.pid)
+        killed = []
+        for proc in self.leftovers():
+            try:
+                if proc.status() != psutil.STATUS_ZOMBIE:
+                    proc.kill()
+                    killed.append(proc.pid)
+            except psutil.Error:
+                pass
+        return killed
+
+
+def _session(pid: int) -> int | None:
+    try:
+        return os.getsid(pid)
+    except OSError:
+        return None
 
 
 def kill_tree(pid: int) -> None:
@@ -85,6 +137,70 @@ def kill_tree(pid: int) -> None:
                 pass
         if not procs:
             return
+
+
+def cgroup_oom_kills() -> int | None:
+    """The kernel's count of OOM kills in this process's memory cgroup (v2 ``memory.events``, v1
+    ``memory.oom_control``), None when neither can be read."""
+    try:
+        lines = Path("/proc/self/cgroup").read_text().splitlines()
+    except OSError:
+        lines = []
+    v2 = next((line.split(":", 2)[2] for line in lines if line.startswith("0::")), "")
+    v1 = next((line.split(":", 2)[2] for line in lines if ":memory:" in line), "")
+    root = Path("/sys/fs/cgroup")
+    candidates = [root / v2.lstrip("/") / "memory.events", root / "memory.events",
+                  root / "memory" / v1.lstrip("/") / "memory.oom_control", root / "memory" / "memory.oom_control"]
+    for path in candidates:
+        try:
+            text = path.read_text()
+        except OSError:
+            continue
+        for line in text.splitlines():
+            name, _, value = line.partition(" ")
+            if name == "oom_kill" and value.strip().isdigit():
+                return int(value)
+    return None
+
+
+def kernel_log_oom(pid: int, text: str | None = None) -> str | None:
+    """The kernel log line saying that the OOM killer ended ``pid`` (``dmesg``, when readable), or None."""
+    if text is None:
+        try:
+            out = subprocess.run(["dmesg"], capture_output=True, text=True, timeout=5)
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+        if out.returncode != 0:
+            return None
+        text = out.stdout
+    for line in reversed(text.splitlines()):
+        lowered = line.lower()
+        if ("out of memory" in lowered or "oom" in lowered) and (f"process {pid} " in line or f"pid={pid}," in line
+                                                                  or f"pid={pid} " in line):
+            return line.strip()
+    return None
+
+
+def sigkill_cause(pid: int, peak: int, limit: int, oom_kills_before: int | None) -> tuple[str, str]:
+    """Status and explanation of a worker ended by a SIGKILL the runner did not send.
+
+    ``oom`` when the RSS watchdog saw the tree near the limit (:data:`NEAR_LIMIT`),
+    the cgroup's OOM-kill count rose during the run or the kernel log names the
+    worker; ``killed`` (by someone or something else) otherwise.
+    """
+    if peak >= NEAR_LIMIT * limit:
+        return "oom", (f"most likely out of memory: the process tree reached {peak / 2**30:.2f} GiB of the "
+                       f"{limit / 2**30:.2f} GiB limit")
+    after = cgroup_oom_kills()
+    if oom_kills_before is not None and after is not None and after > oom_kills_before:
+        return "oom", f"the kernel's out-of-memory killer: the memory cgroup counts {after - oom_kills_before} " \
+                      "OOM kill(s) during the run"
+    line = kernel_log_oom(pid)
+    if line:
+        return "oom", f"the kernel's out-of-memory killer (kernel log: {line})"
+    return "killed", (f"not for memory as far as can be told (peak RSS {peak / 2**30:.2f} GiB of the "
+                      f"{limit / 2**30:.2f} GiB limit, no OOM kill in the cgroup or the readable kernel log): "
+                      "by a user, a scheduler or another program")
 
 
 def _remove_partials(run_dir: Path) -> None:
@@ -149,10 +265,12 @@ def run_isolated(task: RunTask, should_stop: Callable[[], bool] = lambda: False,
     started_at, t0 = _now(), time.monotonic()
     peak = 0
     reason: str | None = None
+    oom_kills_before = cgroup_oom_kills()
     with open(task.log_path, "wb") as log:
         command = [sys.executable, "-m", "wildbench.runner.worker", str(state / "task.json")]
         proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                                 start_new_session=True, close_fds=True)
+        tree = ProcessTree(proc.pid)
         try:
             while proc.poll() is None:
                 if should_stop():
@@ -160,7 +278,7 @@ def run_isolated(task: RunTask, should_stop: Callable[[], bool] = lambda: False,
                 elif time.monotonic() - t0 > task.timeout_s:
                     reason = "timeout"
                 else:
-                    rss = tree_rss(proc.pid)
+                    rss = tree.measure()
                     peak = max(peak, rss)
                     if rss > limit:
                         reason = "oom"
@@ -169,11 +287,15 @@ def run_isolated(task: RunTask, should_stop: Callable[[], bool] = lambda: False,
                     break
                 time.sleep(poll_s)
         except BaseException:
-            kill_tree(proc.pid)
+            tree.kill()
             proc.wait()
             _remove_partials(task.run_dir)
             raise
         code = proc.wait()
+        leftovers = tree.kill()  # programs that daemonised out of the worker's tree
+        if leftovers:
+            log.write(f"runner: ended {len(leftovers)} process(es) the run left behind (pids "
+                      f"{', '.join(map(str, leftovers))})\n".encode())
     wall = time.monotonic() - t0
     collapse_file(task.log_path)
     if is_done(task) and _stamp(task) != before:  # the worker published its run folder (maybe killed after)
@@ -192,8 +314,8 @@ def run_isolated(task: RunTask, should_stop: Callable[[], bool] = lambda: False,
         status, error = "oom", (f"run exceeded the memory limit of {limit / 2**30:.2f} GiB "
                                 f"(process tree RSS {peak / 2**30:.2f} GiB){at}; killed")
     elif code == -signal.SIGKILL:
-        status, error = "oom", (f"worker {_describe_exit(code)}{at}, not by the runner: most likely the kernel's "
-                                "out-of-memory killer")
+        status, cause = sigkill_cause(proc.pid, peak, limit, oom_kills_before)
+        error = f"worker {_describe_exit(code)}{at}, not by the runner: {cause}"
     elif "MemoryError" in tail:
         status, error = "oom", f"worker {_describe_exit(code)}{at} with a MemoryError"
     else:

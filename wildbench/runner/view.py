@@ -15,7 +15,7 @@ from typing import TextIO
 
 from wildbench.runner.plan import Plan, RunTask
 
-FINAL = ("ok", "failed", "timeout", "oom")
+FINAL = ("ok", "failed", "timeout", "oom", "killed")
 
 
 @dataclass(kw_only=True)
@@ -30,7 +30,7 @@ class Running:
 
 @dataclass(kw_only=True)
 class MatrixState:
-    """Status of every run of a plan: skipped (finished before), ok/failed/timeout/oom, running, queued."""
+    """Status of every run of a plan: skipped (finished before), ok/failed/timeout/oom/killed, running, queued."""
 
     plan: Plan
     slots: int = 1
@@ -105,8 +105,8 @@ class MatrixState:
         marks = []
         for t in tasks:
             s = self.status[t.key].removeprefix("skipped:")
-            marks.append({"ok": "ok", "failed": "FAIL", "timeout": "TIME", "oom": "OOM", "running": "run",
-                          "queued": ".", "interrupted": "int"}.get(s, s))
+            marks.append({"ok": "ok", "failed": "FAIL", "timeout": "TIME", "oom": "OOM", "killed": "KILL",
+                          "running": "run", "queued": ".", "interrupted": "int"}.get(s, s))
         if len(set(marks)) == 1:
             return marks[0] if len(marks) == 1 else f"{len(marks)}x{marks[0]}"
         return "/".join(marks)

@@ -7,7 +7,9 @@ memory limit, inherited by the programs it starts), runs
 ``STATE_DIR/progress.json`` (stage, frames done, frame rate) and computes the
 run's results-table row.  A watchdog thread ends the run (and every program
 it started) when its parent dies, so a ``kill -9`` of the compare leaves no
-orphans behind.
+orphans behind.  The worker adopts the orphans of the programs it starts
+(a child subreaper), so a program that daemonises (``setsid``, double fork)
+is still ended when the run ends.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ PROGRESS_INTERVAL_S = 0.5
 #: Set to 0 to skip the address-space cap (CUDA reserves far more address space than it uses);
 #: the RSS watchdog of the parent still enforces the memory limit.
 RLIMIT_ENV = "WILDBENCH_RLIMIT_AS"
+PR_SET_CHILD_SUBREAPER = 36
 
 
 class ProgressFile:
@@ -63,18 +66,49 @@ class ProgressFile:
                 pass
 
 
-def _kill_descendants() -> None:
+def become_subreaper() -> bool:
+    """Make this process adopt its orphaned descendants (Linux ``PR_SET_CHILD_SUBREAPER``).
+
+    A program the run starts that daemonises (``setsid``, a double fork) then
+    stays a descendant of this process instead of leaving for init, so that
+    :func:`kill_descendants` and the runner's process-tree kill reach it.
+    Returns whether it worked (False off Linux).
+    """
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return libc.prctl(PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def kill_descendants() -> list[int]:
+    """SIGKILL every descendant of this process and reap the orphans it adopted; returns the pids killed."""
     import psutil
 
     try:
         children = psutil.Process().children(recursive=True)
     except psutil.Error:
-        return
+        return []
+    killed = []
     for child in children:
         try:
-            child.kill()
+            if child.status() != psutil.STATUS_ZOMBIE:
+                child.kill()
+                killed.append(child.pid)
         except psutil.Error:
             pass
+    psutil.wait_procs(children, timeout=5)
+    while True:  # adopted orphans are this process's children now: collect their exit status
+        try:
+            pid, _ = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            break
+        if pid == 0:
+            break
+    return killed
 
 
 def _watch_parent(parent: int, interval: float = 0.5) -> None:
@@ -82,7 +116,7 @@ def _watch_parent(parent: int, interval: float = 0.5) -> None:
     while True:
         time.sleep(interval)
         if os.getppid() != parent:
-            _kill_descendants()
+            kill_descendants()
             os._exit(3)
 
 
@@ -101,6 +135,7 @@ def _limit_address_space(limit_bytes: int) -> int:
 def main(argv: list[str]) -> int:
     """Run the task described by ``argv[0]`` (a task.json); exit 0 once its run folder is written."""
     parent = os.getppid()
+    become_subreaper()
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="parent-watchdog").start()
     task_file = Path(argv[0])
     spec = json.loads(task_file.read_text())
@@ -122,6 +157,10 @@ def main(argv: list[str]) -> int:
     result = execute(reconstructor, sequence, task.run_dir, seed=task.seed, progress=progress, label=task.label,
                      extra={"compare": task.identity()})
     print(f"worker: {task.name}: {result.status} in {result.wall_s:.2f} s", flush=True)
+    left = kill_descendants()
+    if left:
+        print(f"worker: ended {len(left)} process(es) the run left behind (pids {', '.join(map(str, left))})",
+              flush=True)
     progress.write("metrics", 0, None)
     try:
         from wildbench.runner.results import cached_row
