@@ -544,6 +544,25 @@ def test_a_daemonised_program_does_not_outlive_its_run(tiny_sequence_dir, tmp_pa
     assert not alive
 
 
+def test_a_daemonised_program_does_not_outlive_wildbench_run(tiny_sequence_dir, tmp_path):
+    import psutil
+
+    pidfile = tmp_path / "daemon.pid"
+    command = (f"( setsid sleep 314 </dev/null >/dev/null 2>&1 & echo $! > {pidfile} ); "
+               "grep -v '^#' {sequence}/groundtruth.txt > {out}/trajectory.txt")
+    proc = run_cli("run", "command", str(tiny_sequence_dir), "--out", str(tmp_path / "run"), "--set",
+                   f"command={command}")
+    assert proc.returncode == 0, proc.stderr
+    pid = int(pidfile.read_text())
+    try:
+        alive = psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        alive = False
+    if alive:
+        os.kill(pid, 9)
+    assert not alive and "ended 1 process(es) the run left behind" in proc.stderr
+
+
 def test_killed_runs_are_final_in_the_view_and_tables():
     from wildbench.run import STATUSES
     from wildbench.runner.view import FINAL

@@ -15,6 +15,7 @@ from wildbench.execute import execute
 from wildbench.fsutil import check_writable
 from wildbench.progress import PrintProgress
 from wildbench.run import RunFolder
+from wildbench.runner.worker import become_subreaper, descendants, kill_descendants
 from wildbench.sequence import Sequence
 
 
@@ -39,11 +40,17 @@ def run_command(method: str, sequence: str, out: Path, overrides: tuple[str, ...
     reconstructor = registry.build(method, parse_set_options(overrides))
     seq = Sequence.load(resolve_sequence(sequence), check="decode")
     check_out(out, reconstructor.name, overwrite)
+    become_subreaper()  # programs the method starts that daemonise stay reachable ...
+    before = descendants()
     try:
         result = execute(reconstructor, seq, out, seed=seed, progress=PrintProgress(prefix=f"[{method}] "),
                          keep_work=keep_work)
     except OSError as exc:  # the method's own errors are in the run folder: this is the folder itself
         raise InputError(out, f"--out cannot be written ({exc.strerror or exc}: {exc.filename})") from None
+    finally:
+        left = kill_descendants(keep=before)  # ... and end with the run
+        if left:
+            click.echo(f"ended {len(left)} process(es) the run left behind", err=True)
     registered = result.n_registered
     click.echo(f"{method} on {seq.name}: {result.status}, {len(result.models)} model(s), "
                f"{registered}/{len(seq)} registered, {result.wall_s:.1f} s -> {out}")

@@ -22,6 +22,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Collection
 
 from wildbench.fsutil import atomic_write_json
 
@@ -84,12 +85,23 @@ def become_subreaper() -> bool:
         return False
 
 
-def kill_descendants() -> list[int]:
-    """SIGKILL every descendant of this process and reap the orphans it adopted; returns the pids killed."""
+def descendants() -> set[int]:
+    """The pids of this process's descendants now."""
     import psutil
 
     try:
-        children = psutil.Process().children(recursive=True)
+        return {child.pid for child in psutil.Process().children(recursive=True)}
+    except psutil.Error:
+        return set()
+
+
+def kill_descendants(keep: Collection[int] = ()) -> list[int]:
+    """SIGKILL every descendant of this process but ``keep`` and reap the orphans it adopted; returns the pids
+    killed."""
+    import psutil
+
+    try:
+        children = [c for c in psutil.Process().children(recursive=True) if c.pid not in keep]
     except psutil.Error:
         return []
     killed = []
@@ -101,13 +113,11 @@ def kill_descendants() -> list[int]:
         except psutil.Error:
             pass
     psutil.wait_procs(children, timeout=5)
-    while True:  # adopted orphans are this process's children now: collect their exit status
+    for child in children:  # adopted orphans are this process's children now: collect their exit status
         try:
-            pid, _ = os.waitpid(-1, os.WNOHANG)
+            os.waitpid(child.pid, os.WNOHANG)
         except ChildProcessError:
-            break
-        if pid == 0:
-            break
+            pass
     return killed
 
 
