@@ -25,7 +25,7 @@ import numpy as np
 from wildbench.errors import InputError
 from wildbench.fsutil import atomic_write_text
 from wildbench.geometry import check_rotations, invert, quat_wxyz_to_xyzw, quat_xyzw_to_wxyz, tum_to_w2c, w2c_to_tum
-from wildbench.trajectory import Trajectory, parse_tum, read_tum, write_tum
+from wildbench.trajectory import Trajectory, check_increasing, parse_tum, read_tum, write_tum
 
 FORMATS: tuple[str, ...] = ("tum", "kitti", "euroc")
 DEFAULT_MAX_DIFF = 0.01
@@ -42,7 +42,9 @@ def _read_text(path: Path) -> str:
         raise InputError(path, f"cannot read trajectory file ({exc.strerror or exc})") from None
 
 
-def _rows(text: str, path: Path, sep: str | None, min_cols: int, exact: bool, what: str) -> np.ndarray:
+def _rows(text: str, path: Path, sep: str | None, min_cols: int, exact: bool,
+          what: str) -> tuple[np.ndarray, list[int]]:
+    """The numbers of every data line and each one's line of the file (1-based, ``#`` comments counted)."""
     lines = [(n, line.strip()) for n, line in enumerate(text.splitlines(), start=1)]
     lines = [(n, line) for n, line in lines if line and not line.startswith("#")]
     if not lines:
@@ -59,19 +61,19 @@ def _rows(text: str, path: Path, sep: str | None, min_cols: int, exact: bool, wh
     data = np.asarray(rows, dtype=np.float64)
     if not np.all(np.isfinite(data)):
         bad = int(np.nonzero(~np.isfinite(data).all(axis=1))[0][0])
-        raise InputError(path, f"pose {bad} (line {lines[bad][0]}): NaN or infinite value")
-    return data
+        raise InputError(path, f"line {lines[bad][0]}: NaN or infinite value")
+    return data, [n for n, _ in lines]
 
 
 def read_kitti(path: str | Path) -> Trajectory:
     """Read a KITTI pose file (3x4 camera-to-world matrices, one per line)."""
     path = Path(path)
-    data = _rows(_read_text(path), path, None, 12, True, "12 numbers (a 3x4 matrix)")
+    data, numbers = _rows(_read_text(path), path, None, 12, True, "12 numbers (a 3x4 matrix)")
     M = data.reshape(-1, 3, 4)
     ok = check_rotations(M[:, :, :3], atol=1e-4)
     if not ok.all():
         bad = int(np.argmin(ok))
-        raise InputError(path, f"pose {bad}: the 3x3 part is not a rotation matrix")
+        raise InputError(path, f"line {numbers[bad]}: the 3x3 part is not a rotation matrix")
     R, t = invert(M[:, :, :3], M[:, :, 3])
     return Trajectory(timestamps=np.arange(len(M), dtype=np.float64), R=R, t=t)
 
@@ -79,16 +81,14 @@ def read_kitti(path: str | Path) -> Trajectory:
 def read_euroc(path: str | Path) -> Trajectory:
     """Read EuRoC csv ground truth (timestamps in nanoseconds, quaternion ``w x y z``)."""
     path = Path(path)
-    data = _rows(_read_text(path), path, ",", 8, False, "at least 8 comma-separated numbers")
+    data, numbers = _rows(_read_text(path), path, ",", 8, False, "at least 8 comma-separated numbers")
     q_wxyz = data[:, 4:8]
     norms = np.linalg.norm(q_wxyz, axis=1)
     if np.any(np.abs(norms - 1.0) > QUAT_TOLERANCE):
         bad = int(np.argmax(np.abs(norms - 1.0) > QUAT_TOLERANCE))
-        raise InputError(path, f"pose {bad}: quaternion norm {norms[bad]:.6f} is not 1")
+        raise InputError(path, f"line {numbers[bad]}: quaternion norm {norms[bad]:.6f} is not 1")
     stamps = data[:, 0] / 1e9
-    if np.any(np.diff(stamps) <= 0):
-        bad = int(np.argmax(np.diff(stamps) <= 0)) + 1
-        raise InputError(path, f"pose {bad}: timestamps are not strictly increasing")
+    check_increasing(stamps, numbers, path)
     q_xyzw = quat_wxyz_to_xyzw(q_wxyz / norms[:, None])
     R, t = tum_to_w2c(data[:, 1:4], q_xyzw)
     return Trajectory(timestamps=stamps, R=R, t=t)

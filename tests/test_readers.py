@@ -242,7 +242,7 @@ def test_tartanair_ned_camera_axes(tmp_path):
 
 def test_tartanair_bad_quaternion_names_the_file(tmp_path):
     root = make_tartanair(tmp_path / "P001", [(0, 0, 0, 1), (0, 0, 0, 2)])
-    with pytest.raises(InputError, match=r"pose_left.txt: pose 1: quaternion norm"):
+    with pytest.raises(InputError, match=r"pose_left.txt: line 2: quaternion norm"):
         READERS["tartanair"](root, tmp_path / "seq")
 
 

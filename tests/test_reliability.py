@@ -568,3 +568,46 @@ def test_killed_runs_are_final_in_the_view_and_tables():
     from wildbench.runner.view import FINAL
 
     assert "killed" in STATUSES and "killed" in FINAL
+
+
+# --- ground-truth errors name the line of the file (1-based, comments counted) ---------------------------------
+
+TUM_OK = "0.0 0 0 0 0 0 0 1\n"
+
+
+@pytest.mark.parametrize("fmt, text, message", [
+    ("tum", "# t tx ty tz qx qy qz qw\n\n" + TUM_OK + "0.1 0 0 0 0 0 0.5 1\n", "line 4: quaternion norm"),
+    ("tum", "# header\n" + TUM_OK + "0.1 0 0 nan 0 0 0 1\n", "line 3: NaN"),
+    ("tum", "# header\n" + TUM_OK + "0.1 0 0 0 0 0 0 1\n# note\n0.1 0 0 0 0 0 0 1\n",
+     "line 5: timestamps are not strictly increasing .*on line 3"),
+    ("euroc", "#timestamp [ns],x,y,z,qw,qx,qy,qz\n1000000000,0,0,0,1,0,0,0\n900000000,0,0,0,1,0,0,0\n",
+     "line 3: timestamps are not strictly increasing"),
+    ("euroc", "#timestamp\n1000000000,0,0,0,1,0,0,0\n1100000000,0,0,0,2,0,0,0\n", "line 3: quaternion norm"),
+    ("kitti", "# poses\n1 0 0 0 0 1 0 0 0 0 1 0\n2 0 0 1 0 1 0 2 0 0 1 3\n", "line 3: the 3x3 part"),
+])
+def test_trajectory_errors_name_the_line_of_the_file(tmp_path, fmt, text, message):
+    from metrics.io import read_trajectory
+    from wildbench.errors import InputError
+
+    path = tmp_path / f"gt.{fmt}"
+    path.write_text(text)
+    with pytest.raises(InputError, match=message):
+        read_trajectory(path, fmt, min_poses=1)
+
+
+def test_ate_cli_and_sequence_groundtruth_number_lines_alike(tiny_copy, tmp_path):
+    gt = tiny_copy / "groundtruth.txt"
+    lines = gt.read_text().splitlines()
+    data = [i for i, line in enumerate(lines) if line.strip() and not line.startswith("#")]
+    bad = data[3]  # the 4th pose, on line bad + 1 of the file
+    parts = lines[bad].split()
+    parts[-1] = "5"
+    lines[bad] = " ".join(parts)
+    gt.write_text("\n".join(lines) + "\n")
+    line = _one_error_line(run_cli("ate", str(gt), str(gt)))
+    assert f"groundtruth.txt: line {bad + 1}: quaternion norm" in line
+    from wildbench.errors import InputError
+    from wildbench.sequence import Sequence
+
+    with pytest.raises(InputError, match=f"line {bad + 1}: quaternion norm"):
+        Sequence.load(tiny_copy)

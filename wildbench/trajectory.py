@@ -55,8 +55,10 @@ class Trajectory:
 
 
 def parse_tum(text: str, source: str | Path = "<string>") -> Trajectory:
-    """Parse TUM trajectory text; errors name ``source`` and the line number."""
+    """Parse TUM trajectory text (``#`` lines are comments); errors name ``source`` and the line of the file
+    (1-based, comments and blank lines counted)."""
     rows = []
+    numbers = []
     for number, line in enumerate(text.splitlines(), start=1):
         line = line.strip()
         if not line or line.startswith("#"):
@@ -69,21 +71,30 @@ def parse_tum(text: str, source: str | Path = "<string>") -> Trajectory:
         except ValueError:
             raise InputError(source, f"line {number}: not a number in {line!r}") from None
         rows.append(values)
+        numbers.append(number)
     if not rows:
         raise InputError(source, "no poses in trajectory file")
     data = np.asarray(rows, dtype=np.float64)
     if not np.all(np.isfinite(data)):
         bad = int(np.nonzero(~np.isfinite(data).all(axis=1))[0][0])
-        raise InputError(source, f"pose {bad}: NaN or infinite value")
+        raise InputError(source, f"line {numbers[bad]}: NaN or infinite value")
     norms = np.linalg.norm(data[:, 4:8], axis=1)
     if np.any(np.abs(norms - 1.0) > 1e-3):
         bad = int(np.argmax(np.abs(norms - 1.0) > 1e-3))
-        raise InputError(source, f"pose {bad} (t={data[bad, 0]}): quaternion norm {norms[bad]:.6f} is not 1")
-    if np.any(np.diff(data[:, 0]) <= 0):
-        bad = int(np.argmax(np.diff(data[:, 0]) <= 0)) + 1
-        raise InputError(source, f"pose {bad}: timestamps are not strictly increasing")
+        raise InputError(source, f"line {numbers[bad]}: quaternion norm {norms[bad]:.6f} is not 1 (t={data[bad, 0]})")
+    check_increasing(data[:, 0], numbers, source)
     R, t = tum_to_w2c(data[:, 1:4], data[:, 4:8] / norms[:, None])
     return Trajectory(timestamps=data[:, 0], R=R, t=t)
+
+
+def check_increasing(stamps: np.ndarray, numbers: list[int], source: str | Path) -> None:
+    """InputError naming the first line (``numbers``: each row's line of the file) whose timestamp does not
+    increase."""
+    steps = np.diff(stamps)
+    if np.any(steps <= 0):
+        bad = int(np.argmax(steps <= 0)) + 1
+        raise InputError(source, f"line {numbers[bad]}: timestamps are not strictly increasing "
+                         f"(t={stamps[bad]!r} after t={stamps[bad - 1]!r} on line {numbers[bad - 1]})")
 
 
 def read_tum(path: str | Path) -> Trajectory:

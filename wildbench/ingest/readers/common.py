@@ -58,9 +58,15 @@ def select(n: int, config: ReaderConfig) -> list[int]:
 
 def read_list(path: Path, columns: int) -> list[list[str]]:
     """Whitespace/comma separated rows of a text list, ``#`` comments skipped; errors name the line."""
+    return read_numbered_list(path, columns)[0]
+
+
+def read_numbered_list(path: Path, columns: int) -> tuple[list[list[str]], list[int]]:
+    """:func:`read_list` and each row's line of the file (1-based, comments and blank lines counted)."""
     if not path.is_file():
         raise InputError(path, "missing file")
     rows = []
+    numbers = []
     for number, line in enumerate(path.read_text().splitlines(), start=1):
         line = line.strip()
         if not line or line.startswith("#"):
@@ -69,9 +75,10 @@ def read_list(path: Path, columns: int) -> list[list[str]]:
         if len(parts) < columns:
             raise InputError(path, f"line {number}: expected {columns} columns, got {len(parts)}")
         rows.append(parts)
+        numbers.append(number)
     if not rows:
         raise InputError(path, "no entries")
-    return rows
+    return rows, numbers
 
 
 def floats(path: Path, rows: list[list[str]], columns: slice) -> np.ndarray:

@@ -16,7 +16,8 @@ import numpy as np
 from wildbench.errors import InputError
 from wildbench.geometry import ned_c2w_to_w2c
 from wildbench.ingest.core import natural_key
-from wildbench.ingest.readers.common import Item, ReaderConfig, floats, image_size, read_list, select, write_frames
+from wildbench.ingest.readers.common import (Item, ReaderConfig, floats, image_size, read_numbered_list, select,
+                                             write_frames)
 from wildbench.progress import Progress, null_progress
 from wildbench.sequence import Intrinsics, Sequence
 
@@ -38,13 +39,14 @@ def read_tartanair(path: str | Path, out: str | Path, config: ReaderConfig = Rea
     pose_file = path / "pose_left.txt"
     poses = None
     if pose_file.is_file():
-        values = floats(pose_file, read_list(pose_file, 7), slice(0, 7))
+        rows, numbers = read_numbered_list(pose_file, 7)
+        values = floats(pose_file, rows, slice(0, 7))
         if len(values) != len(files):
             raise InputError(pose_file, f"{len(values)} poses for {len(files)} images")
         norms = np.linalg.norm(values[:, 3:7], axis=1)
         if np.any(np.abs(norms - 1) > 1e-3):
             bad = int(np.argmax(np.abs(norms - 1) > 1e-3))
-            raise InputError(pose_file, f"pose {bad}: quaternion norm {norms[bad]:.6f} is not 1")
+            raise InputError(pose_file, f"line {numbers[bad]}: quaternion norm {norms[bad]:.6f} is not 1")
         poses = ned_c2w_to_w2c(values[:, :3], values[:, 3:7] / norms[:, None])
     keep = select(len(files), config)
     if not keep:
