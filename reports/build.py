@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from reports.latex import document, psnr_table, robustness_table
 from reports.load import CompareResults, load_compare
 from reports.tables import INPUT_TAGS, SequenceTable, build_tables, display_label, markdown_table, method_inputs
 from wildbench.fsutil import atomic_write_text
+from wildbench.logs import brief
 
 FORMATS = ("md", "html", "latex")
 
@@ -27,7 +29,8 @@ class Report:
     psnr: list[SequenceTable]
     definitions: list[str]
     methods: dict[str, str]  # method label (with its input tag when not monocular) -> description
-    failures: list[tuple[str, str, int, str]]  # sequence, method, seed, reason
+    #: sequence, method, seed, the whole reason (from the run folder's result.json), status, run folder
+    failures: list[tuple[str, str, int, str, str, str]]
     plots: dict[str, Path] = field(default_factory=dict)  # caption -> PNG
 
 
@@ -107,11 +110,71 @@ def _published(sequences: list[str]) -> dict[str, dict[str, dict[str, float]]]:
     return found
 
 
+def _whole_reason(results: CompareResults, row) -> str:
+    """The run's whole failure reason: ``error`` of its ``result.json`` (the table keeps the first line only)."""
+    folder = results.run_dir(row)
+    if folder is not None:
+        try:
+            error = json.loads((folder / "result.json").read_text()).get("error")
+        except (OSError, ValueError, AttributeError):
+            error = None
+        if isinstance(error, str) and error.strip():
+            return error.strip()
+    error = row.get("error")
+    return "" if error is None or error != error else str(error).strip()
+
+
+def _failures(results: CompareResults) -> list[tuple[str, str, int, str, str, str]]:
+    runs = results.runs
+    out = []
+    for _, row in runs[runs["status"] != "ok"].iterrows():
+        run_dir = row.get("run_dir")
+        run_dir = "" if run_dir is None or run_dir != run_dir else str(run_dir)
+        out.append((str(row["sequence"]), str(row["method"]), int(row["seed"]), _whole_reason(results, row),
+                    str(row["status"]), run_dir))
+    return out
+
+
+def _md_cell(text: str) -> str:
+    """``text`` safe in one Markdown table cell: HTML and pipes escaped, line breaks as ``<br>``."""
+    return "<br>".join(html.escape(line).replace("|", "\\|") for line in text.splitlines()) or " "
+
+
+def _fence(text: str) -> str:
+    """A backtick fence longer than any run of backticks in ``text`` (so the block cannot end early)."""
+    longest = max((len(run) for run in re.findall(r"`+", text)), default=0)
+    return "`" * max(3, longest + 1)
+
+
+def _markdown_failures(failures: list[tuple[str, str, int, str, str, str]]) -> list[str]:
+    parts = ["", "## Failed runs", "",
+             "| Sequence | Method | Seed | Status | Run folder | Reason (first and last line) |", "|---|---|---|---|---|---|"]
+    for s, m, k, reason, status, run_dir in failures:
+        first = brief(reason) or "unknown"
+        parts.append(f"| {_md_cell(s)} | {_md_cell(m)} | {k} | {_md_cell(status)} | "
+                     f"{_md_cell(run_dir) if run_dir else '–'} | {_md_cell(first)} |")
+    parts += ["", "### Failure reasons in full"]
+    for s, m, k, reason, status, run_dir in failures:
+        where = f" (`{run_dir}`)" if run_dir else ""
+        fence = _fence(reason)
+        parts += ["", f"#### {_md_cell(s)} × {_md_cell(m)}, seed {k}: {_md_cell(status)}{where}", "",
+                  f"{fence}text", reason or "unknown", fence]
+    return parts
+
+
+def _html_reason(reason: str) -> str:
+    """The whole reason in a ``<pre>``, folded under its first and last line when it has several."""
+    lines = reason.splitlines() or ["unknown"]
+    if len(lines) == 1:
+        return f"<pre>{html.escape(lines[0])}</pre>"
+    return (f"<details><summary>{html.escape(brief(reason))}</summary><pre>{html.escape(reason)}</pre>"
+            "</details>")
+
+
 def collect(results: CompareResults, plots_dir: Path | None = None) -> Report:
     runs = results.runs
     published = _published(results.sequences)
-    failures = [(str(r["sequence"]), str(r["method"]), int(r["seed"]), str(r.get("error") or "").strip()[:300])
-                for _, r in runs[runs["status"] != "ok"].iterrows()]
+    failures = _failures(results)
     report = Report(title=f"wildbench compare: {results.root.name}",
                     robustness=build_tables(runs, ROBUSTNESS, results.methods, published),
                     accuracy=build_tables(runs, ACCURACY, results.methods),
@@ -143,9 +206,7 @@ def to_markdown(report: Report, image_links: bool = True) -> str:
             frames = f" ({table.n_frames} frames)" if table.n_frames else ""
             parts += ["", f"### {table.sequence}{frames}", "", markdown_table(table, specs)]
     if report.failures:
-        parts += ["", "## Failed runs", "", "| Sequence | Method | Seed | Reason |", "|---|---|---|---|"]
-        parts += [f"| {s} | {m} | {k} | {r.splitlines()[0] if r else 'unknown'} |".replace("\n", " ")
-                  for s, m, k, r in report.failures]
+        parts += _markdown_failures(report.failures)
     if report.plots and image_links:
         parts += ["", "## Plots"]
         parts += [f"\n![{caption}](plots/{path.name})" for caption, path in report.plots.items()]
@@ -178,9 +239,11 @@ def to_html(report: Report) -> str:
                 body.append(f"<tr><td>{html.escape(spec.label)}</td>{''.join(cells)}</tr>")
             body.append("</table>")
     if report.failures:
-        body.append("<h2>Failed runs</h2><table><tr><th>Sequence</th><th>Method</th><th>Seed</th><th>Reason</th></tr>")
-        body += [f"<tr><td>{html.escape(s)}</td><td>{html.escape(m)}</td><td>{k}</td><td><pre>{html.escape(r)}</pre>"
-                 "</td></tr>" for s, m, k, r in report.failures]
+        body.append("<h2>Failed runs</h2><table><tr><th>Sequence</th><th>Method</th><th>Seed</th><th>Status</th>"
+                    "<th>Run folder</th><th>Reason</th></tr>")
+        body += [f"<tr><td>{html.escape(s)}</td><td>{html.escape(m)}</td><td>{k}</td><td>{html.escape(st)}</td>"
+                 f"<td><code>{html.escape(d) if d else '–'}</code></td><td class='reason'>{_html_reason(r)}</td></tr>"
+                 for s, m, k, r, st, d in report.failures]
         body.append("</table>")
     if report.plots:
         body.append("<h2>Plots</h2>")
@@ -191,7 +254,7 @@ def to_html(report: Report) -> str:
     body.append("<h2>Definitions</h2><ul>" + "".join(f"<li>{html.escape(d)}</li>" for d in report.definitions)
                 + "</ul>")
     style = ("body{font-family:sans-serif;max-width:1200px;margin:auto}table{border-collapse:collapse;margin:8px 0}"
-             "td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}td:first-child{text-align:left}"
+             "td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}td:first-child,td.reason{text-align:left}"
              ".r1{background:#8fd18f;font-weight:bold}.r2{background:#b8f0c8}.r3{background:#fff3a0}"
              ".failed{color:#999}img{max-width:100%}pre{white-space:pre-wrap;margin:0;text-align:left}")
     return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(report.title)}</title>"

@@ -86,3 +86,13 @@ def test_command_failure_reason_keeps_what_came_before_the_repeats(tiny_sequence
                      tmp_path / "run")
     assert result.status == "failed"
     assert "the real reason" in result.error and "(repeated 2000 times)" in result.error
+
+
+def test_brief_keeps_the_first_and_the_last_line():
+    from wildbench.logs import brief
+
+    assert brief("command exited with code 127; output tail:\nfoo\nbash: x: command not found\n") == \
+        "command exited with code 127; output tail: … bash: x: command not found"
+    assert brief("one line") == "one line" and brief(None) == "" and brief("  \n ") == ""
+    long = brief("a" * 500 + "\n" + "b" * 500, limit=100)
+    assert len(long) <= 100 and long.startswith("a") and long.endswith("b")

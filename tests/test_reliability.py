@@ -611,3 +611,69 @@ def test_ate_cli_and_sequence_groundtruth_number_lines_alike(tiny_copy, tmp_path
 
     with pytest.raises(InputError, match=f"line {bad + 1}: quaternion norm"):
         Sequence.load(tiny_copy)
+
+
+# --- trajectory.txt says which model it holds; every model has its trajectory --------------------------------
+
+
+def test_trajectory_files_of_every_model(tiny_sequence_dir, tmp_path):
+    from wildbench.run import RunFolder
+    from wildbench.trajectory import read_tum
+
+    run = tmp_path / "run"
+    proc = run_cli("run", "oracle", str(tiny_sequence_dir), "--out", str(run), "--set", "split=2")
+    assert proc.returncode == 0, proc.stderr
+    folder = RunFolder(run)
+    sizes = [m.n_images for m in folder.result.models]
+    assert len(sizes) == 2 and sum(sizes) == 24
+    header = [line for line in (run / "trajectory.txt").read_text().splitlines() if line.startswith("#")]
+    assert header[1] == f"# model 0 (the largest of 2 models; each one is in trajectories/<k>.txt): {sizes[0]} of " \
+                        "24 frames"
+    for k, size in enumerate(sizes):
+        text = (run / "trajectories" / f"{k}.txt").read_text()
+        assert len(read_tum(run / "trajectories" / f"{k}.txt")) == size
+        if k:
+            assert f"# model {k} of 2 (models/{k}; largest first): {size} of 24 frames" in text
+    assert (run / "trajectories" / "0.txt").read_text() == (run / "trajectory.txt").read_text()
+    assert len(folder.trajectory()) == sizes[0]
+    gt = tiny_sequence_dir / "groundtruth.txt"
+    for command in ("ate", "rpe"):  # the TUM reader of the CLI skips the comment lines
+        proc = run_cli(command, str(gt), str(run / "trajectory.txt"))
+        assert proc.returncode == 0, proc.stderr
+
+
+def test_trajectory_of_the_only_model_says_so(tiny_sequence_dir, tmp_path):
+    run = tmp_path / "run"
+    assert run_cli("run", "oracle", str(tiny_sequence_dir), "--out", str(run)).returncode == 0
+    assert "# model 0 (the largest, the only model): 24 of 24 frames" in (run / "trajectory.txt").read_text()
+    assert sorted(p.name for p in (run / "trajectories").iterdir()) == ["0.txt"]
+
+
+# --- the report shows each failure's whole reason and run folder ----------------------------------------------
+
+
+def test_report_shows_the_whole_failure_reason_and_the_run_folder(tiny_sequence_dir, tmp_path):
+    suite = tmp_path / "suite.toml"
+    suite.write_text(f"sequences = ['{tiny_sequence_dir}']\n\n[methods.ext]\nmethod = 'command'\n"
+                     "command = \"echo '<b>a|b</b>'; no_such_program_here\"\n")
+    out = tmp_path / "cmp"
+    assert run_cli("compare", "--suite", str(suite), "--out", str(out), "--no-report").returncode == 0
+    proc = run_cli("report", str(out), "--no-plots")
+    assert proc.returncode == 0, proc.stderr
+    md = (out / "report" / "report.md").read_text()
+    page = (out / "report" / "report.html").read_text()
+    for text in (md, page):
+        assert "no_such_program_here: command not found" in text  # beyond the reason's first line
+        assert "runs/tiny/ext/seed-0" in text
+    assert "<b>a|b</b>" not in page and "&lt;b&gt;a|b&lt;/b&gt;" in page  # escaped
+    table, full = md.split("## Failed runs")[1].split("### Failure reasons in full")
+    assert "| 127 |" not in table and "runs/tiny/ext/seed-0" in table
+    assert "```text\ncommand exited with code 127; output tail:\n<b>a|b</b>\n" in full  # verbatim in a code block
+    assert ("<details><summary>command exited with code 127; output tail: … bash: line 1: no_such_program_here: "
+            "command not found</summary>") in page
+    assert "| command exited with code 127; output tail: … bash: line 1: no_such_program_here: command not found |" \
+        in table
+    import json
+
+    failures = json.loads((out / "report" / "report.json").read_text())["failures"]
+    assert failures[0][4:] == ["failed", "runs/tiny/ext/seed-0"] and "command not found" in failures[0][3]

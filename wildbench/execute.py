@@ -76,12 +76,11 @@ def execute(reconstructor: Reconstructor, sequence: Sequence, run_dir: str | Pat
         result.finished_at = _now()
         if keep_work:
             result.details["workdir"] = str(workdir)
-    trajectory = None
     reconstructions = sorted(reconstructions, key=lambda r: r.num_reg_images(), reverse=True)
-    if reconstructions:
-        trajectory = trajectory_of(model_poses(reconstructions[0], sequence), sequence)
+    trajectories = [trajectory_of(model_poses(r, sequence), sequence) for r in reconstructions]
     try:
-        write_run(run_dir, result, reconstructions, trajectory, log)
+        write_run(run_dir, result, reconstructions, trajectories[0] if trajectories else None, log,
+                  trajectories=trajectories)
     finally:
         if not keep_work:
             shutil.rmtree(workdir, ignore_errors=True)

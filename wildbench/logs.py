@@ -22,6 +22,8 @@ from typing import Iterator
 
 #: Longest block of lines (repeated back to back) that is collapsed as one.
 MAX_BLOCK = 4
+#: Length of the one-line form of a failure reason (:func:`brief`).
+BRIEF_CHARS = 300
 #: How much of the end of a log file is read to collapse and keep its tail.
 READ_END_BYTES = 4 << 20
 #: How often captured output is shown while it is being captured (seconds).
@@ -74,6 +76,21 @@ def collapse_repeats(text: str, max_block: int = MAX_BLOCK) -> str:
             i += best_size * best_count
     ending = "\n" if text.endswith(("\n", "\r")) and out else ""
     return "\n".join(out) + ending
+
+
+def brief(text: str | None, limit: int = BRIEF_CHARS) -> str:
+    """One line for a table: the first line of a multi-line reason and its last one (often what went wrong:
+    ``command not found``, ``MemoryError``), joined by `` … ``, at most about ``limit`` characters."""
+    lines = [line.strip() for line in (text or "").strip().splitlines() if line.strip()]
+    if not lines:
+        return ""
+    first, last = lines[0], lines[-1]
+    if len(lines) == 1:
+        return first if len(first) <= limit else first[:limit - 1] + "…"
+    half = max(20, (limit - 3) // 2)
+    first = first if len(first) <= half else first[:half - 1] + "…"
+    last = last if len(last) <= half else "…" + last[-(half - 1):]
+    return f"{first} … {last}"
 
 
 def read_end(path: str | Path, size: int = READ_END_BYTES) -> str:

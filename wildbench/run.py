@@ -4,7 +4,9 @@ Layout (``FORMAT`` = ``wildbench-run/1``)::
 
     result.json      RunResult: status, error, method, config, seed, versions, machine, stages, peak RSS
     models/<k>/      COLMAP binary models, one per disconnected model, largest first (k = 0, 1, ...)
-    trajectory.txt   TUM trajectory of the largest model (camera-to-world)
+    trajectory.txt   TUM trajectory of the largest model (camera-to-world); ``#`` lines say which model
+                     and how many frames of the sequence it holds
+    trajectories/<k>.txt  TUM trajectory of each model k (the same k as ``models/<k>``)
     log.txt          optional captured output (repeated lines collapsed into one with a count)
 
 A run folder is published by renaming a complete staging folder into place
@@ -118,11 +120,15 @@ def machine_info() -> dict[str, Any]:
 
 
 def write_run(run_dir: str | Path, result: RunResult, reconstructions: list | None = None,
-              trajectory: Trajectory | None = None, log: str | None = None) -> Path:
+              trajectory: Trajectory | None = None, log: str | None = None,
+              trajectories: list[Trajectory] | None = None) -> Path:
     """Publish a complete run folder atomically (replacing an older one).
 
     ``reconstructions`` are ``pycolmap.Reconstruction`` objects; they are
     written largest first and ``result.models`` is filled from them.
+    ``trajectory`` is the largest model's (``trajectory.txt``);
+    ``trajectories`` holds one per model in the same order, largest first
+    (``trajectories/<k>.txt``).
     """
     run_dir = Path(run_dir)
     reconstructions = sorted(reconstructions or [], key=lambda r: r.num_reg_images(), reverse=True)
@@ -134,12 +140,29 @@ def write_run(run_dir: str | Path, result: RunResult, reconstructions: list | No
             rec.write(str(folder))
             result.models.append(ModelSummary(index=k, n_images=int(rec.num_reg_images()),
                                               n_points=int(rec.num_points3D())))
+        n_models = max(len(reconstructions), len(trajectories or []))
         if trajectory is not None and len(trajectory):
-            write_tum(stage / "trajectory.txt", trajectory)
+            write_tum(stage / "trajectory.txt", trajectory,
+                      trajectory_comments(trajectory, result.sequence.get("n_frames"), n_models))
+        for k, model in enumerate(trajectories or []):
+            if len(model):
+                write_tum(stage / "trajectories" / f"{k}.txt", model,
+                          trajectory_comments(model, result.sequence.get("n_frames"), n_models, k))
         if log:
             (stage / "log.txt").write_text(collapse_repeats(log))
         atomic_write_json(stage / "result.json", result.to_dict())
     return run_dir
+
+
+def trajectory_comments(trajectory: Trajectory, n_frames: int | None, n_models: int, index: int = 0) -> list[str]:
+    """The ``#`` lines of a run's trajectory file: which model it is and how many frames it holds."""
+    of = f" of {n_frames}" if n_frames else ""
+    if index == 0:
+        which = "model 0 (the largest" + (f" of {n_models} models; each one is in trajectories/<k>.txt)"
+                                          if n_models > 1 else ", the only model)")
+    else:
+        which = f"model {index} of {n_models} (models/{index}; largest first)"
+    return [f"{which}: {len(trajectory)}{of} frames"]
 
 
 class RunFolder:

@@ -114,11 +114,12 @@ def format_tum(trajectory: Trajectory) -> str:
     return "".join(" ".join(repr(float(v)) for v in row) + "\n" for row in data)
 
 
-def write_tum(path: str | Path, trajectory: Trajectory) -> None:
-    """Write a TUM trajectory file (atomically)."""
+def write_tum(path: str | Path, trajectory: Trajectory, comments: list[str] | tuple[str, ...] = ()) -> None:
+    """Write a TUM trajectory file (atomically); ``comments`` become ``#`` lines after the column header."""
     from wildbench.fsutil import atomic_write_text
 
-    atomic_write_text(Path(path), "# t tx ty tz qx qy qz qw (camera-to-world)\n" + format_tum(trajectory))
+    header = "".join(f"# {line}\n" for text in comments for line in str(text).splitlines())
+    atomic_write_text(Path(path), "# t tx ty tz qx qy qz qw (camera-to-world)\n" + header + format_tum(trajectory))
 
 
 def associate(t_ref: np.ndarray, t_est: np.ndarray, max_diff: float = 0.01) -> tuple[np.ndarray, np.ndarray]:

@@ -13,6 +13,7 @@ from wildbench.datasets import resolve_sequence
 from wildbench.errors import InputError
 from wildbench.execute import execute
 from wildbench.fsutil import check_writable
+from wildbench.logs import brief
 from wildbench.progress import PrintProgress
 from wildbench.run import RunFolder
 from wildbench.runner.worker import become_subreaper, descendants, kill_descendants
@@ -55,7 +56,7 @@ def run_command(method: str, sequence: str, out: Path, overrides: tuple[str, ...
     click.echo(f"{method} on {seq.name}: {result.status}, {len(result.models)} model(s), "
                f"{registered}/{len(seq)} registered, {result.wall_s:.1f} s -> {out}")
     if result.status != "ok":
-        click.echo(f"reason: {(result.error or '').splitlines()[0] if result.error else 'unknown'}", err=True)
+        click.echo(f"reason: {brief(result.error) or 'unknown'} (the whole reason: {out / 'result.json'})", err=True)
         sys.exit(1)
 
 
