@@ -677,3 +677,43 @@ def test_report_shows_the_whole_failure_reason_and_the_run_folder(tiny_sequence_
 
     failures = json.loads((out / "report" / "report.json").read_text())["failures"]
     assert failures[0][4:] == ["failed", "runs/tiny/ext/seed-0"] and "command not found" in failures[0][3]
+
+
+# --- render refuses absurd sizes up front and says what a render will take ----------------------------------
+
+
+@pytest.mark.parametrize("args", [("--frames", "100000000"), ("--frames", "100001")])
+def test_render_refuses_absurd_frame_counts_at_once(tmp_path, args):
+    import time
+
+    t0 = time.monotonic()
+    line = _one_error_line(run_cli("datasets", "render", "forward", *args, "--out", str(tmp_path / "seq")))
+    assert time.monotonic() - t0 < 15
+    assert "frames must be at most 100000" in line and args[1] in line and "on disk" in line
+    assert not (tmp_path / "seq").exists()
+
+
+def test_synth_dataset_name_refuses_absurd_frame_counts():
+    from wildbench.errors import InputError
+    from wildbench.synth.generate import RenderConfig
+
+    with pytest.raises(InputError, match="at most 100000"):
+        RenderConfig(preset="forward", frames=10**8).validate()
+    assert RenderConfig(preset="forward", frames=300).disk_bytes() == pytest.approx(243e6, rel=0.05)
+
+
+def test_render_prints_an_estimate_before_it_starts(tmp_path, monkeypatch):
+    from click.testing import CliRunner
+
+    from wildbench.cli.render_cmd import render_command
+    from wildbench.synth import generate
+
+    calls = []
+
+    def fake_render(config, progress=None, **kwargs):
+        calls.append(config)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(generate, "render_cached", fake_render)
+    result = CliRunner().invoke(render_command, ["forward", "--frames", "5000", "--size", "64x36"])
+    assert calls and "rendering 5000 frames of 64x36 at 4 spp: about 63.4 MB on disk" in result.stderr

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 from pathlib import Path
 
 import click
@@ -67,8 +68,6 @@ def render_command(preset: str, frames: str, size: str, fps: str, seed: str, spp
     Presets: forward, rotation, crowd, textureless, loop, far, drone, tour, lookalike.
     Results are cached by (preset, seed, size, frames, fps, spp, fov, generator version).
     """
-    import shutil
-
     from wildbench.progress import PrintProgress
     from wildbench.synth.generate import RenderConfig, cached_folder, copy_sequence, is_complete, render_cached
 
@@ -84,12 +83,33 @@ def render_command(preset: str, frames: str, size: str, fps: str, seed: str, spp
             return
     if force:
         shutil.rmtree(cached_folder(config), ignore_errors=True)
+    cache = cached_folder(config)
+    if not is_complete(cache, config):
+        click.echo(estimate(config, cache.parent if out is None else out), err=True)
     progress = PrintProgress(prefix=f"{preset}: ")
     folder = render_cached(config, progress=progress)
     if out is not None and out != folder:
         copy_sequence(folder, out)
         folder = out
     click.echo(f"{config.spec()} -> {folder}")
+
+
+def estimate(config, folder: Path) -> str:
+    """The line printed before a render: frames, size and about how much disk it needs (and has)."""
+    from wildbench.synth.generate import format_bytes
+
+    text = (f"rendering {config.frames} frames of {config.width}x{config.height} at {config.spp} spp: about "
+            f"{format_bytes(config.disk_bytes())} on disk; progress follows")
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    try:
+        free = shutil.disk_usage(existing).free
+    except OSError:
+        return text
+    if config.disk_bytes() > free:
+        text += f" (warning: only {format_bytes(free)} free under {existing})"
+    return text
 
 
 def register(group: click.Group) -> None:

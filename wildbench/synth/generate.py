@@ -24,6 +24,10 @@ from wildbench.sequence import Sequence, SequenceWriter
 #: Bump when anything that changes rendered output changes (part of the cache key).
 GENERATOR_VERSION = 5
 MAX_PIXELS = 4096 * 4096
+#: Most frames one render may have (10 000 s of video at 10 fps; the path, and the world along it, grow with it).
+MAX_FRAMES = 100_000
+#: Bytes one frame takes on disk per pixel: RGB and label PNGs, float32 depth (measured at 512x288).
+BYTES_PER_PIXEL = 5.5
 
 
 @dataclass(kw_only=True, frozen=True)
@@ -47,6 +51,9 @@ class RenderConfig:
             raise InputError(None, f"unknown preset {self.preset!r}; known: {', '.join(PRESETS)}")
         if int(self.frames) != self.frames or self.frames < 2:
             raise InputError(None, f"frames must be an integer >= 2, got {self.frames}")
+        if self.frames > MAX_FRAMES:
+            raise InputError(None, f"frames must be at most {MAX_FRAMES} (got {self.frames}: about "
+                                   f"{format_bytes(self.disk_bytes())} on disk)")
         if self.width < 16 or self.height < 16 or self.width * self.height > MAX_PIXELS:
             raise InputError(None, f"size {self.width}x{self.height} is invalid (each side >= 16 pixels, "
                                    f"at most {MAX_PIXELS} pixels)")
@@ -59,6 +66,10 @@ class RenderConfig:
         if self.seed < 0:
             raise InputError(None, f"seed must be >= 0, got {self.seed}")
         return self
+
+    def disk_bytes(self) -> int:
+        """About how many bytes the sequence folder takes (:data:`BYTES_PER_PIXEL`)."""
+        return int(self.frames * self.width * self.height * BYTES_PER_PIXEL)
 
     def key(self) -> str:
         """Cache key: hash of every field and :data:`GENERATOR_VERSION`."""
@@ -73,6 +84,15 @@ class RenderConfig:
         """The dataset name that resolves to this sequence (see :mod:`wildbench.synth.sources`)."""
         return (f"synth:{self.preset}?frames={self.frames}&size={self.width}x{self.height}&fps={self.fps:g}"
                 f"&seed={self.seed}&spp={self.spp}" + ("" if self.fov == 70.0 else f"&fov={self.fov:g}"))
+
+
+def format_bytes(n: float) -> str:
+    """``n`` bytes as ``12.3 GB`` (powers of 1000)."""
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if abs(n) < 1000 or unit == "PB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    return f"{n:.1f} PB"
 
 
 def synth_cache_dir(root: Path | None = None) -> Path:
@@ -121,6 +141,7 @@ def render_sequence(config: RenderConfig, out: str | Path, *, progress: Progress
 
     config.validate()
     mi = load_mitsuba()
+    progress("path", 0, 1)
     path = build_path(config.preset, frames=config.frames, fps=config.fps, seed=config.seed)
     R, t, _ = frame_poses(path, config.frames, seed=config.seed)
     progress("world", 0, 1)
