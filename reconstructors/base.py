@@ -43,9 +43,9 @@ class ReconstructionOutOfMemory(ReconstructionFailed):
     """The method (or a program it ran) could not get the memory it asked for; the run's status is ``oom``."""
 
 
-#: What programs print when an allocation fails (Python, C++, C, CUDA/PyTorch).
-OUT_OF_MEMORY_PATTERN = re.compile(r"\bMemoryError\b|std::bad_alloc|Cannot allocate memory|\bout of memory\b",
-                                   re.IGNORECASE)
+#: What programs print when an allocation of host memory fails (Python, C++, C's ENOMEM).  A GPU's
+#: "CUDA out of memory" is not among them: a larger memory limit does not help it, the run is ``failed``.
+OUT_OF_MEMORY_PATTERN = re.compile(r"\bMemoryError\b|std::bad_alloc|Cannot allocate memory")
 
 
 def out_of_memory_line(text: str) -> str | None:
