@@ -5,7 +5,10 @@ Dask workers execute.  It starts :mod:`wildbench.runner.worker` in a new
 session, watches its wall time and the summed RSS of its process tree
 (psutil), and whatever happens leaves a complete run folder: the worker's
 own, or one written here with status ``failed`` (crash, Python error outside
-the method, a signal), ``timeout`` or ``oom`` and the tail of the log.  Only
+the method, a signal), ``timeout``, ``oom`` (over the limit, a MemoryError,
+or a SIGKILL from outside with signs of the kernel's out-of-memory killer)
+or ``killed`` (any other SIGKILL from outside) and the tail of the log.
+Programs of the run that left its process tree are ended too.  Only
 an interruption (Ctrl-C, cancel) leaves no run folder, so that the run is
 redone on resume.
 """
