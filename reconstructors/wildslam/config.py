@@ -35,6 +35,10 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     calib: Literal["auto", "sequence", "images"] = field(default="auto", metadata=_h(
         "intrinsics: auto (sequence.json when it has them, else self-calibration from the images, paper "
         "Sec. III-A), sequence (sequence.json, required), images (always self-calibrate: the ablation)"))
+    threads: int = field(default=2, metadata=_h(
+        "threads of the VO passes: 1 = everything in line; 2 or more (default 2) = the next read_ahead frames are "
+        "read (decoded, masked, depth prior) on a second thread while the VO tracks; the results are the same"))
+    read_ahead: int = field(default=4, metadata=_h("frames read ahead of the VO when threads >= 2 (default 4)"))
     working_size: str = field(default="512x288", metadata=_h(
         "image size the VO works at: every frame is scaled (keeping its aspect ratio, never enlarged) to the "
         "pixel count of WIDTHxHEIGHT, so that its pixel thresholds mean the same whatever the input size "
@@ -285,5 +289,7 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
             raise ValueError("depth_weight must be >= 0")
         if not 0.0 <= self.motion_damping <= 1.0:
             raise ValueError("motion_damping must be in [0, 1]")
+        if self.threads < 1 or self.read_ahead < 1:
+            raise ValueError("threads and read_ahead must be >= 1")
         if not self.pnp_max_jump > 0:
             raise ValueError("pnp_max_jump must be > 0")

@@ -28,6 +28,7 @@ from reconstructors.wildslam.frontend import make_estimator
 from reconstructors.wildslam.bridge import BridgeOptions, Track, bridge
 from reconstructors.wildslam.loops import LoopCloser
 from reconstructors.wildslam.merge import MergeOptions, merge_tracks
+from reconstructors.wildslam.reader import Prefetcher, ThreadStopwatch
 from reconstructors.wildslam.relocalize import RelocalizeOptions, Relocalizer
 from reconstructors.wildslam.sweep import FrameInput, FrameOutcome, PassModel, PassResult, track_frames
 from reconstructors.wildslam.working import working_frame
@@ -89,7 +90,9 @@ class WildSlamReconstructor(Reconstructor):
 
     def _reconstruct(self, sequence: Sequence, workdir: Path, seed: int, progress: Progress) -> ReconstructionOutput:
         cfg: WildSlamConfig = self.config  # type: ignore[assignment]
-        timer = LightStopwatch()
+        # with a reader thread, every stage counts its own thread's CPU (process CPU would count both threads)
+        timer = LightStopwatch() if cfg.threads < 2 else ThreadStopwatch()
+        reader_timer = timer if cfg.threads < 2 else ThreadStopwatch()
         n = len(sequence)
         if n < cfg.init_frames:
             raise ReconstructionFailed(f"the sequence has {n} frames, fewer than init_frames={cfg.init_frames} "
@@ -127,14 +130,14 @@ class WildSlamReconstructor(Reconstructor):
         frames_without_depth: set[int] = set()
 
         def read(f: int) -> FrameInput:
-            with timer.stage("read"):
+            with reader_timer.stage("read"):
                 image = sequence.read_image(f, gray=True)
                 mask = masks(f) if masks is not None else None
             if mask is None and prior_masks:  # all-masked frame (the provider warned)
                 return FrameInput(image=None, mask=None, depth=None, skip="mask keeps no pixel")
             depth = None
             if depth_source is not None:
-                with timer.stage("depth_prior"):
+                with reader_timer.stage("depth_prior"):
                     depth = depth_source.depth_or_none(f, intr)
                 if depth is None:
                     frames_without_depth.add(f)
@@ -165,22 +168,32 @@ class WildSlamReconstructor(Reconstructor):
                                     min_inlier_ratio=cfg.relocalize_min_inlier_ratio, max_error_px=cfg.outlier_px)
         relocalizer = partial(Relocalizer, options) if cfg.relocalize == "on" else None
 
-        t0 = time.perf_counter()
-        forward = track_frames(np.arange(n), read, lambda: new_vo(np.arange(n), loops=True), progress,
-                               offered=offered, relocalize=relocalizer, relocalize_frames=cfg.relocalize_frames)
-        vo_fps = round(n / max(time.perf_counter() - t0, 1e-9), 2)
-        tracks = [Track.of(m) for m in forward.models]
-        merges: list[dict] = []
-        backward_passes: list[dict] = []
-        outcomes = dict(forward.outcomes)
-        if cfg.backward == "on" and tracks:
-            def run_backward(order: np.ndarray) -> PassResult:
-                with timer.stage("backward"):
-                    return track_frames(order, read, lambda: new_vo(order, loops=False), progress,
-                                        stage="wildslam/backward", relocalize=relocalizer,
-                                        relocalize_frames=cfg.relocalize_frames)
+        prefetcher = Prefetcher(read, timer) if cfg.threads >= 2 else None
+        frame_input = prefetcher if prefetcher is not None else read
+        passes = dict(prefetch=prefetcher.prefetch if prefetcher is not None else None, ahead=cfg.read_ahead,
+                      relocalize=relocalizer, relocalize_frames=cfg.relocalize_frames)
+        try:
+            t0 = time.perf_counter()
+            forward = track_frames(np.arange(n), frame_input, lambda: new_vo(np.arange(n), loops=True), progress,
+                                   offered=offered, **passes)
+            vo_fps = round(n / max(time.perf_counter() - t0, 1e-9), 2)
+            tracks = [Track.of(m) for m in forward.models]
+            merges: list[dict] = []
+            backward_passes: list[dict] = []
+            outcomes = dict(forward.outcomes)
+            if cfg.backward == "on" and tracks:
+                def run_backward(order: np.ndarray) -> PassResult:
+                    with timer.stage("backward"):
+                        return track_frames(order, frame_input, lambda: new_vo(order, loops=False), progress,
+                                            stage="wildslam/backward", **passes)
 
-            tracks, merges, backward_passes = bridge(tracks, run_backward, BridgeOptions(overlap=cfg.backward_overlap))
+                tracks, merges, backward_passes = bridge(tracks, run_backward,
+                                                         BridgeOptions(overlap=cfg.backward_overlap))
+        finally:
+            if prefetcher is not None:
+                prefetcher.close()
+                for st in reader_timer.stages:
+                    timer.add(st.name, st.wall_s, st.cpu_s)
         merge_attempts: list[dict] = []
         if cfg.merge == "on" and len(tracks) > 1:
             with timer.stage("merge"):

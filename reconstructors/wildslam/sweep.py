@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from itertools import islice
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING, Callable, Iterable
 
 import numpy as np
 
@@ -85,7 +86,8 @@ class _LostRun:
 def track_frames(order: np.ndarray, read: Callable[[int], FrameInput], new_vo: Callable[[], "PatchVO"],
                  progress: Progress, stage: str = "wildslam",
                  offered: Callable[["PatchVO", int, FrameInput], None] | None = None,
-                 relocalize: Callable[[], "Relocalizer"] | None = None, relocalize_frames: int = 0) -> PassResult:
+                 relocalize: Callable[[], "Relocalizer"] | None = None, relocalize_frames: int = 0,
+                 prefetch: Callable[[Iterable[int]], None] | None = None, ahead: int = 4) -> PassResult:
     """Run the VO over the sequence frames ``order`` (see module doc).
 
     ``read(frame)`` gives a frame's input, ``new_vo()`` a fresh model, ``offered(vo, position, frame_input)``
@@ -93,7 +95,8 @@ def track_frames(order: np.ndarray, read: Callable[[int], FrameInput], new_vo: C
     factory of :class:`~reconstructors.wildslam.relocalize.Relocalizer`), a model that lost tracking first
     tries to relocalise each of the next ``relocalize_frames`` usable frames against its recent keyframes and
     goes on from the first that succeeds; only when all fail does a new model start, from the frame where
-    tracking was lost (those frames are offered to it again).
+    tracking was lost (those frames are offered to it again).  ``prefetch(frames)`` (optional) is told the next
+    ``ahead`` frames to be read before each frame is read (:class:`~reconstructors.wildslam.reader.Prefetcher`).
     """
     from reconstructors.wildslam.vo import TrackingLost
 
@@ -162,6 +165,8 @@ def track_frames(order: np.ndarray, read: Callable[[int], FrameInput], new_vo: C
     while queue:
         i = queue.popleft()
         f = int(order[i])
+        if prefetch is not None:
+            prefetch([int(order[p]) for p in islice(queue, ahead)])
         fi = read(f)
         if fi.skip:
             out.outcomes[f] = FrameOutcome(kind="unusable", reason=fi.skip)
