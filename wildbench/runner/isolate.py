@@ -66,8 +66,14 @@ class ProcessTree:
     """
 
     def __init__(self, pid: int):
+        import psutil
+
         self.pid = pid
         self.seen: dict[int, Any] = {}  # pid -> psutil.Process (keeps the creation time: no pid reuse)
+        try:
+            self.seen[pid] = psutil.Process(pid)  # before it can be reaped: this is the worker itself
+        except psutil.Error:
+            pass
 
     def measure(self) -> int:
         """Summed RSS (bytes) of the worker and its descendants now; remembers the descendants."""
@@ -104,7 +110,9 @@ class ProcessTree:
         """SIGKILL the worker, its descendants and every leftover; returns the pids of the leftovers killed."""
         import psutil
 
-        kill_tree(self.pid)
+        root = self.seen.get(self.pid)
+        if root is not None and root.is_running():  # still the worker (its pid was not reaped and reused)
+            kill_tree(self.pid)
         killed = []
         for proc in self.leftovers():
             try:
