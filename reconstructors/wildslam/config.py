@@ -109,6 +109,9 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "rotation preset 19 of 98 mature edges gave a consistent pose 46 deg off, which PnP took).  Rotation "
         "preset, 100 frames 256x144, seeds 0-2, Sim(3) ATE: 1.84/11.13/0.72 % before, 0.82/2.25/0.67 % with "
         "it; forward/loop/crowd/drone/far unchanged"))
+    pnp_far_factor: float = field(default=2.0, metadata=_h(
+        "PnP leaves out patches whose inverse depth is within this factor of the BA's floor (their depth was "
+        "never estimated, and they fit any translation); 0 = use every patch (default 2)"))
     pnp_max_jump: float = field(default=10.0, metadata=_h(
         "a PnP pose further than this many recent keyframe steps from the motion-model prediction is refused "
         "and the prediction kept for the BA (default 10, the break test's ratio)"))
@@ -291,5 +294,7 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
             raise ValueError("motion_damping must be in [0, 1]")
         if self.threads < 1 or self.read_ahead < 1:
             raise ValueError("threads and read_ahead must be >= 1")
+        if self.pnp_far_factor < 0:
+            raise ValueError("pnp_far_factor must be >= 0")
         if not self.pnp_max_jump > 0:
             raise ValueError("pnp_max_jump must be > 0")

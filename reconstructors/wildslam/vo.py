@@ -45,10 +45,6 @@ class LightStopwatch(Stopwatch):
             self.add(name, time.perf_counter() - wall0, time.process_time() - cpu0)
 
 
-#: PnP leaves out patches whose inverse depth is within this factor of the BA's floor (depth not estimated).
-FAR_FACTOR = 2.0
-
-
 class TrackingLost(Exception):
     """The current model cannot continue; ``reason`` says why."""
 
@@ -318,7 +314,7 @@ class PatchVO:
         cfg, g = self.cfg, self.graph
         # a patch the BA pushed to its inverse-depth floor fits any translation: with many of them RANSAC
         # takes a wild translation that only those far patches support (a 250x step on a turn, measured)
-        sel = (g.e_frame == f) & (g.e_weight > 0) & (g.inv_depth[g.e_patch] > FAR_FACTOR * ba.BAOptions.min_inv_depth)
+        sel = (g.e_frame == f) & (g.e_weight > 0) & (g.inv_depth[g.e_patch] > cfg.pnp_far_factor * ba.BAOptions.min_inv_depth)
         if hosts_before is not None:
             sel &= g.host(g.e_patch) < hosts_before
         # first only patches whose depth rests on several observations (a fresh patch's depth is still close

@@ -101,6 +101,40 @@ def test_bench_vo_throughput_512x288(benchmark, base_room, tmp_path):
 
 
 @pytest.mark.benchmark
+@pytest.mark.timeout(3600)
+def test_bench_reader_thread_speedup(benchmark, base_room, tmp_path):
+    """Wall time of the VO passes (refine=off) with frames read in line (threads=1) against read ahead on a
+    second thread (threads=2, default), same process, classical masks (their HOG runs on every frame):
+    prints the ratio; the poses must be identical."""
+    import numpy as np
+
+    from reconstructors.wildslam.config import WildSlamConfig
+    from reconstructors.wildslam.slam import WildSlamReconstructor
+    from wildbench.progress import null_progress
+    from wildbench.sequence import Sequence
+
+    seq = Sequence.load(_long_sequence(base_room, 200, tmp_path / "room200"))
+
+    def run(threads: int):
+        t0 = time.perf_counter()
+        out = WildSlamReconstructor(WildSlamConfig(threads=threads, refine="off")).reconstruct(
+            seq, tmp_path / f"t{threads}", 0, null_progress)
+        return time.perf_counter() - t0, out
+
+    def both():
+        (w1, o1), (w2, o2) = run(1), run(2)
+        return w1, w2, o1, o2
+
+    w1, w2, o1, o2 = benchmark.pedantic(both, rounds=1, iterations=1)
+    stages = {s.name: round(s.wall_s, 1) for s in o2.stages}
+    benchmark.extra_info.update({"wall_threads1_s": w1, "wall_threads2_s": w2, "speedup": w1 / w2})
+    print(f"\nwildslam 200 frames 512x288: threads=1 {w1:.1f} s, threads=2 {w2:.1f} s wall, speedup {w1 / w2:.2f}x; "
+          f"threads=2 stages {stages}")
+    assert all(np.array_equal(a.cam_from_world().matrix(), b.cam_from_world().matrix())
+               for a, b in zip(o1.reconstructions[0].images.values(), o2.reconstructions[0].images.values()))
+
+
+@pytest.mark.benchmark
 @pytest.mark.timeout(7200)
 @pytest.mark.parametrize("frames", [int(x) for x in os.environ.get("WILDSLAM_BENCH_LENGTHS", "500,2000").split(",")])
 def test_bench_vo_memory_vs_length(benchmark, base_room, tmp_path, frames):
