@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 import pytest
 
 from reconstructors.wildslam.config import WildSlamConfig
-from reconstructors.wildslam.reader import Prefetcher, ThreadStopwatch
+from reconstructors.wildslam.reader import Prefetcher
 from reconstructors.wildslam.slam import WildSlamReconstructor
 from wildbench.colmap_model import model_poses
 from wildbench.progress import null_progress
 from wildbench.sequence import Sequence
+from wildbench.timing import Stopwatch
 
 
 def test_prefetcher_reads_on_one_worker_thread_and_raises_in_the_caller():
@@ -25,7 +27,7 @@ def test_prefetcher_reads_on_one_worker_thread_and_raises_in_the_caller():
             raise ValueError("frame 7 is corrupt")
         return 10 * f
 
-    timer = ThreadStopwatch()
+    timer = Stopwatch(time.thread_time)
     with Prefetcher(read, timer) as reader:
         reader.prefetch([1, 2, 3])
         assert [reader(f) for f in (1, 2, 3, 4)] == [10, 20, 30, 40]

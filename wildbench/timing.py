@@ -6,7 +6,7 @@ import resource
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Iterator
+from typing import Callable, Iterator
 
 
 @dataclass(kw_only=True)
@@ -33,18 +33,24 @@ def peak_rss_children_mb() -> float:
 
 
 class Stopwatch:
-    """Collects :class:`StageTiming` entries; a stage entered twice accumulates."""
+    """Collects :class:`StageTiming` entries; a stage entered twice accumulates.
 
-    def __init__(self) -> None:
+    CPU seconds come from ``cpu_clock``: by default this process and its finished children (``getrusage``);
+    ``time.process_time`` is cheaper where a stage is entered many times a second and starts no child,
+    ``time.thread_time`` counts only the calling thread (stages timed on two threads at once).
+    """
+
+    def __init__(self, cpu_clock: Callable[[], float] | None = None) -> None:
         self._stages: dict[str, StageTiming] = {}
+        self._cpu = cpu_clock or _cpu_seconds
 
     @contextmanager
     def stage(self, name: str) -> Iterator[None]:
-        wall0, cpu0 = time.perf_counter(), _cpu_seconds()
+        wall0, cpu0 = time.perf_counter(), self._cpu()
         try:
             yield
         finally:
-            self.add(name, time.perf_counter() - wall0, _cpu_seconds() - cpu0)
+            self.add(name, time.perf_counter() - wall0, self._cpu() - cpu0)
 
     def add(self, name: str, wall_s: float, cpu_s: float) -> None:
         if name in self._stages:

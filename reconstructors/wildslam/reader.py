@@ -5,31 +5,17 @@ state, and its heavy parts (OpenCV's HOG, image decoding) release the GIL, so wi
 :class:`Prefetcher` reads the next frames of a pass while the VO tracks the current one.  Every read goes
 through its one worker thread, in the order asked for, so a mask provider is never called from two threads at
 once, and results are the same as reading in line.  Its stages are timed with the worker thread's own CPU
-clock (:class:`ThreadStopwatch`); the time the VO spent waiting for a frame is the stage ``read_wait``.
+clock (``Stopwatch(time.thread_time)``); the time the VO spent waiting for a frame is the stage ``read_wait``.
 """
 
 from __future__ import annotations
 
-import time
 from concurrent.futures import Future, ThreadPoolExecutor
-from contextlib import contextmanager
-from typing import Callable, Generic, Iterable, Iterator, TypeVar
+from typing import Callable, Generic, Iterable, TypeVar
 
 from wildbench.timing import Stopwatch
 
 T = TypeVar("T")
-
-
-class ThreadStopwatch(Stopwatch):
-    """A :class:`Stopwatch` whose CPU seconds are the calling thread's (``time.thread_time``)."""
-
-    @contextmanager
-    def stage(self, name: str) -> Iterator[None]:
-        wall0, cpu0 = time.perf_counter(), time.thread_time()
-        try:
-            yield
-        finally:
-            self.add(name, time.perf_counter() - wall0, time.thread_time() - cpu0)
 
 
 class Prefetcher(Generic[T]):

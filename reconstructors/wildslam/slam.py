@@ -28,7 +28,8 @@ from reconstructors.wildslam.frontend import make_estimator
 from reconstructors.wildslam.bridge import BridgeOptions, Track, bridge
 from reconstructors.wildslam.loops import LoopCloser
 from reconstructors.wildslam.merge import MergeOptions, merge_tracks
-from reconstructors.wildslam.reader import Prefetcher, ThreadStopwatch
+from reconstructors.wildslam.reader import Prefetcher
+from wildbench.timing import Stopwatch
 from reconstructors.wildslam.relocalize import RelocalizeOptions, Relocalizer
 from reconstructors.wildslam.sweep import FrameInput, FrameOutcome, PassModel, PassResult, track_frames
 from reconstructors.wildslam.working import working_frame
@@ -36,7 +37,7 @@ from wildbench.colmap_model import build_reconstruction, image_name
 from wildbench.progress import Progress
 from wildbench.sequence import Sequence
 from wildbench.errors import ConfigError, InputError
-from reconstructors.wildslam.vo import LightStopwatch, PatchVO, VOStats
+from reconstructors.wildslam.vo import PatchVO, VOStats
 
 #: A mask provider: frame index -> boolean keep-mask (True = usable) or None.
 MaskProvider = Callable[[int], "np.ndarray | None"]
@@ -90,9 +91,9 @@ class WildSlamReconstructor(Reconstructor):
 
     def _reconstruct(self, sequence: Sequence, workdir: Path, seed: int, progress: Progress) -> ReconstructionOutput:
         cfg: WildSlamConfig = self.config  # type: ignore[assignment]
-        # with a reader thread, every stage counts its own thread's CPU (process CPU would count both threads)
-        timer = LightStopwatch() if cfg.threads < 2 else ThreadStopwatch()
-        reader_timer = timer if cfg.threads < 2 else ThreadStopwatch()
+        # process CPU is cheap to read and exact in line; with a reader thread each thread counts its own
+        timer = Stopwatch(time.process_time if cfg.threads < 2 else time.thread_time)
+        reader_timer = timer if cfg.threads < 2 else Stopwatch(time.thread_time)
         n = len(sequence)
         if n < cfg.init_frames:
             raise ReconstructionFailed(f"the sequence has {n} frames, fewer than init_frames={cfg.init_frames} "

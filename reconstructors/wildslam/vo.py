@@ -13,9 +13,8 @@ tracked raises :class:`TrackingLost`; what happens then (relocalisation, a new m
 
 
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Callable, Iterator
+from typing import Any, Callable
 
 import cv2
 import numpy as np
@@ -29,20 +28,6 @@ from reconstructors.wildslam.graph import Edges, PatchGraph
 from reconstructors.wildslam.lie import interpolate, relative, se3_exp, se3_log, so3_exp, so3_log
 from wildbench.timing import Stopwatch
 
-
-
-class LightStopwatch(Stopwatch):
-    """A :class:`Stopwatch` whose stages read ``time.process_time`` (this process's CPU clock; the VO starts
-    no child processes) instead of two ``getrusage`` calls, which get slow on a loaded machine with many
-    OpenCV threads and are entered several times per frame here."""
-
-    @contextmanager
-    def stage(self, name: str) -> Iterator[None]:
-        wall0, cpu0 = time.perf_counter(), time.process_time()
-        try:
-            yield
-        finally:
-            self.add(name, time.perf_counter() - wall0, time.process_time() - cpu0)
 
 
 class TrackingLost(Exception):
@@ -73,7 +58,7 @@ class PatchVO:
         self.graph = PatchGraph(n_frames=n_frames, n_patches=cfg.n_patches, patch_size=cfg.patch_size,
                                 appearance_size=cfg.appearance_size, K=K, width=width, height=height)
         self.estimator = estimator
-        self.timer = timer or LightStopwatch()
+        self.timer = timer or Stopwatch(time.process_time)
         self.initialized = False
         self.stats = VOStats()
         #: Optional per-patch inverse-depth prior for the BA (part 2's depth-regularised BA, paper Eq. 2):
