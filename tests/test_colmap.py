@@ -298,7 +298,9 @@ def test_single_thread_runs_are_repeatable(method, tmp_path):
 
 @pytest.mark.slow
 def test_forward_preset_one_model_accurate(synth_sequence, tmp_path):
-    """Both mappers: >= 95 % of the frames in one model, Sim(3) ATE < 1 % of the path length.
+    """Both mappers: >= 95 % of the frames in one model, Sim(3) ATE < 1 % of the path length, with the rendered
+    masks (``use_masks=true``: this checks the wrappers, not the baselines' real-video condition, which the CI
+    gate records with ``use_masks=auto``).
 
     ``colmap`` runs end to end; ``glomap`` maps the same database (the same features and matches, as
     the baselines share them) to save a second extraction and matching; its full run is covered by
@@ -308,7 +310,8 @@ def test_forward_preset_one_model_accurate(synth_sequence, tmp_path):
 
     seq = Sequence.load(synth_sequence("forward", frames=100, size=(512, 288)))
     progress = Recorder()
-    result = execute(registry.build("colmap", {}), seq, tmp_path / "run", progress=progress, keep_work=True)
+    result = execute(registry.build("colmap", {"use_masks": "true"}), seq, tmp_path / "run", progress=progress,
+                     keep_work=True)
     workdir = Path(result.details["workdir"])
     try:
         assert result.status == "ok", result.error
@@ -326,7 +329,7 @@ def test_forward_preset_one_model_accurate(synth_sequence, tmp_path):
         assert list(camera.params) == pytest.approx(result.details["initial_camera"]["params"])  # kept fixed
 
         prepared = prepared_from_database(seq, workdir / "database.db", result.details)
-        glomap = registry.build("glomap", {})
+        glomap = registry.build("glomap", {"use_masks": "true"})
         (tmp_path / "glomap").mkdir()
         glomap_progress = Recorder()
         out = glomap.map_prepared(prepared, tmp_path / "glomap", 0, glomap_progress, Stopwatch(),
