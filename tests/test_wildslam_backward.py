@@ -150,7 +150,7 @@ def test_the_self_calibration_model_starts_a_pan_that_two_view_cannot(pan_then_w
     assert start["method"] == "sfm" and start["start_frame"] == 0 and "two-view: median parallax" in start["note"]
     assert details["frames_per_model"] == [PAN + WALK]
     flat = evaluate_run(tmp_path / "sfm").to_flat()
-    assert flat["n_breaks"] == 0 and flat["ate_rmse_pct_path"] < 3.0  # 0.8 % measured
+    assert flat["n_breaks"] == 0 and flat["ate_rmse_pct_path"] < 3.0  # 2.3 % measured (single-threaded calibration)
 
 
 def test_init_sfm_without_a_self_calibration_fails_with_the_reason(tmp_path):

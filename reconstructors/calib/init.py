@@ -118,7 +118,8 @@ class CalibConfig:
     fov_prior_deg: float = field(default=65.0, metadata={"help": "fallback field of view on the longer side"})
     view_graph_calibration: bool = field(default=True, metadata={
         "help": "estimate focal priors from fundamental matrices (pycolmap.calibrate_view_graph) before GLOMAP"})
-    num_threads: int = field(default=2, metadata={"help": "threads for SIFT, matching and mapping"})
+    num_threads: int = field(default=1, metadata={"help": (
+        "threads for SIFT, matching and mapping (default 1: multi-threaded COLMAP/GLOMAP is not deterministic)")})
 
     def __post_init__(self) -> None:
         if self.n_init < 2:
