@@ -57,20 +57,21 @@ class Relocalizer:
 
     def _keyframe_features(self, graph: PatchGraph, k: int) -> Features:
         if k not in self._features:
-            self._features[k] = Features.from_gray(_gray_uint8(graph.images[k]), self.options.verify)
+            self._features[k] = Features.from_gray(graph.images[k], self.options.verify)
         return self._features[k]
 
     def __call__(self, graph: PatchGraph, image: np.ndarray,
                  mask: np.ndarray | None = None) -> tuple[Relocalization | None, str]:
-        """Pose of ``image`` in the model of ``graph``, or None and why not."""
+        """Pose of ``image`` (the VO's grey uint8 frame) in the model of ``graph``, or None and why not."""
         opt = self.options
         candidates = [k for k in graph.keyframes[-opt.keyframes:] if k in graph.images]
         if not candidates:
             return None, "no keyframe image left to relocalise against"
-        query = Features.from_gray(_gray_uint8(image), opt.verify)
+        query = Features.from_gray(image, opt.verify)
         if mask is not None and len(query.points):
             keep = _inside_mask(query.points, mask)
             query = Features(points=query.points[keep], descriptors=query.descriptors[keep])
+        fx, fy, cx, cy = graph.K[0, 0], graph.K[1, 1], graph.K[0, 2], graph.K[1, 2]
         pixels, points, used = [], [], []
         for k in candidates:
             pq, pk = match_features(query, self._keyframe_features(graph, k), opt.verify)
@@ -80,7 +81,6 @@ class Relocalizer:
             ok = np.isfinite(z) & (z > 0)
             if not ok.any():
                 continue
-            fx, fy, cx, cy = graph.K[0, 0], graph.K[1, 1], graph.K[0, 2], graph.K[1, 2]
             Xc = np.stack([(pk[ok, 0] - cx) / fx * z[ok], (pk[ok, 1] - cy) / fy * z[ok], z[ok]], axis=1)
             points.append((Xc - graph.t[k]) @ graph.R[k])  # camera k -> world: R^T (X - t)
             pixels.append(pq[ok])
@@ -102,15 +102,6 @@ class Relocalizer:
                                           rvec, tvec)
         return Relocalization(R=cv2.Rodrigues(rvec)[0], t=tvec.ravel(), keyframes=used, correspondences=n,
                               inliers=n_in), ""
-
-
-def _gray_uint8(image: np.ndarray) -> np.ndarray:
-    """A grey uint8 view of the VO's image (grey or colour, uint8 or float in [0, 1] or [0, 255])."""
-    img = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
-    if img.dtype == np.uint8:
-        return img
-    scale = 255.0 if float(np.nanmax(img)) <= 1.0 else 1.0
-    return np.clip(img * scale, 0, 255).astype(np.uint8)
 
 
 def _inside_mask(points: np.ndarray, mask: np.ndarray) -> np.ndarray:

@@ -80,7 +80,6 @@ class _LostRun:
 
     positions: list[int]
     reason: str
-    attempts: list[str] = field(default_factory=list)
 
 
 def track_frames(order: np.ndarray, read: Callable[[int], FrameInput], new_vo: Callable[[], "PatchVO"],
@@ -139,6 +138,19 @@ def track_frames(order: np.ndarray, read: Callable[[int], FrameInput], new_vo: C
         queue.extendleft(reversed(lost.positions))
         vo, lost = None, None
 
+    def withdraw(v: PatchVO, i: int) -> None:
+        """Position ``i`` raised TrackingLost while ``v`` took it: it leaves the model again."""
+        v.graph.forget(i)
+        seen[id(v)].remove(int(order[i]))
+
+    def relocalize_or_give_up(i: int, fi: FrameInput) -> None:
+        """One relocalisation attempt of the lost run; the run ends on success or after ``relocalize_frames``."""
+        nonlocal lost
+        if try_relocalize(i, fi):
+            lost = None
+        elif len(lost.positions) >= relocalize_frames:
+            give_up()
+
     def try_relocalize(i: int, fi: FrameInput) -> bool:
         """Relocalise position ``i`` into the lost model and track it from there; whether it entered."""
         assert vo is not None and lost is not None and relocalizer is not None
@@ -148,11 +160,9 @@ def track_frames(order: np.ndarray, read: Callable[[int], FrameInput], new_vo: C
             try:
                 offer(vo, i, fi, hint=(found.R, found.t))
             except TrackingLost as again:
-                vo.graph.forget(i)
-                seen[id(vo)].remove(f)
+                withdraw(vo, i)
                 found, why = None, f"relocalised by PnP, then {again.reason}"
         if found is None:
-            lost.attempts.append(why)
             lost.positions.append(i)
             out.outcomes[f] = FrameOutcome(kind="tracking_lost", reason=(
                 f"{lost.reason}; not relocalised: {why}"))
@@ -171,10 +181,7 @@ def track_frames(order: np.ndarray, read: Callable[[int], FrameInput], new_vo: C
         if fi.skip:
             out.outcomes[f] = FrameOutcome(kind="unusable", reason=fi.skip)
         elif lost is not None:
-            if try_relocalize(i, fi):
-                lost = None
-            elif len(lost.positions) >= relocalize_frames:
-                give_up()
+            relocalize_or_give_up(i, fi)
         else:
             if vo is None:
                 vo = new_vo()
@@ -183,15 +190,11 @@ def track_frames(order: np.ndarray, read: Callable[[int], FrameInput], new_vo: C
             except TrackingLost as lost_now:
                 out.last_error = lost_now.reason
                 if vo.initialized:  # relocalise, or the model ends before this frame and a new one starts with it
-                    vo.graph.forget(i)
-                    seen[id(vo)].remove(f)
+                    withdraw(vo, i)
                     lost = _LostRun(positions=[], reason=lost_now.reason)
                     if relocalize is not None and relocalize_frames > 0:
                         relocalizer = relocalize()
-                        if try_relocalize(i, fi):
-                            lost = None
-                        elif len(lost.positions) >= relocalize_frames:
-                            give_up()
+                        relocalize_or_give_up(i, fi)
                     else:
                         lost.positions.append(i)
                         give_up()

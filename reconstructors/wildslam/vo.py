@@ -26,6 +26,7 @@ from reconstructors.wildslam.frontend.base import CorrespondenceEstimator
 from reconstructors.wildslam.frontend.patches import sample_patches, select_patches
 from reconstructors.wildslam.graph import Edges, PatchGraph
 from reconstructors.wildslam.lie import interpolate, relative, se3_exp, se3_log, so3_exp, so3_log
+from wildbench.geometry import camera_centers
 from wildbench.timing import Stopwatch
 
 
@@ -335,7 +336,7 @@ class PatchVO:
         recent = kf[-11:]
         if len(recent) < 3:
             return False
-        centres = np.einsum("nji,nj->ni", g.R[recent], -g.t[recent])
+        centres = camera_centers(g.R[recent], g.t[recent])
         mean_step = float(np.mean(np.linalg.norm(np.diff(centres, axis=0), axis=1)))
         if mean_step <= 0.0:
             return False
