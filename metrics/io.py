@@ -13,7 +13,10 @@ In memory every trajectory is a :class:`wildbench.trajectory.Trajectory`
 Association (:func:`associate`) follows evo's ``associate_trajectories``: the
 trajectory with fewer poses drives, each of its stamps takes the nearest stamp
 of the other within ``max_diff`` (default 0.01 s; a tie goes to the earlier
-stamp).  Every problem raises :class:`wildbench.errors.InputError` naming the file.
+stamp).  Files whose timestamps repeat or go back are read in file order with
+``strict=False`` and matched as evo matches them (repeated stamps: the last of
+those below or the first of those above; stamps out of order: evo's linear
+search, the first nearest).  Every problem raises :class:`wildbench.errors.InputError` naming the file.
 """
 
 from __future__ import annotations
@@ -78,8 +81,9 @@ def read_kitti(path: str | Path) -> Trajectory:
     return Trajectory(timestamps=np.arange(len(M), dtype=np.float64), R=R, t=t)
 
 
-def read_euroc(path: str | Path) -> Trajectory:
-    """Read EuRoC csv ground truth (timestamps in nanoseconds, quaternion ``w x y z``)."""
+def read_euroc(path: str | Path, *, strict: bool = True) -> Trajectory:
+    """Read EuRoC csv ground truth (timestamps in nanoseconds, quaternion ``w x y z``); ``strict=False`` keeps
+    repeated or decreasing timestamps in file order, as evo does."""
     path = Path(path)
     data, numbers = _rows(_read_text(path), path, ",", 8, False, "at least 8 comma-separated numbers")
     q_wxyz = data[:, 4:8]
@@ -88,7 +92,8 @@ def read_euroc(path: str | Path) -> Trajectory:
         bad = int(np.argmax(np.abs(norms - 1.0) > QUAT_TOLERANCE))
         raise InputError(path, f"line {numbers[bad]}: quaternion norm {norms[bad]:.6f} is not 1")
     stamps = data[:, 0] / 1e9
-    check_increasing(stamps, numbers, path)
+    if strict:
+        check_increasing(stamps, numbers, path)
     q_xyzw = quat_wxyz_to_xyzw(q_wxyz / norms[:, None])
     R, t = tum_to_w2c(data[:, 1:4], q_xyzw)
     return Trajectory(timestamps=stamps, R=R, t=t)
@@ -112,17 +117,21 @@ def detect_format(path: str | Path) -> str:
     raise InputError(path, "empty trajectory file (no poses)")
 
 
-def read_trajectory(path: str | Path, fmt: str = "tum", *, min_poses: int = 2) -> Trajectory:
-    """Read a trajectory file in ``fmt`` (``tum``, ``kitti``, ``euroc`` or ``auto``)."""
+def read_trajectory(path: str | Path, fmt: str = "tum", *, min_poses: int = 2, strict: bool = True) -> Trajectory:
+    """Read a trajectory file in ``fmt`` (``tum``, ``kitti``, ``euroc`` or ``auto``).
+
+    ``strict=False`` accepts timestamps that repeat or go back (kept in file order, as evo reads them);
+    :func:`associate` then matches them as evo does.
+    """
     path = Path(path)
     if fmt == "auto":
         fmt = detect_format(path)
     if fmt == "tum":
-        traj = parse_tum(_read_text(path), path)
+        traj = parse_tum(_read_text(path), path, strict=strict)
     elif fmt == "kitti":
         traj = read_kitti(path)
     elif fmt == "euroc":
-        traj = read_euroc(path)
+        traj = read_euroc(path, strict=strict)
     else:
         raise InputError(path, f"unknown trajectory format {fmt!r}; known: {', '.join(FORMATS)}, auto")
     if len(traj) < min_poses:
@@ -159,12 +168,28 @@ def write_trajectory(path: str | Path, trajectory: Trajectory, fmt: str = "tum")
     writers[fmt](path, trajectory)
 
 
+def _nearest_linear(short: np.ndarray, long: np.ndarray, max_diff: float) -> tuple[np.ndarray, np.ndarray]:
+    """evo's linear matching for unsorted ``long`` stamps: the first nearest stamp, within ``max_diff``."""
+    chunk = max(1, 4_000_000 // len(long))
+    picked, keep = [], []
+    for start in range(0, len(short), chunk):
+        diffs = np.abs(long[None, :] - short[start:start + chunk, None])
+        best = np.argmin(diffs, axis=1)
+        picked.append(best)
+        keep.append(diffs[np.arange(len(best)), best] <= max_diff)
+    best, ok = np.concatenate(picked), np.concatenate(keep)
+    return np.nonzero(ok)[0].astype(np.int64), best[ok].astype(np.int64)
+
+
 def _nearest(short: np.ndarray, long: np.ndarray, max_diff: float) -> tuple[np.ndarray, np.ndarray]:
-    """evo's ``matching_time_indices`` for sorted ``long`` stamps, vectorised."""
+    """evo's ``matching_time_indices``: binary search for non-decreasing ``long`` stamps (vectorised; among
+    repeated stamps the last one below or the first one above), else its linear search."""
     short = np.asarray(short, dtype=np.float64)
     long = np.asarray(long, dtype=np.float64)
     if len(short) == 0 or len(long) == 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    if np.any(np.diff(long) < 0):
+        return _nearest_linear(short, long, max_diff)
     inside = (short >= long[0] - max_diff) & (short <= long[-1] + max_diff)
     idx = np.minimum(np.searchsorted(long, short, side="right"), len(long) - 1)
     diff_ub = long[idx] - short

@@ -54,9 +54,10 @@ class Trajectory:
         return float(np.linalg.norm(np.diff(c, axis=0), axis=1).sum()) if len(c) > 1 else 0.0
 
 
-def parse_tum(text: str, source: str | Path = "<string>") -> Trajectory:
+def parse_tum(text: str, source: str | Path = "<string>", *, strict: bool = True) -> Trajectory:
     """Parse TUM trajectory text (``#`` lines are comments); errors name ``source`` and the line of the file
-    (1-based, comments and blank lines counted)."""
+    (1-based, comments and blank lines counted).  ``strict=False`` keeps repeated or decreasing timestamps
+    in file order, as evo reads them (see :func:`count_not_increasing`)."""
     rows = []
     numbers = []
     for number, line in enumerate(text.splitlines(), start=1):
@@ -82,7 +83,8 @@ def parse_tum(text: str, source: str | Path = "<string>") -> Trajectory:
     if np.any(np.abs(norms - 1.0) > 1e-3):
         bad = int(np.argmax(np.abs(norms - 1.0) > 1e-3))
         raise InputError(source, f"line {numbers[bad]}: quaternion norm {norms[bad]:.6f} is not 1 (t={data[bad, 0]})")
-    check_increasing(data[:, 0], numbers, source)
+    if strict:
+        check_increasing(data[:, 0], numbers, source)
     R, t = tum_to_w2c(data[:, 1:4], data[:, 4:8] / norms[:, None])
     return Trajectory(timestamps=data[:, 0], R=R, t=t)
 
@@ -95,6 +97,11 @@ def check_increasing(stamps: np.ndarray, numbers: list[int], source: str | Path)
         bad = int(np.argmax(steps <= 0)) + 1
         raise InputError(source, f"line {numbers[bad]}: timestamps are not strictly increasing "
                          f"(t={stamps[bad]!r} after t={stamps[bad - 1]!r} on line {numbers[bad - 1]})")
+
+
+def count_not_increasing(stamps: np.ndarray) -> int:
+    """How many poses have a timestamp not greater than the one before (repeated or out of order)."""
+    return int(np.count_nonzero(np.diff(np.asarray(stamps, dtype=np.float64)) <= 0))
 
 
 def read_tum(path: str | Path) -> Trajectory:

@@ -129,10 +129,23 @@ def _pair(ref: Path, est: Path, fmt: str, est_fmt: str | None, max_diff: float):
     if (ref_fmt == "kitti") != (est_fmt == "kitti"):
         raise InputError(est if est_fmt != "kitti" else ref,
                          "KITTI files have no timestamps; both files must be KITTI to be matched by index")
-    ref_traj = read_trajectory(ref, ref_fmt)
-    est_traj = read_trajectory(est, est_fmt)
+    ref_traj = read_trajectory(ref, ref_fmt, strict=False)
+    est_traj = read_trajectory(est, est_fmt, strict=False)
+    for path, traj in ((ref, ref_traj), (est, est_traj)):
+        _warn_not_increasing(path, traj.timestamps)
     r, e = matched_pair(ref_traj, est_traj, ref_path=ref, est_path=est, fmt=ref_fmt, max_diff=max_diff)
     return invert(r.R, r.t), invert(e.R, e.t), len(ref_traj), len(est_traj)
+
+
+def _warn_not_increasing(path: Path, stamps) -> None:
+    """One warning line when a file's timestamps repeat or go back (kept and matched as evo does)."""
+    from wildbench.trajectory import count_not_increasing
+
+    count = count_not_increasing(stamps)
+    if count:
+        click.echo(f"warning: {path}: {count} of {len(stamps)} poses have a timestamp not greater than the one "
+                   "before (repeated or out of order); kept in file order and matched by nearest timestamp, "
+                   "as evo does", err=True)
 
 
 def _stats_rows(stats, prefix: str = "") -> dict:
