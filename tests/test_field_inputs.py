@@ -125,3 +125,118 @@ def test_sequence_groundtruth_still_refuses_repeated_timestamps(tmp_path):
     with pytest.raises(InputError, match="line 2: timestamps are not strictly increasing"):
         read_trajectory(path, "tum")
     assert len(read_trajectory(path, "tum", strict=False)) == 2
+
+
+# --- datasets ingest: known intrinsics, portrait default size, image folders without --fps ------------------------
+
+
+def _ingest(*args: str):
+    return CliRunner().invoke(main, ["datasets", "ingest", *args])
+
+
+def _one_error(result) -> str:
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.exit_code == 2, result.output
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in result.output, result.output
+    return lines[0]
+
+
+def _block_images(folder: Path, n: int, size: tuple[int, int], block: tuple[int, int, int, int]) -> None:
+    """``n`` grey images with a white block ``(x0, y0, x1, y1)`` (pixels x0..x1-1, y0..y1-1)."""
+    import cv2
+
+    folder.mkdir(parents=True)
+    for i in range(n):
+        image = np.full((size[1], size[0], 3), 20, np.uint8)
+        image[block[1]:block[3], block[0]:block[2]] = 255
+        cv2.imwrite(str(folder / f"{i:03d}.png"), image)
+
+
+def test_ingest_intrinsics_are_scaled_to_the_output_and_make_the_sequence_calibrated(tmp_path):
+    from wildbench.sequence import Sequence
+
+    # 64x48 source, camera (50, 52, 40, 30): a white block centred on the principal point (pixels 36..43, 26..33)
+    _block_images(tmp_path / "imgs", 3, (64, 48), (36, 26, 44, 34))
+    result = _ingest(str(tmp_path / "imgs"), "--fps", "10", "--size", "32x16", "--intrinsics", "50,52,40,30",
+                     "--out", str(tmp_path / "seq"))
+    assert result.exit_code == 0, result.output
+    seq = Sequence.load(tmp_path / "seq")
+    # crop to 64x32 (rows 8..39), then halve: fx 25, fy 26, cx 20, cy (30 - 8) / 2 = 11
+    assert seq.intrinsics is not None and seq.intrinsics.model == "PINHOLE"
+    np.testing.assert_allclose(seq.intrinsics.params, (25.0, 26.0, 20.0, 11.0))
+    assert (seq.intrinsics.width, seq.intrinsics.height) == (32, 16)
+    info = json.loads((tmp_path / "seq" / "sequence.json").read_text())
+    assert info["ground_truth"]["intrinsics"] is True and "--intrinsics" in info["extra"]["intrinsics_source"]
+    # the block's centroid in the output (COLMAP pixel convention: a pixel's centre is at +0.5) is (cx, cy)
+    grey = seq.read_image(0, gray=True).astype(float)
+    weight = np.clip(grey - 20, 0, None)
+    ys, xs = np.mgrid[:grey.shape[0], :grey.shape[1]] + 0.5
+    centre = (float((weight * xs).sum() / weight.sum()), float((weight * ys).sum() / weight.sum()))
+    np.testing.assert_allclose(centre, (20.0, 11.0), atol=1e-6)
+    # a single focal: principal point at the source's centre
+    result = _ingest(str(tmp_path / "imgs"), "--fps", "10", "--size", "32x24", "--intrinsics", "60",
+                     "--out", str(tmp_path / "f"))
+    assert result.exit_code == 0, result.output
+    np.testing.assert_allclose(Sequence.load(tmp_path / "f").intrinsics.params, (30.0, 30.0, 16.0, 12.0))
+
+
+def test_ingest_with_intrinsics_is_not_self_calibrated(tmp_path):
+    """Reconstructors take the ingested camera as known: calib=auto resolves to the sequence's camera."""
+    from reconstructors.calib.init import resolve_intrinsics
+    from wildbench.sequence import Sequence
+
+    _block_images(tmp_path / "imgs", 2, (64, 48), (30, 20, 34, 24))
+    assert _ingest(str(tmp_path / "imgs"), "--fps", "5", "--intrinsics", "70,70,32,24", "--size", "64x48",
+                   "--out", str(tmp_path / "seq")).exit_code == 0
+    seq = Sequence.load(tmp_path / "seq")
+    assert seq.intrinsics is not None  # what calib=auto (wildslam) and known_intrinsics (colmap) look at
+    result = resolve_intrinsics(seq, tmp_path / "calib", mode="sequence")
+    assert result.path == "sequence" and result.intrinsics.params == (70.0, 70.0, 32.0, 24.0)
+
+
+@pytest.mark.parametrize("value, message", [
+    ("abc", "expected numbers"), ("50,50", "got 2 values"), ("0", "focal length f = 0 must be positive"),
+    ("-5,5,3,3", "fx = -5 must be positive"), ("50,nan,32,24", "must be finite"), ("50,,32,24", "expected numbers"),
+    ("50,50,100,24", "cx = 100 is outside the 64x48 source"), ("50,50,32,-1", "cy = -1 is outside"),
+])
+def test_ingest_bad_intrinsics_exit_2_with_one_line(tmp_path, value, message):
+    _block_images(tmp_path / "imgs", 2, (64, 48), (30, 20, 34, 24))
+    line = _one_error(_ingest(str(tmp_path / "imgs"), "--fps", "5", "--intrinsics", value,
+                              "--out", str(tmp_path / "seq")))
+    assert "--intrinsics" in line and message in line, line
+    assert not (tmp_path / "seq").exists() and not any(p.name.startswith(".seq") for p in tmp_path.iterdir())
+
+
+def test_portrait_source_gets_a_portrait_default_size(tmp_path):
+    from tests.test_ingest import make_video
+    from wildbench.ingest.core import IngestConfig, ingest
+
+    video = make_video(tmp_path / "tall.mp4", n=6, size=(48, 64))
+    seq = ingest(video, tmp_path / "tall", IngestConfig(fps=30))
+    assert (seq.width, seq.height) == (288, 512)
+    wide = ingest(make_video(tmp_path / "wide.mp4", n=6, size=(64, 48)), tmp_path / "wide", IngestConfig(fps=30))
+    assert (wide.width, wide.height) == (512, 288)
+    _block_images(tmp_path / "imgs", 2, (30, 40), (10, 10, 12, 12))
+    result = _ingest(str(tmp_path / "imgs"), "--fps", "5", "--out", str(tmp_path / "folder"))
+    assert result.exit_code == 0 and "288x512" in result.stdout, result.output
+    # an explicit --size is kept as given
+    result = _ingest(str(tmp_path / "imgs"), "--fps", "5", "--size", "64x32", "--out", str(tmp_path / "given"))
+    assert result.exit_code == 0 and "64x32" in result.stdout, result.output
+
+
+def test_image_folder_without_fps_assumes_the_default_and_says_so(tmp_path):
+    from wildbench.ingest.core import DEFAULT_FOLDER_FPS
+    from wildbench.sequence import Sequence
+
+    _block_images(tmp_path / "imgs", 4, (64, 48), (30, 20, 34, 24))
+    result = _ingest(str(tmp_path / "imgs"), "--size", "64x48", "--out", str(tmp_path / "seq"))
+    assert result.exit_code == 0, result.output
+    warnings = [line for line in result.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1 and f"assumed {DEFAULT_FOLDER_FPS:g} fps" in warnings[0]
+    seq = Sequence.load(tmp_path / "seq")
+    info = json.loads((tmp_path / "seq" / "sequence.json").read_text())
+    assert info["fps"] == DEFAULT_FOLDER_FPS and "assumed" in info["extra"]["fps_source"]
+    np.testing.assert_allclose(seq.timestamps, np.arange(4) / DEFAULT_FOLDER_FPS)
+    # the same command again: already ingested, nothing redone
+    again = _ingest(str(tmp_path / "imgs"), "--size", "64x48", "--out", str(tmp_path / "seq"))
+    assert again.exit_code == 0 and "already ingested" in again.stderr, again.output

@@ -13,9 +13,14 @@ from wildbench.progress import PrintProgress
 
 @click.command("ingest")
 @click.argument("source", type=click.Path(path_type=Path))
-@click.option("--fps", type=float, required=True,
-              help="Video: frames per second to extract. Image folder: the rate of its images.")
-@click.option("--size", "size", default="512x288", show_default=True, help="Output size WIDTHxHEIGHT.")
+@click.option("--fps", type=float, default=None,
+              help="Video: frames per second to extract (default: every frame). Image folder: the rate of its "
+                   "images (default: 30, assumed, and recorded as assumed).")
+@click.option("--size", "size", default=None,
+              help="Output size WIDTHxHEIGHT (default: 512x288, or 288x512 for a portrait source).")
+@click.option("--intrinsics", default=None, metavar="FX,FY,CX,CY|F",
+              help="Known pinhole camera of the source in its pixels (F: principal point at the image centre); "
+                   "scaled to the output size and recorded, so reconstructors do not self-calibrate.")
 @click.option("--start", type=float, default=0.0, show_default=True, help="Seconds into the source to start.")
 @click.option("--duration", type=float, default=None, help="Seconds of source to take (default: to the end).")
 @click.option("--max-frames", type=int, default=None, help="Stop after this many frames.")
@@ -25,23 +30,30 @@ from wildbench.progress import PrintProgress
 @click.option("--name", default=None, help="Sequence name (default: the output folder's name).")
 @click.option("--out", "out", type=click.Path(path_type=Path), required=True, help="Sequence folder to write.")
 @click.option("--overwrite", is_flag=True, help="Replace an existing, different sequence folder.")
-def ingest_command(source: Path, fps: float, size: str, start: float, duration: float | None,
-                   max_frames: int | None, resize: str, image_format: str, name: str | None, out: Path,
-                   overwrite: bool) -> None:
+def ingest_command(source: Path, fps: float | None, size: str | None, intrinsics: str | None, start: float,
+                   duration: float | None, max_frames: int | None, resize: str, image_format: str, name: str | None,
+                   out: Path, overwrite: bool) -> None:
     """Turn a video file (exact PTS timestamps) or a folder of images into a sequence folder.
 
     Resumable: an interrupted ingest restarted with the same arguments continues where it
     stopped; re-running a finished one does nothing.
     """
-    from wildbench.ingest.core import IngestConfig, ingest, parse_size
+    from wildbench.ingest.core import DEFAULT_FOLDER_FPS, IngestConfig, ingest, parse_intrinsics, parse_size
 
     check_writable(out)
-    width, height = parse_size(size)
+    width, height = parse_size(size) if size is not None else (None, None)
+    camera = parse_intrinsics(intrinsics) if intrinsics is not None else None
     config = IngestConfig(fps=fps, width=width, height=height, start=start, duration=duration,
-                          max_frames=max_frames, resize=resize, image_format=image_format, name=name)
+                          max_frames=max_frames, resize=resize, image_format=image_format, name=name,
+                          intrinsics=camera)
+    if fps is None and source.is_dir():
+        click.echo(f"warning: {source}: an image folder without --fps: assumed {DEFAULT_FOLDER_FPS:g} fps "
+                   f"(image i at i / {DEFAULT_FOLDER_FPS:g} s), recorded as assumed in sequence.json", err=True)
     seq = ingest(source, out, config, PrintProgress(), overwrite=overwrite)
+    camera_text = "" if seq.intrinsics is None else \
+        ", intrinsics " + ",".join(f"{v:.6g}" for v in seq.intrinsics.params)
     click.echo(f"{out}: {len(seq)} frames, {seq.width}x{seq.height}, "
-               f"t = {seq.timestamps[0]:.3f} .. {seq.timestamps[-1]:.3f} s")
+               f"t = {seq.timestamps[0]:.3f} .. {seq.timestamps[-1]:.3f} s{camera_text}")
 
 
 @click.command("fetch")

@@ -6,7 +6,14 @@ to it (the first frame at or after ``time - half a source frame``), and every
 frame keeps its exact presentation time (PTS) as its timestamp, in seconds
 from the start of the video stream.  A frame is used once even when ``fps``
 exceeds the source rate.  For a folder of images, ``fps`` is the rate of the
-images themselves (image ``i`` has timestamp ``i / fps``).
+images themselves (image ``i`` has timestamp ``i / fps``); without one,
+``DEFAULT_FOLDER_FPS`` is assumed and ``sequence.json`` says so (``extra.fps_source``).
+
+Without a size the sequence is ``DEFAULT_SIZE`` in the source's orientation
+(transposed for a portrait source, height > width).  Known intrinsics of the
+source (``IngestConfig.intrinsics``, in source pixels) are carried through the
+crop and resize and written as the sequence's ``PINHOLE`` camera, so that
+reconstructors take them as known instead of self-calibrating.
 
 Ingestion is resumable: frames go to ``.<out>.ingest/`` beside ``out`` with a
 journal, an interrupted ingest restarted with the same arguments continues
@@ -21,7 +28,7 @@ import json
 import os
 import re
 import shutil
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from fractions import Fraction
 from pathlib import Path
 from typing import Any, Iterator
@@ -31,21 +38,27 @@ import numpy as np
 from wildbench.errors import InputError
 from wildbench.fsutil import atomic_write_json
 from wildbench.progress import Progress, null_progress
-from wildbench.sequence import Sequence, SequenceWriter
+from wildbench.sequence import Intrinsics, Sequence, SequenceWriter
 
 INGEST_FORMAT = "wildbench-ingest/1"
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 RESIZE_MODES = ("crop", "stretch")
+#: Output size (width, height) when none is given, for a landscape source; transposed for a portrait one.
+DEFAULT_SIZE = (512, 288)
+#: Rate assumed for a folder of images given without one (frames per second).
+DEFAULT_FOLDER_FPS = 30.0
 
 
 @dataclass(kw_only=True, frozen=True)
 class IngestConfig:
     """How to turn a video or an image folder into a sequence."""
 
-    #: Video: frames per second to extract (None: every frame). Folder: the rate of its images.
+    #: Video: frames per second to extract (None: every frame). Folder: the rate of its images
+    #: (None: ``DEFAULT_FOLDER_FPS``, assumed).
     fps: float | None = None
-    width: int = 512
-    height: int = 288
+    #: Output size (None: ``DEFAULT_SIZE`` in the source's orientation).
+    width: int | None = None
+    height: int | None = None
     #: Seconds into the source where the sequence starts.
     start: float = 0.0
     #: Seconds of source to take (None: to the end).
@@ -58,12 +71,19 @@ class IngestConfig:
     image_format: str = "png"
     #: Sequence name (default: the output folder's name).
     name: str | None = None
+    #: Known pinhole camera of the source, in its pixels: ``(f,)`` (principal point at the image centre)
+    #: or ``(fx, fy, cx, cy)``; None: unknown (reconstructors self-calibrate).
+    intrinsics: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
-        if self.fps is not None and not self.fps > 0:
+        if self.fps is not None and not (np.isfinite(self.fps) and self.fps > 0):
             raise InputError(None, f"--fps must be positive, got {self.fps}")
-        if self.width <= 0 or self.height <= 0:
+        if (self.width is None) != (self.height is None):
+            raise InputError(None, f"--size needs both width and height, got {self.width}x{self.height}")
+        if self.width is not None and (self.width <= 0 or self.height <= 0):
             raise InputError(None, f"--size must be positive, got {self.width}x{self.height}")
+        if self.intrinsics is not None:
+            object.__setattr__(self, "intrinsics", check_intrinsics(self.intrinsics))
         if self.start < 0:
             raise InputError(None, f"--start must be >= 0, got {self.start}")
         if self.duration is not None and not self.duration > 0:
@@ -76,6 +96,74 @@ class IngestConfig:
     @property
     def end(self) -> float:
         return float("inf") if self.duration is None else self.start + self.duration
+
+
+def check_intrinsics(values: tuple[float, ...] | list[float], text: str | None = None) -> tuple[float, ...]:
+    """``(f,)`` or ``(fx, fy, cx, cy)`` as floats, finite, focal lengths positive; else InputError naming
+    ``--intrinsics``."""
+    given = text if text is not None else ",".join(f"{v:g}" if isinstance(v, (int, float)) else str(v)
+                                                   for v in values)
+    try:
+        out = tuple(float(v) for v in values)
+    except (TypeError, ValueError):
+        raise InputError(None, f"--intrinsics {given!r}: expected numbers f or fx,fy,cx,cy (pixels)") from None
+    if len(out) not in (1, 4):
+        raise InputError(None, f"--intrinsics {given!r}: expected f or fx,fy,cx,cy (pixels), got {len(out)} values")
+    if not all(np.isfinite(out)):
+        raise InputError(None, f"--intrinsics {given!r}: values must be finite")
+    for name, value in zip(("fx", "fy") if len(out) == 4 else ("f",), out):
+        if not value > 0:
+            raise InputError(None, f"--intrinsics {given!r}: focal length {name} = {value:g} must be positive")
+    return out
+
+
+def parse_intrinsics(text: str) -> tuple[float, ...]:
+    """``"1500"`` -> ``(1500.0,)``, ``"1500,1490,960,540"`` -> ``(fx, fy, cx, cy)`` (source pixels)."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise InputError(None, f"--intrinsics {text!r}: expected numbers f or fx,fy,cx,cy (pixels)") from None
+    return check_intrinsics(values, text)
+
+
+def default_size(src_size: tuple[int, int]) -> tuple[int, int]:
+    """``DEFAULT_SIZE`` in the orientation of a source of ``src_size`` (width, height): portrait if taller."""
+    w, h = DEFAULT_SIZE
+    return (h, w) if src_size[1] > src_size[0] else (w, h)
+
+
+def crop_box(w: int, h: int, width: int, height: int, mode: str) -> tuple[int, int, int, int]:
+    """``(x0, y0, cw, ch)``: the part of a ``w`` x ``h`` image that :func:`fit_image` resizes to the output."""
+    if mode == "crop":
+        target = width / height
+        if w / h > target:  # too wide
+            cw = max(1, int(round(h * target)))
+            return (w - cw) // 2, 0, cw, h
+        if w / h < target:
+            ch = max(1, int(round(w / target)))
+            return 0, (h - ch) // 2, w, ch
+    return 0, 0, w, h
+
+
+def fitted_intrinsics(values: tuple[float, ...], src_size: tuple[int, int], width: int, height: int,
+                      mode: str, source: Path | None = None) -> Intrinsics:
+    """The ``PINHOLE`` camera of the output images for a source camera ``values`` (``(f,)`` or
+    ``(fx, fy, cx, cy)`` in source pixels) after :func:`fit_image`'s crop and resize."""
+    w, h = src_size
+    where = f"the {w}x{h} source" + (f" {source.name}" if source is not None else "")
+    if w <= 0 or h <= 0:
+        raise InputError(source, "--intrinsics: the source does not say its image size, so the camera cannot be "
+                                 "scaled to the output")
+    fx, fy, cx, cy = (values[0], values[0], w / 2.0, h / 2.0) if len(values) == 1 else values
+    for name, value, limit in (("cx", cx, w), ("cy", cy, h)):
+        if not 0 <= value <= limit:
+            raise InputError(None, f"--intrinsics: principal point {name} = {value:g} is outside {where} "
+                                   f"(0..{limit} pixels)")
+    x0, y0, cw, ch = crop_box(w, h, width, height, mode)
+    sx, sy = width / cw, height / ch
+    return Intrinsics.pinhole(fx=fx * sx, fy=fy * sy, cx=(cx - x0) * sx, cy=(cy - y0) * sy, width=width,
+                              height=height)
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -93,16 +181,8 @@ def fit_image(image: np.ndarray, width: int, height: int, mode: str) -> np.ndarr
     h, w = image.shape[:2]
     if (w, h) == (width, height):
         return image
-    if mode == "crop":
-        target = width / height
-        if w / h > target:  # too wide
-            cw = max(1, int(round(h * target)))
-            x0 = (w - cw) // 2
-            image = image[:, x0:x0 + cw]
-        elif w / h < target:
-            ch = max(1, int(round(w / target)))
-            y0 = (h - ch) // 2
-            image = image[y0:y0 + ch]
+    x0, y0, cw, ch = crop_box(w, h, width, height, mode)
+    image = image[y0:y0 + ch, x0:x0 + cw]
     shrink = image.shape[1] > width or image.shape[0] > height
     return cv2.resize(np.ascontiguousarray(image), (width, height),
                       interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
@@ -301,7 +381,7 @@ class FolderSource:
         from PIL import Image, UnidentifiedImageError
 
         if config.fps is None:
-            raise InputError(path, "an image folder needs --fps (the rate of its images)")
+            config = replace(config, fps=DEFAULT_FOLDER_FPS)
         self.path, self.config = path, config
         entries = sorted((p for p in path.iterdir() if not p.name.startswith(".")), key=lambda p: natural_key(p.name))
         files = []
@@ -443,10 +523,22 @@ def ingest(source: str | Path, out: str | Path, config: IngestConfig, progress: 
     source, out = Path(source), Path(out)
     if not source.exists():
         raise InputError(source, "no such video file or image folder")
+    fps_assumed = source.is_dir() and config.fps is None
+    if fps_assumed:
+        config = replace(config, fps=DEFAULT_FOLDER_FPS)
     src: VideoSource | FolderSource = FolderSource(source, config) if source.is_dir() else VideoSource(source, config)
+    if config.width is None:
+        width, height = default_size(src.src_size)
+        config = replace(config, width=width, height=height)
+    src.config = config
+    camera = None if config.intrinsics is None else \
+        fitted_intrinsics(config.intrinsics, src.src_size, config.width, config.height, config.resize, source)
+    settings = asdict(config)
+    if config.intrinsics is None:
+        del settings["intrinsics"]  # the params of sequences ingested before the key existed
     params = {"format": INGEST_FORMAT, "kind": src.kind, "source": str(source.resolve()),
               "fingerprint": folder_fingerprint(source) if source.is_dir() else file_fingerprint(source),
-              "config": asdict(config)}
+              "config": settings}
     if extra:
         params["extra"] = extra
     existing = out / "sequence.json"
@@ -480,11 +572,18 @@ def ingest(source: str | Path, out: str | Path, config: IngestConfig, progress: 
     if src.kind == "images":
         info["source_files"] = [f.name for _, f in src.selected]
         del info["frame_pts"]
-    out_extra = {"ingest": info}
+    out_extra: dict[str, Any] = {"ingest": info}
+    if fps_assumed:
+        out_extra["fps_source"] = f"assumed ({DEFAULT_FOLDER_FPS:g} fps: an image folder given without --fps)"
+    if camera is not None:
+        out_extra["intrinsics_source"] = "user (--intrinsics, scaled from the source's pixels)"
+        out_extra["source_intrinsics"] = {"width": src.src_size[0], "height": src.src_size[1],
+                                          "params": list(config.intrinsics)}
     if extra:
         out_extra.update(extra)
     writer = SequenceWriter(out, name=config.name or out.name, source=str(source), fps=config.fps or src.rate or 0.0,
-                            width=config.width, height=config.height, extra=out_extra, overwrite=True)
+                            width=config.width, height=config.height, intrinsics=camera, extra=out_extra,
+                            overwrite=True)
     try:
         for row in work.frames:
             writer.add_frame(timestamp=row["t"], image_file=work.root / row["file"])
