@@ -240,3 +240,129 @@ def test_image_folder_without_fps_assumes_the_default_and_says_so(tmp_path):
     # the same command again: already ingested, nothing redone
     again = _ingest(str(tmp_path / "imgs"), "--size", "64x48", "--out", str(tmp_path / "seq"))
     assert again.exit_code == 0 and "already ingested" in again.stderr, again.output
+
+
+# --- datasets import nerfstudio: transforms.json (OpenGL camera-to-world) as reference poses ---------------------
+
+
+def test_opengl_c2w_to_w2c_known_pose_and_round_trip():
+    from wildbench.geometry import opengl_c2w_to_w2c, w2c_to_opengl_c2w
+
+    # an OpenGL camera at (1, 2, 3) with the world's axes: it looks down world -z, its up is world +y
+    T = np.eye(4)
+    T[:3, 3] = (1.0, 2.0, 3.0)
+    R, t = opengl_c2w_to_w2c(T)
+    np.testing.assert_allclose(R[0], np.diag([1.0, -1.0, -1.0]), atol=1e-12)
+    np.testing.assert_allclose(t[0], (-1.0, 2.0, 3.0), atol=1e-12)
+    np.testing.assert_allclose(R[0] @ (1.0, 2.0, 2.0) + t[0], (0, 0, 1), atol=1e-12)  # ahead: OpenCV +z
+    np.testing.assert_allclose(R[0] @ (1.0, 3.0, 3.0) + t[0], (0, -1, 0), atol=1e-12)  # up: OpenCV -y
+    np.testing.assert_allclose(R[0] @ (2.0, 2.0, 3.0) + t[0], (1, 0, 0), atol=1e-12)  # right: OpenCV +x
+    rng = np.random.default_rng(0)
+    Rs = Rotation.random(20, random_state=2).as_matrix()
+    ts = rng.normal(size=(20, 3))
+    R2, t2 = opengl_c2w_to_w2c(w2c_to_opengl_c2w(Rs, ts))
+    np.testing.assert_allclose(R2, Rs, atol=1e-12)
+    np.testing.assert_allclose(t2, ts, atol=1e-12)
+
+
+def _transforms_scene(root: Path, names: list[str], size=(64, 48)) -> np.ndarray:
+    """Images ``names`` under ``root`` (each a different grey) and OpenGL camera-to-world matrices for them."""
+    import cv2
+
+    for k, name in enumerate(names):
+        (root / name).parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(root / name), np.full((size[1], size[0], 3), 20 + 30 * k, np.uint8))
+    rng = np.random.default_rng(4)
+    T = np.tile(np.eye(4), (len(names), 1, 1))
+    T[:, :3, :3] = Rotation.random(len(names), random_state=3).as_matrix()
+    T[:, :3, 3] = rng.normal(size=(len(names), 3))
+    return T
+
+
+def test_import_nerfstudio_transforms_with_its_poses_and_camera(tmp_path):
+    from wildbench.geometry import opengl_c2w_to_w2c
+    from wildbench.sequence import Sequence
+
+    names = ["images/frame_1.png", "images/frame_2.png", "images/frame_10.png", "images/frame_11.jpg"]
+    T = _transforms_scene(tmp_path / "ns", names)
+    listed = [2, 0, 3, 1]  # out of order in the file; file_path with and without an extension
+    frames = [{"file_path": names[k] if k % 2 else names[k].rsplit(".", 1)[0], "transform_matrix": T[k].tolist()}
+              for k in listed]
+    (tmp_path / "ns" / "transforms.json").write_text(json.dumps(
+        {"camera_model": "OPENCV", "fl_x": 60.0, "fl_y": 61.0, "cx": 31.0, "cy": 23.0, "w": 64, "h": 48,
+         "k1": 0.0, "k2": 0.0, "p1": 0.0, "p2": 0.0, "frames": frames}))
+    result = CliRunner().invoke(main, ["datasets", "import", "nerfstudio", str(tmp_path / "ns"),
+                                       "--out", str(tmp_path / "seq")])
+    assert result.exit_code == 0, result.output
+    seq = Sequence.load(tmp_path / "seq")
+    assert seq.info.extra["file_paths"][0] == "images/frame_1" and len(seq) == 4  # natural order
+    assert [round(float(seq.read_image(i).mean())) for i in range(4)] == [20, 50, 80, 110]
+    gt = seq.groundtruth()
+    R, t = opengl_c2w_to_w2c(T)
+    np.testing.assert_allclose(gt.R, R, atol=1e-9)
+    np.testing.assert_allclose(gt.t, t, atol=1e-9)
+    assert seq.intrinsics.model == "PINHOLE" and seq.intrinsics.params == (60.0, 61.0, 31.0, 23.0)
+
+
+def test_import_nerf_synthetic_camera_angle_and_per_frame_intrinsics(tmp_path):
+    from wildbench.ingest.readers import READERS
+
+    names = ["train/r_0.png", "train/r_1.png", "train/r_2.png"]
+    T = _transforms_scene(tmp_path / "lego", names, size=(40, 30))
+    angle = 0.69
+    frames = [{"file_path": f"./train/r_{k}", "rotation": 0.01, "transform_matrix": T[k].tolist()} for k in range(3)]
+    (tmp_path / "lego" / "transforms_train.json").write_text(json.dumps({"camera_angle_x": angle, "frames": frames}))
+    seq = READERS["nerfstudio"](tmp_path / "lego" / "transforms_train.json", tmp_path / "seq")
+    f = 0.5 * 40 / np.tan(0.5 * angle)
+    np.testing.assert_allclose(seq.intrinsics.params, (f, f, 20.0, 15.0))
+    # per-frame intrinsics that differ: no shared camera; k1 makes it OPENCV
+    frames[1].update({"fl_x": 30.0, "fl_y": 30.0, "k1": 0.1})
+    (tmp_path / "lego" / "mixed.json").write_text(json.dumps({"camera_angle_x": angle, "frames": frames}))
+    mixed = READERS["nerfstudio"](tmp_path / "lego" / "mixed.json", tmp_path / "mixed")
+    assert mixed.intrinsics is None and "differ" in mixed.info.extra["intrinsics_note"]
+    frames = [dict(fr, fl_x=30.0, fl_y=30.0, k1=0.1) for fr in frames]
+    (tmp_path / "lego" / "k1.json").write_text(json.dumps({"w": 80, "h": 60, "frames": frames}))
+    k1 = READERS["nerfstudio"](tmp_path / "lego" / "k1.json", tmp_path / "k1")  # camera for 80x60: halved
+    assert k1.intrinsics.model == "OPENCV"
+    np.testing.assert_allclose(k1.intrinsics.params, (15.0, 15.0, 20.0, 15.0, 0.1, 0, 0, 0))
+
+
+NS_BAD = [
+    ("missing", None, "missing transforms.json"),
+    ("not json", "{frames: ", "cannot parse transforms.json"),
+    ("no frames", {"fl_x": 50}, "frames: expected a non-empty list"),
+    ("no matrix", {"fl_x": 50, "frames": [{"file_path": "a.png"}]}, "frames[0]: expected an object"),
+    ("3x3 matrix", {"fl_x": 50, "frames": [{"file_path": "a.png", "transform_matrix": np.eye(3).tolist()}]},
+     "frames[0].transform_matrix: expected a 4x4"),
+    ("scaled", {"fl_x": 50, "frames": [{"file_path": "a.png", "transform_matrix": (2 * np.eye(4)).tolist()}]},
+     "frames[0].transform_matrix: the 3x3 part is not a rotation"),
+    ("text in matrix", {"fl_x": 50, "frames": [{"file_path": "a.png", "transform_matrix": [["x"] * 4] * 4}]},
+     "frames[0].transform_matrix: expected a 4x4 matrix of numbers"),
+    ("no image", {"fl_x": 50, "frames": [{"file_path": "nope", "transform_matrix": np.eye(4).tolist()}]},
+     "frames[0].file_path: no image 'nope'"),
+    ("no focal", {"frames": [{"file_path": "a", "transform_matrix": np.eye(4).tolist()}]}, "no focal length"),
+    ("zero focal", {"fl_x": 0, "frames": [{"file_path": "a", "transform_matrix": np.eye(4).tolist()}]},
+     "fl_x: focal length 0 must be positive"),
+    ("text focal", {"fl_x": "big", "frames": [{"file_path": "a", "transform_matrix": np.eye(4).tolist()}]},
+     "fl_x: expected a finite number"),
+    ("fisheye", {"fl_x": 50, "camera_model": "OPENCV_FISHEYE",
+                 "frames": [{"file_path": "a", "transform_matrix": np.eye(4).tolist()}]}, "is not supported"),
+    ("wrong aspect", {"fl_x": 50, "w": 64, "h": 64,
+                      "frames": [{"file_path": "a", "transform_matrix": np.eye(4).tolist()}]},
+     "w/h: the camera is for 64x64 images, the images are 64x48"),
+]
+
+
+@pytest.mark.parametrize("label, content, message", NS_BAD, ids=[b[0] for b in NS_BAD])
+def test_import_nerfstudio_bad_files_exit_2_with_one_line(tmp_path, label, content, message):
+    import cv2
+
+    root = tmp_path / "ns"
+    root.mkdir()
+    cv2.imwrite(str(root / "a.png"), np.zeros((48, 64, 3), np.uint8))
+    if content is not None:
+        (root / "transforms.json").write_text(content if isinstance(content, str) else json.dumps(content))
+    result = CliRunner().invoke(main, ["datasets", "import", "nerfstudio", str(root), "--out", str(tmp_path / "seq")])
+    line = _one_error(result)
+    assert "transforms.json" in line and message in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ns"]

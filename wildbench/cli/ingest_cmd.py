@@ -77,7 +77,8 @@ def fetch_command(name: str, from_file: Path | None, start: float | None, out: P
 
 
 @click.command("import")
-@click.argument("format", type=click.Choice(["tum", "euroc", "kitti", "tartanair", "7scenes", "colmap"]))
+@click.argument("format", type=click.Choice(["tum", "euroc", "kitti", "tartanair", "7scenes", "colmap",
+                                            "nerfstudio"]))
 @click.argument("path", type=click.Path(path_type=Path))
 @click.option("--out", "out", type=click.Path(path_type=Path), required=True, help="Sequence folder to write.")
 @click.option("--first", type=int, default=0, show_default=True, help="First frame index.")
@@ -100,7 +101,8 @@ def import_command(format: str, path: Path, out: Path, first: int, stride: int, 
                    poses: Path | None, name: str | None, intrinsics: str | None, overwrite: bool) -> None:
     """Read a dataset with ground truth into a sequence folder.
 
-    FORMAT: tum, euroc, kitti, tartanair, 7scenes, colmap.
+    FORMAT: tum, euroc, kitti, tartanair, 7scenes, colmap, nerfstudio (a NeRF / instant-ngp / nerfstudio
+    transforms.json, or the folder that holds it).
     """
     from wildbench.errors import InputError
     from wildbench.ingest.readers import READERS, ReaderConfig

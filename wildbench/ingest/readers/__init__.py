@@ -12,6 +12,7 @@ from wildbench.ingest.readers.colmap import read_colmap
 from wildbench.ingest.readers.common import ReaderConfig
 from wildbench.ingest.readers.euroc import read_euroc
 from wildbench.ingest.readers.kitti import read_kitti
+from wildbench.ingest.readers.nerfstudio import read_nerfstudio
 from wildbench.ingest.readers.sevenscenes import read_7scenes
 from wildbench.ingest.readers.tartanair import read_tartanair
 from wildbench.ingest.readers.tum import read_tum_rgbd
@@ -23,6 +24,7 @@ READERS: dict[str, Callable] = {
     "tartanair": read_tartanair,
     "7scenes": read_7scenes,
     "colmap": read_colmap,
+    "nerfstudio": read_nerfstudio,
 }
 
 __all__ = ["READERS", "ReaderConfig"]
