@@ -28,7 +28,7 @@ import numpy as np
 from wildbench.errors import InputError
 from wildbench.fsutil import atomic_write_text
 from wildbench.geometry import check_rotations, invert, quat_wxyz_to_xyzw, quat_xyzw_to_wxyz, tum_to_w2c, w2c_to_tum
-from wildbench.trajectory import Trajectory, check_increasing, parse_tum, read_tum, write_tum
+from wildbench.trajectory import Trajectory, check_increasing, parse_tum, read_text, read_tum, write_tum
 
 FORMATS: tuple[str, ...] = ("tum", "kitti", "euroc")
 DEFAULT_MAX_DIFF = 0.01
@@ -39,10 +39,7 @@ __all__ = ["FORMATS", "associate", "detect_format", "read_trajectory", "write_tr
 
 
 def _read_text(path: Path) -> str:
-    try:
-        return path.read_text()
-    except OSError as exc:
-        raise InputError(path, f"cannot read trajectory file ({exc.strerror or exc})") from None
+    return read_text(path)
 
 
 def _rows(text: str, path: Path, sep: str | None, min_cols: int, exact: bool,

@@ -107,11 +107,17 @@ def count_not_increasing(stamps: np.ndarray) -> int:
 def read_tum(path: str | Path) -> Trajectory:
     """Read a TUM trajectory file."""
     path = Path(path)
+    return parse_tum(read_text(path), path)
+
+
+def read_text(path: Path) -> str:
+    """A trajectory file's text; InputError naming it when it cannot be read or is not UTF-8 text."""
     try:
-        text = path.read_text()
+        return path.read_text()
     except OSError as exc:
         raise InputError(path, f"cannot read trajectory file ({exc.strerror or exc})") from None
-    return parse_tum(text, path)
+    except UnicodeDecodeError as exc:
+        raise InputError(path, f"not a text file (byte {exc.start} is not UTF-8)") from None
 
 
 def format_tum(trajectory: Trajectory) -> str:

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import click
 
+from wildbench.runner.suite import MAX_SEEDS
+
 #: Options that take several values after one flag (``--sequences a b c``).
 MULTI_VALUE = ("--sequences", "--methods")
 DEFAULT_OUT = Path("runs/compare")
@@ -50,7 +52,8 @@ def _raise_interrupt(signum: int, frame: object) -> None:
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help=f"compare folder (default {DEFAULT_OUT})")
 @click.option("--suite", type=click.Path(path_type=Path), default=None, help="suite TOML file")
-@click.option("--seeds", type=click.IntRange(min=1), default=None, help="K seeds 0..K-1 per sequence and method")
+@click.option("--seeds", type=click.IntRange(min=1, max=MAX_SEEDS), default=None,
+              help="K seeds 0..K-1 per sequence and method")
 @click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="runs at a time (the local pool, or the workers of --cluster local)")
 @click.option("--cluster", default=None, metavar="ADDRESS|local",
               help="Dask scheduler address (tcp://host:8786), or 'local' for a LocalCluster of --jobs workers")

@@ -184,9 +184,9 @@ def make_plan(suite: Suite, out_dir: Path, *, timeout: float | None = None, memo
     """
     from wildbench import registry
 
-    if timeout is not None and not timeout > 0:
+    if timeout is not None and not 0 < timeout < float("inf"):
         raise ConfigError(f"--timeout {timeout}: expected a positive number of seconds")
-    if memory_limit is not None and not memory_limit > 0:
+    if memory_limit is not None and not 0 < memory_limit < float("inf"):
         raise ConfigError(f"--memory-limit {memory_limit}: expected a positive number of GB")
     methods = []
     for entry in suite.methods:

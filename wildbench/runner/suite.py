@@ -33,6 +33,8 @@ from wildbench.errors import ConfigError, InputError
 
 #: Defaults of the harness limits when neither the suite nor the command line sets them.
 DEFAULT_TIMEOUT_S = 7200.0
+#: Most seeds of one method on one sequence (a larger count is a typo, not a benchmark).
+MAX_SEEDS = 10000
 TOP_LEVEL_KEYS = ("sequences", "seeds", "timeout", "memory_limit", "psnr", "methods")
 LABEL_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 DEFAULT_SUITE = "default.toml"
@@ -76,9 +78,13 @@ def _seeds(value: Any, where: str) -> list[int]:
     if isinstance(value, int):
         if value < 1:
             raise InputError(where, f"seeds = {value}: need at least one seed")
+        if value > MAX_SEEDS:
+            raise InputError(where, f"seeds = {value}: at most {MAX_SEEDS} seeds")
         return list(range(value))
     if isinstance(value, list) and value and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
                                                  for s in value):
+        if len(value) > MAX_SEEDS:
+            raise InputError(where, f"seeds: {len(value)} seeds, at most {MAX_SEEDS}")
         if len(set(value)) != len(value):
             raise InputError(where, f"seeds = {value}: repeated seed")
         return list(value)
@@ -86,7 +92,7 @@ def _seeds(value: Any, where: str) -> list[int]:
 
 
 def _positive(value: Any, key: str, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < float("inf"):
         raise InputError(where, f"{key} = {value!r}: expected a positive number")
     return float(value)
 

@@ -138,6 +138,7 @@ def _limit_address_space(limit_bytes: int) -> int:
     soft, hard = resource.getrlimit(resource.RLIMIT_AS)
     if hard != resource.RLIM_INFINITY:
         cap = min(cap, hard)
+    cap = min(cap, 2**63 - 1)  # a limit beyond any machine (memory_limit = 1e10 GB): the largest setrlimit takes
     resource.setrlimit(resource.RLIMIT_AS, (cap, hard))
     return cap
 
