@@ -122,7 +122,8 @@ def test_sequence_groundtruth_still_refuses_repeated_timestamps(tmp_path):
 
     path = tmp_path / "gt.txt"
     path.write_text("0 0 0 0 0 0 0 1\n0 1 0 0 0 0 0 1\n")
-    with pytest.raises(InputError, match="line 2: timestamps are not strictly increasing"):
+    with pytest.raises(InputError, match=r"line 2: timestamps are not strictly increasing "
+                                         r"\(t=0.0 after t=0.0 on line 1\)"):
         read_trajectory(path, "tum")
     assert len(read_trajectory(path, "tum", strict=False)) == 2
 

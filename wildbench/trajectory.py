@@ -96,7 +96,7 @@ def check_increasing(stamps: np.ndarray, numbers: list[int], source: str | Path)
     if np.any(steps <= 0):
         bad = int(np.argmax(steps <= 0)) + 1
         raise InputError(source, f"line {numbers[bad]}: timestamps are not strictly increasing "
-                         f"(t={stamps[bad]!r} after t={stamps[bad - 1]!r} on line {numbers[bad - 1]})")
+                         f"(t={float(stamps[bad])!r} after t={float(stamps[bad - 1])!r} on line {numbers[bad - 1]})")
 
 
 def count_not_increasing(stamps: np.ndarray) -> int:
