@@ -158,3 +158,33 @@ def test_depth_prior_pulls_unconstrained_depths():
     assert res.inv_depth[0] == pytest.approx(0.5, rel=1e-3)
     res_free = ba.solve(pb, ba.BAOptions(iterations=5))
     assert res_free.inv_depth[0] == pytest.approx(pb.inv_depth[0])
+
+
+def test_rotation_only_poses_keep_their_centre():
+    pb, truth, rng = _scene(seed=4)
+    _perturb(pb, rng)
+    pb.rotation_only = np.zeros(len(pb.R), dtype=bool)
+    pb.rotation_only[[2, 4]] = True
+    C0 = -np.einsum("nji,nj->ni", pb.R, pb.t)
+    res = ba.solve(pb, ba.BAOptions(iterations=10))
+    C = -np.einsum("nji,nj->ni", res.R, res.t)
+    np.testing.assert_allclose(C[[2, 4]], C0[[2, 4]], atol=1e-9)
+    assert np.abs(C[[1, 3, 5]] - C0[[1, 3, 5]]).max() > 1e-4  # the others move
+    R_rel = np.einsum("nij,nkj->nik", res.R[[2, 4]], pb.R[[2, 4]])
+    assert np.abs(R_rel - np.eye(3)).max() > 1e-5  # and the held ones still turn
+    assert res.costs[-1] < res.costs[0]
+
+
+def test_depth_gauge_fixes_the_scale_of_a_turn_in_place():
+    """Fixed poses sharing one centre (here one fixed pose, no anchor) leave the scale free;
+    ``gauge_inv_depth`` fixes it at the median inverse depth."""
+    pb, truth, rng = _scene(seed=5)
+    C = -np.einsum("nji,nj->ni", pb.R, pb.t)
+    target = 0.5 * float(np.median(pb.inv_depth))
+    pb.gauge_inv_depth = target
+    res = ba.solve(pb, ba.BAOptions(iterations=10))
+    assert np.median(res.inv_depth) == pytest.approx(target, rel=1e-9)
+    # the map is the same one scaled by 2 about the common centre: poses and residuals unchanged up to it
+    C_res = -np.einsum("nji,nj->ni", res.R, res.t)
+    np.testing.assert_allclose(C_res[1:] - C[0], 2.0 * (C[1:] - C[0]), atol=0.02)
+    assert np.median(res.residual) < 0.6

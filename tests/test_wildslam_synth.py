@@ -121,3 +121,23 @@ def test_refinement_keeps_the_pure_rotation_frames(render, tmp_path):
     step = np.r_[np.inf, np.linalg.norm(np.diff(C, axis=0), axis=1)]
     print(f"unverified frames {unverified}")
     assert unverified and np.all(step[unverified] < 0.05)  # all of them inside a turn in place
+
+
+@pytest.mark.slow
+def test_depth_hold_keeps_the_scale_through_turns_in_place(render, tmp_path):
+    """Real-video condition (no depth prior, classical masks): with ``depth_hold=on`` the frames of a turn in
+    place keep their centre and the low-parallax patches a common depth, so the scale survives the turns:
+    every frame in one model and well under half the ATE of the free-depth VO (measured 3.7 % against
+    10.2 % of the path)."""
+    seq = render("rotation")
+    ate = {}
+    for hold in ("on", "off"):
+        cfg = WildSlamConfig.from_overrides({"refine": "off", "loop": "off", "depth_hold": hold})
+        out = WildSlamReconstructor(cfg).reconstruct(seq, tmp_path / hold, 0, null_progress)
+        poses = model_poses(out.reconstructions[0], seq)
+        ate[hold] = _ate_pct_of_path(poses, seq)[0]
+        if hold == "on":
+            assert len(out.reconstructions) == 1 and len(poses) == len(seq)
+            assert out.details["frames_rotation_dominant"][0] > 20  # about half of the frames turn in place
+    print(f"rotation, real-video condition: ATE depth_hold=on {ate['on']:.2f}%, off {ate['off']:.2f}%")
+    assert ate["on"] < 5.0 and ate["on"] < 0.5 * ate["off"]

@@ -114,7 +114,8 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "never estimated, and they fit any translation); 0 = use every patch (default 2)"))
     pnp_max_jump: float = field(default=10.0, metadata=_h(
         "a PnP pose further than this many recent keyframe steps from the motion-model prediction is refused "
-        "and the prediction kept for the BA (default 10, the break test's ratio)"))
+        "and the prediction kept for the BA (default 10, the break test's ratio); with depth_hold=on a jump of "
+        "up to a tenth of the common scene depth is always allowed (after a turn in place the recent steps are 0)"))
     # keyframes and motion
     keyframe_index: int = field(default=4, metadata=_h(
         "the keyframe this many from the newest is the culling candidate (default 4; DPVO KEYFRAME_INDEX 4)"))
@@ -201,6 +202,23 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "0.81/2.24/0.67 -> 0.83/0.76/0.50, 300 frames 2.78/0.83/1.71 -> 3.03/0.27/1.89; far 100 frames "
         "0.21/0.64/0.21 -> 0.19/0.52/0.22, 300 frames 0.58 -> 0.55; crowd 100/300 frames 0.39/0.25 -> "
         "0.47/0.22; tour 300 frames 0.40 -> 0.35; forward, drone, loop (100 frames) within 0.05"))
+    # low-parallax depth hold (rotation-dominant motion: turns in place, pans)
+    depth_hold: Literal["on", "off"] = field(default="off", metadata=_h(
+        "on: a patch without a depth prior whose observations are all explained by rotation alone "
+        "(within depth_hold_px of where it would be at infinite depth) keeps a common inverse depth in the BA, "
+        "the median over the window's patches that do show parallax, instead of drifting to any depth; the "
+        "camera centre and the model's scale then hold through a turn in place or a pan, and each patch's depth "
+        "is estimated once its parallax appears; a frame that a rotation alone explains keeps the previous "
+        "keyframe's centre.  off (default): every depth and centre is free (DPVO)"))
+    depth_hold_px: float = field(default=1.5, metadata=_h(
+        "a patch is held while every observation lies within this many working-size pixels of its "
+        "infinite-depth position (default 1.5)"))
+    depth_hold_weight: float = field(default=1.0, metadata=_h(
+        "mu of the hold's relative residual mu * (P[d] - v) / v, v the common inverse depth (default 1.0)"))
+    depth_hold_baseline: float = field(default=0.02, metadata=_h(
+        "when the BA window's fixed cameras (or its scale anchor) span less than this fraction of the common "
+        "depth, the scale is free and is fixed by the common depth: the window's median patch depth keeps the "
+        "scene depth it had when the scale was last observed (default 0.02; with depth_hold=on)"))
     # loop closure (paper Sec. III-C; see reconstructors/wildslam/loops.py)
     loop: Literal["on", "off"] = field(default="on", metadata=_h(
         "loop closure: place recognition (SIFT + VLAD on the model's own keyframes), Sim(3) verification, "
@@ -290,6 +308,8 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
             raise ValueError("optimization_window must not exceed removal_window")
         if self.depth_weight < 0:
             raise ValueError("depth_weight must be >= 0")
+        if self.depth_hold_px < 0 or self.depth_hold_weight < 0 or self.depth_hold_baseline < 0:
+            raise ValueError("depth_hold_px, depth_hold_weight and depth_hold_baseline must be >= 0")
         if not 0.0 <= self.motion_damping <= 1.0:
             raise ValueError("motion_damping must be in [0, 1]")
         if self.threads < 1 or self.read_ahead < 1:

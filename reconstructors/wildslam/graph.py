@@ -197,6 +197,25 @@ class PatchGraph:
         uv = np.stack([self.K[0, 0] * P[:, 0] / Z + self.K[0, 2], self.K[1, 1] * P[:, 1] / Z + self.K[1, 2]], axis=1)
         return uv, front
 
+    def rotation_parallax(self, patch: np.ndarray) -> np.ndarray:
+        """Per patch: the largest distance in pixels, over its live edges, between an observation and where the
+        patch would be at infinite depth (its host bearing turned by the relative rotation alone); 0 for a
+        patch without edges.  Small = the observations are explained by rotation: they say nothing of depth."""
+        patch = np.asarray(patch)
+        slot = np.full(len(self.inv_depth), -1)
+        slot[patch] = np.arange(len(patch))
+        live = (self.e_weight > 0) & (slot[self.e_patch] >= 0)
+        ep, ef = self.e_patch[live], self.e_frame[live]
+        h = self.host(ep)
+        ray = np.einsum("nij,njk,nk->ni", self.R[ef], np.transpose(self.R[h], (0, 2, 1)), self.bearing(ep))
+        front = ray[:, 2] > 1e-9
+        z = np.where(front, ray[:, 2], 1.0)
+        uv = np.stack([self.K[0, 0] * ray[:, 0] / z + self.K[0, 2], self.K[1, 1] * ray[:, 1] / z + self.K[1, 2]], axis=1)
+        dist = np.where(front, np.linalg.norm(uv - self.e_target[live], axis=1), np.inf)
+        out = np.zeros(len(patch))
+        np.maximum.at(out, slot[ep], dist)
+        return out
+
     def flow_magnitude(self, i: int, j: int) -> float:
         """Mean reprojection displacement of frame ``i``'s patches into frame ``j`` (DPVO ``motionmag``)."""
         ids = self.patch_ids([i])

@@ -48,6 +48,8 @@ class VOStats:
     max_patches: int = 0
     init_error: str = ""
     pnp_jumps_refused: int = 0
+    #: Frames whose centre was held: a rotation alone explained their tracked patches (turns in place, pans).
+    frames_rotation_dominant: int = 0
 
 
 class PatchVO:
@@ -75,6 +77,12 @@ class PatchVO:
         #: Frame whose prior keeps its alpha (1) in every BA: it carries the scale of a model started from the
         #: depth prior (:meth:`_initialize_from_depth`); None for a two-view start.
         self._scale_frame: int | None = None
+        #: The scene's median inverse depth when the scale was last observed: low-parallax patches are held
+        #: at it (:meth:`_hold_depths`) and it fixes the scale while no baseline does (:meth:`_choose_gauge`).
+        self.common_inv: float | None = None
+        self.held = np.zeros(0, dtype=bool)  # patches of the last BA problem held at common_inv
+        self.centre_held = np.zeros(n_frames, dtype=bool)  # rotation-dominant frames (see :meth:`_hold_centre`)
+        self.held_share = 0.0
         #: How the model started: "depth", "two_view" or "sfm" (see :meth:`_initialize`).
         self.init_method = ""
         #: Poses of a structure-from-motion model by VO frame number, and its median scene depth, for
@@ -275,6 +283,7 @@ class PatchVO:
         if self.initialized:
             with self.timer.stage("pose"):
                 self._localize(f)
+                self._hold_centre(f)
             self._attach_depth(f, depth, mask)
         # backward edges: the new frame's patches into the last keyframes, nearest first (chained)
         new = g.patch_ids([f])
@@ -285,6 +294,7 @@ class PatchVO:
                 self._initialize(f)
             return True
         self._optimize(cfg.ba_iterations)
+        self.stats.frames_rotation_dominant += int(self.centre_held[f])
         n_in = int(np.sum((g.e_frame == f) & (g.e_weight > 0)))
         if n_in < cfg.min_tracked:
             raise TrackingLost(f, f"frame {f}: {n_in} edges left after outlier rejection (< min_tracked)")
@@ -329,19 +339,69 @@ class PatchVO:
         g.keep_edges(keep)
         return True
 
+    def _hold_centre(self, f: int) -> bool:
+        """Rotation-dominant frame: when a rotation alone (the previous keyframe's centre kept) explains the
+        frame's tracked patches as well as its full pose does (median within ``depth_hold_px``, or at least 90%
+        as many edges within twice that), take the rotation and hold the centre in the BA: in a turn in place a
+        translation fitted to tracking noise would only drift.  Returns whether it did."""
+        cfg, g = self.cfg, self.graph
+        if not self._holding() or self.common_inv is None:
+            return False
+        C_prev = camera_centers(g.R[g.keyframes[-2]][None], g.t[g.keyframes[-2]][None])[0]
+        sel = np.flatnonzero((g.e_frame == f) & (g.e_weight > 0))
+        if len(sel) < cfg.min_tracked:
+            return False
+        p, target = g.e_patch[sel], g.e_target[sel]
+        world = np.einsum("nji,nj->ni", g.R[g.host(p)], g.bearing(p))  # directions, host rotation undone
+        world /= np.linalg.norm(world, axis=1, keepdims=True)
+        seen = np.c_[target, np.ones(len(sel))] @ np.linalg.inv(g.K).T
+        seen /= np.linalg.norm(seen, axis=1, keepdims=True)
+        uv, front = g.reproject(p, np.full(len(p), f))
+        err_pose = np.where(front, np.linalg.norm(uv - target, axis=1), np.inf)
+        use = np.ones(len(sel), dtype=bool)
+        for _ in range(4):  # rotation-only fit (Kabsch) on all edges, then on the half or more it explains
+            U, _, Vt = np.linalg.svd(seen[use].T @ world[use])
+            R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+            err = self._rotation_error(R, world, target)
+            use = err <= max(3.0 * cfg.depth_hold_px, np.median(err))
+        near = 2.0 * cfg.depth_hold_px
+        n_rot = int(np.sum(err < near))
+        if n_rot < 6 or (np.median(err) >= cfg.depth_hold_px and n_rot < 0.9 * np.sum(err_pose < near)):
+            return False
+        g.R[f], g.t[f] = R, -R @ C_prev
+        self.centre_held[f] = True
+        return True
+
+    def _rotation_error(self, R: np.ndarray, world: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Pixel distance between ``target`` and the world directions ``world`` seen through rotation ``R``."""
+        K = self.graph.K
+        ray = world @ R.T
+        z = np.where(ray[:, 2] > 1e-9, ray[:, 2], np.nan)
+        uv = np.stack([K[0, 0] * ray[:, 0] / z + K[0, 2], K[1, 1] * ray[:, 1] / z + K[1, 2]], axis=1)
+        return np.nan_to_num(np.linalg.norm(uv - target, axis=1), nan=np.inf)
+
+    def _recent_step(self) -> float:
+        """Mean distance between the centres of the last (up to) 11 keyframes before the newest one."""
+        g = self.graph
+        recent = g.keyframes[:-1][-11:]
+        if len(recent) < 2:
+            return 0.0
+        centres = camera_centers(g.R[recent], g.t[recent])
+        return float(np.mean(np.linalg.norm(np.diff(centres, axis=0), axis=1)))
+
     def _implausible_jump(self, f: int, R: np.ndarray, t: np.ndarray) -> bool:
         """Whether pose (R, t) puts frame ``f`` more than ``pnp_max_jump`` recent keyframe steps away from its
         prediction (the current pose of ``f``); never with fewer than two keyframe steps to compare."""
-        g, kf = self.graph, self.graph.keyframes[:-1]
-        recent = kf[-11:]
-        if len(recent) < 3:
+        if len(self.graph.keyframes) < 4:
             return False
-        centres = camera_centers(g.R[recent], g.t[recent])
-        mean_step = float(np.mean(np.linalg.norm(np.diff(centres, axis=0), axis=1)))
-        if mean_step <= 0.0:
+        g, mean_step = self.graph, self._recent_step()
+        allowed = self.cfg.pnp_max_jump * mean_step
+        if self._holding() and self.common_inv is not None:
+            allowed = max(allowed, 0.1 / self.common_inv)
+        if allowed <= 0.0:
             return False
         jump = float(np.linalg.norm(R.T @ t - g.R[f].T @ g.t[f]))
-        return jump > self.cfg.pnp_max_jump * mean_step
+        return jump > allowed
 
     def _pnp(self, f: int, sel: np.ndarray):
         """Robust PnP of frame ``f`` on edges ``sel`` (patches at their current depths): ``(sel, rvec, tvec,
@@ -581,7 +641,8 @@ class PatchVO:
         pb = ba.BAProblem(R=g.R[frames].copy(), t=g.t[frames].copy(), free=free, host=f_idx[:len(patches)],
                           bearing=g.bearing(patches), inv_depth=g.inv_depth[patches].copy(),
                           edge_patch=p_idx, edge_frame=f_idx[len(patches):], target=g.e_target[use],
-                          weight=g.e_weight[use], K=(g.K[0, 0], g.K[1, 1], g.K[0, 2], g.K[1, 2]), scale_anchor=anchor)
+                          weight=g.e_weight[use], K=(g.K[0, 0], g.K[1, 1], g.K[0, 2], g.K[1, 2]), scale_anchor=anchor,
+                          rotation_only=self.centre_held[frames] if self._holding() and poses else None)
         return pb, use, patches, frames
 
     def _optimize(self, iterations: int, poses: bool = True, reject: bool = True, upto: int | None = None) -> None:
@@ -599,8 +660,14 @@ class PatchVO:
                 prior = ba.DepthPrior(patch=has, value=np.asarray(values)[has], weight=np.asarray(weights)[has])
                 if self._scale_frame is not None and np.any(g.host(patches[has]) == self._scale_frame):
                     pb.scale_anchor = None  # the scale frame's prior (alpha fixed) holds the scale
+            prior = self._hold_depths(patches, prior)
+            by_depth = poses and self._choose_gauge(pb)
             res = ba.solve(pb, ba.BAOptions(iterations=iterations, robust=cfg.robust_loss,
                                             robust_scale=cfg.robust_scale), prior)
+            if self._holding() and poses and not by_depth:
+                # the scale is observed: the scene's depth now, for the next turn (patches with parallax)
+                seen = ~self.held if (~self.held).sum() >= cfg.min_tracked else np.ones(len(patches), dtype=bool)
+                self.common_inv = float(np.median(res.inv_depth[seen]))
             g.R[frames[pb.free]], g.t[frames[pb.free]] = res.R[pb.free], res.t[pb.free]
             g.inv_depth[patches] = res.inv_depth
             if reject:
@@ -608,6 +675,53 @@ class PatchVO:
                 # edges made for this frame are judged after one more frame of optimisation
                 bad[use] = (res.residual > cfg.outlier_px) & (g.e_created[use] < g.counter)
                 g.keep_edges(~bad)
+
+    def _holding(self) -> bool:
+        """Whether the low-parallax hold and the depth gauge apply (never with a depth prior: it holds both)."""
+        return self.cfg.depth_hold == "on" and not self._prior_enabled
+
+    def _hold_depths(self, patches: np.ndarray, prior: "ba.DepthPrior | None") -> "ba.DepthPrior | None":
+        """Add the low-parallax hold to the BA's depth prior: patches of the problem (indices into
+        ``patches``) whose observations all lie within ``depth_hold_px`` of their infinite-depth position
+        are pulled to the common inverse depth (:attr:`common_inv`) with ``depth_hold_weight``."""
+        cfg, g = self.cfg, self.graph
+        self.held = np.zeros(len(patches), dtype=bool)
+        self.held_share = 0.0
+        if not self._holding() or cfg.depth_hold_weight <= 0 or len(patches) == 0:
+            return prior
+        if self.common_inv is None:
+            self.common_inv = float(np.median(g.inv_depth[patches]))
+        self.held = g.rotation_parallax(patches) < cfg.depth_hold_px
+        idx = np.flatnonzero(self.held)
+        self.held_share = len(idx) / len(patches)
+        if len(idx) == 0:
+            return prior
+        value = np.full(len(idx), self.common_inv)
+        weight = np.full(len(idx), (cfg.depth_hold_weight / self.common_inv) ** 2)
+        if prior is None:
+            return ba.DepthPrior(patch=idx, value=value, weight=weight)
+        return ba.DepthPrior(patch=np.concatenate([prior.patch, idx]), value=np.concatenate([prior.value, value]),
+                             weight=np.concatenate([prior.weight, weight]))
+
+    def _choose_gauge(self, pb: ba.BAProblem) -> bool:
+        """Fix the scale by the common depth when neither the scale anchor nor the fixed poses have a
+        baseline of at least ``depth_hold_baseline`` times the common depth (their cameras share one centre,
+        as after a turn in place: the scale is free).  Returns whether it did."""
+        if not self._holding() or self.common_inv is None or pb.free.all() or not pb.free.any():
+            return False
+        tol = self.cfg.depth_hold_baseline / self.common_inv
+        C = camera_centers(pb.R, pb.t)
+        if pb.scale_anchor is not None:
+            a, b = pb.scale_anchor
+            if np.linalg.norm(C[b] - C[a]) > tol:
+                return False
+        else:
+            fixed = C[~pb.free]
+            if np.max(np.linalg.norm(fixed - fixed.mean(axis=0), axis=1)) > tol:
+                return False
+        pb.scale_anchor = None
+        pb.gauge_inv_depth = self.common_inv
+        return True
 
     def _residuals(self) -> np.ndarray:
         g = self.graph

@@ -16,6 +16,11 @@ When exactly one fixed pose takes part, the monocular scale is free too; it
 is fixed explicitly by ``scale_anchor = (a, b)``: the distance between the
 centres of fixed pose ``a`` and free pose ``b`` is kept constant (a linear
 constraint on b's translation step, then an exact rescaling after each step).
+When the fixed poses share one centre (a turn in place, a pan) the scale is
+free whatever their number; ``gauge_inv_depth`` then fixes it by convention:
+after each step the free part of the map is scaled about that centre so that
+the median inverse depth of the problem's patches is this value (a scaling
+about the common centre leaves every residual unchanged).
 
 Extra per-patch residuals on the inverse depth (part 2's depth prior,
 ``DepthPrior``: ``sqrt(w) * (d - value)``) only add to the diagonal depth
@@ -51,6 +56,10 @@ class BAProblem:
     K: tuple[float, float, float, float]  # fx, fy, cx, cy
     #: (fixed frame, free frame) whose centre distance fixes the monocular scale, or None.
     scale_anchor: tuple[int, int] | None = None
+    #: Median inverse depth that fixes the scale when the fixed poses share one centre, or None.
+    gauge_inv_depth: float | None = None
+    #: (F,) bool or None: free poses whose centre is held (only their rotation is optimised).
+    rotation_only: np.ndarray | None = None
 
 
 @dataclass(kw_only=True)
@@ -222,20 +231,29 @@ def normal_equations(pb: BAProblem, lin: _Linearisation, d: np.ndarray, opts: BA
 
 
 def _gauge_basis(pb: BAProblem, var: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray | None:
-    """Basis (6m, 6m-1) of pose steps that keep the scale anchor distance (first order)."""
-    if pb.scale_anchor is None:
-        return None
-    a, b = pb.scale_anchor
+    """Basis (6m, k) of the pose steps allowed: those that keep the scale anchor distance (first order) and
+    leave the centres of ``rotation_only`` poses where they are; None when every step is allowed."""
     m = int(pb.free.sum())
-    Ca, Cb = -R[a].T @ t[a], -R[b].T @ t[b]
-    u = Cb - Ca
-    if np.linalg.norm(u) < 1e-12:
+    rows = []
+    if pb.scale_anchor is not None:
+        a, b = pb.scale_anchor
+        Ca, Cb = -R[a].T @ t[a], -R[b].T @ t[b]
+        u = Cb - Ca
+        if np.linalg.norm(u) >= 1e-12:
+            # exp(xi) T moves the centre by -R^T v, so the distance changes by -(R u).v / |u|
+            n = np.zeros(6 * m)
+            n[6 * var[b] + 3: 6 * var[b] + 6] = R[b] @ u / np.linalg.norm(u)
+            rows.append(n[None])
+    if pb.rotation_only is not None:
+        held = var[pb.free & pb.rotation_only]  # exp((omega, 0)) T keeps the centre
+        cols = (6 * held[:, None] + np.arange(3, 6)[None]).ravel()
+        rows.append(np.eye(6 * m)[cols])
+    if not rows:
         return None
-    # exp(xi) T moves the centre by -R^T v, so the distance changes by -(R u).v / |u|
-    n = np.zeros(6 * m)
-    n[6 * var[b] + 3: 6 * var[b] + 6] = R[b] @ u / np.linalg.norm(u)
-    _, _, vt = np.linalg.svd(n[None])
-    return vt[1:].T
+    C = np.concatenate(rows)
+    _, sv, vt = np.linalg.svd(C)
+    rank = int(np.sum(sv > 1e-9 * max(sv.max(initial=0.0), 1e-300)))
+    return vt[rank:].T
 
 
 def solve_step(Hpp: np.ndarray, gp: np.ndarray, Hpd: np.ndarray, Hdd: np.ndarray, gd: np.ndarray,
@@ -292,6 +310,8 @@ def solve(pb: BAProblem, opts: BAOptions | None = None, prior: DepthPrior | None
         d_new = np.clip(d + dd, opts.min_inv_depth, opts.max_inv_depth)
         if anchor_dist is not None and anchor_dist > 0:
             R_new, t_new, d_new = _rescale(pb, R_new, t_new, d_new, anchor_dist)
+        elif pb.gauge_inv_depth is not None:
+            R_new, t_new, d_new = _rescale_to_depth(pb, R_new, t_new, d_new, pb.gauge_inv_depth)
         lin_new = _Linearisation(pb, R_new, t_new, d_new, jacobians=False)
         cost_new = _cost(pb, lin_new, d_new, opts, prior)
         if np.isfinite(cost_new) and cost_new <= cost:
@@ -306,6 +326,19 @@ def solve(pb: BAProblem, opts: BAOptions | None = None, prior: DepthPrior | None
     residual[perm] = np.where(lin.valid, np.linalg.norm(lin.r, axis=1), np.inf)
     result.residual = residual
     return result
+
+
+def _rescale_to_depth(pb: BAProblem, R: np.ndarray, t: np.ndarray, d: np.ndarray, inv_depth: float):
+    """Scale the free part of the map about the fixed poses' mean centre so the median inverse depth is
+    ``inv_depth``."""
+    C = -np.einsum("nji,nj->ni", R, t)
+    C0 = C[~pb.free].mean(axis=0)
+    s = float(np.median(d)) / inv_depth
+    if not np.isfinite(s) or s <= 0:
+        return R, t, d
+    C_new = np.where(pb.free[:, None], C0 + s * (C - C0), C)
+    t_new = -np.einsum("nij,nj->ni", R, C_new)
+    return R, t_new, np.clip(d / s, 1e-12, None)
 
 
 def _rescale(pb: BAProblem, R: np.ndarray, t: np.ndarray, d: np.ndarray, dist: float):
