@@ -215,10 +215,11 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "infinite-depth position (default 1.5)"))
     depth_hold_weight: float = field(default=1.0, metadata=_h(
         "mu of the hold's relative residual mu * (P[d] - v) / v, v the common inverse depth (default 1.0)"))
-    depth_hold_baseline: float = field(default=0.02, metadata=_h(
+    depth_hold_baseline: float = field(default=1e-3, metadata=_h(
         "when the BA window's fixed cameras (or its scale anchor) span less than this fraction of the common "
         "depth, the scale is free and is fixed by the common depth: the window's median patch depth keeps the "
-        "scene depth it had when the scale was last observed (default 0.02; with depth_hold=on)"))
+        "scene depth it had when the scale was last observed (default 1e-3: cameras that share one centre, as the "
+        "held frames of a turn do; with depth_hold=on)"))
     # loop closure (paper Sec. III-C; see reconstructors/wildslam/loops.py)
     loop: Literal["on", "off"] = field(default="on", metadata=_h(
         "loop closure: place recognition (SIFT + VLAD on the model's own keyframes), Sim(3) verification, "
