@@ -56,7 +56,7 @@ def metrics_command(run_dir: Path, sequence_dir: Path | None, overrides: tuple[s
     result = evaluate_run(run_dir, sequence, config)
     path = write_metrics(run_dir, result, config)
     flat = result.to_flat()
-    # -- PSNR proxy (metrics.psnr, issue 11): its own file, its columns appended --------------------
+    # -- PSNR proxy (metrics.psnr): its own file, its columns appended --------------------
     psnr_path = None
     if with_psnr:
         from metrics.psnr import PROXY_LABEL, PsnrConfig, psnr_for_run, write_psnr

@@ -1,4 +1,4 @@
-"""The synthetic ground-truth world rendered with mitsuba 3 (issue 3).
+"""The synthetic ground-truth world rendered with mitsuba 3.
 
 * :mod:`~wildbench.synth.renderer` — :func:`load_mitsuba`, robust variant set-up for the whole project;
 * :mod:`~wildbench.synth.textures` — seeded procedural textures (cached);
