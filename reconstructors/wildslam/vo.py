@@ -396,8 +396,8 @@ class PatchVO:
             return False
         g, mean_step = self.graph, self._recent_step()
         allowed = self.cfg.pnp_max_jump * mean_step
-        if self._holding() and self.common_inv is not None:
-            allowed = max(allowed, 0.1 / self.common_inv)
+        if self._holding() and self.common_inv is not None and self.centre_held[g.keyframes[-2]]:
+            allowed = max(allowed, 0.1 / self.common_inv)  # the walk after a turn in place: recent steps are 0
         if allowed <= 0.0:
             return False
         jump = float(np.linalg.norm(R.T @ t - g.R[f].T @ g.t[f]))
@@ -691,7 +691,8 @@ class PatchVO:
             return prior
         if self.common_inv is None:
             self.common_inv = float(np.median(g.inv_depth[patches]))
-        self.held = g.rotation_parallax(patches) < cfg.depth_hold_px
+        # only patches born in a held frame (a turn in place): elsewhere a small parallax still carries depth
+        self.held = self.centre_held[g.host(patches)] & (g.rotation_parallax(patches) < cfg.depth_hold_px)
         idx = np.flatnonzero(self.held)
         self.held_share = len(idx) / len(patches)
         if len(idx) == 0:
