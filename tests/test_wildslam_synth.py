@@ -127,7 +127,7 @@ def test_refinement_keeps_the_pure_rotation_frames(render, tmp_path):
 def test_depth_hold_keeps_the_scale_through_turns_in_place(render, tmp_path):
     """Real-video condition (no depth prior, classical masks): with ``depth_hold=on`` the frames of a turn in
     place keep their centre and the low-parallax patches a common depth, so the scale survives the turns:
-    every frame in one model and well under half the ATE of the free-depth VO (measured 3.7 % against
+    every frame in one model and well under half the ATE of the free-depth VO (measured 3.9 % against
     10.2 % of the path)."""
     seq = render("rotation")
     ate = {}
