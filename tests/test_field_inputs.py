@@ -367,3 +367,14 @@ def test_import_nerfstudio_bad_files_exit_2_with_one_line(tmp_path, label, conte
     line = _one_error(result)
     assert "transforms.json" in line and message in line, line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ns"]
+
+
+@pytest.mark.parametrize("fps", ["-1", "0", "nan", "inf"])
+def test_import_bad_fps_exits_2_with_one_line(tmp_path, fps):
+    root = tmp_path / "ns"  # the value is refused before the dataset is read
+    root.mkdir()
+    result = CliRunner().invoke(main, ["datasets", "import", "nerfstudio", str(root), "--out", str(tmp_path / "seq"),
+                                       "--fps", fps])
+    assert result.exit_code == 2, result.output
+    assert "--fps must be a positive number" in _one_error(result)
+    assert not (tmp_path / "seq").exists()

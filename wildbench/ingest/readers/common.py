@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
@@ -45,6 +46,8 @@ class ReaderConfig:
         if self.intrinsics is not None and (len(self.intrinsics) != 4 or min(self.intrinsics[:2]) <= 0):
             raise InputError(None, f"--intrinsics must be four numbers FX,FY,CX,CY with positive focal lengths, "
                                    f"got {self.intrinsics}")
+        if self.fps is not None and not (math.isfinite(self.fps) and self.fps > 0):
+            raise InputError(None, f"--fps must be a positive number, got {self.fps}")
         if self.first < 0 or self.stride < 1 or (self.max_frames is not None and self.max_frames < 1):
             raise InputError(None, f"bad frame selection first={self.first} stride={self.stride} "
                                    f"max_frames={self.max_frames}")
