@@ -1,9 +1,11 @@
 """The ``wildbench`` command line: thin entry points over the library.
 
 Each command group lives in its own module with a ``register(main)``
-function; add new modules to ``COMMAND_MODULES``.  Input errors
-(:class:`wildbench.errors.WildbenchError`) print one ``error:`` line and
-exit with code 2.
+function; :data:`COMMANDS` names the module of every top-level command, which
+is imported only when that command runs (or ``--help`` lists it), so that a
+quick command such as ``wildbench ate`` does not load the reconstructors.
+Input errors (:class:`wildbench.errors.WildbenchError`) print one ``error:``
+line and exit with code 2.
 """
 
 from __future__ import annotations
@@ -13,14 +15,35 @@ import sys
 
 import click
 
-from wildbench import __version__
+import wildbench
 from wildbench.errors import WildbenchError
 
-COMMAND_MODULES = ("wildbench.cli.datasets_cmd", "wildbench.cli.run_cmd", "wildbench.cli.report_cmd",
-                   "wildbench.cli.compare_cmd", "wildbench.cli.metrics_cmd", "wildbench.cli.export_cmd")
+#: top-level command -> the module whose ``register(main)`` adds it
+COMMANDS = {
+    "datasets": "wildbench.cli.datasets_cmd",
+    "run": "wildbench.cli.run_cmd",
+    "report": "wildbench.cli.report_cmd",
+    "regress": "wildbench.cli.report_cmd",
+    "compare": "wildbench.cli.compare_cmd",
+    "metrics": "wildbench.cli.metrics_cmd",
+    "ate": "wildbench.cli.metrics_cmd",
+    "rpe": "wildbench.cli.metrics_cmd",
+    "export": "wildbench.cli.export_cmd",
+}
+COMMAND_MODULES = tuple(dict.fromkeys(COMMANDS.values()))
 
 
 class _Group(click.Group):
+    """Loads a command's module on first use; turns input errors into one line and exit code 2."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name not in self.commands and name in COMMANDS:
+            importlib.import_module(COMMANDS[name]).register(self)
+        return self.commands.get(name)
+
     def invoke(self, ctx: click.Context):
         try:
             return super().invoke(ctx)
@@ -29,11 +52,14 @@ class _Group(click.Group):
             sys.exit(2)
 
 
+def _print_version(ctx: click.Context, _param: click.Parameter, value: bool) -> None:
+    if value and not ctx.resilient_parsing:
+        click.echo(f"wildbench, version {wildbench.__version__}")
+        ctx.exit()
+
+
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(__version__, "--version", prog_name="wildbench")
+@click.option("--version", is_flag=True, expose_value=False, is_eager=True, callback=_print_version,
+              help="Show the version and exit.")
 def main() -> None:
     """Benchmark reconstructors on long, casual, in-the-wild videos."""
-
-
-for _name in COMMAND_MODULES:
-    importlib.import_module(_name).register(main)
