@@ -70,3 +70,21 @@ def test_check_rotations(poses):
     bad[3] *= 1.1
     assert g.check_rotations(R).all()
     assert g.check_rotations(bad).tolist().count(False) == 1
+
+
+def test_quaternion_conversions_agree_with_scipy():
+    from scipy.spatial.transform import Rotation
+
+    from wildbench.geometry import matrix_to_quat_xyzw, quat_xyzw_to_matrix
+
+    rot = Rotation.random(500, random_state=3)
+    # near 180 degrees and the identity too, where a trace-only formula loses precision
+    extra = Rotation.from_rotvec(np.array([[np.pi - 1e-9, 0, 0], [0, np.pi, 0], [0, 0, 1e-12], [1, 2, 2]]) * [[1], [1], [1], [np.pi / 3]])
+    R = np.concatenate([rot.as_matrix(), extra.as_matrix()])
+    q_ref = Rotation.from_matrix(R).as_quat()
+    q_ref *= np.where(q_ref[:, 3:4] < 0, -1.0, 1.0)
+    q = matrix_to_quat_xyzw(R)
+    # q and -q are the same rotation (w = 0 leaves the sign open)
+    np.testing.assert_allclose(np.abs(np.sum(q * q_ref, axis=1)), 1.0, atol=1e-12)
+    np.testing.assert_allclose(quat_xyzw_to_matrix(q_ref), R, atol=1e-12)
+    np.testing.assert_allclose(quat_xyzw_to_matrix(2.0 * q_ref), R, atol=1e-12)  # normalised first

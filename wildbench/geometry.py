@@ -16,7 +16,6 @@ nowhere else:
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 #: OpenCV camera axes expressed in mitsuba's camera frame (x and y flipped).
 MITSUBA_FROM_OPENCV = np.diag([-1.0, -1.0, 1.0])
@@ -56,13 +55,40 @@ def compose(R_a, t_a, R_b, t_b) -> tuple[np.ndarray, np.ndarray]:
 
 
 def quat_xyzw_to_matrix(q_xyzw: np.ndarray) -> np.ndarray:
-    """Unit quaternions (N, 4) in ``x y z w`` order to rotation matrices."""
-    return Rotation.from_quat(np.asarray(q_xyzw, dtype=np.float64).reshape(-1, 4)).as_matrix()
+    """Quaternions (N, 4) in ``x y z w`` order (normalised here) to rotation matrices (N, 3, 3)."""
+    q = np.asarray(q_xyzw, dtype=np.float64).reshape(-1, 4)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    x, y, z, w = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=1),
+    ], axis=1)
 
 
 def matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N, 3, 3) to quaternions ``x y z w`` with w >= 0."""
-    q = Rotation.from_matrix(np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)).as_quat()
+    """Rotation matrices (N, 3, 3) to unit quaternions ``x y z w`` with w >= 0 (Markley's method: built
+    from the largest of the trace and the diagonal, so it stays accurate near 180 degrees)."""
+    R = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)
+    n = len(R)
+    diag = np.diagonal(R, axis1=1, axis2=2)
+    trace = diag.sum(axis=1)
+    choice = np.argmax(np.c_[diag, trace], axis=1)
+    q = np.empty((n, 4))
+    rows = np.arange(n)
+    on_axis = choice < 3
+    i = choice[on_axis]
+    j, k = (i + 1) % 3, (i + 2) % 3
+    r, Ra = rows[on_axis], R[on_axis]
+    a = np.arange(len(r))
+    q[r, i] = 1 - trace[on_axis] + 2 * Ra[a, i, i]
+    q[r, j] = Ra[a, j, i] + Ra[a, i, j]
+    q[r, k] = Ra[a, k, i] + Ra[a, i, k]
+    q[r, 3] = Ra[a, k, j] - Ra[a, j, k]
+    Rt = R[~on_axis]
+    q[~on_axis] = np.stack([Rt[:, 2, 1] - Rt[:, 1, 2], Rt[:, 0, 2] - Rt[:, 2, 0], Rt[:, 1, 0] - Rt[:, 0, 1],
+                            1 + trace[~on_axis]], axis=1)
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
     return q * np.where(q[:, 3:4] < 0, -1.0, 1.0)
 
 

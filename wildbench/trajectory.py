@@ -58,24 +58,23 @@ def parse_tum(text: str, source: str | Path = "<string>", *, strict: bool = True
     """Parse TUM trajectory text (``#`` lines are comments); errors name ``source`` and the line of the file
     (1-based, comments and blank lines counted).  ``strict=False`` keeps repeated or decreasing timestamps
     in file order, as evo reads them (see :func:`count_not_increasing`)."""
-    rows = []
-    numbers = []
-    for number, line in enumerate(text.splitlines(), start=1):
-        line = line.strip()
-        if not line or line.startswith("#"):
-            continue
-        parts = line.replace(",", " ").split()
+    lines = text.splitlines()
+    numbers = [n for n, line in enumerate(lines, start=1) if line.strip() and not line.lstrip().startswith("#")]
+    if not numbers:
+        raise InputError(source, "no poses in trajectory file")
+    fields = [lines[n - 1].replace(",", " ").split() for n in numbers]
+    for number, parts in zip(numbers, fields):
         if len(parts) != 8:
             raise InputError(source, f"line {number}: expected 8 numbers 't tx ty tz qx qy qz qw', got {len(parts)}")
-        try:
-            values = [float(p) for p in parts]
-        except ValueError:
-            raise InputError(source, f"line {number}: not a number in {line!r}") from None
-        rows.append(values)
-        numbers.append(number)
-    if not rows:
-        raise InputError(source, "no poses in trajectory file")
-    data = np.asarray(rows, dtype=np.float64)
+    try:
+        data = np.array([v for parts in fields for v in parts], dtype=np.float64).reshape(-1, 8)
+    except ValueError:
+        for number, parts in zip(numbers, fields):
+            try:
+                [float(p) for p in parts]
+            except ValueError:
+                raise InputError(source, f"line {number}: not a number in {lines[number - 1].strip()!r}") from None
+        raise
     if not np.all(np.isfinite(data)):
         bad = int(np.nonzero(~np.isfinite(data).all(axis=1))[0][0])
         raise InputError(source, f"line {numbers[bad]}: NaN or infinite value")

@@ -60,3 +60,31 @@ def test_bench_ate_rpe_10k_poses(benchmark):
 
     a, r = benchmark(both)
     assert a.stats.n == N and r.trans_stats.n > 100
+
+
+@pytest.mark.benchmark(group="startup")
+def test_bench_ate_command_10k_poses_whole_process(benchmark, tmp_path):
+    """``wildbench ate`` on two 10,000-pose TUM files as a whole process (imports included; target < 0.5 s
+    wall), printed beside a bare ``python -c 'import numpy'`` measured in the same process."""
+    import subprocess
+    import sys
+    import time
+
+    from wildbench.trajectory import write_tum
+
+    gt, model, _camera = _trajectory()
+    ref, est = tmp_path / "ref.txt", tmp_path / "est.txt"
+    write_tum(ref, gt)
+    write_tum(est, Trajectory(timestamps=gt.timestamps, R=model.R, t=model.t))
+    command = [sys.executable, "-m", "wildbench", "ate", str(ref), str(est), "--align", "sim3"]
+
+    def wall(cmd: list[str]) -> float:
+        start = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        return time.perf_counter() - start
+
+    numpy_only = min(wall([sys.executable, "-c", "import numpy"]) for _ in range(3))
+    benchmark.pedantic(lambda: subprocess.run(command, check=True, capture_output=True), rounds=5, iterations=1)
+    best = benchmark.stats.stats.min
+    print(f"\nwildbench ate, 10,000 poses: {best:.3f} s wall (target < 0.5 s); python -c 'import numpy': "
+          f"{numpy_only:.3f} s; ratio {best / numpy_only:.2f}")
