@@ -62,21 +62,15 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "(default 0.05; DPVO samples patches at random)"))
     patch_grid: int = field(default=24, metadata=_h(
         "spread each frame's patches over about this many grid cells of the image (each first gets its share "
-        "of the strongest corners, the rest go to the strongest left; 0 or 1 = the strongest corners anywhere, "
-        "the first version).  Default 24: on the synthetic far plaza (300 frames 256x144, seeds 0-2) the "
-        "strongest corners crowd on the distant facades and the translation is lost in the pans (Sim(3) ATE "
-        "3.7/15.3/6.3 % of the path); spread over 24 cells the weaker ground corners make it observable "
-        "(0.58/0.86/0.58 %).  forward/loop/crowd/drone/rotation (100 frames) and textureless (512x288) moved "
-        "by less than 0.4 points either way (DPVO samples patches uniformly at random).  Cost: at 34 deg per "
-        "frame (rotation preset at 40 frames, the CI gate's) fewer patches survive a turn: 2 models instead of 1 "
-        "(both poor, 21 vs 15 % ATE); forward 40 frames 0.047 -> 0.062 m ATE"))
+        "of the strongest corners, the rest go to the strongest left); 0 or 1 = the strongest corners anywhere, "
+        "the first version (default 24; DPVO samples patches uniformly at random)"))
     use_masks: bool = field(default=True, metadata=_h(
         "never place patches on pixels the sequence's masks/ (or a mask provider) exclude (default true)"))
     # frontend
     estimator: str = field(default="klt", metadata=_h(
         "correspondence estimator (default klt: pyramidal Lucas-Kanade; DPVO uses its learned update operator)"))
     klt_window: int = field(default=15, metadata=_h(
-        "LK window side in pixels (default 15: as accurate as 21 on the synthetic forward walk and ~1.5x cheaper)"))
+        "LK window side in pixels (default 15)"))
     klt_levels: int = field(default=3, metadata=_h("LK pyramid levels above the base (default 3)"))
     klt_fb_max: float = field(default=1.0, metadata=_h("reject tracks with forward-backward error above this (px, default 1.0)"))
     klt_fb_sigma: float = field(default=0.5, metadata=_h("weight exp(-(fb/sigma)^2) of the forward-backward error (px, default 0.5)"))
@@ -84,10 +78,9 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "reject tracks whose appearance NCC with the host snippet is below this (default 0.5)"))
     klt_retry_below: float = field(default=0.0, metadata=_h(
         "after initialisation, retry a frame pair from the global image shift (phase correlation) when fewer "
-        "than this fraction of its tracks survive (default 0 = off: on the synthetic textureless walk the "
-        "retried tracks were wrong often enough to break the scale)"))
+        "than this fraction of its tracks survive (default 0 = off)"))
     klt_refine_from_host: bool = field(default=False, metadata=_h(
-        "re-align chained tracks against the host image (default false: no measurable gain, extra LK calls)"))
+        "re-align chained tracks against the host image (default false)"))
     appearance_size: int = field(default=7, metadata=_h("side of the appearance snippet used for the NCC weight (px, default 7)"))
     # backend
     ba_iterations: int = field(default=2, metadata=_h("LM iterations per new frame (default 2; DPVO runs 2 BA iterations per update)"))
@@ -95,9 +88,8 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "LM iterations over the last window when a model ends (end of the video or a break; DPVO's terminate() "
         "runs 12 updates): the last frames otherwise get fewer iterations than every other frame; 0 = none"))
     robust_loss: Literal["huber", "cauchy", "none"] = field(default="cauchy", metadata=_h(
-        "robust loss on reprojection errors (default cauchy; DPVO relies on its learned weights instead). "
-        "Huber let a few gross LK outliers bend a sharp turn of the synthetic textureless walk: 8.1% against "
-        "0.8% ATE (100 frames, 512x288); forward/loop were unchanged"))
+        "robust loss on reprojection errors: huber, cauchy or none (default cauchy; DPVO relies on its learned "
+        "weights instead)"))
     robust_scale: float = field(default=1.5, metadata=_h("robust loss scale in pixels (default 1.5)"))
     outlier_px: float = field(default=4.0, metadata=_h("edges whose residual after BA exceeds this are dropped (px, default 4)"))
     pnp_min_observations: int = field(default=4, metadata=_h(
@@ -105,10 +97,7 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "has no PnP step, it starts BA from the motion model)"))
     pnp_min_inlier_ratio: float = field(default=0.5, metadata=_h(
         "PnP confirms a new frame's pose only when at least this fraction of its edges are inliers, first on "
-        "the mature patches, then on all (default 0.5; 80-90 % is usual: in a fast turn of the synthetic "
-        "rotation preset 19 of 98 mature edges gave a consistent pose 46 deg off, which PnP took).  Rotation "
-        "preset, 100 frames 256x144, seeds 0-2, Sim(3) ATE: 1.84/11.13/0.72 % before, 0.82/2.25/0.67 % with "
-        "it; forward/loop/crowd/drone/far unchanged"))
+        "the mature patches, then on all (default 0.5)"))
     pnp_far_factor: float = field(default=2.0, metadata=_h(
         "PnP leaves out patches whose inverse depth is within this factor of the BA's floor (their depth was "
         "never estimated, and they fit any translation); 0 = use every patch (default 2)"))
@@ -139,9 +128,7 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "(full-res px, default 2; DPVO motion_probe 2.0 at 1/4 resolution)"))
     init_keep_tracked: float = field(default=0.5, metadata=_h(
         "... or if fewer than this fraction of the last kept frame's patches still track into it (default 0.5): "
-        "a walk towards distant points has little median flow while near patches die; waiting for the flow "
-        "lost tracking before initialisation (synthetic rotation preset, 300 frames, seed 0: 13 of 96 patches "
-        "left at frame 13, the first 14 frames lost); 0 = flow only, as DPVO"))
+        "a walk towards distant points has little median flow while near patches die; 0 = flow only, as DPVO"))
     init_max_frames: int = field(default=40, metadata=_h(
         "give up initialising (too little parallax) after this many kept frames (default 40)"))
     init_min_parallax_deg: float = field(default=1.0, metadata=_h(
@@ -192,16 +179,11 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "(default 2.0, the paper code's value; 0 = depth only initialises new patches)"))
     depth_robust: float = field(default=0.1, metadata=_h(
         "Cauchy scale of the relative depth-prior residual (default 0.1 = 10%; weights recomputed at each BA "
-        "call; 0 = plain least squares).  Without it mu=2 with exact oracle depth raised the synthetic forward "
-        "ATE from 0.22% to 1.24%: patches on depth edges get the wrong side's prior"))
+        "call; 0 = plain least squares, which gives patches on depth edges the wrong side's prior)"))
     depth_realign: bool = field(default=False, metadata=_h(
         "true: re-estimate each frame's alpha_i in every BA from its patches' current depths (median ratio), so "
         "the prior constrains the shape of a frame's depths, not their scale; false (default): alpha_i frozen "
-        "when the frame is added, as in the paper, so the prior also holds the scale through turns.  Synthetic "
-        "256x144, default priors, refine=off, ATE % true -> false: rotation 100 frames seeds 0/1/2 "
-        "0.81/2.24/0.67 -> 0.83/0.76/0.50, 300 frames 2.78/0.83/1.71 -> 3.03/0.27/1.89; far 100 frames "
-        "0.21/0.64/0.21 -> 0.19/0.52/0.22, 300 frames 0.58 -> 0.55; crowd 100/300 frames 0.39/0.25 -> "
-        "0.47/0.22; tour 300 frames 0.40 -> 0.35; forward, drone, loop (100 frames) within 0.05"))
+        "when the frame is added, as in the paper, so the prior also holds the scale through turns"))
     # low-parallax depth hold (rotation-dominant motion: turns in place, pans)
     depth_hold: Literal["on", "off"] = field(default="off", metadata=_h(
         "on: a patch without a depth prior whose observations are all explained by rotation alone "
@@ -226,22 +208,15 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "Sim(3) pose-graph optimisation (default on)"))
     loop_skip: int = field(default=50, metadata=_h("match only keyframes at least this many frames older (paper code: 50)"))
     loop_min_score: float = field(default=0.1, metadata=_h(
-        "minimum cosine similarity of the top-1 VLAD match (default 0.1).  Synthetic loop, 600 frames at "
-        "256x144, every 4th frame against GT overlap: the top-1 was a true revisit for 76 of 78 revisiting "
-        "queries, scores p10 0.23 / median 0.28, while queries with no revisit scored up to 0.21 (p90 0.18): "
-        "no threshold separates them, so 0.1 only drops hopeless matches and the 3-consecutive rule, the "
-        "geometric check and the revisit/VO gates decide (600-frame loop: 7 accepted, 33 rejected)"))
+        "minimum cosine similarity of the top-1 VLAD match (default 0.1); it only drops hopeless matches, the "
+        "3-consecutive rule, the geometric check and the revisit/VO gates decide"))
     loop_suppress: int = field(default=30, metadata=_h(
         "non-maximum suppression: after an accepted loop, no other loop whose query and match both lie within "
-        "this many frames of it (default 30; 10 on the seed-1 synthetic loop: 19 loops instead of 9, drift "
-        "0.37 instead of 0.46 m but ATE 0.12 instead of 0.10 m)"))
+        "this many frames of it (default 30)"))
     loop_lift: Literal["prior", "patches", "best"] = field(default="best", metadata=_h(
         "depths a candidate's matches are lifted to 3D with: prior (the aligned depth prior when the run has "
         "one, else the patches), patches (the frames' own patch depths, interpolated) or best (default: both "
-        "when there is a prior, the verification with more reprojection inliers).  Synthetic loop, 600 frames "
-        "256x144, end-to-start drift loop on (loop off: 0.630 m seed 0, 1.518 m seed 1): prior 0.063 / 0.461 m, "
-        "patches 0.303 / 0.201 m, best 0.076 / 0.187 m (the prior's smooth 10% noise bends wide-baseline "
-        "lap-closing loops, patch depths are sparse and interpolated across depth edges)"))
+        "when there is a prior, the verification with more reprojection inliers)"))
     loop_words: int = field(default=32, metadata=_h("VLAD vocabulary size (default 32)"))
     loop_vocab_frames: int = field(default=30, metadata=_h(
         "the vocabulary is trained once, on the model's first N described keyframes (default 30)"))
@@ -253,18 +228,16 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "depth (the aligned depth prior the matches are lifted with)"))
     loop_retarget: int = field(default=15, metadata=_h(
         "after a loop verifies, re-verify it against the matched keyframe's neighbour (within this many frames) "
-        "nearest to the query and keep that edge when it verifies (0 = off).  On the synthetic loop (600 "
-        "frames) the first loop matched a keyframe 1.5 m away and its translation was 0.16 m off"))
+        "nearest to the query and keep that edge when it verifies (default 15; 0 = off): a loop's translation "
+        "error grows with the baseline"))
     loop_max_baseline: float = field(default=0.25, metadata=_h(
         "a loop must be a revisit: reject a verified loop whose query camera is farther from the matched one "
-        "than this fraction of the path the VO travelled between them (default 0.25).  Synthetic loop (600 "
-        "frames): true loops <= 5.4% (seeds 0, 1); look-alike street (600 frames; 14 and, after later VO "
-        "changes, 11 candidates): the 7 that verified each time were real forward co-visibility down the "
-        "straight street (relative pose within 2-29% of the VO's), baseline 77-101% of the path"))
+        "than this fraction of the path the VO travelled between them (default 0.25; forward co-visibility "
+        "down a straight street is not a loop)"))
     loop_max_correction: float = field(default=0.25, metadata=_h(
         "reject a verified loop that moves the query camera, against the VO, by more than this fraction of the "
         "path the VO travelled since the matched keyframe (default 0.25; guards against repeated geometry that "
-        "verifies at the wrong place).  Synthetic loop: true loops needed 0.14-1.1%"))
+        "verifies at the wrong place)"))
     loop_scale_weight: float = field(default=1.0, metadata=_h(
         "information of a loop edge's log-scale in the PGO, relative to its translation/rotation (default 1)"))
     # post-refinement (paper Sec. III-D)
@@ -275,8 +248,7 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "details.refine); frames the refinement loses are listed there, never hidden"))
     refine_focal: Literal["auto", "on", "off"] = field(default="auto", metadata=_h(
         "does the post-refinement refine the camera: auto (default) holds known intrinsics (calib path given or "
-        "sequence) and refines estimated ones (self-calibration, field-of-view prior); on; off.  Synthetic "
-        "rotation preset (100 frames, known focal): refining it moved the focal 0.3-4.2 % off"))
+        "sequence) and refines estimated ones (self-calibration, field-of-view prior); on; off"))
 
     def __post_init__(self) -> None:
         for key in ("n_patches", "patch_lifetime", "removal_window", "optimization_window", "init_frames",
