@@ -14,7 +14,7 @@ A candidate is verified by :func:`~reconstructors.loop.verify.relative_sim3` bet
 matched keyframe (SIFT at 2x for small frames, RANSAC Sim(3), reprojection refinement; the edge's scale from
 the two frames' patch depths, ``loop_scale_from``), then re-verified against the match's neighbour nearest to
 the query (``loop_retarget``: the translation error grows with the baseline).  Two plausibility rules follow
-(:class:`~reconstructors.wildslam.config.WildSlamConfig` documents the measurements that chose them): a loop
+(``docs/results.md`` has the measurements that chose them): a loop
 must be a *revisit* (``loop_max_baseline``: query-to-match distance small against the path travelled between
 them; forward co-visibility down a straight street is not a loop), and must agree with the VO up to a
 plausible drift (``loop_max_correction``).  Depths on both sides, in the reconstruction's current scale: the frame's depth prior
@@ -29,8 +29,7 @@ gauge stays where the VO put it and the recent window moves with its patches).  
 then updated consistently: rigid pose ``(R, t / s)``, patch depths of the frame times ``1 / s``
 (:meth:`PatchGraph.apply_similarity`), the depth prior likewise, and culled frames' stored relative
 translations by the scale of the keyframe they hang on.  Every stored loop measurement is then re-expressed
-in the keyframes' new scales (otherwise the next PGO applies its scale once more: on the synthetic loop the
-map shrank 25% over 7 loops).
+in the keyframes' new scales (otherwise the next PGO applies its scale once more).
 """
 
 from __future__ import annotations
@@ -52,9 +51,7 @@ from reconstructors.retrieval import make_descriptor
 @dataclass(frozen=True)
 class _StoredKeyframe:
     """What loop verification keeps of a described keyframe instead of its image and depth map: the
-    verification features and the depth prior sampled at them and at the frame's patch centres (measured:
-    256x144 93 kB instead of 111 kB, 640x480 0.27 MB instead of 0.92 MB, 1920x1080 0.30 MB instead of
-    6.2 MB)."""
+    verification features and the depth prior sampled at them and at the frame's patch centres."""
 
     features: Features
     prior_at_keypoints: np.ndarray | None  # z-depth of the prior at each keypoint (NaN: none)
