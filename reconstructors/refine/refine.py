@@ -19,30 +19,23 @@ Steps, each timed as a :class:`wildbench.timing.StageTiming`:
    with ``refine_focal`` off the camera is held as given).
    Fixed poses cannot correct a focal error the SLAM poses absorbed (a turn
    seen with a too-long focal is tracked as a smaller rotation, which the
-   re-triangulation then confirms): on the synthetic tour (256x144) the
-   focal moved from +7.3 % to +7.8 %, +7.5 % to +7.0 %, +9.9 % to +9.4 %
-   (300 frames) and +29.7 % to +30.0 % (1000 frames); ``ba`` reduced the
-   same errors to +3.5 %, +1.6 %, +1.8 % and (from +28.6 %) +25.6 %.
+   re-triangulation then confirms); ``ba`` reduces it.
 4. ``ba`` (``mode="ba"`` only, the paper's optional ``ba_adjuster``): a full
    bundle adjustment of poses, points and the shared focal length with a
    robust loss and COLMAP's gauge fixing, then observations reprojecting
    further than ``max_reproj_error`` are removed; ``ba_rounds`` (2) rounds,
-   each after the first re-triangulating every track from the adjusted poses
-   (measured on the tiny room with noisy poses: one round left 4 cm ATE and a
-   5 % focal error on one seed, two rounds 3.5 mm and 0.4 %).  The gauge is
-   the SLAM's: frames are grouped into parts linked by at least
+   each after the first re-triangulating every track from the adjusted poses.
+   The gauge is the SLAM's: frames are grouped into parts linked by at least
    ``ba_min_shared_points`` common 3D points, the first frame of every part
    stays at its SLAM pose, and every camera centre has a position prior at
-   its SLAM position (std ``ba_position_prior`` median steps).  Without that,
-   pycolmap's BA let the whole tiny-room model shrink 2x, and on the synthetic
-   tour with noisy poses the three parts joined only through sharp turns
-   rotated and scaled apart (9.9 m ATE).  The result is finally mapped into
-   the SLAM's frame by the similarity that best fits the input poses
+   its SLAM position (std ``ba_position_prior`` median steps); without them
+   pycolmap's BA lets the model shrink and parts joined only through sharp
+   turns rotate and scale apart.  The result is finally mapped into the SLAM's
+   frame by the similarity that best fits the input poses
    (``details.ba.anchor_to_input``, near identity with the priors).
 
 With ``single_focal`` (default) a PINHOLE camera with ``fx = fy`` is refined
-with one focal length (as SIMPLE_PINHOLE) and handed back as PINHOLE: with
-fx and fy free, re-triangulation on noisy poses drove fy 33 % off.
+with one focal length (as SIMPLE_PINHOLE) and handed back as PINHOLE.
 
 A frame whose image ends with fewer than ``min_observations`` triangulated
 observations has a SLAM pose the refined map contradicts (or no features).
@@ -50,14 +43,8 @@ With ``resect_weak`` (default) it is re-posed first: PnP (LO-RANSAC at
 ``max_reproj_error``, the focal held) on the 2D-3D correspondences its
 verified matches give into the well-observed frames, then the tracks are
 re-triangulated with the new pose (``details.resection``, one entry per
-pass, with how far each pose moved).  Measured on the synthetic tour (300
-frames, 256x144, ``calib=images``, GLOMAP init +7.3 %): the SLAM poses of a
-turn were 2-13 deg off and jumped between consecutive frames; on that one
-SLAM model re-triangulation alone lost 21 frames (279 of 300 kept), with the
-re-posing none (20 frames re-posed, 300 kept).  Other SLAM runs lost 18
-(init +6.8 %) and 6 frames (field-of-view prior init, +9.9 %) without it.
-A frame that still has too few observations is
-deregistered when the refined map contradicts it, and listed in
+pass, with how far each pose moved).  A frame that still has too few
+observations is deregistered when the refined map contradicts it, and listed in
 :attr:`RefineResult.lost` with the reason; the paper lost 2 frames this way
 on one sequence (Sec. IV-B).  A weak frame the map cannot check at all (too
 few 2D-3D correspondences, as in a pure rotation) keeps its SLAM pose and is
@@ -114,8 +101,8 @@ class RefineConfig(ReconstructorConfig):
     keep_unverified: bool = field(default=True, metadata=_help(
         "a frame left under min_observations that has fewer than max(min_observations, 6) 2D-3D correspondences "
         "into the well-observed frames cannot be checked by the refined map (pure rotation: nothing to "
-        "triangulate from its position): it keeps its SLAM pose and is listed in details.unverified (synthetic "
-        "rotation preset, 100 frames: 12 such frames in three fast turns were otherwise lost).  false: lost"))
+        "triangulate from its position): it keeps its SLAM pose and is listed in details.unverified (default "
+        "true); false: lost"))
     resect_weak: bool = field(default=True, metadata=_help(
         "a frame left with fewer than min_observations triangulated observations is first re-posed by PnP on its "
         "2D-3D matches to the refined map (verified matches into the well-observed frames) and the tracks are "
@@ -143,8 +130,8 @@ class RefineConfig(ReconstructorConfig):
         "adjusted poses first (COLMAP's mapper iterates the same way)"))
     ba_position_prior: float = field(default=1.0, metadata=_help(
         "full BA: standard deviation of a prior tying every camera centre to its SLAM position, in median SLAM "
-        "steps between consecutive frames; 0 = no prior (model parts joined by few tracks then drift apart in "
-        "scale: on the synthetic tour with noisy poses one part grew 6x)"))
+        "steps between consecutive frames (default 1); 0 = no prior, and model parts joined by few tracks then "
+        "drift apart in scale"))
     ba_min_shared_points: int = field(default=20, metadata=_help(
         "full BA: frames sharing fewer 3D points than this are not linked; every part of the model linked this "
         "way keeps its first frame at the SLAM pose, so a part joined to the rest by few tracks (e.g. after a "
@@ -436,7 +423,7 @@ def _rescue_weak(rec, database: Path, image_root: Path, sparse: Path, cfg: Refin
                  index_of: dict[str, int], log: ColmapLog, records: list, passes: int = 3) -> Any:
     """:func:`_resect_weak`, then (when a pose changed) the tracks triangulated again with every pose fixed,
     keeping the points already there; repeated while frames are weak (the re-triangulation's bundle adjustment
-    and filtering can leave another frame under ``min_observations``: 7 frames of the 300-frame tour once),
+    and filtering can leave another frame under ``min_observations``),
     at most ``passes`` times.  ``records`` gets one summary per pass.  Returns the reconstruction to go on with."""
     import pycolmap
 
