@@ -1,9 +1,8 @@
 """Geometric verification of a loop candidate and its relative Sim(3) (paper Sec. III-C).
 
 1. SIFT keypoints on both frames (OpenCV, at most ``max_keypoints``), frames whose shorter side is below
-   ``min_side`` upsampled by an integer factor first (256x144 -> 2x: ~190 -> ~400 keypoints; true revisits
-   of the synthetic loop went from 15-98 to 19-158 matches); mutual nearest neighbours that pass Lowe's
-   ratio test (0.8);
+   ``min_side`` upsampled by an integer factor first; mutual nearest neighbours that pass Lowe's ratio
+   test (0.8);
 2. each match is lifted to 3D on both sides with the reconstruction's depth (a lookup the caller provides:
    scaled depth prior, or patch depths);
 3. ``A_from_B`` is estimated robustly with pycolmap's LO-RANSAC Sim(3) (``estimate_sim3d_robust``: Umeyama
@@ -11,12 +10,11 @@
    ``max_error`` is relative to scene depth;
 4. refinement by reprojection (``refine``, default): PnP (Levenberg-Marquardt) of B's 3D points in A's
    pixels from the RANSAC transform, inliers re-chosen at ``max_reprojection`` px, then the scale from the
-   depth ratio.  With the oracle prior's 10% smooth depth noise a 3D-3D fit is biased: on 12 true revisits
-   of the synthetic loop the RANSAC Sim(3) was 0.15-2.6 deg and 0.12-0.81 m off, refined 0.02-0.16 deg and
-   0.00-0.04 m;
+   depth ratio (noisy depths on both sides bias a 3D-3D fit);
 5. accepted when at least ``min_inliers`` (25) and a fraction ``min_inlier_ratio`` (0.3) of the lifted
-   matches are (reprojection) inliers.  Measured on the synthetic loop (600 frames, 256x144): true
-   revisits 32-133 inliers, 12 random pairs > 8 m apart at most 4 (RANSAC) and none refined.
+   matches are (reprojection) inliers.
+
+``docs/results.md`` has the measurements behind the defaults.
 """
 
 from __future__ import annotations
@@ -36,13 +34,11 @@ DepthLookup = Callable[[np.ndarray], np.ndarray]
 class VerifyConfig:
     max_keypoints: int = field(default=2000, metadata={"help": "SIFT keypoints per frame"})
     min_side: int = field(default=288, metadata={"help": (
-        "frames whose shorter side is below this are upsampled (bilinear, by an integer factor) before SIFT: "
-        "at 256x144 a frame has ~190 SIFT keypoints and true revisits only 15-98 matches, at 2x 19-158 "
-        "(synthetic loop, 12 GT revisits)")})
+        "frames whose shorter side is below this are upsampled (bilinear, by an integer factor) before SIFT "
+        "(default 288)")})
     ratio: float = field(default=0.8, metadata={"help": "Lowe ratio test"})
     min_matches: int = field(default=30, metadata={"help": (
-        "matches (and then matches with depth on both sides) needed to try; synthetic loop at 2x: true "
-        "revisits 19-158 matches (1 of 12 below 30), random pairs > 8 m apart 2-34")})
+        "matches (and then matches with depth on both sides) needed to try (default 30)")})
     max_error: float = field(default=0.05, metadata={"help": "RANSAC 3D error, relative to the median depth"})
     min_inliers: int = field(default=25, metadata={"help": "inliers needed to accept the loop"})
     min_inlier_ratio: float = field(default=0.3, metadata={"help": "inlier fraction needed to accept"})
@@ -50,9 +46,7 @@ class VerifyConfig:
         "refine the RANSAC Sim(3) by reprojection (PnP of B's points in A's pixels, then the scale from the "
         "depth ratio): noisy depths on both sides bias a 3D-3D fit, reprojection does not at small baselines")})
     max_reprojection: float = field(default=2.0, metadata={"help": (
-        "reprojection inlier threshold, pixels of the frame.  12 true revisits of the synthetic loop (256x144, "
-        "oracle prior with 10% noise): 1 px accepted 9 (pose errors <= 0.21 deg / 0.09 m), 2 px 10 "
-        "(<= 0.16 deg / 0.04 m), 3 px 11 (<= 0.16 deg / 0.06 m); 12 random pairs > 8 m apart: none at any")})
+        "reprojection inlier threshold, pixels of the frame (default 2)")})
 
 
 @dataclass(kw_only=True)
