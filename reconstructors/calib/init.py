@@ -8,9 +8,7 @@ stretch at the start of the video is used to estimate it:
    candidate when it is sharp: its variance of the Laplacian (on a grey image
    resized to ``analysis_size`` on the longer side) is at least
    ``sharpness_ratio`` times the median over its ``sharpness_window``
-   neighbours (blur is a frame worse than its neighbours; a median over the
-   whole scan called the synthetic tour's first 19 frames, a plaza of distant
-   facades, blurry next to the detailed streets that follow).  A sharp
+   neighbours (blur is a frame worse than its neighbours).  A sharp
    candidate is selected when the median optical-flow magnitude (OpenCV DIS,
    or Farnebäck) from the previously selected frame is at least
    ``min_flow`` (a fraction of the analysis image's longer side); the paper
@@ -21,10 +19,10 @@ stretch at the start of the video is used to estimate it:
    principal point fixed at the image centre.  Focal priors come from the
    fundamental matrices (``pycolmap.calibrate_view_graph``, starting from
    COLMAP's ``1.2 * max(W, H)``), then GLOMAP's bundle adjustment refines the
-   focal length.  ``max_H_inlier_ratio`` is raised to 0.95 (planar-pair
-   pitfall, see the field notes).  On the synthetic presets at 256x144 the
-   distortion term of ``SIMPLE_RADIAL`` trades off against the focal length
-   (crowd: -9.3% with it, +0.1% without), hence the default.
+   focal length.  ``max_H_inlier_ratio`` is raised to 0.95, as in the
+   baselines (:mod:`reconstructors.colmap.common`).  ``SIMPLE_PINHOLE`` is the
+   default because the distortion term of ``SIMPLE_RADIAL`` trades off against
+   the focal length.
 3. **Incremental mapping** (``pycolmap.incremental_mapping``) on the same
    database when GLOMAP fails or registers too few frames, and by default
    (``cross_check``) always, as a check of GLOMAP's camera.
@@ -33,16 +31,12 @@ stretch at the start of the video is used to estimate it:
    are scored on common ground: each is cut to the frames all of them
    registered, its points are re-triangulated from the same database matches
    (``pycolmap.triangulate_points``) and bundle-adjusted with the focal length
-   free; the lowest mean reprojection error wins.  Why: on the synthetic
-   tour's plaza (buildings 45 m away, pans of +-30 deg) GLOMAP registers every
-   frame with a focal length 4-16 % too long, incremental mapping within
-   1.3 %; the mappers' own reprojection errors (different points, different
-   filters) picked the wrong one about half the time, the common-ground score
-   every time (0.48-0.73 px vs 0.34-0.56 px); it also rejects incremental's
-   gross failures (forward -60 %, +418 %; crowd -14 %).  With ``cross_check`` off, the next
-   mapper only runs when an answer registers fewer than
-   ``good_registered_ratio`` of the selected frames, and the mappers' own
-   errors decide.
+   free; the lowest mean reprojection error wins (the mappers' own
+   reprojection errors come from different points and different filters).
+   With ``cross_check`` off, the next mapper only runs when an answer
+   registers fewer than ``good_registered_ratio`` of the selected frames, and
+   the mappers' own errors decide.  ``docs/results.md`` has the measurements
+   behind these choices.
 5. **Field-of-view prior** when both fail: ``f = (max(W, H) / 2) / tan(fov / 2)``
    with ``fov_prior_deg`` = 65° on the longer side, about a phone's main camera
    in landscape video (COLMAP's own default, 1.2 * max(W, H), is 45°).
@@ -110,9 +104,8 @@ class CalibConfig:
                 "frames wins, between equals the one with the lower mean reprojection error"})
     cross_check: bool = field(default=True, metadata={
         "help": "run every mapper and keep the camera that explains the frames all answers registered best: "
-                "re-triangulated from the same matches, bundle-adjusted, lowest mean reprojection error (synthetic "
-                "tour, 48/300/1000 frames, 8 runs: GLOMAP up to +16 % focal error, the chosen camera within 1.3 %; "
-                "see the module doc)"})
+                "re-triangulated from the same matches, bundle-adjusted, lowest mean reprojection error (default "
+                "true)"})
     min_fov_deg: float = field(default=10.0, metadata={"help": "reject estimates with a narrower field of view"})
     max_fov_deg: float = field(default=150.0, metadata={"help": "reject estimates with a wider field of view"})
     fov_prior_deg: float = field(default=65.0, metadata={"help": "fallback field of view on the longer side"})
