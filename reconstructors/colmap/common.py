@@ -32,8 +32,8 @@ Matching, as the paper ran the baselines (Sec. IV-A.4):
 * ``max_H_inlier_ratio`` is 0.95 instead of COLMAP's 0.8: a pair is labelled
   planar/panoramic when the homography explains more than this fraction of
   the fundamental-matrix inliers.  Man-made (and synthetic box) scenes are
-  mostly planes; with 0.8 many good pairs were labelled planar and the global
-  mapper got relative rotations flipped by 90-170 degrees (field notes).
+  mostly planes, and with 0.8 many good pairs are labelled planar
+  (``docs/results.md`` has what that did to the global mapper).
 
 Determinism: COLMAP's multi-threaded matching and mapping are not
 deterministic between identical runs.  With ``threads=1`` every stage runs on
