@@ -4,8 +4,9 @@ Features and matches come from :mod:`reconstructors.colmap.common` (SIFT on
 the CPU, one shared camera, sequential overlap 20 plus retrieval loop
 candidates).  Mapping is ``pycolmap.incremental_mapping`` with COLMAP's
 defaults, or with ``profile=fast``: the paper's "fast version parameters"
-(COLMAP issue 116, on mapping slowing down beyond ~1000 images because
-bundle adjustment dominates).  The fast profile changes exactly these
+(the COLMAP GitHub thread https://github.com/colmap/colmap/issues/116, on
+mapping slowing down beyond ~1000 images because bundle adjustment
+dominates).  The fast profile changes exactly these
 ``IncrementalPipelineOptions`` (default -> fast):
 
 * ``ba_local_max_num_iterations`` -1 (backend default, Ceres 100) -> 20:
@@ -68,7 +69,8 @@ PROFILES = ("default", "fast")
 @dataclass(kw_only=True)
 class ColmapConfig(SfmConfig):
     profile: Literal["default", "fast"] = field(default="default", metadata=_help(
-        "mapper settings: COLMAP's defaults, or 'fast' (COLMAP issue 116, as the paper ran it; see module docs)"))
+        "mapper settings: default (COLMAP's defaults) or fast (the fast version parameters the paper ran COLMAP "
+        "with; see module docs)"))
     min_model_size: int = field(default=10, metadata=_help("smallest model COLMAP keeps (frames)"))
 
 
