@@ -59,7 +59,7 @@ def _raise_interrupt(signum: int, frame: object) -> None:
               help="Dask scheduler address (tcp://host:8786), or 'local' for a LocalCluster of --jobs workers")
 @click.option("--timeout", type=float, default=None, help="wall-time limit of one run, seconds")
 @click.option("--psnr", is_flag=True, default=None,
-              help="also compute the CPU radiance-field PSNR proxy of every run (about a minute per 500 frames)")
+              help="also compute the CPU radiance-field PSNR proxy of every run (metrics.psnr)")
 @click.option("--memory-limit", type=float, default=None, help="memory limit of one run, GB (GiB)")
 @click.option("--overwrite", is_flag=True, help="redo every run, also those finished before")
 @click.option("--retry", "retry", multiple=True, metavar="failed|timeout|oom|killed|all",

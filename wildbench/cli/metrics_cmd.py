@@ -34,7 +34,7 @@ def _table(rows: dict) -> str:
 @click.option("--json", "as_json", is_flag=True, help="print the flat metrics as JSON instead of a table")
 @click.option("--describe", is_flag=True, help="also print the metric definitions")
 @click.option("--psnr", "with_psnr", is_flag=True,
-              help="also the PSNR proxy (metrics.psnr, about a minute per 500 frames); writes RUN_DIR/psnr.json")
+              help="also the CPU radiance-field PSNR proxy (metrics.psnr); writes RUN_DIR/psnr.json")
 @click.option("--psnr-set", "psnr_overrides", multiple=True, metavar="KEY=VALUE",
               help="PSNR proxy config override (repeatable), e.g. iterations=600")
 @click.option("--other-sequence", "other_sequence", is_flag=True,
