@@ -97,7 +97,7 @@ def test_stored_features_and_keypoint_depths_verify_like_the_images(tiny_sequenc
     gray_a, gray_b = seq.read_image(a, gray=True), seq.read_image(b, gray=True)
     D_a, D_b = seq.read_depth(a), seq.read_depth(b)
     fa, fb = Features.from_gray(gray_a, config), Features.from_gray(gray_b, config)
-    pts, des = sift_features(gray_a, config)
+    pts, des, _response = sift_features(gray_a, config)
     assert fa.descriptors.dtype == np.uint8 and np.array_equal(fa.descriptors.astype(np.float32), des)
     np.testing.assert_array_equal(fa.points, pts)
 
@@ -116,3 +116,21 @@ def test_stored_features_and_keypoint_depths_verify_like_the_images(tiny_sequenc
     # the keypoint lookup knows the keypoints only
     look = lookup(D_a, fa)
     assert np.isfinite(look(fa.points[:5])).all() and np.isnan(look(fa.points[:5] + 0.3)).all()
+
+
+def test_the_strongest_verification_features_are_the_set_a_smaller_sift_extraction_keeps(tiny_sequence_dir):
+    """Place recognition reads the strongest N verification features instead of a second SIFT pass: at a
+    frame's own size they are the keypoints OpenCV keeps when asked for N features."""
+    import cv2
+
+    seq = Sequence.load(tiny_sequence_dir)
+    gray = cv2.resize(seq.read_image(3, gray=True), (512, 288))  # a frame SIFT verifies at its own size
+    config = VerifyConfig()
+    features = Features.from_gray(gray, config)
+    assert len(features.descriptors) > 60
+    _kp, direct = cv2.SIFT_create(nfeatures=50).detectAndCompute(gray, None)
+    ours = features.strongest(50)
+    assert ours.shape == (50, 128)
+    as_set = {row.tobytes() for row in ours.astype(np.uint8)}
+    same = sum(row.astype(np.uint8).tobytes() in as_set for row in direct)
+    assert same >= 0.95 * len(direct)  # ties in response at the cut may swap a few

@@ -105,3 +105,20 @@ def test_forced_candidate_between_neighbours_is_no_revisit(tiny_sequence_dir):
     record = closer.rejected[0]
     assert "not a revisit" in record["reason"], record
     assert record["inliers"] >= 25 and record["revisit"] > 0.5  # it did verify: the gate decided
+
+
+def test_a_rotation_dominant_frame_cannot_measure_a_loop_scale():
+    """A frame whose centre the VO held (a turn in place) has patch depths no parallax ever observed."""
+    from types import SimpleNamespace
+
+    from reconstructors.loop.detect import LoopCandidate
+    from reconstructors.wildslam.graph import PatchGraph
+    from reconstructors.wildslam.loops import LoopCloser
+
+    g = PatchGraph(n_frames=12, n_patches=4, patch_size=3, appearance_size=7, K=np.eye(3), width=64, height=48)
+    g.centre_held[7] = True
+    g.is_keyframe[[3, 7]] = True
+    closer = LoopCloser(SimpleNamespace(cfg=WildSlamConfig(depth_hold="on"), graph=g, initialized=True), seed=0)
+    closer._stored = {3: None, 7: None}  # never read: the pair is refused before verification
+    closer._close(LoopCandidate(query_frame=7, match_frame=3, score=0.5, support=((7, 3),)))
+    assert closer.accepted == [] and "rotation-dominant" in closer.rejected[-1]["reason"]

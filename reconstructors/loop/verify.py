@@ -64,8 +64,9 @@ def upsampling(shape: tuple[int, ...], config: VerifyConfig) -> int:
     return max(1, int(np.ceil(config.min_side / max(min(shape[:2]), 1))))
 
 
-def sift_features(gray: np.ndarray, config: VerifyConfig) -> tuple[np.ndarray, np.ndarray | None]:
-    """SIFT keypoints (pixel coordinates of ``gray``, (N, 2)) and descriptors, upsampled per ``min_side``."""
+def sift_features(gray: np.ndarray, config: VerifyConfig) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """SIFT keypoints (pixel coordinates of ``gray``, (N, 2)), descriptors and detector responses (N,),
+    upsampled per ``min_side``."""
     import cv2
 
     f = upsampling(gray.shape, config)
@@ -73,25 +74,34 @@ def sift_features(gray: np.ndarray, config: VerifyConfig) -> tuple[np.ndarray, n
     kp, des = cv2.SIFT_create(nfeatures=config.max_keypoints).detectAndCompute(img, None)
     # pixel centres: upsampled x' + 0.5 = f (x + 0.5)
     pts = (np.array([k.pt for k in kp], np.float64).reshape(-1, 2) + 0.5) / f - 0.5
-    return pts, des
+    return pts, des, np.array([k.response for k in kp], np.float64)
 
 
 @dataclass(frozen=True)
 class Features:
-    """One frame's verification keypoints: pixel coordinates (N, 2) and SIFT descriptors (N, 128), kept
-    instead of the image by a caller that verifies the same frame many times (uint8: OpenCV's SIFT values
-    are whole numbers up to 255, so nothing is lost at a quarter of the memory)."""
+    """One frame's verification keypoints: pixel coordinates (N, 2), SIFT descriptors (N, 128) and detector
+    responses (N,), kept instead of the image by a caller that verifies the same frame many times (uint8:
+    OpenCV's SIFT values are whole numbers up to 255, so nothing is lost at a quarter of the memory)."""
 
     points: np.ndarray
     descriptors: np.ndarray
+    response: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @classmethod
     def from_gray(cls, gray: np.ndarray, config: VerifyConfig) -> "Features":
-        pts, des = sift_features(gray, config)
+        pts, des, response = sift_features(gray, config)
         if des is None:
             return cls(points=np.zeros((0, 2)), descriptors=np.zeros((0, 128), np.uint8))
         whole = des.min() >= 0 and des.max() <= 255 and np.array_equal(des, np.round(des))
-        return cls(points=pts, descriptors=des.astype(np.uint8) if whole else des)
+        return cls(points=pts, descriptors=des.astype(np.uint8) if whole else des, response=response)
+
+    def strongest(self, n: int) -> np.ndarray:
+        """Descriptors (float32) of the ``n`` keypoints with the strongest response (the set OpenCV's SIFT
+        keeps when asked for ``n`` features), in their original order."""
+        if len(self.response) != len(self.descriptors) or len(self.descriptors) <= n:
+            return self.descriptors.astype(np.float32)
+        keep = np.sort(np.argsort(-self.response, kind="stable")[:n])
+        return self.descriptors[keep].astype(np.float32)
 
 
 def match_features(a: Features, b: Features, config: VerifyConfig) -> tuple[np.ndarray, np.ndarray]:

@@ -220,7 +220,9 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     loop_words: int = field(default=32, metadata=_h("VLAD vocabulary size (default 32)"))
     loop_vocab_frames: int = field(default=30, metadata=_h(
         "the vocabulary is trained once, on the model's first N described keyframes (default 30)"))
-    loop_features: int = field(default=500, metadata=_h("SIFT keypoints per keyframe for the descriptor (default 500)"))
+    loop_features: int = field(default=500, metadata=_h(
+        "the strongest N of a keyframe's verification SIFT keypoints make its place-recognition descriptor "
+        "(default 500)"))
     loop_odometry_weight: float = field(default=1.0, metadata=_h(
         "information of the PGO's odometry edges relative to loop edges (default 1)"))
     loop_scale_from: Literal["patches", "depth"] = field(default="patches", metadata=_h(

@@ -74,6 +74,9 @@ class PatchGraph:
         self.rel_t = np.zeros((F, 3))
         # frames dropped before initialisation: interpolated between ref and the next kept frame
         self.interp_next = np.full(F, -1, dtype=np.int64)
+        #: rotation-dominant frames whose centre is the previous keyframe's (a turn in place: the scale is
+        #: not observed between them and that keyframe)
+        self.centre_held = np.zeros(F, dtype=bool)
         self._pending_dropped: list[int] = []
         # per patch (global id = frame * N + k)
         self.centre = np.zeros((F * N, 2))

@@ -1,11 +1,12 @@
 """Loop closure of one wildslam model (paper Sec. III-C): place recognition, Sim(3) check, PGO.
 
 Per model, a :class:`LoopCloser` sees every frame the VO accepted.  A keyframe is described once it can no
-longer be culled (older than the culling candidate, ``keyframe_index``): OpenCV SIFT (at most
-``loop_features`` keypoints) on its grey image, then a VLAD vector (:mod:`reconstructors.retrieval`,
-RootSIFT input, ``loop_words`` words).  The vocabulary is trained once, on the model's own first
-``loop_vocab_frames`` described keyframes (nothing is downloaded or shipped); those keyframes are then
-described with it and every later one as it comes (the keyframe's verification features and its depth
+longer be culled (older than the culling candidate, ``keyframe_index``): one OpenCV SIFT pass on its grey
+image gives the verification features, and the strongest ``loop_features`` of them give a VLAD vector
+(:mod:`reconstructors.retrieval`, RootSIFT input, ``loop_words`` words); a frame too small for verification
+at its own size (upsampled, ``min_side``) gets a second pass at its own size for the VLAD vector.  The
+vocabulary is trained once, on the model's own first ``loop_vocab_frames`` described keyframes (nothing is
+downloaded or shipped); those keyframes are then described with it and every later one as it comes (the keyframe's verification features and its depth
 prior at them and at its patch centres are kept then, not its image or depth map).  The vectors go to
 :class:`~reconstructors.loop.detect.LoopDetector` (skip window, score threshold, 3 consecutive queries with
 consistent matches, suppression of nearby loops).
@@ -30,6 +31,9 @@ then updated consistently: rigid pose ``(R, t / s)``, patch depths of the frame 
 (:meth:`PatchGraph.apply_similarity`), the depth prior likewise, and culled frames' stored relative
 translations by the scale of the keyframe they hang on.  Every stored loop measurement is then re-expressed
 in the keyframes' new scales (otherwise the next PGO applies its scale once more).
+
+A pair with a rotation-dominant frame (its centre held, ``depth_hold=on``) is refused: that frame's patch
+depths were never observed, so they cannot measure a scale.
 """
 
 from __future__ import annotations
@@ -43,7 +47,7 @@ import numpy as np
 from reconstructors.loop.detect import LoopCandidate, LoopDetector, LoopDetectorConfig
 from reconstructors.loop.pgo import PoseGraph, odometry_edges, optimize, se3_from_sim3
 from reconstructors.loop.sim3 import Sim3
-from reconstructors.loop.verify import Features, VerifyConfig, keypoint_depth_lookup, relative_sim3
+from reconstructors.loop.verify import Features, VerifyConfig, keypoint_depth_lookup, relative_sim3, upsampling
 from reconstructors.priors.scale import align_scale_pairs, sample_depth
 from reconstructors.retrieval import make_descriptor
 
@@ -80,7 +84,7 @@ class LoopCloser:
         self.vo, self.cfg, self.seed = vo, cfg, seed
         self.detector = LoopDetector(LoopDetectorConfig(skip=cfg.loop_skip, min_score=cfg.loop_min_score,
                                                         suppress=cfg.loop_suppress))
-        self.sift = cv2.SIFT_create(nfeatures=cfg.loop_features)
+        self.sift = cv2.SIFT_create(nfeatures=cfg.loop_features)  # place recognition on small frames only
         self.vocab = make_descriptor("vlad", cfg.loop_words, input_norm="rootsift")
         self.fitted = False
         self._backlog: list[tuple[int, np.ndarray]] = []
@@ -122,8 +126,7 @@ class LoopCloser:
         gray, depth = self._pending.pop(k)
         self._stored[k] = _StoredKeyframe.of(gray, depth, self.vo.graph.centre[self.vo.graph.patch_ids([k])],
                                              self.verify_config)
-        _kp, des = self.sift.detectAndCompute(gray, None)
-        des = np.zeros((0, 128), np.float32) if des is None else des
+        des = self._place_descriptors(gray, self._stored[k].features)
         if self.fitted:
             self._add(k, des)
             return
@@ -134,6 +137,15 @@ class LoopCloser:
             backlog, self._backlog = self._backlog, []
             for kk, dd in backlog:
                 self._add(kk, dd)
+
+    def _place_descriptors(self, gray: np.ndarray, features: Features) -> np.ndarray:
+        """The SIFT descriptors place recognition describes a keyframe with: the strongest ``loop_features``
+        of its verification features when those were taken at the frame's own size (one SIFT pass), else
+        (a small frame, upsampled for verification) a SIFT pass at the frame's own size."""
+        if upsampling(gray.shape, self.verify_config) == 1:
+            return features.strongest(self.cfg.loop_features)
+        _kp, des = self.sift.detectAndCompute(gray, None)
+        return np.zeros((0, 128), np.float32) if des is None else des
 
     def _add(self, k: int, des: np.ndarray) -> None:
         vec = self.vocab.describe(des) if len(des) else np.zeros(self.vocab.dim, np.float32)
@@ -165,6 +177,10 @@ class LoopCloser:
         record: dict[str, Any] = {"query": q, "match": m, "score": round(c.score, 4), "support": list(c.support)}
         if q not in self._stored or m not in self._stored or not (g.is_keyframe[q] and g.is_keyframe[m]):
             self.rejected.append({**record, "reason": "a frame of the pair is no longer a keyframe"})
+            return
+        if g.centre_held[q] or g.centre_held[m]:
+            self.rejected.append({**record, "reason": "a frame of the pair is rotation-dominant (its centre held): "
+                                  "its patch depths were not observed and cannot measure the scale"})
             return
         ver, src = self._verify(q, m)
         record.update({"depth": src, "reason": ver.reason, "matches": ver.n_matches,
@@ -242,7 +258,7 @@ class LoopCloser:
         if w <= 0:
             return None
         cands = [k for k in self.detector.frames if abs(k - m) <= w and k in self._stored and g.is_keyframe[k]
-                 and k <= q - self.cfg.loop_skip]
+                 and k <= q - self.cfg.loop_skip and not g.centre_held[k]]
         if len(cands) < 2:
             return None
         centre_q = q_from_m.inverse().t[0]  # query camera centre in m's camera frame

@@ -81,7 +81,6 @@ class PatchVO:
         #: at it (:meth:`_hold_depths`) and it fixes the scale while no baseline does (:meth:`_choose_gauge`).
         self.common_inv: float | None = None
         self.held = np.zeros(0, dtype=bool)  # patches of the last BA problem held at common_inv
-        self.centre_held = np.zeros(n_frames, dtype=bool)  # rotation-dominant frames (see :meth:`_hold_centre`)
         self.held_share = 0.0
         #: How the model started: "depth", "two_view" or "sfm" (see :meth:`_initialize`).
         self.init_method = ""
@@ -294,7 +293,7 @@ class PatchVO:
                 self._initialize(f)
             return True
         self._optimize(cfg.ba_iterations)
-        self.stats.frames_rotation_dominant += int(self.centre_held[f])
+        self.stats.frames_rotation_dominant += int(g.centre_held[f])
         n_in = int(np.sum((g.e_frame == f) & (g.e_weight > 0)))
         if n_in < cfg.min_tracked:
             raise TrackingLost(f, f"frame {f}: {n_in} edges left after outlier rejection (< min_tracked)")
@@ -369,7 +368,7 @@ class PatchVO:
         if n_rot < 6 or (np.median(err) >= cfg.depth_hold_px and n_rot < 0.9 * np.sum(err_pose < near)):
             return False
         g.R[f], g.t[f] = R, -R @ C_prev
-        self.centre_held[f] = True
+        g.centre_held[f] = True
         return True
 
     def _rotation_error(self, R: np.ndarray, world: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -396,7 +395,7 @@ class PatchVO:
             return False
         g, mean_step = self.graph, self._recent_step()
         allowed = self.cfg.pnp_max_jump * mean_step
-        if self._holding() and self.common_inv is not None and self.centre_held[g.keyframes[-2]]:
+        if self._holding() and self.common_inv is not None and g.centre_held[g.keyframes[-2]]:
             allowed = max(allowed, 0.1 / self.common_inv)  # the walk after a turn in place: recent steps are 0
         if allowed <= 0.0:
             return False
@@ -642,7 +641,7 @@ class PatchVO:
                           bearing=g.bearing(patches), inv_depth=g.inv_depth[patches].copy(),
                           edge_patch=p_idx, edge_frame=f_idx[len(patches):], target=g.e_target[use],
                           weight=g.e_weight[use], K=(g.K[0, 0], g.K[1, 1], g.K[0, 2], g.K[1, 2]), scale_anchor=anchor,
-                          rotation_only=self.centre_held[frames] if self._holding() and poses else None)
+                          rotation_only=g.centre_held[frames] if self._holding() and poses else None)
         return pb, use, patches, frames
 
     def _optimize(self, iterations: int, poses: bool = True, reject: bool = True, upto: int | None = None) -> None:
@@ -692,7 +691,7 @@ class PatchVO:
         if self.common_inv is None:
             self.common_inv = float(np.median(g.inv_depth[patches]))
         # only patches born in a held frame (a turn in place): elsewhere a small parallax still carries depth
-        self.held = self.centre_held[g.host(patches)] & (g.rotation_parallax(patches) < cfg.depth_hold_px)
+        self.held = g.centre_held[g.host(patches)] & (g.rotation_parallax(patches) < cfg.depth_hold_px)
         idx = np.flatnonzero(self.held)
         self.held_share = len(idx) / len(patches)
         if len(idx) == 0:
