@@ -62,19 +62,22 @@ def parse_tum(text: str, source: str | Path = "<string>", *, strict: bool = True
     numbers = [n for n, line in enumerate(lines, start=1) if line.strip() and not line.lstrip().startswith("#")]
     if not numbers:
         raise InputError(source, "no poses in trajectory file")
-    fields = [lines[n - 1].replace(",", " ").split() for n in numbers]
-    for number, parts in zip(numbers, fields):
-        if len(parts) != 8:
-            raise InputError(source, f"line {number}: expected 8 numbers 't tx ty tz qx qy qz qw', got {len(parts)}")
-    try:
-        data = np.array([v for parts in fields for v in parts], dtype=np.float64).reshape(-1, 8)
+    body = [lines[n - 1].replace(",", " ") for n in numbers]
+    try:  # one C-level parse of every pose line; any irregularity is diagnosed line by line below
+        data = np.loadtxt(body, dtype=np.float64, ndmin=2, comments=None)
+        if data.shape != (len(body), 8):
+            raise ValueError
     except ValueError:
-        for number, parts in zip(numbers, fields):
+        for number, line in zip(numbers, body):
+            parts = line.split()
+            if len(parts) != 8:
+                raise InputError(source, f"line {number}: expected 8 numbers 't tx ty tz qx qy qz qw', "
+                                         f"got {len(parts)}") from None
             try:
                 [float(p) for p in parts]
             except ValueError:
                 raise InputError(source, f"line {number}: not a number in {lines[number - 1].strip()!r}") from None
-        raise
+        data = np.array([[float(p) for p in line.split()] for line in body])  # numbers only Python reads
     if not np.all(np.isfinite(data)):
         bad = int(np.nonzero(~np.isfinite(data).all(axis=1))[0][0])
         raise InputError(source, f"line {numbers[bad]}: NaN or infinite value")
