@@ -337,13 +337,14 @@ def segment_sky(image: np.ndarray, *, work_size: int = 256, min_brightness: floa
 
 
 def detect_people(image: np.ndarray, *, hog: Any | None = None, min_height: int = 64, min_weight: float = 0.3,
-                  win_stride: int = 8, max_side: int = 1280) -> tuple[np.ndarray, np.ndarray]:
+                  win_stride: int = 8, max_side: int = 1280, scale_step: float = 1.05) -> tuple[np.ndarray, np.ndarray]:
     """OpenCV HOG people detections of an RGB uint8 image: boxes (N, 4) as x0, y0, x1, y1 and weights (N,).
 
     The detector's window is 64x128; the image is rescaled so that people
     ``min_height`` pixels tall fill it, but never beyond ``max_side`` pixels on
     its longer side (cost), so on large frames the smallest people found are
-    taller than ``min_height``.  Detections below ``min_weight`` are dropped.
+    taller than ``min_height``.  Detections below ``min_weight`` are dropped; ``scale_step`` is the ratio
+    between the detector's pyramid levels.
     """
     import cv2
 
@@ -357,7 +358,7 @@ def detect_people(image: np.ndarray, *, hog: Any | None = None, min_height: int 
                           interpolation=cv2.INTER_LINEAR if scale > 1 else cv2.INTER_AREA)
     if gray.shape[0] < 128 or gray.shape[1] < 64:
         return np.zeros((0, 4)), np.zeros(0)
-    rects, weights = hog.detectMultiScale(gray, winStride=(win_stride, win_stride), padding=(8, 8), scale=1.05)
+    rects, weights = hog.detectMultiScale(gray, winStride=(win_stride, win_stride), padding=(8, 8), scale=scale_step)
     rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
     weights = np.asarray(weights, dtype=np.float64).reshape(-1)
     good = weights >= min_weight

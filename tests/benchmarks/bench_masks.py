@@ -1,0 +1,48 @@
+"""Cost and recall of the classical people masks (OpenCV HOG) against the HOG pyramid step.
+
+Run with ``.venv/bin/python -m pytest tests/benchmarks/bench_masks.py --benchmark-enable -s``: renders the
+synthetic crowd (100 frames, 512x288), samples 40 frames and prints, per pyramid step, the CPU time per
+frame and the share of ground-truth pedestrian pixels inside a detection box (the default step is 1.05).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from reconstructors.priors.masks import boxes_to_keep, detect_people
+
+STEPS = (1.05, 1.1, 1.15, 1.2)
+
+
+@pytest.mark.benchmark(group="masks")
+def test_bench_hog_step_cost_and_recall(benchmark, synth_loaded):
+    import cv2
+
+    seq = synth_loaded("crowd", 100, (512, 288))
+    labels = {v: int(k) for k, v in json.loads((seq.root / "sequence.json").read_text())["extra"]["labels"].items()}
+    frames = range(0, len(seq), max(1, len(seq) // 40))
+    images = [seq.read_image(i) for i in frames]
+    people = [seq.read_semantics(i) == labels["pedestrian"] for i in frames]
+    hog = cv2.HOGDescriptor()
+    hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+
+    def sweep() -> dict[float, tuple[float, float]]:
+        out = {}
+        for step in STEPS:
+            start, found = time.process_time(), []
+            for image, person in zip(images, people):
+                boxes, _ = detect_people(image, hog=hog, scale_step=step)
+                keep = boxes_to_keep(boxes, *image.shape[:2])
+                if person.sum() > 200:
+                    found.append((~keep & person).sum() / person.sum())
+            out[step] = ((time.process_time() - start) / len(images), float(np.mean(found)))
+        return out
+
+    table = benchmark.pedantic(sweep, rounds=1, iterations=1)
+    for step, (cpu, recall) in table.items():
+        print(f"\nHOG step {step}: {1000 * cpu:.0f} CPU ms per frame, pedestrian pixels masked {recall:.3f}")
+    benchmark.extra_info.update({str(k): v for k, v in table.items()})
