@@ -184,4 +184,4 @@ def test_metrics_cli_psnr_writes_psnr_json(tiny_sequence_dir, tmp_path):
     assert flat["psnr_proxy_avg"] == stored.psnr_avg and stored.config["iterations"] == 20
     assert set(stored.columns()) <= set(flat)
     bad = run_cli("metrics", str(run), "--psnr", "--psnr-set", "grid=3")
-    assert bad.returncode == 2 and "unknown PSNR config key" in bad.stderr
+    assert bad.returncode == 2 and "unknown config key(s)" in bad.stderr and "PsnrConfig" in bad.stderr

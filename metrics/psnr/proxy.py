@@ -94,20 +94,9 @@ class PsnrConfig:
     @classmethod
     def from_overrides(cls, overrides: dict[str, Any] | None = None) -> "PsnrConfig":
         """A config from ``key=value`` strings (``--set``); unknown keys and bad values raise ConfigError."""
-        import typing
+        from wildbench.config import from_overrides
 
-        from reconstructors.base import _coerce
-        from wildbench.errors import ConfigError
-
-        overrides = dict(overrides or {})
-        hints = typing.get_type_hints(cls)
-        unknown = sorted(set(overrides) - set(hints))
-        if unknown:
-            raise ConfigError(f"unknown PSNR config key(s) {', '.join(unknown)}; known: {', '.join(sorted(hints))}")
-        try:
-            return cls(**{k: _coerce(v, hints[k], k) for k, v in overrides.items()})
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f"PsnrConfig: {exc}") from None
+        return from_overrides(cls, overrides, what="PsnrConfig")
 
 
 #: File the metrics command writes into a run folder.

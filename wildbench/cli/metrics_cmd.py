@@ -49,7 +49,7 @@ def metrics_command(run_dir: Path, sequence_dir: Path | None, overrides: tuple[s
     """
     from metrics.evaluate import MetricsConfig, evaluate_run, write_metrics
     from metrics.unregistered import counts_line
-    from reconstructors.base import parse_set_options
+    from wildbench.config import parse_set_options
 
     config = MetricsConfig.from_overrides(parse_set_options(overrides))
     sequence = run_sequence(run_dir, sequence_dir, other_sequence)

@@ -35,7 +35,7 @@ def report_command(compare_dir: Path, formats: str, out: Path | None, no_plots: 
 def regress_command(compare_dir: Path, baseline: Path, tolerances: tuple[str, ...], update: bool,
                     show_all: bool) -> None:
     """Fail (exit 1) when a method got worse than the stored baseline beyond tolerance."""
-    from reconstructors.base import parse_set_options
+    from wildbench.config import parse_set_options
     from reports.load import load_compare
     from reports.regress import compare_to_baseline, format_findings, gate_metrics, read_baseline, write_baseline
     from wildbench.errors import ConfigError

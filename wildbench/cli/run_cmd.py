@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from reconstructors.base import parse_set_options
+from wildbench.config import parse_set_options
 from wildbench import registry
 from wildbench.datasets import resolve_sequence
 from wildbench.errors import InputError
