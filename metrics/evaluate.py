@@ -53,9 +53,7 @@ and AUC columns on ``auc_thresholds_deg``; lengths in ground-truth units, metres
 
 from __future__ import annotations
 
-import dataclasses
 import re
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, Mapping
@@ -65,7 +63,8 @@ import numpy as np
 from metrics import accuracy, robustness
 from metrics.align import AlignmentError
 from metrics.unregistered import counts_column, explain
-from wildbench.errors import ConfigError, InputError
+from wildbench.config import from_overrides, help_text as _help
+from wildbench.errors import InputError
 from wildbench.fsutil import atomic_write_json, to_jsonable
 from wildbench.geometry import invert
 
@@ -75,10 +74,6 @@ if TYPE_CHECKING:
 
 FORMAT = "wildbench-metrics/1"
 Flat = dict[str, float | int | str | None]
-
-
-def _help(text: str) -> dict[str, str]:
-    return {"help": text}
 
 
 @dataclass(kw_only=True)
@@ -118,33 +113,7 @@ class MetricsConfig:
     @classmethod
     def from_overrides(cls, overrides: Mapping[str, Any] | None = None) -> "MetricsConfig":
         """Build from ``key=value`` strings (``--set``); unknown keys or bad values raise ConfigError."""
-        hints = typing.get_type_hints(cls)
-        names = {f.name for f in dataclasses.fields(cls)}
-        values: dict[str, Any] = {}
-        for key, raw in dict(overrides or {}).items():
-            if key not in names:
-                raise ConfigError(f"unknown metrics key {key!r}; known: {', '.join(sorted(names))}")
-            hint = hints[key]
-            try:
-                if typing.get_origin(hint) is Literal:
-                    if raw not in typing.get_args(hint):
-                        raise ValueError(f"not one of {', '.join(typing.get_args(hint))}")
-                    values[key] = raw
-                elif typing.get_origin(hint) is tuple:
-                    items = raw if isinstance(raw, (list, tuple)) else [v for v in str(raw).split(",") if v]
-                    values[key] = tuple(float(v) for v in items)
-                elif hint is int:
-                    values[key] = int(raw)
-                elif hint is float:
-                    values[key] = float(raw)
-                else:
-                    values[key] = hint(raw)
-            except (TypeError, ValueError) as exc:
-                raise ConfigError(f"{key}: cannot use {raw!r} ({exc})") from None
-        try:
-            return cls(**values)
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from None
+        return from_overrides(cls, overrides, what="the metrics config")
 
     def describe(self) -> str:
         """The metric definitions with this config's values, for reports."""

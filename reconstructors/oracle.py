@@ -30,14 +30,11 @@ from scipy.spatial.transform import Rotation
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor, ReconstructorConfig
 from wildbench.colmap_model import build_reconstruction, image_name
+from wildbench.config import help_text as _help
 from wildbench.geometry import invert, rotation_angle
 from wildbench.progress import Progress
 from wildbench.sequence import Intrinsics, Sequence
 from wildbench.timing import Stopwatch
-
-
-def _help(text: str) -> dict:
-    return {"help": text}
 
 
 @dataclass(kw_only=True)

@@ -134,7 +134,7 @@ def test_metrics_cli_writes_json(runs, tmp_path):
     data = json.loads((run_dir / "metrics.json").read_text())
     assert data["config"]["break_k"] == 5 and "d_i-5..d_i+5" in data["definitions"]
     out = CliRunner().invoke(main, ["metrics", str(run_dir), "--set", "nope=1"])
-    assert out.exit_code == 2 and "unknown metrics key" in out.output
+    assert out.exit_code == 2 and "unknown config key(s) nope for the metrics config" in out.output
     out = CliRunner().invoke(main, ["metrics", str(tmp_path / "none")])
     assert out.exit_code == 2 and "no result.json" in out.output
 

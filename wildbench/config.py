@@ -13,6 +13,11 @@ from wildbench.errors import ConfigError
 T = TypeVar("T")
 
 
+def help_text(text: str) -> dict[str, str]:
+    """Field metadata with a config key's help: ``field(default=..., metadata=help_text("..."))``."""
+    return {"help": text}
+
+
 def parse_set_options(items: list[str] | tuple[str, ...]) -> dict[str, str]:
     """Parse ``--set key=value`` strings into a dict."""
     out: dict[str, str] = {}

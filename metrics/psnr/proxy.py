@@ -36,15 +36,13 @@ import torch
 from metrics.psnr.field import FieldSettings, Normalisation, fit_field, make_rays, render_rays
 from metrics.psnr.image_metrics import psnr, ssim
 from metrics.psnr.protocol import FramePoses, Unregistered, holdout_mask, run_frame_poses, segment_bounds
+from wildbench.config import help_text as _help
 from wildbench.errors import InputError
 from wildbench.progress import Progress, null_progress
 from wildbench.sequence import Sequence
 
 #: Label that every report of these numbers must carry.
 PROXY_LABEL = "PSNR proxy (CPU voxel radiance field, reduced resolution; not Nerfacto)"
-
-def _help(text: str) -> dict:
-    return {"help": text}
 
 
 @dataclass(kw_only=True)

@@ -58,6 +58,7 @@ from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reco
 from reconstructors.priors.settings import is_synthetic
 from reconstructors.retrieval import make_descriptor, top_k_pairs
 from wildbench.colmap_model import image_name
+from wildbench.config import help_text as _help
 from wildbench.logs import collapse_repeats
 from wildbench.progress import Progress
 from wildbench.sequence import Intrinsics, Sequence
@@ -75,10 +76,6 @@ def reads_mask_folder(use_masks: bool | str, sequence: Sequence) -> bool:
     if not sequence.has("masks") or use_masks is False:
         return False
     return use_masks is True or not is_synthetic(sequence)
-
-
-def _help(text: str) -> dict:
-    return {"help": text}
 
 
 @dataclass(kw_only=True)
@@ -535,7 +532,6 @@ def models_summary(reconstructions: list) -> list[dict[str, Any]]:
         cams = [{"model": c.model.name, "params": [float(v) for v in c.params]} for c in rec.cameras.values()]
         out.append({"n_images": int(rec.num_reg_images()), "n_points": int(rec.num_points3D()), "cameras": cams})
     return out
-
 
 
 class SfmReconstructor(Reconstructor):

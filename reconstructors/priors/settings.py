@@ -38,6 +38,7 @@ from typing import Any, Literal
 
 from reconstructors.priors.depth import ORACLE_LEARNED_LIKE, DepthProvider, make_depth_provider
 from reconstructors.priors.masks import MaskProvider, make_mask_provider
+from wildbench.config import help_text as _h
 from wildbench.errors import ConfigError
 from wildbench.sequence import Sequence
 
@@ -47,10 +48,6 @@ AUTO_MASK = "classical"
 AUTO_DEPTH = "off"
 #: ``depth=`` value -> the input condition recorded as ``details.priors.input``.
 INPUT_CONDITIONS = {"off": "monocular", "file": "rgbd", "oracle": "simulated-depth", "learned": "learned-depth"}
-
-
-def _h(text: str) -> dict[str, str]:
-    return {"help": text}
 
 
 @dataclass(kw_only=True)

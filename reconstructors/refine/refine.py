@@ -73,6 +73,7 @@ from reconstructors.base import ReconstructionFailed, ReconstructorConfig
 from reconstructors.colmap.common import (ColmapLog, SfmConfig, _seed, extract, match, pycolmap_version,
                                           verified_pairs)
 from wildbench.colmap_model import build_reconstruction, camera_to_intrinsics, image_name
+from wildbench.config import help_text as _help
 from wildbench.errors import InputError
 from wildbench.progress import Progress, null_progress
 from wildbench.sequence import CAMERA_MODELS, Intrinsics, Sequence
@@ -81,10 +82,6 @@ from wildbench.timing import StageTiming, Stopwatch
 RefineMode = Literal["off", "triangulate", "ba"]
 REFINE_MODES: tuple[str, ...] = ("off", "triangulate", "ba")
 BaLoss = Literal["trivial", "soft_l1", "cauchy", "huber"]
-
-
-def _help(text: str) -> dict:
-    return {"help": text}
 
 
 @dataclass(kw_only=True)

@@ -14,11 +14,8 @@ from typing import Literal
 
 from reconstructors.base import ReconstructorConfig
 from reconstructors.priors.settings import PriorSettings
+from wildbench.config import help_text as _h
 from wildbench.errors import ConfigError
-
-
-def _h(text: str) -> dict:
-    return {"help": text}
 
 
 @dataclass(kw_only=True)
