@@ -15,13 +15,15 @@ signed so that positive is *worse*, and ``tol`` the metric's tolerance:
   ``better`` if ``hi < -tol``, ``equivalent`` if ``-tol <= lo`` and ``hi <= tol``,
   otherwise ``inconclusive``.
 
-A run that was ok in the baseline and is not ok now is ``worse``.  Time is
-compared as a ratio: ``d = current / baseline - 1``.  The gate fails (exit 1)
+A run that was ok in the baseline and is not ok now is ``worse``.  Time and ATE are
+compared as ratios: ``d = (current - baseline) / max(baseline, floor)`` (ATE's floor is a micrometre, so
+floating-point noise around an exact result is no change).  The gate fails (exit 1)
 when any verdict is ``worse``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -44,15 +46,18 @@ class GateMetric:
     better: Literal["higher", "lower"]
     tolerance: float
     relative: bool = False  # compare current / baseline - 1 instead of the difference
+    #: with ``relative``: changes are measured against at least this value, so that values at the level of
+    #: floating-point noise (an exact reference's ATE of 1e-15 m) never count as a relative change
+    floor: float = 0.0
 
 
 #: Gate metrics and default tolerances: no registered frame lost, no extra model or break,
-#: ATE within 10 % relative, time within 2x (ratio).
+#: ATE within 10 % relative (changes measured against at least a micrometre), time within 2x (ratio).
 DEFAULT_GATE: tuple[GateMetric, ...] = (
     GateMetric(column="n_registered", better="higher", tolerance=0.0),
     GateMetric(column="n_models", better="lower", tolerance=0.0),
     GateMetric(column="n_breaks", better="lower", tolerance=0.0),
-    GateMetric(column="ate_rmse", better="lower", tolerance=0.10, relative=True),
+    GateMetric(column="ate_rmse", better="lower", tolerance=0.10, relative=True, floor=1e-6),
     GateMetric(column="wall_s", better="lower", tolerance=1.0, relative=True),
 )
 
@@ -76,8 +81,7 @@ def gate_metrics(overrides: dict[str, float] | None = None) -> tuple[GateMetric,
     unknown = set(overrides) - known
     if unknown:
         raise InputError(None, f"unknown gate metric(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(known))}")
-    return tuple(GateMetric(column=m.column, better=m.better, relative=m.relative,
-                            tolerance=float(overrides.get(m.column, m.tolerance))) for m in DEFAULT_GATE)
+    return tuple(dataclasses.replace(m, tolerance=float(overrides.get(m.column, m.tolerance))) for m in DEFAULT_GATE)
 
 
 def _key(sequence: str, method: str) -> str:
@@ -143,7 +147,8 @@ def _check_entry(path: Path, key: str, entry: object) -> None:
 
 def _signed_change(metric: GateMetric, base: np.ndarray, cur: np.ndarray) -> np.ndarray:
     if metric.relative:
-        change = cur / np.where(base == 0, np.nan, base) - 1.0
+        scale = np.maximum(np.abs(base), metric.floor)
+        change = (cur - base) / np.where(scale == 0, np.nan, scale)
     else:
         change = cur - base
     return change if metric.better == "lower" else -change

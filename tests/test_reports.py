@@ -113,6 +113,20 @@ def test_regress_verdicts():
     assert ("s1", "A", "n_breaks") not in {(f.sequence, f.method, f.metric) for f in tolerant if f.verdict == "worse"}
 
 
+def test_regress_ignores_floating_point_noise_in_an_exact_ate():
+    """An exact reference's ATE (1e-15 m) that moves by 20 % of itself is no regression; a real one is."""
+    base = _runs(seeds=(0,))
+    base["ate_rmse"] = 2.0e-15
+    noisy = base.copy()
+    noisy["ate_rmse"] = 2.5e-15
+    assert {f.verdict for f in compare_to_baseline(noisy, baseline_from_runs(base)) if f.metric == "ate_rmse"} \
+        == {"equivalent"}
+    real = base.copy()
+    real["ate_rmse"] = 0.05
+    assert {f.verdict for f in compare_to_baseline(real, baseline_from_runs(base)) if f.metric == "ate_rmse"} \
+        == {"worse"}
+
+
 def test_bootstrap_verdicts():
     assert verdict_for(np.array([0.0, 0.0, 0.0]), 0.0)[0] == "equivalent"
     assert verdict_for(np.array([1.0, 1.2, 0.9]), 0.0)[0] == "worse"
