@@ -68,26 +68,18 @@ def quat_xyzw_to_matrix(q_xyzw: np.ndarray) -> np.ndarray:
 
 def matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
     """Rotation matrices (N, 3, 3) to unit quaternions ``x y z w`` with w >= 0 (Markley's method: built
-    from the largest of the trace and the diagonal, so it stays accurate near 180 degrees)."""
+    from the largest of the diagonal and the trace, so it stays accurate near 180 degrees)."""
     R = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)
-    n = len(R)
-    diag = np.diagonal(R, axis1=1, axis2=2)
-    trace = diag.sum(axis=1)
-    choice = np.argmax(np.c_[diag, trace], axis=1)
-    q = np.empty((n, 4))
-    rows = np.arange(n)
-    on_axis = choice < 3
-    i = choice[on_axis]
-    j, k = (i + 1) % 3, (i + 2) % 3
-    r, Ra = rows[on_axis], R[on_axis]
-    a = np.arange(len(r))
-    q[r, i] = 1 - trace[on_axis] + 2 * Ra[a, i, i]
-    q[r, j] = Ra[a, j, i] + Ra[a, i, j]
-    q[r, k] = Ra[a, k, i] + Ra[a, i, k]
-    q[r, 3] = Ra[a, k, j] - Ra[a, j, k]
-    Rt = R[~on_axis]
-    q[~on_axis] = np.stack([Rt[:, 2, 1] - Rt[:, 1, 2], Rt[:, 0, 2] - Rt[:, 2, 0], Rt[:, 1, 0] - Rt[:, 0, 1],
-                            1 + trace[~on_axis]], axis=1)
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R[:, 0].T, R[:, 1].T, R[:, 2].T
+    trace = r00 + r11 + r22
+    candidates = np.stack([  # (N, 4 candidates, x y z w), one led by each of x, y, z, w
+        np.stack([1 + r00 - r11 - r22, r01 + r10, r02 + r20, r21 - r12], axis=1),
+        np.stack([r01 + r10, 1 - r00 + r11 - r22, r12 + r21, r02 - r20], axis=1),
+        np.stack([r02 + r20, r12 + r21, 1 - r00 - r11 + r22, r10 - r01], axis=1),
+        np.stack([r21 - r12, r02 - r20, r10 - r01, 1 + trace], axis=1),
+    ], axis=1)
+    choice = np.argmax(np.stack([r00, r11, r22, trace], axis=1), axis=1)
+    q = candidates[np.arange(len(R)), choice]
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     return q * np.where(q[:, 3:4] < 0, -1.0, 1.0)
 
