@@ -36,7 +36,7 @@ import torch
 from metrics.psnr.field import FieldSettings, Normalisation, fit_field, make_rays, render_rays
 from metrics.psnr.image_metrics import psnr, ssim
 from metrics.psnr.protocol import FramePoses, Unregistered, holdout_mask, run_frame_poses, segment_bounds
-from wildbench.config import help_text as _help
+from wildbench.config import from_overrides, help_text as _help
 from wildbench.errors import InputError
 from wildbench.progress import Progress, null_progress
 from wildbench.sequence import Sequence
@@ -92,8 +92,6 @@ class PsnrConfig:
     @classmethod
     def from_overrides(cls, overrides: dict[str, Any] | None = None) -> "PsnrConfig":
         """A config from ``key=value`` strings (``--set``); unknown keys and bad values raise ConfigError."""
-        from wildbench.config import from_overrides
-
         return from_overrides(cls, overrides, what="PsnrConfig")
 
 

@@ -30,7 +30,6 @@ COMMANDS = {
     "rpe": "wildbench.cli.metrics_cmd",
     "export": "wildbench.cli.export_cmd",
 }
-COMMAND_MODULES = tuple(dict.fromkeys(COMMANDS.values()))
 
 
 class _Group(click.Group):
