@@ -1,36 +1,36 @@
 """Loop closure of one wildslam model (paper Sec. III-C): place recognition, Sim(3) check, PGO.
 
-Per model, a :class:`LoopCloser` sees every frame the VO accepted.  A keyframe is described once it can no
+Per model, a :class:`LoopCloser` sees every frame the VO accepted. A keyframe is described once it can no
 longer be culled (older than the culling candidate, ``keyframe_index``): one OpenCV SIFT pass on its grey
 image gives the verification features, and the strongest ``loop_features`` of them give a VLAD vector
-(:mod:`reconstructors.retrieval`, RootSIFT input, ``loop_words`` words); a frame too small for verification
-at its own size (upsampled, ``min_side``) gets a second pass at its own size for the VLAD vector.  The
-vocabulary is trained once, on the model's own first ``loop_vocab_frames`` described keyframes (nothing is
-downloaded or shipped); those keyframes are then described with it and every later one as it comes (the keyframe's verification features and its depth
-prior at them and at its patch centres are kept then, not its image or depth map).  The vectors go to
-:class:`~reconstructors.loop.detect.LoopDetector` (skip window, score threshold, 3 consecutive queries with
-consistent matches, suppression of nearby loops).
+(:mod:`reconstructors.retrieval`, RootSIFT input, ``loop_words`` words); a frame too small for verification at
+its own size (upsampled, ``min_side``) gets a second pass at its own size for the VLAD vector. The vocabulary
+is trained once, on the model's own first ``loop_vocab_frames`` described keyframes (nothing is downloaded or
+shipped); those keyframes are then described with it and every later one as it comes (the keyframe's
+verification features and its depth prior at them and at its patch centres are kept then, not its image or
+depth map). The vectors go to :class:`~reconstructors.loop.detect.LoopDetector` (skip window, score threshold,
+3 consecutive queries with consistent matches, suppression of nearby loops).
 
-A candidate is verified by :func:`~reconstructors.loop.verify.relative_sim3` between the query and the
-matched keyframe (SIFT at 2x for small frames, RANSAC Sim(3), reprojection refinement; the edge's scale from
-the two frames' patch depths, ``loop_scale_from``), then re-verified against the match's neighbour nearest to
-the query (``loop_retarget``: the translation error grows with the baseline).  Two plausibility rules follow
-(``docs/results.md`` has the measurements that chose them): a loop
-must be a *revisit* (``loop_max_baseline``: query-to-match distance small against the path travelled between
-them; forward co-visibility down a straight street is not a loop), and must agree with the VO up to a
-plausible drift (``loop_max_correction``).  Depths on both sides, in the reconstruction's current scale: the frame's depth prior
-``alpha * D`` when the run has one (``alpha`` re-estimated at that moment from the frame's patches, median
-ratio), else the frame's patch depths linearly interpolated between patch centres (NaN outside their convex
-hull); with ``loop_lift=best`` (default) a run with a prior verifies both ways and keeps the one with more
-reprojection inliers.  An accepted loop adds the edge ``query <- match`` (the measured ``A_from_B``), then a Sim(3) pose
-graph over all the model's current keyframes is optimised: odometry edges from the current poses between
-consecutive keyframes (information ``loop_odometry_weight``), every accepted loop edge (information 1), the
-**first keyframe fixed** (the model's origin; the paper's code fixes the current frame instead: here the
-gauge stays where the VO put it and the recent window moves with its patches).  Poses and patch depths are
-then updated consistently: rigid pose ``(R, t / s)``, patch depths of the frame times ``1 / s``
-(:meth:`PatchGraph.apply_similarity`), the depth prior likewise, and culled frames' stored relative
-translations by the scale of the keyframe they hang on.  Every stored loop measurement is then re-expressed
-in the keyframes' new scales (otherwise the next PGO applies its scale once more).
+A candidate is verified by :func:`~reconstructors.loop.verify.relative_sim3` between the query and the matched
+keyframe (SIFT at 2x for small frames, RANSAC Sim(3), reprojection refinement; the edge's scale from the two
+frames' patch depths, ``loop_scale_from``), then re-verified against the match's neighbour nearest to the
+query (``loop_retarget``: the translation error grows with the baseline). Two plausibility rules follow
+(``docs/results.md`` has the measurements that chose them): a loop must be a *revisit* (``loop_max_baseline``:
+query-to-match distance small against the path travelled between them; forward co-visibility down a straight
+street is not a loop), and must agree with the VO up to a plausible drift (``loop_max_correction``). Depths on
+both sides, in the reconstruction's current scale: the frame's depth prior ``alpha * D`` when the run has one
+(``alpha`` re-estimated at that moment from the frame's patches, median ratio), else the frame's patch depths
+linearly interpolated between patch centres (NaN outside their convex hull); with ``loop_lift=best`` (default)
+a run with a prior verifies both ways and keeps the one with more reprojection inliers. An accepted loop adds
+the edge ``query <- match`` (the measured ``A_from_B``), then a Sim(3) pose graph over all the model's current
+keyframes is optimised: odometry edges from the current poses between consecutive keyframes (information
+``loop_odometry_weight``), every accepted loop edge (information 1), the **first keyframe fixed** (the model's
+origin; the paper's code fixes the current frame instead: here the gauge stays where the VO put it and the
+recent window moves with its patches). Poses and patch depths are then updated consistently: rigid pose ``(R,
+t / s)``, patch depths of the frame times ``1 / s`` (:meth:`PatchGraph.apply_similarity`), the depth prior
+likewise, and culled frames' stored relative translations by the scale of the keyframe they hang on. Every
+stored loop measurement is then re-expressed in the keyframes' new scales (otherwise the next PGO applies its
+scale once more).
 
 A pair with a rotation-dominant frame (its centre held, ``depth_hold=on``) is refused: that frame's patch
 depths were never observed, so they cannot measure a scale.
