@@ -1,5 +1,11 @@
 """Config values from the command line and suite files: ``--set key=value`` parsing, conversion of a
-string (or TOML value) to a dataclass field's annotated type, and a dataclass built from overrides."""
+string (or TOML value) to a dataclass field's annotated type, and a dataclass built from overrides.
+
+A config may nest others: a field whose type is a dataclass is a *section*, reached by dotted keys
+(``--set refine.overlap=10``, ``--set loop.verify.min_inliers=30``).  A section is named by its field's
+metadata ``section`` (see :func:`section`) or else by the field's name, so a section can share its name with a
+plain key (``refine=triangulate`` and ``refine.overlap=10``).  Keys of a section that its parent sets itself are
+listed in the metadata's ``set_by`` and refused."""
 
 from __future__ import annotations
 
@@ -16,6 +22,68 @@ T = TypeVar("T")
 def help_text(text: str) -> dict[str, str]:
     """Field metadata with a config key's help: ``field(default=..., metadata=help_text("..."))``."""
     return {"help": text}
+
+
+def section(name: str, text: str, set_by: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """Metadata of a nested config field: ``field(default_factory=Sub, metadata=section("calib", "..."))``.
+
+    ``set_by`` maps a key of the section to the parent key that sets it (a dotted override of it is refused).
+    """
+    return {"help": text, "section": name, "set_by": dict(set_by or {})}
+
+
+def sections(cls: type) -> dict[str, dataclasses.Field]:
+    """The nested config fields of dataclass ``cls`` by their dotted name."""
+    hints = typing.get_type_hints(cls)
+    return {f.metadata.get("section", f.name): f for f in dataclasses.fields(cls)
+            if isinstance(hints[f.name], type) and dataclasses.is_dataclass(hints[f.name])}
+
+
+def describe_keys(cls: type, prefix: str = "") -> list[tuple[str, Any, str]]:
+    """``(key, default, help)`` of every settable key of dataclass ``cls``, sections' keys dotted, in field order."""
+    hints = typing.get_type_hints(cls)
+    nested = {f.name: name for name, f in sections(cls).items()}
+    out: list[tuple[str, Any, str]] = []
+    for f in dataclasses.fields(cls):
+        if f.name in nested:
+            head = f"{prefix}{nested[f.name]}."
+            set_by = f.metadata.get("set_by", {})
+            out += [row for row in describe_keys(hints[f.name], head) if row[0][len(head):] not in set_by]
+            continue
+        if f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            default = None
+        out.append((prefix + f.name, default, f.metadata.get("help", "")))
+    return out
+
+
+def config_values(config: Any, prefix: str = "") -> dict[str, Any]:
+    """The value of every settable key of a config instance, by the dotted keys of :func:`describe_keys`
+    (a section's keys that its parent sets are left out, as there)."""
+    nested = {f.name: name for name, f in sections(type(config)).items()}
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if f.name in nested:
+            head, set_by = f"{prefix}{nested[f.name]}.", f.metadata.get("set_by", {})
+            out.update((k, v) for k, v in config_values(value, head).items() if k[len(head):] not in set_by)
+        else:
+            out[prefix + f.name] = value
+    return out
+
+
+def _flatten(overrides: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """TOML tables (nested dicts) as dotted keys."""
+    out: dict[str, Any] = {}
+    for key, value in overrides.items():
+        if isinstance(value, Mapping):
+            out.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
 
 
 def parse_set_options(items: list[str] | tuple[str, ...]) -> dict[str, str]:
@@ -76,19 +144,37 @@ def coerce(value: Any, annotation: Any, key: str) -> Any:
     return value
 
 
-def from_overrides(cls: type[T], overrides: Mapping[str, Any] | None, *, what: str) -> T:
+def from_overrides(cls: type[T], overrides: Mapping[str, Any] | None, *, what: str, _prefix: str = "") -> T:
     """An instance of dataclass ``cls`` from ``key=value`` overrides (strings or TOML values), the other fields
-    at their defaults; an unknown key or a bad value raises ConfigError naming it (``what`` names the
-    config in the messages)."""
-    overrides = dict(overrides or {})
+    at their defaults; dotted keys set the nested sections (module doc).  An unknown key or a bad value
+    raises ConfigError naming it (``what`` names the config in the messages)."""
+    overrides = _flatten(overrides or {})
     hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(overrides) - names)
+    nested = sections(cls)
+    plain = {f.name for f in dataclasses.fields(cls)} - {f.name for f in nested.values()}
+    flat: dict[str, Any] = {}
+    inner: dict[str, dict[str, Any]] = {}
+    unknown: list[str] = []
+    for key, value in overrides.items():
+        name = max((n for n in nested if key.startswith(n + ".")), key=len, default=None)
+        if key in plain:
+            flat[key] = value
+        elif name is None:
+            unknown.append(_prefix + key)
+        elif key[len(name) + 1:] in nested[name].metadata.get("set_by", {}):
+            raise ConfigError(f"{_prefix}{key}: set by {nested[name].metadata['set_by'][key[len(name) + 1:]]} "
+                              f"for {what}; set that instead")
+        else:
+            inner.setdefault(name, {})[key[len(name) + 1:]] = value
     if unknown:
+        known = [_prefix + k for k in sorted(plain)] + [f"{_prefix}{n}.*" for n in sorted(nested)]
         raise ConfigError(f"unknown config key(s) {', '.join(unknown)} for {what}; "
-                          f"known: {', '.join(sorted(names)) or '(none)'}")
-    values = {k: coerce(v, hints[k], k) for k, v in overrides.items()}
+                          f"known: {', '.join(known) or '(none)'}")
+    values = {k: coerce(v, hints[k], _prefix + k) for k, v in flat.items()}
+    for name, sub in inner.items():
+        values[nested[name].name] = from_overrides(hints[nested[name].name], sub, what=what,
+                                                   _prefix=f"{_prefix}{name}.")
     try:
         return cls(**values)
     except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{what}: {exc}") from None
+        raise ConfigError(f"{what}{' section ' + _prefix[:-1] if _prefix else ''}: {exc}") from None

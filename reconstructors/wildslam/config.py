@@ -13,8 +13,12 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from reconstructors.base import ReconstructorConfig
+from reconstructors.calib import CalibConfig
+from reconstructors.loop.verify import VerifyConfig
 from reconstructors.priors.settings import PriorSettings
+from reconstructors.refine import RefineConfig
 from wildbench.config import help_text as _h
+from wildbench.config import section
 from wildbench.errors import ConfigError
 
 
@@ -248,6 +252,14 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     refine_focal: Literal["auto", "on", "off"] = field(default="auto", metadata=_h(
         "does the post-refinement refine the camera: auto (default) holds known intrinsics (calib path given or "
         "sequence) and refines estimated ones (self-calibration, field-of-view prior); on; off"))
+    # nested sections, set by dotted keys (--set calib.mappers=glomap, refine.overlap=10, loop.verify.min_inliers=30)
+    calib_options: CalibConfig = field(default_factory=CalibConfig, metadata=section(
+        "calib", "the self-calibration (paper Sec. III-A) when it runs: frame selection, features, mappers"))
+    refine_options: RefineConfig = field(default_factory=RefineConfig, metadata=section(
+        "refine", "the post-refinement (paper Sec. III-D) when refine is not off: pairs, features, triangulation, BA",
+        set_by={"mode": "refine", "refine_focal": "refine_focal", "use_masks": "the run's masks (mask=, use_masks)"}))
+    loop_verify: VerifyConfig = field(default_factory=VerifyConfig, metadata=section(
+        "loop.verify", "SIFT matching and the Sim(3) check of loop closure, model merging and relocalisation"))
 
     def __post_init__(self) -> None:
         for key in ("n_patches", "patch_lifetime", "removal_window", "optimization_window", "init_frames",

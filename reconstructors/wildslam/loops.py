@@ -91,7 +91,7 @@ class LoopCloser:
         # grey image and depth map (half precision) of keyframes not described yet (at most the culling window)
         self._pending: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}
         self._stored: dict[int, _StoredKeyframe] = {}  # what verification needs of every described keyframe
-        self.verify_config = VerifyConfig()
+        self.verify_config: VerifyConfig = cfg.loop_verify
         self._described = -1  # newest described keyframe
         self.edges: list[tuple[int, int, Sim3]] = []
         self.accepted: list[dict] = []

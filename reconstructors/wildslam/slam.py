@@ -9,6 +9,7 @@ post-refinement (:mod:`reconstructors.refine`).  Every frame in no model gets a 
 """
 
 
+import dataclasses
 import time
 from functools import partial
 from pathlib import Path
@@ -18,10 +19,10 @@ import cv2
 import numpy as np
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor
-from reconstructors.calib import CalibConfig, CalibResult, parse_intrinsics, resolve_intrinsics
+from reconstructors.calib import CalibResult, parse_intrinsics, resolve_intrinsics
 from reconstructors.priors.masks import MaskCache
 from reconstructors.priors.settings import resolve_priors
-from reconstructors.refine import RefineConfig, refine_reconstruction
+from reconstructors.refine import refine_reconstruction
 from reconstructors.wildslam.blas import single_threaded_blas
 from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.frontend import make_estimator
@@ -84,7 +85,7 @@ class WildSlamReconstructor(Reconstructor):
             raise ReconstructionFailed(f"calib=sequence but {sequence.root / 'sequence.json'} has no intrinsics; "
                                        "use calib=auto or calib=images")
         try:
-            return resolve_intrinsics(sequence, workdir / "calib", mode=mode, given=given, config=CalibConfig(),
+            return resolve_intrinsics(sequence, workdir / "calib", mode=mode, given=given, config=cfg.calib_options,
                                       seed=seed, progress=progress, mask_provider=mask_provider)
         except ConfigError as exc:
             raise ReconstructionFailed(f"intrinsics: {exc}") from exc
@@ -166,7 +167,8 @@ class WildSlamReconstructor(Reconstructor):
                     v.loops.after_step(i, fi.image, fi.depth)
 
         options = RelocalizeOptions(keyframes=cfg.relocalize_keyframes, min_inliers=cfg.relocalize_min_inliers,
-                                    min_inlier_ratio=cfg.relocalize_min_inlier_ratio, max_error_px=cfg.outlier_px)
+                                    min_inlier_ratio=cfg.relocalize_min_inlier_ratio, max_error_px=cfg.outlier_px,
+                                    verify=cfg.loop_verify)
         relocalizer = partial(Relocalizer, options) if cfg.relocalize == "on" else None
 
         prefetcher = Prefetcher(read, timer) if cfg.threads >= 2 else None
@@ -223,8 +225,9 @@ class WildSlamReconstructor(Reconstructor):
             for k, rec in enumerate(reconstructions):
                 try:
                     res = refine_reconstruction(sequence, rec, workdir / "refine" / str(k), loop_pairs=loop_pairs,
-                                                config=RefineConfig(mode=cfg.refine, refine_focal=refine_focal,
-                                                                    use_masks=refine_masks),
+                                                config=dataclasses.replace(
+                                                    cfg.refine_options, mode=cfg.refine, refine_focal=refine_focal,
+                                                    use_masks=refine_masks),
                                                 seed=seed, progress=progress, keep_mask=masks)
                 except ReconstructionFailed as exc:
                     refine_records.append({"model": k, "refined": False, "reason": f"kept unrefined: {exc}"})

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from wildbench.config import parse_set_options
+from wildbench.config import config_values, describe_keys, parse_set_options
 from wildbench import registry
 from wildbench.datasets import resolve_sequence
 from wildbench.errors import InputError
@@ -22,20 +22,27 @@ from wildbench.sequence import Sequence
 
 @click.command("run")
 @click.argument("method")
-@click.argument("sequence")
-@click.option("--out", "out", required=True, type=click.Path(path_type=Path), help="run folder to write")
+@click.argument("sequence", required=False)
+@click.option("--out", "out", type=click.Path(path_type=Path), help="run folder to write (required)")
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="config override (repeatable)")
 @click.option("--seed", default=0, show_default=True, help="random seed")
 @click.option("--keep-work", is_flag=True, help="keep the scratch folder (databases, features)")
 @click.option("--overwrite", is_flag=True, help="replace an existing run folder of another method")
-def run_command(method: str, sequence: str, out: Path, overrides: tuple[str, ...], seed: int, keep_work: bool,
-                overwrite: bool) -> None:
+@click.option("--describe", is_flag=True, help="list METHOD's config keys (nested sections dotted), their defaults "
+              "and help, with the --set values applied, and exit")
+def run_command(method: str, sequence: str | None, out: Path | None, overrides: tuple[str, ...], seed: int,
+                keep_work: bool, overwrite: bool, describe: bool) -> None:
     """Run METHOD on SEQUENCE (a sequence folder or dataset name) and write a run folder.
 
     An existing run folder of the same method is replaced; one of another
     method only with --overwrite.  Exit code 0 when the run succeeded, 1 when
     the method failed or timed out (the run folder says why), 2 for bad input.
     """
+    if describe:
+        click.echo(describe_config(registry.build(method, parse_set_options(overrides)).config))
+        return
+    if sequence is None or out is None:
+        raise click.UsageError("SEQUENCE and --out are required (or --describe)")
     if seed < 0:
         raise InputError(None, f"--seed {seed}: expected a non-negative integer")
     reconstructor = registry.build(method, parse_set_options(overrides))
@@ -58,6 +65,18 @@ def run_command(method: str, sequence: str, out: Path, overrides: tuple[str, ...
     if result.status != "ok":
         click.echo(f"reason: {brief(result.error) or 'unknown'} (the whole reason: {out / 'result.json'})", err=True)
         sys.exit(1)
+
+
+def describe_config(config: object) -> str:
+    """One line per key, ``key = value`` (and its default when it differs), then its help, indented."""
+    import textwrap
+
+    values = config_values(config)
+    lines = []
+    for key, default, text in describe_keys(type(config)):
+        lines.append(f"{key} = {values[key]!r}" + (f"  (default {default!r})" if values[key] != default else ""))
+        lines += textwrap.wrap(text, 100, initial_indent="    ", subsequent_indent="    ")
+    return "\n".join(lines)
 
 
 def check_out(out: Path, method: str, overwrite: bool) -> None:
