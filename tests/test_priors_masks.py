@@ -276,6 +276,33 @@ def test_classical_provider_masks_people_on_real_frames(street, shared_real):
         assert keep.mean() > 0.5
 
 
+def test_classical_people_detected_every_nth_frame_mask_the_union_between(street, monkeypatch):
+    # a stand-in detector: one box whose column depends on the image, and a count of the calls
+    import reconstructors.priors.masks as masks_module
+
+    calls: list[int] = []
+
+    def fake_detect(image, **_):
+        calls.append(1)
+        x = 10 + int(image.astype(np.int64).sum()) % 150
+        return np.array([[x, 20.0, x + 16, 100.0]]), np.ones(1)
+
+    monkeypatch.setattr(masks_module, "detect_people", fake_detect)
+    every_frame = make_mask_provider("classical", street, sky=False)
+    every_third = make_mask_provider("classical", street, sky=False, detect_every=3)
+    n = len(street)  # 6 frames: detection frames 0, 3 and the last, 5
+    assert [every_third.detection_frames(i) for i in range(n)] == [(0,), (0, 3), (0, 3), (3,), (3, 5), (5,)]
+    singles = [every_frame.keep_mask(i) for i in range(n)]
+    calls.clear()
+    for i in reversed(range(n)):  # any order: a frame's mask depends on its index only
+        expected = singles[i] if i in (0, 3, 5) else singles[i - i % 3] & singles[min(i - i % 3 + 3, n - 1)]
+        assert np.array_equal(every_third.keep_mask(i), expected), f"frame {i}"
+    assert len(calls) == 3  # each detection frame once
+    assert every_third.describe()["detect_every"] == 3
+    with pytest.raises(ConfigError, match="detect_every"):
+        make_mask_provider("classical", street, detect_every=0)
+
+
 def test_boxes_to_keep_and_patch_sampling():
     keep = boxes_to_keep(np.array([[10, 20, 30, 60]]), 80, 100, pad=0.0)
     assert not keep[20:60, 10:30].any() and keep.sum() == 80 * 100 - 40 * 20

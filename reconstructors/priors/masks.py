@@ -382,27 +382,53 @@ def boxes_to_keep(boxes: np.ndarray, height: int, width: int, pad: float = 0.1) 
 
 
 class ClassicalMasks(MaskProvider):
-    """``mask=classical``: HOG people boxes (``people``) and :func:`segment_sky` (``sky``), no model."""
+    """``mask=classical``: HOG people boxes (``people``) and :func:`segment_sky` (``sky``), no model.
+
+    The people detector runs on every ``detect_every``-th frame (and the last one); a frame in between masks
+    the union of the boxes found on the detection frames before and after it, so a person walking between
+    them stays covered.  Frames may be asked for in any order: the result of a frame depends only on its
+    index.  ``detect_every=1`` detects on every frame.
+    """
 
     name = "classical"
 
     def __init__(self, sequence: Sequence, *, people: bool = True, sky: bool = True, min_person_height: int = 64,
-                 min_weight: float = 0.3, box_pad: float = 0.1, **kw: Any):
+                 min_weight: float = 0.3, box_pad: float = 0.1, detect_every: int = 1, **kw: Any):
         super().__init__(sequence, **kw)
         import cv2
 
+        if int(detect_every) < 1:
+            raise ConfigError(f"mask detect_every must be >= 1, got {detect_every}")
         self.people, self.sky = bool(people), bool(sky)
         self.min_person_height, self.min_weight, self.box_pad = int(min_person_height), float(min_weight), box_pad
+        self.detect_every = int(detect_every)
         self._hog = cv2.HOGDescriptor()
         self._hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+        self._boxes: dict[int, np.ndarray] = {}  # detection frame -> boxes
+
+    def detection_frames(self, index: int) -> tuple[int, ...]:
+        """The frames whose people boxes frame ``index`` masks: itself, or the detection frames around it."""
+        k, last = self.detect_every, len(self.sequence) - 1
+        if k == 1 or index % k == 0 or index == last:
+            return (index,)
+        before = index - index % k
+        return (before, min(before + k, last))
+
+    def people_boxes(self, frame: int, image: np.ndarray | None = None) -> np.ndarray:
+        """HOG boxes (N, 4) of detection frame ``frame``, computed once per run (a few floats a frame)."""
+        if frame not in self._boxes:
+            boxes, _ = detect_people(self._image(frame, image), hog=self._hog, min_height=self.min_person_height,
+                                     min_weight=self.min_weight)
+            self._boxes[frame] = boxes
+        return self._boxes[frame]
 
     def _keep(self, index: int, image: np.ndarray | None) -> np.ndarray:
         image = self._image(index, image)
         H, W = image.shape[:2]
         keep = np.ones((H, W), bool)
         if self.people:
-            boxes, _ = detect_people(image, hog=self._hog, min_height=self.min_person_height,
-                                     min_weight=self.min_weight)
+            boxes = np.concatenate([self.people_boxes(f, image if f == index else None)
+                                    for f in self.detection_frames(index)])
             if len(boxes):
                 keep &= boxes_to_keep(boxes, H, W, self.box_pad)
         if self.sky:
@@ -411,7 +437,8 @@ class ClassicalMasks(MaskProvider):
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "people": self.people, "sky": self.sky,
-                "min_person_height": self.min_person_height, "min_weight": self.min_weight, "box_pad": self.box_pad}
+                "min_person_height": self.min_person_height, "min_weight": self.min_weight, "box_pad": self.box_pad,
+                "detect_every": self.detect_every}
 
 
 # -- learned -----------------------------------------------------------------

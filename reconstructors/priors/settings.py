@@ -60,6 +60,9 @@ class PriorSettings:
     mask_classes: str = field(default="", metadata=_h(
         "masked classes, comma-separated (default pedestrian,rider,vehicle,animal,sky)"))
     mask_dilate: int = field(default=0, metadata=_h("grow masked areas by this many pixels"))
+    mask_detect_every: int = field(default=1, metadata=_h(
+        "mask=classical: run the people detector on every n-th frame; a frame between masks the union of the "
+        "boxes of the detection frames around it (1 = every frame)"))
     mask_folder: str = field(default="", metadata=_h("mask=file: folder of PNGs (default: the sequence's masks/)"))
     mask_model: str = field(default="", metadata=_h("mask=learned: local transformers segmentation model folder"))
     depth: Literal["auto", "off", "oracle", "file", "learned"] = field(default="auto", metadata=_h(
@@ -108,6 +111,8 @@ def resolve_priors(sequence: Sequence, settings: PriorSettings, *, seed: int = 0
     mask_options: dict[str, Any] = {"dilate": settings.mask_dilate}
     if mask in ("oracle", "learned") and settings.mask_classes:
         mask_options["classes"] = settings.mask_classes
+    if mask == "classical":
+        mask_options["detect_every"] = settings.mask_detect_every
     if mask == "file" and settings.mask_folder:
         mask_options["folder"] = settings.mask_folder
     if mask == "learned":

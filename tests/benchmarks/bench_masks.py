@@ -46,3 +46,39 @@ def test_bench_hog_step_cost_and_recall(benchmark, synth_loaded):
     for step, (cpu, recall) in table.items():
         print(f"\nHOG step {step}: {1000 * cpu:.0f} CPU ms per frame, pedestrian pixels masked {recall:.3f}")
     benchmark.extra_info.update({str(k): v for k, v in table.items()})
+
+
+DETECT_EVERY = (1, 2, 3, 4)
+
+
+@pytest.mark.benchmark(group="masks")
+def test_bench_detect_every_cost_and_recall(benchmark, synth_loaded):
+    """``mask=classical`` over 60 consecutive crowd frames for each ``detect_every``: CPU per frame, the share of
+    ground-truth pedestrian pixels masked, and the share of other pixels masked by the people boxes."""
+    from reconstructors.priors.masks import ClassicalMasks
+
+    seq = synth_loaded("crowd", 100, (512, 288))
+    labels = {v: int(k) for k, v in json.loads((seq.root / "sequence.json").read_text())["extra"]["labels"].items()}
+    frames = range(20, 80)
+    images = {i: seq.read_image(i) for i in frames}
+    people = {i: seq.read_semantics(i) == labels["pedestrian"] for i in frames}
+
+    def sweep() -> dict[int, tuple[float, float, float]]:
+        out = {}
+        for every in DETECT_EVERY:
+            provider = ClassicalMasks(seq, sky=False, detect_every=every)
+            start, found, spill = time.process_time(), [], []
+            for i in frames:
+                masked = ~provider.keep_mask(i, images[i])
+                if people[i].sum() > 200:
+                    found.append((masked & people[i]).sum() / people[i].sum())
+                spill.append((masked & ~people[i]).sum() / (~people[i]).sum())
+            out[every] = ((time.process_time() - start) / len(frames), float(np.mean(found)), float(np.mean(spill)))
+        return out
+
+    table = benchmark.pedantic(sweep, rounds=1, iterations=1)
+    base = table[1][0]
+    for every, (cpu, recall, spill) in table.items():
+        print(f"\ndetect_every={every}: {1000 * cpu:.0f} CPU ms per frame ({base / cpu:.2f}x), pedestrian pixels "
+              f"masked {recall:.3f}, other pixels masked {spill:.3f}")
+    benchmark.extra_info.update({str(k): v for k, v in table.items()})
