@@ -63,6 +63,19 @@ def test_a_late_start_registers_the_frames_before_it_by_tracking_backwards(pan_t
     assert flat["ate_rmse_pct_path"] < 3.0  # 1.1 % measured
 
 
+def test_a_backward_pass_that_cannot_start_by_itself_starts_from_the_later_models_poses(pan_then_walk, tmp_path):
+    # backward_overlap=2: the pass begins 2 frames inside the later model and runs into the pan, where no
+    # two-view start is possible; the later model's poses of those frames start it, in that model's world
+    # (before: no start until the pan's end, 3 shared frames, not aligned, the 12 pan frames lost)
+    on = _run(pan_then_walk, tmp_path / "short", "backward=on", "backward_overlap=2")
+    (record,) = on["backward"]["passes"]
+    assert record["start"] == "the later model's poses"
+    assert record["registered"] == record["gap"][1] + 1 and on["unregistered_frames"] == []
+    flat = evaluate_run(tmp_path / "short").to_flat()
+    assert flat["n_registered"] == PAN + WALK and flat["n_models"] == 1 and flat["n_breaks"] == 0
+    assert flat["ate_rmse_pct_path"] < 3.0  # 1.3 % measured
+
+
 def _random_poses(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
     from scipy.spatial.transform import Rotation
 

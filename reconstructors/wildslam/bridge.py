@@ -5,8 +5,9 @@ moved enough (parallax) and tracking holds.  Frames before the first start (a st
 person walking through the view), and frames between a break and the next start, would be lost.  For every
 such gap this module runs the VO again **backwards** (:func:`~reconstructors.wildslam.sweep.track_frames` on a
 reversed frame list): it starts inside the later model (``backward_overlap`` frames after that model's first
-frame, where a start is known to be possible), tracks back through the gap and on into the earlier model's
-last frames.  The backward model is brought into the later model's frame by the similarity of their shared
+frame), from that model's own poses of the frames it begins with when it cannot start by itself (the VO's
+``sfm`` start, :meth:`Track.as_start`: no parallax of its own needed, and the later model's world and scale),
+tracks back through the gap and on into the earlier model's last frames.  The backward model is brought into the later model's frame by the similarity of their shared
 frames (:func:`shared_similarity`); the gap's frames get its poses.  When it also shares frames with the
 earlier model, the two forward models are merged (one similarity applied to the later one): the number of
 models goes down, and every merge is recorded.
@@ -26,6 +27,7 @@ from typing import Callable
 
 import numpy as np
 
+from reconstructors.calib import SfmStart
 from reconstructors.loop.sim3 import Sim3
 from reconstructors.wildslam.lie import se3_exp, se3_log
 from reconstructors.wildslam.sweep import PassModel, PassResult
@@ -38,6 +40,7 @@ class BridgeOptions:
 
     overlap: int = 40  # frames of the later model (and of the earlier one) the backward pass covers
     min_shared: int = 5  # shared frames needed for a similarity
+    min_shared_started: int = 2  # ... when the backward model started from the later model's poses (same world)
     min_baseline_ratio: float = 0.02  # centre spread / scene depth above which the spread gives the scale
     max_rotation_deg: float = 5.0
     max_centre_ratio: float = 0.1
@@ -72,6 +75,14 @@ class Track:
                 depths.append(scale / np.maximum(g.inv_depth[ids], 1e-12))
         return float(np.median(np.concatenate(depths))) if depths else float("nan")
 
+    def as_start(self, frames: np.ndarray) -> SfmStart | None:
+        """The track's poses of ``frames`` (and its median depth there) as a VO start; None with fewer than 2."""
+        inside = np.isin(self.frames, frames)
+        depth = self.median_depth(self.frames[inside])
+        if inside.sum() < 2 or not np.isfinite(depth):
+            return None
+        return SfmStart(frames=self.frames[inside], R=self.R[inside], t=self.t[inside], median_depth=depth)
+
     def add(self, frames: np.ndarray, R: np.ndarray, t: np.ndarray) -> None:
         """Add poses of frames the track does not have yet."""
         new = ~np.isin(frames, self.frames)
@@ -90,12 +101,15 @@ def transform_poses(S: Sim3, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, 
     return R_new, t_new
 
 
-def shared_similarity(a: Track, b: Track, options: BridgeOptions) -> tuple[Sim3 | None, dict]:
-    """The similarity mapping ``b``'s world into ``a``'s from their shared frames (module doc), with a record."""
+def shared_similarity(a: Track, b: Track, options: BridgeOptions, min_shared: int | None = None
+                      ) -> tuple[Sim3 | None, dict]:
+    """The similarity mapping ``b``'s world into ``a``'s from their shared frames (module doc), with a record;
+    at least ``min_shared`` of them (default ``options.min_shared``)."""
     shared, ia, ib = np.intersect1d(a.frames, b.frames, return_indices=True)
     rec: dict = {"shared_frames": int(len(shared))}
-    if len(shared) < options.min_shared:
-        rec["reason"] = f"{len(shared)} shared frames (< {options.min_shared})"
+    need = options.min_shared if min_shared is None else min_shared
+    if len(shared) < need:
+        rec["reason"] = f"{len(shared)} shared frames (< {need})"
         return None, rec
     Ra, Rb = a.R[ia], b.R[ib]
     U, _, Vt = np.linalg.svd(np.einsum("nji,njk->ik", Ra, Rb))  # sum of Ra^T Rb
@@ -179,12 +193,13 @@ def _append(dst: Track, src: Track, S: Sim3) -> np.ndarray:
     return added
 
 
-def bridge(tracks: list[Track], run_backward: Callable[[np.ndarray], PassResult],
+def bridge(tracks: list[Track], run_backward: Callable[[np.ndarray, SfmStart | None], PassResult],
            options: BridgeOptions) -> tuple[list[Track], list[dict], list[dict]]:
     """Register the frames before each track's start by a backward pass, merging tracks it connects.
 
-    ``tracks`` are sorted by first frame; ``run_backward(order)`` runs the VO over the sequence frames
-    ``order`` (descending).  Returns the tracks left, the merges and one record per backward pass.
+    ``tracks`` are sorted by first frame; ``run_backward(order, known)`` runs the VO over the sequence frames
+    ``order`` (descending), with ``known``, the later track's poses of the frames it begins with, as its
+    ``sfm`` start.  Returns the tracks left, the merges and one record per backward pass.
     """
     tracks = sorted(tracks, key=lambda tr: int(tr.frames[0]))
     merges: list[dict] = []
@@ -201,7 +216,8 @@ def bridge(tracks: list[Track], run_backward: Callable[[np.ndarray], PassResult]
         top = int(cur.frames[min(len(cur.frames) - 1, options.overlap)])
         bottom = int(prev.frames[max(0, len(prev.frames) - options.overlap)]) if prev is not None else 0
         order = np.arange(top, bottom - 1, -1)
-        result = run_backward(order)
+        known = cur.as_start(order)
+        result = run_backward(order, known)
         rec: dict = {"gap": [lowest, first - 1] if first > lowest else [], "frames": [top, bottom], "models": len(result.models),
                      "breaks": result.breaks}
         passes.append(rec)
@@ -211,7 +227,10 @@ def bridge(tracks: list[Track], run_backward: Callable[[np.ndarray], PassResult]
             j += 1
             continue
         back = max(backs, key=lambda tr: len(np.intersect1d(tr.frames, cur.frames)))
-        S_cb, sim = shared_similarity(cur, back, options)
+        from_later = known is not None and back.parts[0][0].vo.init_method == "sfm"
+        rec["start"] = "the later model's poses" if from_later else back.parts[0][0].vo.init_method
+        S_cb, sim = shared_similarity(cur, back, options,
+                                      options.min_shared_started if from_later else options.min_shared)
         rec["similarity"] = sim
         if S_cb is None:
             rec["reason"] = f"not aligned to the model starting at frame {first}: {sim['reason']}"

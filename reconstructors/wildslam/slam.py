@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor
-from reconstructors.calib import CalibResult, parse_intrinsics, resolve_intrinsics
+from reconstructors.calib import CalibResult, SfmStart, parse_intrinsics, resolve_intrinsics
 from reconstructors.priors.masks import MaskCache
 from reconstructors.priors.settings import resolve_priors
 from reconstructors.refine import refine_reconstruction
@@ -147,14 +147,16 @@ class WildSlamReconstructor(Reconstructor):
 
         start = calib.start
 
-        def new_vo(order: np.ndarray, loops: bool) -> PatchVO:
+        def new_vo(order: np.ndarray, loops: bool, known: SfmStart | None = start) -> PatchVO:
+            """A VO over the frames ``order``; ``known`` poses (the self-calibration's model, or the model a
+            backward pass starts in) are its ``sfm`` start."""
             v = PatchVO(cfg, K, working.work_width, working.work_height, len(order),
                         make_estimator(cfg.estimator, cfg), timer)
-            if start is not None:
+            if known is not None:
                 position = {int(f): i for i, f in enumerate(order)}
-                v.sfm_poses = {position[int(f)]: (R, t) for f, R, t in zip(start.frames, start.R, start.t)
+                v.sfm_poses = {position[int(f)]: (R, t) for f, R, t in zip(known.frames, known.R, known.t)
                                if int(f) in position}
-                v.sfm_depth = start.median_depth
+                v.sfm_depth = known.median_depth
             if depth_source is not None:
                 v.enable_depth_prior()
             if loops and cfg.loop == "on":
@@ -185,10 +187,10 @@ class WildSlamReconstructor(Reconstructor):
             backward_passes: list[dict] = []
             outcomes = dict(forward.outcomes)
             if cfg.backward == "on" and tracks:
-                def run_backward(order: np.ndarray) -> PassResult:
+                def run_backward(order: np.ndarray, known: SfmStart | None) -> PassResult:
                     with timer.stage("backward"):
-                        return track_frames(order, frame_input, lambda: new_vo(order, loops=False), progress,
-                                            stage="wildslam/backward", **passes)
+                        return track_frames(order, frame_input, lambda: new_vo(order, loops=False, known=known or start),
+                                            progress, stage="wildslam/backward", **passes)
 
                 tracks, merges, backward_passes = bridge(tracks, run_backward,
                                                          BridgeOptions(overlap=cfg.backward_overlap))
