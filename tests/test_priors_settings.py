@@ -59,6 +59,14 @@ def test_synthetic_defaults_are_what_a_real_video_has(tiny_sequence_dir):
     assert json.dumps(priors.record)
 
 
+def test_mask_detect_every_reaches_the_classical_provider_and_its_record(tiny_sequence_dir):
+    seq = Sequence.load(tiny_sequence_dir)
+    priors = resolve_priors(seq, DemoConfig.from_overrides({"mask_detect_every": "3"}))
+    assert priors.mask.detect_every == 3 and priors.record["mask"]["detect_every"] == 3
+    with pytest.raises(ConfigError, match="detect_every"):
+        resolve_priors(seq, DemoConfig.from_overrides({"mask_detect_every": "0"}))
+
+
 def test_oracle_depth_is_explicit_and_labelled_simulated(tiny_sequence_dir):
     seq = Sequence.load(tiny_sequence_dir)
     priors = resolve_priors(seq, DemoConfig(depth="oracle"), seed=3)
