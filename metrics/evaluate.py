@@ -25,6 +25,8 @@ and AUC columns on ``auc_thresholds_deg``; lengths in ground-truth units, metres
 * ``n_breaks``: translation breaks in the largest model
 * ``break_frames``: their frame indices (last frame before each jump), ``;``-separated
 * ``n_breaks_all``: translation breaks summed over all models
+* ``n_outliers``: frames of the largest model thrown off the path and back (beyond the paper)
+* ``outlier_frames``: their frame indices, ``;``-separated
 * ``n_rotation_jumps``: rotation jumps in the largest model
 * ``rotation_jump_frames``: their frame indices, ``;``-separated
 * ``unregistered_reasons``: frames not in the largest model per reason kind, ``kind=count`` ``;``-separated,
@@ -83,6 +85,9 @@ class MetricsConfig:
     break_k: int = field(default=10, metadata=_help("neighbouring steps on each side for the break test"))
     break_tau: float = field(default=10.0, metadata=_help("a step is a break when step / local mean > tau"))
     break_floor: float = field(default=0.05, metadata=_help("local-mean floor, as a fraction of the model's mean step"))
+    outlier_k: int = field(default=3, metadata=_help("neighbours on each side of a frame for the outlier test"))
+    outlier_factor: float = field(default=10.0, metadata=_help(
+        "a frame is an outlier when its distance from the smoothed path / local step > outlier_factor"))
     rot_tau: float = field(default=10.0, metadata=_help("a rotation step is a jump when angle / local mean > rot_tau"))
     rot_floor_deg: float = field(default=1.0, metadata=_help("local-mean floor for rotation steps (degrees)"))
     alignment: Literal["none", "se3", "sim3"] = field(default="sim3", metadata=_help("alignment before ATE/RPE"))
@@ -97,8 +102,8 @@ class MetricsConfig:
     seed: int = field(default=0, metadata=_help("seed of the AUC pair sample"))
 
     def __post_init__(self) -> None:
-        if self.break_k < 1:
-            raise ValueError(f"break_k={self.break_k} must be at least 1")
+        if self.break_k < 1 or self.outlier_k < 1:
+            raise ValueError(f"break_k={self.break_k} and outlier_k={self.outlier_k} must be at least 1")
         if self.scale_window < 2:
             raise ValueError(f"scale_window={self.scale_window} must be at least 2")
         if self.rpe_delta <= 0:
@@ -131,6 +136,12 @@ class MetricsConfig:
             "(the floor keeps a still camera's jitter from counting); repeated with steps already found to be "
             "breaks left out of the local means, so nearby breaks do not hide each other. "
             "Location: the last frame before the jump.",
+            f"Outlier frames: per model, frame i with r = min({c.outlier_k}, frames before, frames after) >= 1 "
+            f"neighbours on each side; smoothed path s_i = coordinate-wise median of c_i-r..c_i+r without c_i; "
+            f"local step q_i = median of the steps within {c.outlier_k} of frame i that do not touch it; an "
+            f"outlier when ||c_i - s_i|| > {c.outlier_factor:g} max(q_i, {c.break_floor:g} * mean step) and "
+            "> 2x the farthest neighbour's distance from s_i (a frame thrown off the path and back, which the "
+            "break ratio can miss; a break's neighbours disagree and do not count).",
             f"Rotation jumps: the same test on angles between consecutive orientations, floor {c.rot_floor_deg:g}°, "
             f"threshold {c.rot_tau:g}.",
             f"ATE: camera-centre error after {c.alignment} Umeyama alignment (evo's -a / -as); RMSE, mean, median, "
@@ -159,6 +170,8 @@ class ModelMetrics:
     break_frames: list[int]
     n_rotation_jumps: int
     rotation_jump_frames: list[int]
+    n_outliers: int = 0
+    outlier_frames: list[int] = field(default_factory=list)
     n_gt_matched: int = 0
     ate: dict[str, float] | None = None  # rmse, mean, median, std, min, max, sse, n
     ate_rot_deg: float | None = None
@@ -190,6 +203,8 @@ class RunMetrics:
     n_breaks: int | None = None
     break_frames: list[int] = field(default_factory=list)
     n_breaks_all: int | None = None
+    n_outliers: int | None = None
+    outlier_frames: list[int] = field(default_factory=list)
     n_rotation_jumps: int | None = None
     rotation_jump_frames: list[int] = field(default_factory=list)
     unregistered: dict[str, int] = field(default_factory=dict)  # reason kind -> frames outside the largest model
@@ -238,6 +253,7 @@ class RunMetrics:
             "n_frames": self.n_frames, "n_registered": self.n_registered, "n_registered_all": self.n_registered_all,
             "n_models": self.n_models, "model_sizes": join(self.model_sizes), "n_breaks": self.n_breaks,
             "break_frames": join(self.break_frames), "n_breaks_all": self.n_breaks_all,
+            "n_outliers": self.n_outliers, "outlier_frames": join(self.outlier_frames),
             "n_rotation_jumps": self.n_rotation_jumps, "rotation_jump_frames": join(self.rotation_jump_frames),
             "unregistered_reasons": counts_column(self.unregistered),
             "wall_s": self.wall_s, "cpu_s": self.cpu_s, "peak_rss_mb": self.peak_rss_mb,
@@ -339,9 +355,12 @@ def evaluate_models(models: list, *, n_frames: int | None, gt: "Trajectory | Non
     sse_total, n_total = 0.0, 0
     for k, mp in enumerate(models):
         breaks, rot = _jumps(mp, cfg)
+        outliers = robustness.path_outliers(mp.centers, mp.frame_indices, k=cfg.outlier_k,
+                                            factor=cfg.outlier_factor, floor=cfg.break_floor)
         mm = ModelMetrics(index=int(order[k]), n_registered=int(len(mp.frame_indices)), n_breaks=breaks.count,
                           break_frames=[int(f) for f in breaks.frames], n_rotation_jumps=rot.count,
-                          rotation_jump_frames=[int(f) for f in rot.frames])
+                          rotation_jump_frames=[int(f) for f in rot.frames], n_outliers=outliers.count,
+                          outlier_frames=[int(f) for f in outliers.frames])
         if has_gt:
             _, i_est, i_gt = np.intersect1d(mp.frame_indices, gt.frame_indices, return_indices=True)
             mm.n_gt_matched = int(len(i_est))
@@ -366,6 +385,7 @@ def evaluate_models(models: list, *, n_frames: int | None, gt: "Trajectory | Non
         m.models.append(mm)
     largest = m.models[0]
     m.n_breaks, m.break_frames = largest.n_breaks, largest.break_frames
+    m.n_outliers, m.outlier_frames = largest.n_outliers, largest.outlier_frames
     m.n_rotation_jumps, m.rotation_jump_frames = largest.n_rotation_jumps, largest.rotation_jump_frames
     m.n_breaks_all = int(sum(mm.n_breaks for mm in m.models))
     m.est_path_length = float(np.linalg.norm(np.diff(models[0].centers, axis=0), axis=1).sum())

@@ -21,6 +21,14 @@ Definitions (also printed by :meth:`metrics.evaluate.MetricsConfig.describe`):
   found to be breaks left out of every local mean (until the set is stable, at
   most ``MAX_PASSES`` times), so two breaks fewer than ``k`` steps apart do not
   inflate each other's local scale and hide each other.
+* **Outlier frame** (beyond the paper, whose break ratio misses a single frame thrown off the path and back:
+  both of its steps inflate the local mean): for frame i with ``r = min(k_o, i, n-1-i) >= 1`` neighbours on
+  each side (``k_o = 3``), the locally smoothed path is the coordinate-wise median ``s_i`` of the centres
+  ``c_{i-r} .. c_{i+r}`` without ``c_i``; its local step ``q_i`` is the median of the steps
+  ``d_{i-k_o} .. d_{i+k_o-1}`` that do not touch frame i (``d_{i-1}``, ``d_i`` left out).  Frame i is an
+  outlier when ``||c_i - s_i|| > factor * max(q_i, floor * mean(d))`` (``factor = 10``, the break test's
+  ``tau``) and its neighbours agree on the path: ``||c_i - s_i|| > 2 max_j ||c_j - s_i||``, which a break
+  (neighbours on both sides of a jump) does not meet.  End frames are never outliers (a break covers them).
 * **Rotation jump**: the same test on the angles between consecutive
   orientations, ``theta_i = angle(R_{i+1} R_i^T)``, with an absolute floor
   ``rot_floor_deg`` (default 1°) instead of a relative one and threshold
@@ -30,6 +38,7 @@ Definitions (also printed by :meth:`metrics.evaluate.MetricsConfig.describe`):
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,6 +129,39 @@ def translation_breaks(centers: np.ndarray, frame_indices: np.ndarray | None = N
     # round-off floor: centres recomputed from (R, t) carry ~1e-16 relative noise, which must not look like motion
     floor_value = max(floor_value, NUMERIC_FLOOR * float(np.abs(centers).max(initial=0.0)))
     return _jump_test(steps, _frames(len(centers), frame_indices), k, tau, floor_value)
+
+
+def path_outliers(centers: np.ndarray, frame_indices: np.ndarray | None = None, *, k: int = 3,
+                  factor: float = 10.0, floor: float = 0.05) -> Jumps:
+    """Frames thrown off the path and back, along one model's camera centres (N, 3) in frame order (module
+    docstring).  ``values`` are the distances from the smoothed path, ``ratios`` those over the local step."""
+    c = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
+    n = len(c)
+    frames = _frames(n, frame_indices)
+    if n < 3:
+        return Jumps(values=np.zeros(n), ratios=np.zeros(n), mask=np.zeros(n, bool), frames=frames[:0])
+    if k < 1:
+        raise ValueError(f"k={k} must be at least 1")
+    i = np.arange(n)
+    reach = np.minimum(np.minimum(i, n - 1 - i), k)  # neighbours on each side
+    offsets = np.concatenate([-np.arange(k, 0, -1), np.arange(1, k + 1)])  # (2k,)
+    used = np.abs(offsets)[None, :] <= reach[:, None]  # (n, 2k)
+    neighbours = np.where(used[..., None], c[np.clip(i[:, None] + offsets[None], 0, n - 1)], np.nan)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the end frames have no neighbours: NaN
+        smooth = np.nanmedian(neighbours, axis=1)
+        off = np.linalg.norm(c - smooth, axis=1)
+        spread = np.nanmax(np.linalg.norm(neighbours - smooth[:, None], axis=2), axis=1)
+        steps = np.linalg.norm(np.diff(c, axis=0), axis=1)
+        step_offsets = np.concatenate([np.arange(-k, -1), np.arange(1, k)])  # steps not touching frame i
+        j = i[:, None] + step_offsets[None]
+        local = np.where((j >= 0) & (j < n - 1), steps[np.clip(j, 0, n - 2)], np.nan)
+        local = np.nanmedian(local, axis=1)
+    floor_value = max(floor * float(steps.mean()), NUMERIC_FLOOR * float(np.abs(c).max(initial=0.0)))
+    scale = np.maximum(np.nan_to_num(local, nan=0.0), floor_value)
+    ratios = np.where(reach >= 1, off / np.where(scale > 0, scale, 1.0), 0.0)
+    mask = (reach >= 1) & (ratios > factor) & (off > 2.0 * np.nan_to_num(spread, nan=np.inf))
+    return Jumps(values=np.where(reach >= 1, off, 0.0), ratios=ratios, mask=mask, frames=frames[mask])
 
 
 def rotation_jumps(R: np.ndarray, frame_indices: np.ndarray | None = None, *, k: int = 10, tau: float = 10.0,

@@ -26,11 +26,13 @@ class MetricSpec:
     rank_published: bool = True
 
 
-#: The paper's Table II rows, in its order.
+#: The paper's Table II rows, in its order (and the outlier frames beside the breaks).
 ROBUSTNESS = (
     MetricSpec(column="n_registered", label="# Registered", better="higher"),
     MetricSpec(column="n_models", label="# Models", better="lower"),
     MetricSpec(column="n_breaks", label="# Breaks", better="lower"),
+    # beyond the paper: single frames thrown off the path and back, which its break ratio can miss
+    MetricSpec(column="n_outliers", label="# Outlier frames", better="lower"),
     MetricSpec(column="wall_s", label="Time (min)", better="lower", fmt="{:.2f}", scale=1 / 60),
 )
 ACCURACY = (

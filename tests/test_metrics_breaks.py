@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from metrics.robustness import neighbour_mean, pose_breaks, rotation_jumps, translation_breaks
+from metrics.robustness import neighbour_mean, path_outliers, pose_breaks, rotation_jumps, translation_breaks
 from reconstructors.oracle import OracleConfig, OracleReconstructor
 from wildbench.colmap_model import model_poses
 from wildbench.geometry import invert
@@ -167,3 +167,36 @@ def test_breaks_closer_than_k_do_not_hide_each_other(gap):
     centers[first + 1:] += [0.0, 3.0, 0.0]
     centers[first + gap + 1:] += [3.0, 0.0, 0.0]
     assert translation_breaks(centers, k=10).frames.tolist() == [first, first + gap]
+
+
+# -- outlier frames: thrown off the path and back ------------------------------------------------------------
+@settings(max_examples=40, deadline=None)
+@given(kind=st.sampled_from(["smooth", "stop_and_go", "still"]), path_seed=st.integers(0, 10_000),
+       seed=st.integers(0, 10_000), n_outliers=st.integers(0, 3), size=st.sampled_from([30.0, 100.0, 2000.0]),
+       n_jumps=st.integers(0, 2), noise=st.sampled_from([0.0, 0.05, 0.2]))
+def test_outlier_frames_precision_recall_one(kind, path_seed, seed, n_outliers, size, n_jumps, noise):
+    # single frames moved `size` local steps off the path (and back), persistent jumps (breaks) elsewhere,
+    # centre noise up to a fifth of a step: exactly the moved frames are outliers, never a break's frames
+    rng = np.random.default_rng(seed)
+    _, C = make_path(kind, path_seed)
+    step = 0.1  # make_path's mean step (a still path: its floor makes any visible displacement an outlier)
+    C = C + rng.normal(0.0, noise * step, C.shape)
+    slots = rng.choice(np.arange(8, N - 8, 8), size=n_outliers + n_jumps, replace=False)
+    outliers, jumps = np.sort(slots[:n_outliers]), np.sort(slots[n_outliers:])
+    for f in outliers:
+        direction = rng.normal(size=3)
+        C[f] += size * step * direction / np.linalg.norm(direction)
+    for f in jumps:
+        C[f + 1:] += 40.0 * step * np.array([1.0, 0.0, 0.0])
+    found = path_outliers(C)
+    assert found.frames.tolist() == outliers.tolist()
+
+
+def test_a_frame_thrown_off_and_back_is_an_outlier_that_the_break_ratio_can_miss():
+    # one frame pushed 1.2 m (16 local steps) off the path: its two steps share each other's local mean, so
+    # neither is 10x that mean (no break), but the frame is 16 local steps from its neighbours' path
+    _, C = make_path("smooth", 3)
+    C[100] += np.array([0.0, 0.0, 1.2])
+    assert translation_breaks(C, k=K).count == 0
+    assert path_outliers(C).frames.tolist() == [100]
+    assert path_outliers(C[:2]).count == 0 and path_outliers(np.zeros((0, 3))).count == 0
