@@ -79,3 +79,14 @@ def test_run_describe_lists_keys_with_the_set_values_and_exits_before_any_work()
     assert bad.returncode == 2 and "loop.verify.nope" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
     missing = run_cli("run", "wildslam")
     assert missing.returncode == 2 and "--describe" in missing.stderr
+
+
+@pytest.mark.parametrize("setting, message", [
+    ("mask=learned", "mask=learned needs mask_model"), ("depth=learned", "depth=learned needs depth_model"),
+    ("estimator=nope", "unknown correspondence estimator 'nope'; known: klt"),
+    ("mask_detect_every=0", "mask_detect_every=0 must be >= 1"),
+])
+def test_settings_that_cannot_work_exit_2_before_any_work(tiny_sequence_dir, tmp_path, setting, message):
+    out = run_cli("run", "wildslam", str(tiny_sequence_dir), "--out", str(tmp_path / "run"), "--set", setting)
+    assert out.returncode == 2 and message in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()

@@ -85,6 +85,17 @@ class PriorSettings:
         "the image centre) or 'fx,fy,cx,cy' (pixels, OpenCV pixel centres as in COLMAP's PINHOLE)"))
 
 
+    def check_priors(self) -> None:
+        """Raise ValueError for settings that cannot work on any sequence (a config's ``__post_init__`` calls
+        this, so a bad value exits before any run)."""
+        if self.mask == "learned" and not self.mask_model:
+            raise ValueError("mask=learned needs mask_model=<local model folder>")
+        if self.depth == "learned" and not self.depth_model:
+            raise ValueError("depth=learned needs depth_model=<local model folder>")
+        if self.mask_detect_every < 1:
+            raise ValueError(f"mask_detect_every={self.mask_detect_every} must be >= 1")
+
+
 @dataclass(kw_only=True)
 class Priors:
     """The providers for one run and what was used (``record`` goes into ``result.json``)."""

@@ -298,8 +298,11 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
             raise ValueError("motion_damping must be in [0, 1]")
         if self.threads < 1 or self.read_ahead < 1:
             raise ValueError("threads and read_ahead must be >= 1")
-        if self.mask_detect_every < 1:
-            raise ValueError(f"mask_detect_every={self.mask_detect_every} must be >= 1")
+        self.check_priors()
+        from reconstructors.wildslam.frontend import ESTIMATORS
+
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"unknown correspondence estimator {self.estimator!r}; known: {', '.join(sorted(ESTIMATORS))}")
         if self.pnp_far_factor < 0:
             raise ValueError("pnp_far_factor must be >= 0")
         if not self.pnp_max_jump > 0:
