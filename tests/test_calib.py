@@ -272,6 +272,47 @@ def test_the_cross_check_scores_every_answer_on_the_common_frames(room, tmp_path
     assert result.path == "glomap" and not result.attempts[1]["ok"] and scored == []
 
 
+def test_a_degenerate_model_is_refused_and_the_mapper_runs_again_with_the_next_seed(room, tmp_path, monkeypatch):
+    """A GLOMAP model with a handful of points for all its frames (a collapsed global positioning) is refused
+    and GLOMAP runs again with the next seed; every refused run is recorded; when every retry is degenerate
+    the mapper failed."""
+
+    import reconstructors.calib.init as init
+    from wildbench.colmap_model import image_name
+
+    W, H = room.width, room.height
+    config = CalibConfig(n_init=10, min_registered=3, mappers=("glomap",))
+    frames, _ = init.select_init_frames(room, config)
+
+    def fake_model(focal: float, n_points: int):
+        cam = types.SimpleNamespace(model=types.SimpleNamespace(name="SIMPLE_PINHOLE"), width=W, height=H,
+                                    params=[focal, W / 2, H / 2])
+        images = {i: _fake_image(image_name(room, f)) for i, f in enumerate(frames)}
+        return types.SimpleNamespace(num_reg_images=lambda: len(frames), cameras={1: cam}, images=images,
+                                     points3D={}, num_points3D=lambda: n_points,
+                                     compute_mean_reprojection_error=lambda: 0.5)
+
+    by_seed = {0: fake_model(400.0, 6), 1: fake_model(150.0, 30 * len(frames))}
+    seeds: list[int] = []
+
+    def fake_mapper(mapper, database, image_root, out, cfg, seed):
+        seeds.append(seed)
+        return {0: by_seed.get(seed, by_seed[0])}
+
+    monkeypatch.setattr(init, "_build_database", lambda *a, **k: (tmp_path / "db", tmp_path))
+    monkeypatch.setattr(init, "_run_mapper", fake_mapper)
+    result = init.initialise_intrinsics(room, tmp_path, config, seed=0)
+    assert seeds == [0, 1] and result.path == "glomap" and result.intrinsics.focal == 150.0, result.reason
+    (attempt,) = result.attempts
+    assert attempt["seed"] == 1 and attempt["ok"]
+    assert [r["seed"] for r in attempt["degenerate_runs"]] == [0]
+    assert "6 points" in attempt["degenerate_runs"][0]["reason"]
+    by_seed[1] = by_seed[0]  # every run degenerate: refused after the retries, the field-of-view prior is used
+    seeds.clear()
+    result = init.initialise_intrinsics(room, tmp_path, config, seed=0)
+    assert seeds == [0, 1, 2] and result.path == "fov_prior" and "degenerate" in result.reason
+
+
 def test_blur_is_judged_against_the_neighbouring_frames(room, tmp_path):
     """A stretch of low-detail frames (a plaza of distant facades) is not blur: with the local median
     (``sharpness_window``) only the frame softer than its neighbours is rejected; the whole-scan median

@@ -106,6 +106,12 @@ class CalibConfig:
         "help": "run every mapper and keep the camera that explains the frames all answers registered best: "
                 "re-triangulated from the same matches, bundle-adjusted, lowest mean reprojection error (default "
                 "true)"})
+    min_points_per_frame: float = field(default=5.0, metadata={
+        "help": "a model with fewer 3D points than this times its registered frames is degenerate (a global "
+                "positioning that collapsed onto a few points) and is refused"})
+    degenerate_retries: int = field(default=2, metadata={
+        "help": "a mapper whose model is degenerate runs again with the next seeds, at most this many times "
+                "(its answer depends on the seed; any other failure is not retried)"})
     min_fov_deg: float = field(default=10.0, metadata={"help": "reject estimates with a narrower field of view"})
     max_fov_deg: float = field(default=150.0, metadata={"help": "reject estimates with a wider field of view"})
     fov_prior_deg: float = field(default=65.0, metadata={"help": "fallback field of view on the longer side"})
@@ -117,6 +123,8 @@ class CalibConfig:
     def __post_init__(self) -> None:
         if self.n_init < 2:
             raise ValueError(f"n_init must be >= 2, got {self.n_init}")
+        if self.degenerate_retries < 0 or self.min_points_per_frame < 0:
+            raise ValueError("degenerate_retries and min_points_per_frame must be >= 0")
         if self.sharpness_window < 0:
             raise ValueError(f"sharpness_window must be >= 0, got {self.sharpness_window}")
         if self.flow not in ("dis", "farneback"):
@@ -313,9 +321,33 @@ def _run_mapper(mapper: str, database: Path, image_root: Path, out: Path, config
 def _attempt_mapper(mapper: str, sequence: Sequence, frames: list[int], database: Path, image_root: Path,
                     work: Path, config: CalibConfig, seed: int, need: int,
                     watch: Stopwatch) -> tuple[dict[str, Any], Intrinsics | None, Any]:
-    """Run one mapper; returns (the attempt's record, its camera, its largest model); ``ok`` says if accepted."""
+    """Run one mapper, again with the next seeds while its model is degenerate (``degenerate_retries``);
+    returns (the attempt's record, its camera, its largest model); ``ok`` says if accepted."""
+    refused: list[dict[str, Any]] = []
+    pristine = work / f"{database.name}.before-{mapper}"
+    keep = config.degenerate_retries > 0 and database.is_file()
+    if keep:  # a retry starts from the database this mapper got (view-graph calibration rewrites it)
+        shutil.copyfile(database, pristine)
+    for retry in range(config.degenerate_retries + 1):
+        if retry and keep:
+            shutil.copyfile(pristine, database)
+        attempt, camera, best = _run_attempt(mapper, sequence, frames, database, image_root, work, config,
+                                             seed + retry, need, watch)
+        if not attempt.get("degenerate") or retry == config.degenerate_retries:
+            break
+        refused.append({k: attempt[k] for k in ("seed", "reason", "focal", "n_points", "n_registered")})
+    pristine.unlink(missing_ok=True)
+    if refused:
+        attempt["degenerate_runs"] = refused
+    return attempt, camera, best
+
+
+def _run_attempt(mapper: str, sequence: Sequence, frames: list[int], database: Path, image_root: Path,
+                 work: Path, config: CalibConfig, seed: int, need: int,
+                 watch: Stopwatch) -> tuple[dict[str, Any], Intrinsics | None, Any]:
+    """One run of one mapper with one seed and its verdict (``ok``; ``degenerate`` for too few points)."""
     m0 = time.perf_counter()
-    attempt: dict[str, Any] = {"mapper": mapper, "ok": False}
+    attempt: dict[str, Any] = {"mapper": mapper, "ok": False, "seed": seed}
     try:
         with watch.stage(f"calib.{mapper}"):
             models = _run_mapper(mapper, database, image_root, work / mapper, config, seed)
@@ -334,11 +366,16 @@ def _attempt_mapper(mapper: str, sequence: Sequence, frames: list[int], database
     fov = _fov_deg(camera.focal, W, H)
     index_of = {image_name(sequence, i): i for i in frames}
     registered = sorted(index_of[im.name] for im in best.images.values() if im.has_pose and im.name in index_of)
+    n_points = int(best.num_points3D())
     attempt.update(n_registered=n_reg, focal=camera.focal, fov_deg=fov, intrinsics=camera.to_dict(),
-                   registered=registered, n_points=int(best.num_points3D()),
+                   registered=registered, n_points=n_points,
                    reprojection_error_px=float(best.compute_mean_reprojection_error()))
     if n_reg < need:
         attempt["reason"] = f"{mapper} registered {n_reg} of {len(frames)} frames (need {need})"
+    elif n_points < config.min_points_per_frame * n_reg:
+        attempt["degenerate"] = True
+        attempt["reason"] = (f"{mapper} (seed {seed}) is degenerate: {n_points} points for {n_reg} frames "
+                             f"(< {config.min_points_per_frame:g} per frame)")
     elif not config.min_fov_deg <= fov <= config.max_fov_deg:
         attempt["reason"] = (f"{mapper} focal {camera.focal:.1f} px gives a {fov:.1f}° field of view, "
                              f"outside [{config.min_fov_deg}, {config.max_fov_deg}]")
