@@ -51,12 +51,13 @@ class GateMetric:
     floor: float = 0.0
 
 
-#: Gate metrics and default tolerances: no registered frame lost, no extra model or break,
+#: Gate metrics and default tolerances: no registered frame lost, no extra model, break or outlier frame,
 #: ATE within 10 % relative (changes measured against at least a micrometre), time within 2x (ratio).
 DEFAULT_GATE: tuple[GateMetric, ...] = (
     GateMetric(column="n_registered", better="higher", tolerance=0.0),
     GateMetric(column="n_models", better="lower", tolerance=0.0),
     GateMetric(column="n_breaks", better="lower", tolerance=0.0),
+    GateMetric(column="n_outliers", better="lower", tolerance=0.0),
     GateMetric(column="ate_rmse", better="lower", tolerance=0.10, relative=True, floor=1e-6),
     GateMetric(column="wall_s", better="lower", tolerance=1.0, relative=True),
 )
