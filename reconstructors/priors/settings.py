@@ -60,9 +60,9 @@ class PriorSettings:
     mask_classes: str = field(default="", metadata=_h(
         "masked classes, comma-separated (default pedestrian,rider,vehicle,animal,sky)"))
     mask_dilate: int = field(default=0, metadata=_h("grow masked areas by this many pixels"))
-    mask_detect_every: int = field(default=3, metadata=_h(
-        "mask=classical: run the people detector on every n-th frame (default 3); a frame between masks the "
-        "union of the boxes of the detection frames around it (1 = every frame)"))
+    mask_detect_every: int = field(default=1, metadata=_h(
+        "mask=classical: run the people detector on every n-th frame; a frame between masks the union of the "
+        "boxes of the detection frames around it (default 1 = every frame)"))
     mask_folder: str = field(default="", metadata=_h("mask=file: folder of PNGs (default: the sequence's masks/)"))
     mask_model: str = field(default="", metadata=_h("mask=learned: local transformers segmentation model folder"))
     depth: Literal["auto", "off", "oracle", "file", "learned"] = field(default="auto", metadata=_h(
