@@ -11,10 +11,6 @@ self-calibration, without paying for GLOMAP here.  The true focal is the rendere
 too-long focal is estimated as a smaller rotation, which the fixed-pose re-triangulation then confirms), so
 that mode cannot correct the focal and is only checked to keep every frame and not to move the focal by more
 than 1 % of it; ``refine=ba`` frees the poses and must reduce the error.
-
-The VO runs with ``depth_hold=off`` (the free-depth VO) so that this test checks the refinement, not the
-hold: on this 100-frame 256x144 tour with the focal 8 % long the hold gives a worse trajectory, from which the
-full BA brings the focal error only from 8.0 to 7.1 % (docs/results.md, "Why the defaults are what they are").
 """
 
 from __future__ import annotations
@@ -56,7 +52,7 @@ def tour_off_focal(request, tmp_path_factory):
     info["intrinsics"]["params"] = params
     meta.write_text(json.dumps(info))
     seq = Sequence.load(root)
-    out = WildSlamReconstructor(WildSlamConfig(calib="sequence", refine="off", depth_hold="off")).reconstruct(
+    out = WildSlamReconstructor(WildSlamConfig(calib="sequence", refine="off")).reconstruct(
         seq, tmp_path_factory.mktemp("slam"), 0, null_progress)
     return seq, true_focal, out
 
