@@ -178,3 +178,31 @@ def test_bench_synthetic_300_frames_512x288(benchmark, request, preset, tmp_path
     benchmark.extra_info.update(info)
     print("\nwildslam synthetic 300 frames 512x288:", json.dumps(info))
     assert info["models"] == 1 and info["breaks"] == 0 and info["registered"] == len(seq) and ate_pct < 2.0
+
+
+@pytest.mark.benchmark(group="wildslam")
+def test_bench_mask_detect_every_speedup(benchmark, base_room, tmp_path):
+    """Wall time of the VO passes (refine=off, threads=2) with the classical people detector on every frame
+    (``mask_detect_every=1``, default) against every 3rd frame, same process: prints the ratio and the
+    reader's CPU in each."""
+    from reconstructors.wildslam.config import WildSlamConfig
+    from reconstructors.wildslam.slam import WildSlamReconstructor
+    from wildbench.progress import null_progress
+    from wildbench.sequence import Sequence
+
+    seq = Sequence.load(_long_sequence(base_room, 200, tmp_path / "room200"))
+
+    def run(every: int):
+        t0 = time.perf_counter()
+        out = WildSlamReconstructor(WildSlamConfig(refine="off", mask_detect_every=every)).reconstruct(
+            seq, tmp_path / f"every{every}", 0, null_progress)
+        read = sum(s.cpu_s for s in out.stages if s.name == "read")
+        return time.perf_counter() - t0, read, len(out.reconstructions[0].images)
+
+    def both():
+        return run(1), run(3)
+
+    (w1, r1, n1), (w3, r3, n3) = benchmark.pedantic(both, rounds=1, iterations=1)
+    benchmark.extra_info.update({"wall_every1_s": w1, "wall_every3_s": w3, "speedup": w1 / w3})
+    print(f"\nwildslam 200 frames 512x288, threads=2: mask_detect_every=1 {w1:.1f} s (read {r1:.1f} CPU s, {n1} "
+          f"frames), 3: {w3:.1f} s (read {r3:.1f} CPU s, {n3} frames), speedup {w1 / w3:.2f}x")
