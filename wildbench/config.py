@@ -39,40 +39,41 @@ def sections(cls: type) -> dict[str, dataclasses.Field]:
             if isinstance(hints[f.name], type) and dataclasses.is_dataclass(hints[f.name])}
 
 
-def describe_keys(cls: type, prefix: str = "") -> list[tuple[str, Any, str]]:
-    """``(key, default, help)`` of every settable key of dataclass ``cls``, sections' keys dotted, in field order."""
+def _settable(cls: type, prefix: str = "", path: tuple[str, ...] = ()
+              ) -> list[tuple[str, tuple[str, ...], dataclasses.Field]]:
+    """``(dotted key, attribute path, field)`` of every settable key of dataclass ``cls``, in field order; a
+    section's keys that its parent sets (``set_by``) are left out."""
     hints = typing.get_type_hints(cls)
     nested = {f.name: name for name, f in sections(cls).items()}
-    out: list[tuple[str, Any, str]] = []
+    out: list[tuple[str, tuple[str, ...], dataclasses.Field]] = []
     for f in dataclasses.fields(cls):
-        if f.name in nested:
-            head = f"{prefix}{nested[f.name]}."
-            set_by = f.metadata.get("set_by", {})
-            out += [row for row in describe_keys(hints[f.name], head) if row[0][len(head):] not in set_by]
+        if f.name not in nested:
+            out.append((prefix + f.name, path + (f.name,), f))
             continue
+        head, set_by = f"{prefix}{nested[f.name]}.", f.metadata.get("set_by", {})
+        out += [row for row in _settable(hints[f.name], head, path + (f.name,)) if row[0][len(head):] not in set_by]
+    return out
+
+
+def describe_keys(cls: type) -> list[tuple[str, Any, str]]:
+    """``(key, default, help)`` of every settable key of dataclass ``cls``, sections' keys dotted, in field order."""
+    def default(f: dataclasses.Field) -> Any:
         if f.default is not dataclasses.MISSING:
-            default = f.default
-        elif f.default_factory is not dataclasses.MISSING:
-            default = f.default_factory()
-        else:
-            default = None
-        out.append((prefix + f.name, default, f.metadata.get("help", "")))
-    return out
+            return f.default
+        return f.default_factory() if f.default_factory is not dataclasses.MISSING else None
+
+    return [(key, default(f), f.metadata.get("help", "")) for key, _, f in _settable(cls)]
 
 
-def config_values(config: Any, prefix: str = "") -> dict[str, Any]:
-    """The value of every settable key of a config instance, by the dotted keys of :func:`describe_keys`
-    (a section's keys that its parent sets are left out, as there)."""
-    nested = {f.name: name for name, f in sections(type(config)).items()}
-    out: dict[str, Any] = {}
-    for f in dataclasses.fields(config):
-        value = getattr(config, f.name)
-        if f.name in nested:
-            head, set_by = f"{prefix}{nested[f.name]}.", f.metadata.get("set_by", {})
-            out.update((k, v) for k, v in config_values(value, head).items() if k[len(head):] not in set_by)
-        else:
-            out[prefix + f.name] = value
-    return out
+def config_values(config: Any) -> dict[str, Any]:
+    """The value of every settable key of a config instance, by the dotted keys of :func:`describe_keys`."""
+    def value(path: tuple[str, ...]) -> Any:
+        obj = config
+        for name in path:
+            obj = getattr(obj, name)
+        return obj
+
+    return {key: value(path) for key, path, _ in _settable(type(config))}
 
 
 def _flatten(overrides: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
