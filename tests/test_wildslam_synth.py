@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from metrics.align import umeyama
+from reconstructors.refine import RefineConfig
 from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.slam import WildSlamReconstructor
 from wildbench.colmap_model import model_poses
@@ -106,21 +107,21 @@ def test_depth_start_needs_no_parallax(render, tmp_path):
 @pytest.mark.slow
 def test_refinement_keeps_the_pure_rotation_frames(render, tmp_path):
     """Frames in the middle of a turn in place have nothing the refined map can check (no baseline to
-    triangulate from): ``refine=triangulate`` keeps their SLAM poses and lists them as unverified instead of
-    losing them (12 of 100 were lost before ``keep_unverified``)."""
+    triangulate from, and the points they see were triangulated from the walks at another scale): in the
+    real-video condition ``refine=triangulate`` keeps their SLAM poses and lists them as unverified, with
+    their 2D-3D support, instead of losing them."""
     seq = render("rotation")
-    # measured in the simulated-prior condition (in the real-video one, depth=off and classical masks, the
-    # SLAM pose of one frame in a turn is contradicted by the refined map and that frame is lost, with reason)
-    out = WildSlamReconstructor(WildSlamConfig(refine="triangulate", depth="oracle", mask="oracle")).reconstruct(
-        seq, tmp_path, 0, null_progress)
+    out = WildSlamReconstructor(WildSlamConfig(refine="triangulate")).reconstruct(seq, tmp_path, 0, null_progress)
     refine = out.details["refine"]
     assert refine["lost_frames"] == [] and out.details["registered"] == len(seq)
-    unverified = refine["models"][0]["details"]["unverified"]
+    details = refine["models"][0]["details"]
+    unverified = details["unverified"]
     gt = seq.groundtruth()
     C = camera_centers(gt.R, gt.t)
     step = np.r_[np.inf, np.linalg.norm(np.diff(C, axis=0), axis=1)]
-    print(f"unverified frames {unverified}")
+    print(f"unverified frames {unverified}: {details['unverified_support']}")
     assert unverified and np.all(step[unverified] < 0.05)  # all of them inside a turn in place
+    assert all(s["pnp_inliers"] < RefineConfig().min_observations for s in details["unverified_support"].values())
 
 
 @pytest.mark.slow

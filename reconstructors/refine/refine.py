@@ -44,11 +44,13 @@ With ``resect_weak`` (default) it is re-posed first: PnP (LO-RANSAC at
 verified matches give into the well-observed frames, then the tracks are
 re-triangulated with the new pose (``details.resection``, one entry per
 pass, with how far each pose moved).  A frame that still has too few
-observations is deregistered when the refined map contradicts it, and listed in
+observations is deregistered when the refined map contradicts it (a PnP pose
+with ``min_observations`` inliers that the frame could not take), and listed in
 :attr:`RefineResult.lost` with the reason; the paper lost 2 frames this way
-on one sequence (Sec. IV-B).  A weak frame the map cannot check at all (too
-few 2D-3D correspondences, as in a pure rotation) keeps its SLAM pose and is
-listed in ``details.unverified`` (``keep_unverified``).  Nothing is dropped silently:
+on one sequence (Sec. IV-B).  A weak frame the map cannot check (no PnP pose
+reaching ``min_observations`` inliers, as in a pure rotation) keeps its SLAM
+pose and is listed in ``details.unverified``, with its 2D-3D support in
+``details.unverified_support`` (``keep_unverified``).  Nothing is dropped silently:
 ``registered_after == registered_before - len(lost)``.
 
 ``mode="off"`` validates the input and returns a copy of it unchanged.
@@ -96,10 +98,10 @@ class RefineConfig(ReconstructorConfig):
     min_observations: int = field(default=15, metadata=_help(
         "a frame with fewer triangulated observations after refinement is deregistered and reported as lost"))
     keep_unverified: bool = field(default=True, metadata=_help(
-        "a frame left under min_observations that has fewer than max(min_observations, 6) 2D-3D correspondences "
-        "into the well-observed frames cannot be checked by the refined map (pure rotation: nothing to "
-        "triangulate from its position): it keeps its SLAM pose and is listed in details.unverified (default "
-        "true); false: lost"))
+        "a frame left under min_observations whose 2D-3D correspondences into the well-observed frames give no "
+        "PnP pose with min_observations inliers cannot be checked by the refined map (pure rotation: nothing to "
+        "triangulate from its position, and the points it sees were triangulated from elsewhere): it keeps its "
+        "SLAM pose and is listed in details.unverified with its support (default true); false: lost"))
     resect_weak: bool = field(default=True, metadata=_help(
         "a frame left with fewer than min_observations triangulated observations is first re-posed by PnP on its "
         "2D-3D matches to the refined map (verified matches into the well-observed frames) and the tracks are "
@@ -349,69 +351,118 @@ def _correspondences(rec, db, image, strong: list[int]) -> tuple[dict[int, np.nd
     return xy, xyz
 
 
-def _unverifiable(rec, database: Path, cfg: RefineConfig, keypoints: dict[str, int],
-                  pair_counts: dict[str, int]) -> dict[str, int]:
-    """Weak registered images (under ``min_observations``) with features and verified pairs that the refined
-    map cannot check: fewer than ``max(min_observations, 6)`` 2D-3D correspondences; name -> correspondences
-    (see ``keep_unverified``).  A featureless or unmatched frame is not among them: it is lost."""
+@dataclass(kw_only=True)
+class PoseSupport:
+    """What the refined map says about the pose of one weak frame."""
+
+    correspondences: int  # 2D-3D correspondences into the well-observed frames
+    pose_inliers: int  # of them, reprojected within max_reproj_error by the frame's pose as it is
+    pnp_inliers: int  # inliers of the best PnP pose (0: too few correspondences to try)
+    pnp_pose: Any = None  # that pose (pycolmap.Rigid3d), None when PnP was not tried or failed
+
+    def refutes(self, min_inliers: int) -> bool:
+        """Whether the map holds another pose for the frame: a PnP pose with at least ``min_inliers`` inliers.
+        Fewer (too few correspondences, or too few agreeing, as when the points seen from a turn in place
+        were triangulated at another scale) neither confirm nor refute the frame's own pose."""
+        return self.pnp_inliers >= min_inliers
+
+    def to_dict(self) -> dict[str, int]:
+        return {"correspondences": self.correspondences, "pose_inliers": self.pose_inliers,
+                "pnp_inliers": self.pnp_inliers}
+
+
+def _pose_support(rec, db, image, strong: list[int], cfg: RefineConfig) -> PoseSupport:
+    """:class:`PoseSupport` of ``image``: its correspondences into the ``strong`` images, how many its current
+    pose explains, and the best PnP pose on them (LO-RANSAC at ``max_reproj_error``, the camera held)."""
     import pycolmap
 
-    registered = _registered(rec)
-    weak = [im for im in registered if im.num_points3D < cfg.min_observations
-            and keypoints.get(im.name, 0) > 0 and pair_counts.get(im.name, 0) > 0]
-    if not weak or not cfg.keep_unverified:
-        return {}
-    strong = [im.image_id for im in registered if im.num_points3D >= cfg.min_observations]
-    out = {}
-    with pycolmap.Database.open(database) as db:
-        for image in weak:
-            n = len(_correspondences(rec, db, image, strong)[1])
-            if n < max(cfg.min_observations, 6):
-                out[image.name] = n
-    return out
-
-
-def _resect_weak(rec, database: Path, cfg: RefineConfig, index_of: dict[str, int]) -> dict[str, Any]:
-    """Re-pose every registered image of ``rec`` with fewer than ``min_observations`` triangulated observations
-    by PnP on its 2D-3D correspondences: its inlier matches (database two-view geometries) to keypoints of the
-    well-observed images that carry a 3D point.  Poses are changed in place; returns what was done."""
-    import pycolmap
-
-    registered = _registered(rec)
-    weak = sorted((im for im in registered if im.num_points3D < cfg.min_observations),
-                  key=lambda im: index_of[im.name])
-    info: dict[str, Any] = {"weak": [index_of[im.name] for im in weak], "resected": [], "failed": {}}
-    if not weak:
-        return info
-    strong = [im.image_id for im in registered if im.num_points3D >= cfg.min_observations]
+    xy, xyz = _correspondences(rec, db, image, strong)
+    if not xyz:
+        return PoseSupport(correspondences=0, pose_inliers=0, pnp_inliers=0)
+    keys = list(xyz)
+    points2D = np.array([xy[k] for k in keys], dtype=np.float64)
+    points3D = np.array([xyz[k] for k in keys], dtype=np.float64)
+    projected = image.camera.img_from_cam(image.cam_from_world() * points3D)
+    error = np.linalg.norm(projected - points2D, axis=1)
+    pose_inliers = int(np.sum(np.nan_to_num(error, nan=np.inf) <= cfg.max_reproj_error))
+    if len(keys) < _min_correspondences(cfg):
+        return PoseSupport(correspondences=len(keys), pose_inliers=pose_inliers, pnp_inliers=0)
     estimation = pycolmap.AbsolutePoseEstimationOptions()
     estimation.estimate_focal_length = False
     estimation.ransac.max_error = cfg.max_reproj_error
     refinement = pycolmap.AbsolutePoseRefinementOptions()
     refinement.refine_focal_length = False
     refinement.refine_extra_params = False
+    answer = pycolmap.estimate_and_refine_absolute_pose(points2D, points3D, image.camera, estimation, refinement)
+    if not answer:
+        return PoseSupport(correspondences=len(keys), pose_inliers=pose_inliers, pnp_inliers=0)
+    return PoseSupport(correspondences=len(keys), pose_inliers=pose_inliers, pnp_inliers=int(answer["num_inliers"]),
+                       pnp_pose=answer["cam_from_world"])
+
+
+def _min_correspondences(cfg: RefineConfig) -> int:
+    """Correspondences below which the refined map cannot check a weak frame's pose at all."""
+    return max(cfg.min_observations, 6)
+
+
+def _weak_and_strong(rec, cfg: RefineConfig) -> tuple[list, list[int]]:
+    """Registered images under ``min_observations`` triangulated observations, and the ids of the others."""
+    registered = _registered(rec)
+    weak = [im for im in registered if im.num_points3D < cfg.min_observations]
+    strong = [im.image_id for im in registered if im.num_points3D >= cfg.min_observations]
+    return weak, strong
+
+
+def _unverifiable(rec, database: Path, cfg: RefineConfig, keypoints: dict[str, int],
+                  pair_counts: dict[str, int]) -> dict[str, PoseSupport]:
+    """Weak registered images (under ``min_observations``) with features and verified pairs whose pose the
+    refined map can neither confirm nor refute (:meth:`PoseSupport.refutes`); name -> support (see
+    ``keep_unverified``).  A featureless or unmatched frame is not among them: it is lost."""
+    import pycolmap
+
+    weak, strong = _weak_and_strong(rec, cfg)
+    weak = [im for im in weak if keypoints.get(im.name, 0) > 0 and pair_counts.get(im.name, 0) > 0]
+    if not weak or not cfg.keep_unverified:
+        return {}
+    out = {}
+    with pycolmap.Database.open(database) as db:
+        for image in weak:
+            support = _pose_support(rec, db, image, strong, cfg)
+            if not support.refutes(cfg.min_observations):
+                out[image.name] = support
+    return out
+
+
+def _resect_weak(rec, database: Path, cfg: RefineConfig, index_of: dict[str, int]) -> dict[str, Any]:
+    """Re-pose every registered image of ``rec`` with fewer than ``min_observations`` triangulated observations
+    by PnP on its 2D-3D correspondences (:func:`_pose_support`) when the PnP pose has at least
+    ``min_observations`` inliers.  Poses are changed in place; returns what was done."""
+    import pycolmap
+
+    weak, strong = _weak_and_strong(rec, cfg)
+    weak.sort(key=lambda im: index_of[im.name])
+    info: dict[str, Any] = {"weak": [index_of[im.name] for im in weak], "resected": [], "failed": {}}
+    if not weak:
+        return info
     with pycolmap.Database.open(database) as db:
         for image in weak:
             frame = index_of[image.name]
-            xy, xyz = _correspondences(rec, db, image, strong)
-            if len(xyz) < max(cfg.min_observations, 6):
-                info["failed"][frame] = f"{len(xyz)} 2D-3D correspondences"
+            support = _pose_support(rec, db, image, strong, cfg)
+            if support.correspondences < _min_correspondences(cfg):
+                info["failed"][frame] = f"{support.correspondences} 2D-3D correspondences"
                 continue
-            keys = list(xyz)
-            answer = pycolmap.estimate_and_refine_absolute_pose(
-                np.array([xy[k] for k in keys], dtype=np.float64), np.array([xyz[k] for k in keys], dtype=np.float64),
-                image.camera, estimation, refinement)
-            inliers = int(answer["num_inliers"]) if answer else 0
-            if inliers < cfg.min_observations:
-                info["failed"][frame] = f"PnP: {inliers} inliers of {len(keys)} 2D-3D correspondences"
+            if not support.refutes(cfg.min_observations):
+                info["failed"][frame] = (f"PnP: {support.pnp_inliers} inliers of {support.correspondences} 2D-3D "
+                                         f"correspondences (the frame's own pose: {support.pose_inliers})")
                 continue
             old = image.cam_from_world()
-            new = answer["cam_from_world"]
+            new = support.pnp_pose
             rec.frame(image.frame_id).set_cam_from_world(image.camera_id, new)
             dR = new.rotation.matrix() @ old.rotation.matrix().T
             angle = float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1.0, 1.0))))
             moved = float(np.linalg.norm(np.asarray(new.inverse().translation) - np.asarray(old.inverse().translation)))
-            info["resected"].append({"frame": frame, "correspondences": len(keys), "inliers": inliers,
+            info["resected"].append({"frame": frame, "correspondences": support.correspondences,
+                                     "inliers": support.pnp_inliers, "pose_inliers_before": support.pose_inliers,
                                      "rotation_change_deg": angle, "position_change": moved})
     return info
 
@@ -682,6 +733,7 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
         rec = _rescue_weak(rec, database, image_root, sparse, cfg, seed, index_of, log, resections)
     unverified = _unverifiable(rec, database, cfg, keypoints, pair_counts)
     details["unverified"] = sorted(index_of[name] for name in unverified)
+    details["unverified_support"] = {index_of[name]: s.to_dict() for name, s in unverified.items()}
     lost += _deregister_weak(rec, cfg, "triangulate", index_of, keypoints, pair_counts, unverified)
 
     if cfg.mode == "ba" and rec.num_reg_images() >= 2:
@@ -703,6 +755,7 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
                            "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error())})
             unverified = _unverifiable(rec, database, cfg, keypoints, pair_counts)
             details["unverified"] = sorted(set(details["unverified"]) | {index_of[name] for name in unverified})
+            details["unverified_support"].update({index_of[name]: s.to_dict() for name, s in unverified.items()})
             lost += _deregister_weak(rec, cfg, "ba", index_of, keypoints, pair_counts, unverified)
             if rec.num_reg_images() < 2:
                 break
