@@ -52,6 +52,10 @@ def test_a_return_after_a_tracking_loss_merges_the_two_models(loss_then_return, 
     assert merge["via"] == "place recognition" and merge["into_start"] == 0 and merge["merged_start"] == WALK + BLACK
     assert merge["frames_added"] == WALK and merge["agreeing"] >= 2 and merge["inliers"] >= 25
     assert 0.8 < merge["scale"] < 1.25  # both models start with the same two-view geometry
+    # one pose-graph optimisation over both: every agreeing pair a loop edge, odometry within each side
+    pgo = merge["pgo"]
+    assert pgo["converged"] and pgo["loop_edges"] == merge["agreeing"] and pgo["odometry_edges"] == 2 * WALK - 2
+    assert pgo["final_cost"] < pgo["initial_cost"]
     # the black frames stay out, each with its reason
     lost = on["unregistered_frames"]
     assert [u["frame"] for u in lost] == list(range(WALK, WALK + BLACK))

@@ -165,6 +165,10 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     merge_min_agreeing: int = field(default=2, metadata=_h(
         "verified pairs that must give the same similarity before two models are merged (default 2: a single "
         "verified pair can be a repeated facade)"))
+    merge_pgo: Literal["on", "off"] = field(default="on", metadata=_h(
+        "on: after a merge one Sim(3) pose-graph optimisation over the merged model, odometry edges within each "
+        "side and every agreeing pair as a loop edge (loop_odometry_weight, loop_scale_weight; recorded in "
+        "details.merges[].pgo); off: the best pair's similarity alone places the later model"))
     backward_overlap: int = field(default=40, metadata=_h(
         "a backward pass starts this many frames inside the later model and runs this many frames into the "
         "earlier one, for the shared frames that align them (default 40)"))

@@ -9,8 +9,12 @@ frame's own depths, RANSAC, reprojection refinement).  A verified pair ``(q in B
 similarity from B's world to A's, ``W = T_m^-1 S_qm^-1 T_q``.  Two models have no common odometry to check a
 match against, so one verified pair is not enough (repeated facades verify too): the models are merged only
 when at least ``min_agreeing`` verified pairs give the same ``W`` (rotation, scale and position within
-tolerances).  The merge applies ``W`` to B's poses; B's frames join A, and every merge and rejected attempt
-is recorded.
+tolerances).  The merge applies ``W`` to B's poses and B's frames join A; then (``pgo``) one Sim(3)
+pose-graph optimisation runs over the merged track: consecutive frames of the same side keep their
+relative pose (odometry edges, weight ``odometry_weight``), every agreeing pair is a loop edge (its verified
+similarity, the log-scale weighted by ``loop_scale_weight``), the first frame holds the gauge.  One pair's
+``W`` thus becomes the similarity all agreeing pairs support, and a drift of B's scale along its length is
+spread over it.  Every merge (with its PGO) and rejected attempt is recorded.
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reconstructors.loop.sim3 import Sim3
+from reconstructors.loop.pgo import PoseGraph, optimize, relative, se3_from_sim3
+from reconstructors.loop.sim3 import Sim3, concat
 from reconstructors.loop.verify import relative_sim3
 from reconstructors.retrieval import make_descriptor
 from reconstructors.wildslam.loops import LoopCloser
@@ -38,6 +43,9 @@ class MergeOptions:
     max_log_scale: float = 0.1
     max_centre_ratio: float = 0.1  # position disagreement / median scene depth of the earlier model
     words: int = 32
+    pgo: bool = True  # one Sim(3) pose-graph optimisation over the merged track
+    odometry_weight: float = 1.0  # information of an odometry edge (the loop closure's loop_odometry_weight)
+    loop_scale_weight: float = 1.0  # log-scale information of a loop edge (the loop closure's loop_scale_weight)
     seed: int = 0
 
 
@@ -74,8 +82,9 @@ def _scaled(lookup, scale: float):
     return lambda pixels: scale * lookup(pixels)
 
 
-def _verify(a: Track, m: _Keyframe, b: Track, q: _Keyframe, seed: int) -> tuple[Sim3 | None, dict]:
-    """Verify keyframe ``q`` of ``b`` against ``m`` of ``a``; the world similarity b -> a when accepted."""
+def _verify(a: Track, m: _Keyframe, b: Track, q: _Keyframe, seed: int) -> tuple[Sim3 | None, Sim3 | None, dict]:
+    """Verify keyframe ``q`` of ``b`` against ``m`` of ``a``; when accepted the world similarity b -> a and the
+    verified ``q_from_m`` (camera m to camera q, the tracks' units)."""
     look_q = _scaled(q.closer.depth_lookup(q.key), q.scale)
     look_m = _scaled(m.closer.depth_lookup(m.key), m.scale)
     fq, fm = q.closer.features(q.key), m.closer.features(m.key)
@@ -83,10 +92,10 @@ def _verify(a: Track, m: _Keyframe, b: Track, q: _Keyframe, seed: int) -> tuple[
     rec = {"query": q.frame, "match": m.frame, "matches": ver.n_matches, "inliers": ver.n_inliers,
            "reason": ver.reason}
     if not ver.accepted or ver.a_from_b is None:
-        return None, rec
+        return None, None, rec
     W = _pose(a, m.frame).inverse().compose(ver.a_from_b.inverse()).compose(_pose(b, q.frame))
     rec["scale"] = float(W.s[0])
-    return W, rec
+    return W, ver.a_from_b, rec
 
 
 def _agree(W1: Sim3, W2: Sim3, probe: np.ndarray, depth: float, options: MergeOptions) -> bool:
@@ -98,39 +107,75 @@ def _agree(W1: Sim3, W2: Sim3, probe: np.ndarray, depth: float, options: MergeOp
             and dist <= options.max_centre_ratio * depth)
 
 
+@dataclass(frozen=True)
+class _Edge:
+    """An agreeing verified pair: query frame of the later model, match frame of the earlier, ``q_from_m``."""
+
+    query: int
+    match: int
+    q_from_m: Sim3
+
+
 def _try_pair(a: Track, b: Track, vectors: dict[int, np.ndarray], kfs: dict[int, list[_Keyframe]],
-              options: MergeOptions) -> tuple[Sim3 | None, dict]:
-    """The agreed similarity b -> a, or None, with the attempt's record."""
+              options: MergeOptions) -> tuple[Sim3 | None, list[_Edge], dict]:
+    """The agreed similarity b -> a (None: no merge) and the agreeing pairs, with the attempt's record."""
     ka, kb = kfs[id(a)], kfs[id(b)]
     rec: dict = {"models": [int(a.frames[0]), int(b.frames[0])], "verified": [], "rejected": 0}
     if not ka or not kb:
         rec["reason"] = "a model has no described keyframes (merging needs loop=on)"
-        return None, rec
+        return None, [], rec
     scores = vectors[id(b)] @ vectors[id(a)].T
     flat = np.argsort(-scores, axis=None)[:options.candidates]
-    found: list[tuple[Sim3, dict]] = []
+    found: list[tuple[Sim3, _Edge, dict]] = []
     for qi, mi in zip(*np.unravel_index(flat, scores.shape)):
-        W, ver = _verify(a, ka[mi], b, kb[qi], options.seed)
+        W, q_from_m, ver = _verify(a, ka[mi], b, kb[qi], options.seed)
         ver["score"] = round(float(scores[qi, mi]), 4)
-        if W is None:
+        if W is None or q_from_m is None:
             rec["rejected"] += 1
         else:
-            found.append((W, ver))
+            found.append((W, _Edge(query=kb[qi].frame, match=ka[mi].frame, q_from_m=q_from_m), ver))
             rec["verified"].append(ver)
     if len(found) < options.min_agreeing:
         rec["reason"] = f"{len(found)} verified pairs (< min_agreeing={options.min_agreeing})"
-        return None, rec
-    best = max(range(len(found)), key=lambda i: found[i][1]["inliers"])
+        return None, [], rec
+    best = max(range(len(found)), key=lambda i: found[i][2]["inliers"])
     W_best = found[best][0]
     probe = camera_centers(b.R, b.t)[[0, len(b.frames) // 2, -1]]  # where b's cameras land in a
     depth = a.median_depth(a.frames)
     depth = depth if np.isfinite(depth) else 1.0
-    agreeing = [v for W, v in found if _agree(W_best, W, probe, depth, options)]
+    agreeing = [edge for W, edge, _ in found if _agree(W_best, W, probe, depth, options)]
     rec["agreeing"] = len(agreeing)
     if len(agreeing) < options.min_agreeing:
         rec["reason"] = f"only {len(agreeing)} of {len(found)} verified pairs agree (< min_agreeing)"
-        return None, rec
-    return W_best, rec
+        return None, [], rec
+    return W_best, agreeing, rec
+
+
+def _optimize_merged(track: Track, later: np.ndarray, edges: list[_Edge], options: MergeOptions) -> dict:
+    """The merged track's pose-graph optimisation (module doc); ``later[k]``: frame k of the track came from
+    the merged model.  Poses change in place, each part's scale follows its frames' median scale change;
+    returns the record."""
+    poses = Sim3.from_se3(track.R, track.t)
+    k = np.arange(len(track.frames) - 1)
+    same = later[:-1] == later[1:]
+    odometry = PoseGraph(i=k[same], j=k[same] + 1, measurement=relative(poses, k[same], k[same] + 1),
+                         information=np.full(int(same.sum()), options.odometry_weight))
+    index = {int(f): n for n, f in enumerate(track.frames)}
+    info = np.eye(7)
+    info[6, 6] = options.loop_scale_weight
+    loops = PoseGraph(i=np.array([index[e.query] for e in edges]), j=np.array([index[e.match] for e in edges]),
+                      measurement=concat([e.q_from_m for e in edges]),
+                      information=np.broadcast_to(info, (len(edges), 7, 7)).copy(), is_loop=np.ones(len(edges), bool))
+    res = optimize(poses, PoseGraph.concat([odometry, loops]), fixed=[0])
+    track.R, track.t, depth_scale = se3_from_sim3(res.poses)
+    parts = []
+    for model, scale in track.parts:
+        mine = np.isin(track.frames, np.asarray(model.order))
+        parts.append((model, scale * float(np.median(depth_scale[mine])) if mine.any() else scale))
+    track.parts = parts
+    return {"loop_edges": len(edges), "odometry_edges": int(same.sum()), "initial_cost": res.initial_cost,
+            "final_cost": res.final_cost, "iterations": res.iterations, "converged": res.converged,
+            "scale_range": [float(depth_scale.min()), float(depth_scale.max())]}
 
 
 def merge_tracks(tracks: list[Track], options: MergeOptions) -> tuple[list[Track], list[dict], list[dict]]:
@@ -154,7 +199,7 @@ def merge_tracks(tracks: list[Track], options: MergeOptions) -> tuple[list[Track
         for i in range(len(tracks)):
             for j in range(i + 1, len(tracks)):
                 a, b = (tracks[i], tracks[j]) if len(tracks[i].frames) >= len(tracks[j].frames) else (tracks[j], tracks[i])
-                W, rec = _try_pair(a, b, vectors, kfs, options)
+                W, agreeing, rec = _try_pair(a, b, vectors, kfs, options)
                 attempts.append(rec)
                 if W is None:
                     continue
@@ -162,6 +207,11 @@ def merge_tracks(tracks: list[Track], options: MergeOptions) -> tuple[list[Track
                 before = len(a.frames)
                 a.add(b.frames, R, t)
                 a.parts.extend((m, sc * float(W.s[0])) for m, sc in b.parts)
+                # b's camera coordinates are W's scale larger in a's world
+                edges = [dataclasses.replace(e, q_from_m=Sim3(s=e.q_from_m.s * W.s, R=e.q_from_m.R,
+                                                              t=e.q_from_m.t * W.s[:, None])) for e in agreeing]
+                pgo = (_optimize_merged(a, np.isin(a.frames, b.frames), edges, options) if options.pgo
+                       else {"skipped": "pgo off"})
                 a.backward_frames.extend(b.backward_frames)
                 kfs[id(a)] = kfs[id(a)] + [dataclasses.replace(k, scale=k.scale * float(W.s[0])) for k in kfs[id(b)]]
                 vectors[id(a)] = np.vstack([vectors[id(a)], vectors[id(b)]])
@@ -169,7 +219,7 @@ def merge_tracks(tracks: list[Track], options: MergeOptions) -> tuple[list[Track
                 merges.append({"via": "place recognition", "into_start": a.start, "merged_start": b.start,
                                "frames_added": len(a.frames) - before, "query": best["query"],
                                "match": best["match"], "inliers": best["inliers"], "agreeing": rec["agreeing"],
-                               "scale": float(W.s[0])})
+                               "scale": float(W.s[0]), "pgo": pgo})
                 tracks.remove(b)
                 merged = True
                 break

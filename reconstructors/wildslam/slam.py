@@ -203,7 +203,8 @@ class WildSlamReconstructor(Reconstructor):
         if cfg.merge == "on" and len(tracks) > 1:
             with timer.stage("merge"):
                 tracks, place_merges, merge_attempts = merge_tracks(tracks, MergeOptions(
-                    candidates=cfg.merge_candidates, min_agreeing=cfg.merge_min_agreeing, seed=seed))
+                    candidates=cfg.merge_candidates, min_agreeing=cfg.merge_min_agreeing, pgo=cfg.merge_pgo == "on",
+                    odometry_weight=cfg.loop_odometry_weight, loop_scale_weight=cfg.loop_scale_weight, seed=seed))
             merges.extend(place_merges)
         registered_now = {int(f) for tr in tracks for f in tr.frames}
         outcomes = {f: o for f, o in outcomes.items() if f not in registered_now}
@@ -230,7 +231,8 @@ class WildSlamReconstructor(Reconstructor):
                                                 config=dataclasses.replace(
                                                     cfg.refine_options, mode=cfg.refine, refine_focal=refine_focal,
                                                     use_masks=refine_masks),
-                                                seed=seed, progress=progress, keep_mask=masks)
+                                                seed=seed, progress=progress, keep_mask=masks,
+                                                scene_depth=tracks[k].frame_depths())
                 except ReconstructionFailed as exc:
                     refine_records.append({"model": k, "refined": False, "reason": f"kept unrefined: {exc}"})
                     continue
