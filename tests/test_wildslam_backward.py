@@ -166,6 +166,20 @@ def test_the_self_calibration_model_starts_a_pan_that_two_view_cannot(pan_then_w
     assert flat["n_breaks"] == 0 and flat["ate_rmse_pct_path"] < 3.0  # 2.3 % measured (single-threaded calibration)
 
 
+def test_depth_hold_keeps_the_scale_of_a_pan_started_from_the_self_calibration(pan_then_walk, tmp_path):
+    """``depth_hold=on`` with the SfM start: the common depth is the model's scene depth, not the depths the
+    pan's patches fit to tracking noise (before: 9.7e3 model units against 32, every walk frame then looked
+    like a rotation and was held, 31 % ATE), so only pan frames are held and the walk keeps its scale."""
+    proc = run_cli("run", "wildslam", str(pan_then_walk), "--out", str(tmp_path / "hold"), "--set", "refine=off",
+                   "--set", "calib=images", "--set", "backward=off", "--set", "depth_hold=on")
+    assert proc.returncode == 0, proc.stderr
+    details = json.loads((tmp_path / "hold" / "result.json").read_text())["details"]
+    assert details["init"][0]["method"] == "sfm" and details["frames_per_model"] == [PAN + WALK]
+    assert 0 < details["frames_rotation_dominant"][0] <= PAN
+    flat = evaluate_run(tmp_path / "hold").to_flat()
+    assert flat["n_breaks"] == 0 and flat["ate_rmse_pct_path"] < 8.0  # 4.2 % measured
+
+
 def test_init_sfm_without_a_self_calibration_fails_with_the_reason(tmp_path):
     proc = run_cli("run", "wildslam", "tiny", "--out", str(tmp_path / "r"), "--set", "init=sfm")
     assert proc.returncode == 1

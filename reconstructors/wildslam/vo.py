@@ -81,6 +81,7 @@ class PatchVO:
         #: at it (:meth:`_hold_depths`) and it fixes the scale while no baseline does (:meth:`_choose_gauge`).
         self.common_inv: float | None = None
         self.held = np.zeros(0, dtype=bool)  # patches of the last BA problem held at common_inv
+        self.low_parallax = np.zeros(0, dtype=bool)  # ... explained by rotation alone (depth_hold_px)
         self.held_share = 0.0
         #: How the model started: "depth", "two_view" or "sfm" (see :meth:`_initialize`).
         self.init_method = ""
@@ -515,6 +516,8 @@ class PatchVO:
             g.R[k], g.t[k] = interpolate(*self.sfm_poses[int(a)], *self.sfm_poses[int(b)], (k - a) / (b - a))
         # the model's world becomes the VO's: the first kept frame (the BA's fixed pose) keeps its place
         g.inv_depth[g.patch_ids(kf)] = 1.0 / self.sfm_depth
+        if self._holding():  # the model's scene depth, from its multi-view points: the common depth to hold
+            self.common_inv = 1.0 / self.sfm_depth
         self._optimize(8, poses=False, reject=False)
         return self._settle()
 
@@ -663,9 +666,12 @@ class PatchVO:
             by_depth = poses and self._choose_gauge(pb)
             res = ba.solve(pb, ba.BAOptions(iterations=iterations, robust=cfg.robust_loss,
                                             robust_scale=cfg.robust_scale), prior)
-            if self._holding() and poses and not by_depth:
-                # the scale is observed: the scene's depth now, for the next turn (patches with parallax)
-                seen = ~self.held if (~self.held).sum() >= cfg.min_tracked else np.ones(len(patches), dtype=bool)
+            free = ~self.held
+            if (self._holding() and poses and not by_depth
+                    and (free & ~self.low_parallax).sum() >= 0.5 * free.sum()):
+                # the scale is observed: the scene's depth now, for the next turn (the patches not held); not
+                # while most of them show no parallax (a pan: depths fitted to tracking noise say nothing)
+                seen = free if free.sum() >= cfg.min_tracked else np.ones(len(patches), dtype=bool)
                 self.common_inv = float(np.median(res.inv_depth[seen]))
             g.R[frames[pb.free]], g.t[frames[pb.free]] = res.R[pb.free], res.t[pb.free]
             g.inv_depth[patches] = res.inv_depth
@@ -685,13 +691,15 @@ class PatchVO:
         are pulled to the common inverse depth (:attr:`common_inv`) with ``depth_hold_weight``."""
         cfg, g = self.cfg, self.graph
         self.held = np.zeros(len(patches), dtype=bool)
+        self.low_parallax = np.zeros(len(patches), dtype=bool)
         self.held_share = 0.0
         if not self._holding() or cfg.depth_hold_weight <= 0 or len(patches) == 0:
             return prior
         if self.common_inv is None:
             self.common_inv = float(np.median(g.inv_depth[patches]))
+        self.low_parallax = g.rotation_parallax(patches) < cfg.depth_hold_px
         # only patches born in a held frame (a turn in place): elsewhere a small parallax still carries depth
-        self.held = g.centre_held[g.host(patches)] & (g.rotation_parallax(patches) < cfg.depth_hold_px)
+        self.held = g.centre_held[g.host(patches)] & self.low_parallax
         idx = np.flatnonzero(self.held)
         self.held_share = len(idx) / len(patches)
         if len(idx) == 0:
