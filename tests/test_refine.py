@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import shutil
-from pathlib import Path
 
 import cv2  # noqa: F401  - before pycolmap: the other order crashes cv2's PNG writer
 import numpy as np
@@ -101,6 +100,31 @@ def test_triangulate_refines_focal_and_reports_a_featureless_frame(room, tmp_pat
     assert summary["n_lost"] == 1 and summary["lost"][0]["frame_index"] == 15
     assert summary["registered_after"] == len(frames) - 1 and summary["mode"] == "triangulate"
     assert {s["name"] for s in summary["stages"]} == {"extract", "match", "triangulate"}
+
+
+def test_covisible_pairs_from_the_poses_and_scene_depth(room, tmp_path):
+    """Given the scene depth per frame, the refinement matches the pairs the poses say overlap (fewer than the
+    blind window here) and still refines the focal and keeps every frame; without depth it says why it fell
+    back to the sequential window."""
+    frames = list(range(FRAMES))
+    rec = gt_model(room, frames, 1.05)
+    depth = {}
+    for i in frames:
+        d = room.read_depth(i)
+        depth[i] = float(np.median(d[np.isfinite(d) & (d > 0)]))
+    cfg = RefineConfig(**{**FAST, "overlap": 20, "pairs_window": 20})
+    result = refine_reconstruction(room, rec, tmp_path / "covisible", config=cfg, scene_depth=depth)
+    selection = result.details["pair_selection"]
+    assert selection["method"] == "covisible" and selection["kept"] == result.details["pairs"]["sequential"]
+    assert selection["kept"] < len(sequential_pairs(FRAMES, 20))
+    assert result.lost == [] and result.registered_after == FRAMES
+    true_f = room.intrinsics.params[0]
+    assert abs(result.focal_after - true_f) / true_f < 0.01
+
+    fallback = refine_reconstruction(room, rec, tmp_path / "fallback", config=cfg)
+    assert fallback.details["pair_selection"]["method"] == "sequential"
+    assert "no scene depth" in fallback.details["pair_selection"]["reason"]
+    assert fallback.details["pairs"]["sequential"] == len(sequential_pairs(FRAMES, 20))
 
 
 def test_ba_brings_noisy_poses_closer_to_the_truth(room, tmp_path):

@@ -394,15 +394,18 @@ def loop_candidate_pairs(database: Path, image_ids: list[int], cfg: SfmConfig, s
 
 def match(database: Path, names: list[str], image_ids: list[int], cfg: SfmConfig, seed: int, progress: Progress,
           log: ColmapLog, workdir: Path, *, compute_relative_pose: bool = False,
-          extra_pairs: Iterable[tuple[int, int]] = ()) -> dict[str, Any]:
+          extra_pairs: Iterable[tuple[int, int]] = (),
+          base_pairs: Iterable[tuple[int, int]] | None = None) -> dict[str, Any]:
     """Sequential + loop-candidate matching with geometric verification; returns the matching details.
 
     ``extra_pairs`` (indices into ``names``, e.g. a SLAM's accepted loops) are matched as well; pairs
-    already sequential or retrieved are not matched twice."""
+    already sequential or retrieved are not matched twice.  ``base_pairs`` (``i < j``) replace the
+    sequential window (counted as ``sequential``), e.g. pairs chosen from known poses."""
     import pycolmap
 
     n = len(names)
-    sequential = sequential_pairs(n, cfg.overlap, cfg.quadratic_overlap)
+    sequential = (set(base_pairs) if base_pairs is not None
+                  else sequential_pairs(n, cfg.overlap, cfg.quadratic_overlap))
     loop: list[tuple[int, int, float]] = []
     retrieval: dict[str, Any] = {"enabled": cfg.loop_candidates > 0}
     if cfg.loop_candidates > 0 and n > cfg.overlap + 1:

@@ -72,6 +72,7 @@ import cv2  # noqa: F401  - load before pycolmap (see reconstructors.colmap.comm
 import numpy as np
 
 from reconstructors.base import ReconstructionFailed, ReconstructorConfig
+from reconstructors.refine.pairs import covisible_pairs, pair_gaps
 from reconstructors.colmap.common import (ColmapLog, SfmConfig, _seed, extract, match, pycolmap_version,
                                           verified_pairs)
 from wildbench.colmap_model import build_reconstruction, camera_to_intrinsics, image_name
@@ -84,6 +85,8 @@ from wildbench.timing import StageTiming, Stopwatch
 RefineMode = Literal["off", "triangulate", "ba"]
 REFINE_MODES: tuple[str, ...] = ("off", "triangulate", "ba")
 BaLoss = Literal["trivial", "soft_l1", "cauchy", "huber"]
+PairSelection = Literal["sequential", "covisible"]
+PAIR_SELECTIONS = ("sequential", "covisible")
 
 
 @dataclass(kw_only=True)
@@ -93,8 +96,20 @@ class RefineConfig(ReconstructorConfig):
     mode: RefineMode = field(default="triangulate", metadata=_help(
         "off: return the model unchanged; triangulate: re-triangulate with the SLAM poses fixed, refining the "
         "shared focal length (the paper's default); ba: then a full bundle adjustment of poses, points and focal"))
+    pairs: PairSelection = field(default="covisible", metadata=_help(
+        "which frame pairs are matched: covisible (default): the pairs the SLAM poses and scene depths say "
+        "overlap, at gaps 1..pairs_near then growing by pairs_growth up to pairs_window frames "
+        "(reconstructors/refine/pairs.py; sequential when the caller gives no scene depth); sequential: each "
+        "frame with the next `overlap` frames"))
     overlap: int = field(default=20, metadata=_help(
         "sequential matching: each frame is matched with this many frames before and after it"))
+    pairs_near: int = field(default=3, metadata=_help("covisible pairs: consecutive gaps always tried"))
+    pairs_growth: float = field(default=1.5, metadata=_help(
+        "covisible pairs: factor between the gaps tried after pairs_near"))
+    pairs_window: int = field(default=60, metadata=_help("covisible pairs: the largest frame gap tried"))
+    pairs_min_overlap: float = field(default=0.3, metadata=_help(
+        "covisible pairs: share of each view the other must see (at the scene depth) for a pair beyond the "
+        "next frame"))
     min_observations: int = field(default=15, metadata=_help(
         "a frame with fewer triangulated observations after refinement is deregistered and reported as lost"))
     keep_unverified: bool = field(default=True, metadata=_help(
@@ -146,6 +161,12 @@ class RefineConfig(ReconstructorConfig):
             raise ValueError(f"mode={self.mode!r} must be one of {', '.join(REFINE_MODES)}")
         if self.overlap < 1:
             raise ValueError(f"overlap={self.overlap} must be positive")
+        if self.pairs not in PAIR_SELECTIONS:
+            raise ValueError(f"pairs={self.pairs!r} must be one of {', '.join(PAIR_SELECTIONS)}")
+        if self.pairs_near < 1 or self.pairs_window < 1 or self.pairs_growth <= 1.0:
+            raise ValueError("pairs_near and pairs_window must be positive and pairs_growth > 1")
+        if not 0.0 <= self.pairs_min_overlap <= 1.0:
+            raise ValueError(f"pairs_min_overlap={self.pairs_min_overlap} must be in [0, 1]")
         if self.min_observations < 0:
             raise ValueError(f"min_observations={self.min_observations} must be >= 0")
         if self.threads == 0 or self.threads < -1:
@@ -266,6 +287,26 @@ def _restore_model(rec, model: str) -> None:
 
 def _registered(rec) -> list:
     return [image for image in rec.images.values() if image.has_pose]
+
+
+def _select_pairs(cfg: RefineConfig, kept: list[str], index_of: dict[str, int], poses: dict, camera,
+                  scene_depth: "dict[int, float] | None") -> tuple[set[tuple[int, int]] | None, dict[str, Any]]:
+    """The pairs to match (indices into ``kept``; None: the sequential window) and how they were chosen."""
+    if cfg.pairs == "sequential":
+        return None, {"method": "sequential", "overlap": cfg.overlap}
+    depth = np.array([(scene_depth or {}).get(index_of[n], np.nan) for n in kept], dtype=np.float64)
+    if not np.isfinite(depth).any() or np.nanmedian(depth) <= 0:
+        return None, {"method": "sequential", "overlap": cfg.overlap,
+                      "reason": "covisible pairs asked for, but no scene depth was given"}
+    depth = np.where(np.isfinite(depth) & (depth > 0), depth, np.nanmedian(depth[depth > 0]))
+    R = np.stack([poses[n].rotation.matrix() for n in kept])
+    t = np.stack([np.asarray(poses[n].translation) for n in kept])
+    K = camera_to_intrinsics(camera).K()
+    pairs, counts = covisible_pairs(R, t, K, int(camera.width), int(camera.height), depth, near=cfg.pairs_near,
+                                    growth=cfg.pairs_growth, window=cfg.pairs_window,
+                                    min_overlap=cfg.pairs_min_overlap)
+    return pairs, {"method": "covisible", "gaps": pair_gaps(cfg.pairs_near, cfg.pairs_growth,
+                                                             cfg.pairs_window).tolist(), **counts}
 
 
 def _check_input(sequence: Sequence, rec, loop_pairs: Iterable[tuple[int, int]]
@@ -628,7 +669,8 @@ def _triangulation_options(cfg: RefineConfig, seed: int):
 def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Path, *,
                           loop_pairs: Iterable[tuple[int, int]] = (), config: RefineConfig | None = None,
                           seed: int = 0, progress: Progress = null_progress,
-                          keep_mask: "Callable[[int], np.ndarray | None] | None" = None) -> RefineResult:
+                          keep_mask: "Callable[[int], np.ndarray | None] | None" = None,
+                          scene_depth: "dict[int, float] | None" = None) -> RefineResult:
     """Post-refine a SLAM model of ``sequence`` (see the module docs).
 
     ``reconstruction``: a ``pycolmap.Reconstruction`` with the SLAM poses and one camera shared by every
@@ -636,7 +678,9 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     :func:`wildbench.colmap_model.build_reconstruction`); it is not modified.  ``loop_pairs``: frame-index
     pairs of accepted loops, matched besides the sequential pairs (pairs with a frame outside the model
     are skipped and counted).  ``keep_mask(frame)``: keep-masks for feature extraction (the run's own masks,
-    e.g. classical ones) instead of the sequence's masks/.  ``workdir``: scratch folder (``database.db``, ``refine.log``, ``sparse/``;
+    e.g. classical ones) instead of the sequence's masks/.  ``scene_depth``: frame index -> the scene's
+    depth seen from that frame in the reconstruction's units (e.g. the SLAM's median patch depth), for the
+    ``covisible`` pair selection.  ``workdir``: scratch folder (``database.db``, ``refine.log``, ``sparse/``;
     an old database there is replaced).  Bad input raises :class:`wildbench.errors.InputError`; a
     refinement that cannot triangulate anything raises :class:`ReconstructionFailed`.
     """
@@ -695,8 +739,11 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     extra = [(position[i], position[j]) for i, j in pairs if i in position and j in position]
     details["loop_pairs"] = {"given": len(pairs), "used": len(extra), "skipped_outside_model": len(pairs) - len(extra)}
     image_ids = [id_of[n] for n in kept]
+    poses = {im.name: im.cam_from_world() for im in _registered(reconstruction)}
+    base_pairs, details["pair_selection"] = _select_pairs(cfg, kept, index_of, poses, camera, scene_depth)
     with timer.stage("match"):
-        matching = match(database, kept, image_ids, sfm, seed, progress, log, workdir, extra_pairs=extra)
+        matching = match(database, kept, image_ids, sfm, seed, progress, log, workdir, extra_pairs=extra,
+                         base_pairs=base_pairs)
     details["pairs"] = matching["pairs"]
     details["two_view_configurations"] = matching["two_view_configurations"]
     verified, _ = verified_pairs(database, image_ids, cfg.min_num_inliers)
@@ -705,7 +752,6 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
         pair_counts[kept[i]] = pair_counts.get(kept[i], 0) + 1
         pair_counts[kept[j]] = pair_counts.get(kept[j], 0) + 1
 
-    poses = {im.name: im.cam_from_world() for im in _registered(reconstruction)}
     R = [poses[n].rotation.matrix() for n in kept]
     t = [poses[n].translation for n in kept]
     rec = build_reconstruction(working, kept, R, t, image_ids=image_ids)

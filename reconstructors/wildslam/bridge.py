@@ -75,6 +75,29 @@ class Track:
                 depths.append(scale / np.maximum(g.inv_depth[ids], 1e-12))
         return float(np.median(np.concatenate(depths))) if depths else float("nan")
 
+    def frame_depths(self) -> dict[int, float]:
+        """Scene depth seen from each frame of the track, in the track's units: the median depth of the frame's
+        own patches, else of the patches of the nearest frame (in frame order) that has some; {} with none."""
+        frames, depths = [], []
+        for model, scale in self.parts:
+            g = model.vo.graph
+            valid = g.patch_valid.reshape(-1, g.n_patches)[:len(model.order)]
+            inv = g.inv_depth.reshape(-1, g.n_patches)[:len(model.order)]
+            rows = np.flatnonzero(valid.any(axis=1))
+            depth = np.where(valid[rows], scale / np.maximum(inv[rows], 1e-12), np.nan)
+            frames.append(np.asarray(model.order)[rows])
+            depths.append(np.nanmedian(depth, axis=1) if len(rows) else np.zeros(0))
+        have = np.concatenate(frames) if frames else np.zeros(0, dtype=np.int64)
+        if not len(have):
+            return {}
+        value = np.concatenate(depths)
+        order = np.argsort(have, kind="stable")
+        have, value = have[order], value[order]
+        right = np.clip(np.searchsorted(have, self.frames), 0, len(have) - 1)
+        left = np.clip(right - 1, 0, len(have) - 1)
+        nearest = np.where(np.abs(have[left] - self.frames) <= np.abs(have[right] - self.frames), left, right)
+        return {int(f): float(d) for f, d in zip(self.frames, value[nearest])}
+
     def as_start(self, frames: np.ndarray) -> SfmStart | None:
         """The track's poses of ``frames`` (and its median depth there) as a VO start; None with fewer than 2."""
         inside = np.isin(self.frames, frames)
