@@ -127,6 +127,19 @@ def test_covisible_pairs_from_the_poses_and_scene_depth(room, tmp_path):
     assert fallback.details["pairs"]["sequential"] == len(sequential_pairs(FRAMES, 20))
 
 
+def test_sift_from_the_image_size_finds_fewer_keypoints_and_still_refines(room, tmp_path):
+    """``first_octave=0`` (no doubled image) extracts fewer keypoints than COLMAP's -1 and still brings a 5 %
+    focal error back within 1 %, losing no frame."""
+    frames = list(range(FRAMES))
+    rec = gt_model(room, frames, 1.05)
+    doubled = refine_reconstruction(room, rec, tmp_path / "m1", config=RefineConfig(**FAST))
+    native = refine_reconstruction(room, rec, tmp_path / "o0", config=RefineConfig(**FAST, first_octave=0))
+    assert native.details["keypoints_per_image"]["mean"] < doubled.details["keypoints_per_image"]["mean"]
+    assert native.lost == [] and native.registered_after == FRAMES
+    true_f = room.intrinsics.params[0]
+    assert abs(native.focal_after - true_f) / true_f < 0.01
+
+
 def test_ba_brings_noisy_poses_closer_to_the_truth(room, tmp_path):
     """Oracle poses with noise and a 5 % focal error: mode=ba keeps every frame, corrects the focal and
     reduces the position and rotation errors, staying in the input's frame (pycolmap's BA alone moved the

@@ -94,6 +94,9 @@ class SfmConfig(ReconstructorConfig):
         "ignore features outside the sequence's masks/ when it has them: true, false, or auto (default: a "
         "recorded or user-made masks/ folder yes, a rendered sequence's ground-truth masks no, as on a real video)"))
     max_num_features: int = field(default=8192, metadata=_help("SIFT features per image (COLMAP's default)"))
+    first_octave: int = field(default=-1, metadata=_help(
+        "SIFT's first octave: -1 (COLMAP's default) doubles the image first (about 3x the keypoints at 4x the "
+        "cost on 512x288 frames), 0 starts at the image's own size"))
     overlap: int = field(default=20, metadata=_help("sequential matching: frames matched before and after each frame"))
     quadratic_overlap: bool = field(default=False, metadata=_help(
         "also match frame i with i + 2^k (COLMAP's quadratic overlap)"))
@@ -119,6 +122,8 @@ class SfmConfig(ReconstructorConfig):
             raise ValueError(f"loop_candidates={self.loop_candidates} must be >= 0")
         if not 0.0 < self.max_H_inlier_ratio <= 1.0:
             raise ValueError(f"max_H_inlier_ratio={self.max_H_inlier_ratio} must be in (0, 1]")
+        if self.first_octave < -1:
+            raise ValueError(f"first_octave={self.first_octave} must be >= -1")
         if self.vocabulary_size < 1 or self.match_chunk < 1 or self.max_num_features < 1:
             raise ValueError("vocabulary_size, match_chunk and max_num_features must be positive")
 
@@ -311,6 +316,7 @@ def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progre
     extraction.max_image_size = cfg.max_image_size if cfg.max_image_size > 0 else max(sequence.width,
                                                                                       sequence.height)
     extraction.sift.max_num_features = cfg.max_num_features
+    extraction.sift.first_octave = cfg.first_octave
     chunk = max(10, min(100, len(names) // 10 or 1))
     progress("extract", 0, len(names))
     for start in range(0, len(names), chunk):

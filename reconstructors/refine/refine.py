@@ -122,6 +122,9 @@ class RefineConfig(ReconstructorConfig):
         "2D-3D matches to the refined map (verified matches into the well-observed frames) and the tracks are "
         "re-triangulated; only a frame that still has too few is deregistered.  false: deregister at once"))
     max_num_features: int = field(default=8192, metadata=_help("SIFT features per image (COLMAP's default)"))
+    first_octave: int = field(default=-1, metadata=_help(
+        "SIFT's first octave: -1 (COLMAP's default) doubles the image first, 0 starts at its own size (about a "
+        "third of the keypoints at a quarter of the extraction cost, and far cheaper matching)"))
     max_image_size: int = field(default=0, metadata=_help(
         "longest image side for SIFT extraction, 0 = the sequence's size"))
     threads: int = field(default=-1, metadata=_help(
@@ -161,6 +164,8 @@ class RefineConfig(ReconstructorConfig):
             raise ValueError(f"mode={self.mode!r} must be one of {', '.join(REFINE_MODES)}")
         if self.overlap < 1:
             raise ValueError(f"overlap={self.overlap} must be positive")
+        if self.first_octave < -1:
+            raise ValueError(f"first_octave={self.first_octave} must be >= -1")
         if self.pairs not in PAIR_SELECTIONS:
             raise ValueError(f"pairs={self.pairs!r} must be one of {', '.join(PAIR_SELECTIONS)}")
         if self.pairs_near < 1 or self.pairs_window < 1 or self.pairs_growth <= 1.0:
@@ -194,6 +199,7 @@ class RefineConfig(ReconstructorConfig):
         return SfmConfig(max_image_size=self.max_image_size, threads=self.threads,
                          camera_model=camera_model,  # type: ignore[arg-type]
                          known_intrinsics=False, use_masks=self.use_masks, max_num_features=self.max_num_features,
+                         first_octave=self.first_octave,
                          overlap=self.overlap, quadratic_overlap=False, loop_candidates=0,
                          max_H_inlier_ratio=self.max_H_inlier_ratio, min_num_inliers=self.min_num_inliers,
                          match_chunk=self.match_chunk)
