@@ -15,7 +15,6 @@ import json
 import os
 import shutil
 import socket
-import subprocess
 import threading
 import time
 import uuid
@@ -204,23 +203,14 @@ def cleanup_stale(out_dir: Path) -> list[int]:
     return killed
 
 
-def _git_commit() -> str | None:
-    repo = Path(__file__).resolve().parents[2]
-    try:
-        out = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True,
-                             timeout=5)
-    except (OSError, subprocess.TimeoutExpired):
-        return None
-    return out.stdout.strip() or None
-
-
 def write_marker(plan: Plan) -> None:
     """``compare.json``: the suite as run, the versions and the list of runs (key, folder)."""
     from wildbench import __version__
+    from wildbench.runner.provenance import git_commit, git_dirty
 
     atomic_write_json(plan.out_dir / MARKER, {
         "format": FORMAT, "updated_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "wildbench": __version__, "git_commit": _git_commit(), "suite": plan.suite,
+        "wildbench": __version__, "git_commit": git_commit(), "git_dirty": git_dirty(), "suite": plan.suite,
         "sequences": [vars(s) for s in plan.sequences],
         "runs": [{"key": t.key, "run_dir": t.rel_dir, "sequence": t.sequence, "method": t.label, "seed": t.seed}
                  for t in plan.tasks]})

@@ -234,6 +234,7 @@ def _failure_result(task: RunTask, status: str, error: str, *, wall_s: float, pe
                     exit_code: int | None, log: str) -> None:
     """Publish the run folder of a run whose worker died or was killed."""
     from wildbench.run import RunResult, machine_info, package_versions, write_run
+    from wildbench.runner.provenance import harness_details
 
     progress = _last_progress(task.state_dir)
     result = RunResult(status=status, method=task.method, config=task.config, seed=task.seed, label=task.label,
@@ -241,7 +242,8 @@ def _failure_result(task: RunTask, status: str, error: str, *, wall_s: float, pe
                                               "hash": task.sequence_hash, "n_frames": task.n_frames},
                        versions=package_versions(), machine=machine_info(), wall_s=wall_s,
                        peak_rss_mb=peak_rss / 2**20, started_at=started_at, finished_at=_now(),
-                       details={"compare": task.identity(), "written_by": "runner", "exit_code": exit_code,
+                       details={"compare": task.identity(), "harness": harness_details(task),
+                                "written_by": "runner", "exit_code": exit_code,
                                 "last_stage": progress.get("stage"), "last_done": progress.get("done")})
     write_run(task.run_dir, result, log=log or None)
 

@@ -65,9 +65,13 @@ class Suite:
     #: Folder that relative sequence paths are relative to (the suite file's folder).
     base_dir: Path | None = None
     source: str = "<command line>"
+    #: Absolute path and SHA-256 of the suite file's bytes, when the suite was read from a file.
+    source_path: str | None = None
+    source_sha256: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"source": self.source, "sequences": list(self.sequences), "seeds": list(self.seeds),
+        return {"source": self.source, "source_path": self.source_path, "source_sha256": self.source_sha256,
+                "sequences": list(self.sequences), "seeds": list(self.seeds),
                 "timeout": self.timeout, "memory_limit": self.memory_limit, "psnr": self.psnr,
                 "methods": {m.label: {"method": m.method, **m.config} for m in self.methods}}
 
@@ -146,14 +150,19 @@ def check_label(label: str, where: str) -> None:
 
 def load_suite(path: str | Path) -> Suite:
     """Read and parse a suite file."""
+    import hashlib
+
     path = Path(path)
     try:
-        text = path.read_text()
+        data = path.read_bytes()
+        text = data.decode()
     except FileNotFoundError:
         raise InputError(path, "no such suite file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(path, f"cannot read suite file: {exc}") from None
-    return parse_suite(text, str(path), base_dir=path.resolve().parent)
+    suite = parse_suite(text, str(path), base_dir=path.resolve().parent)
+    suite.source_path, suite.source_sha256 = str(path.resolve()), hashlib.sha256(data).hexdigest()
+    return suite
 
 
 def default_suite() -> Suite:
@@ -164,8 +173,11 @@ def default_suite() -> Suite:
     """
     from wildbench import registry
 
-    text = resources.files("wildbench").joinpath("suites", DEFAULT_SUITE).read_text()
-    suite = parse_suite(text, f"<embedded {DEFAULT_SUITE}>")
+    import hashlib
+
+    data = resources.files("wildbench").joinpath("suites", DEFAULT_SUITE).read_bytes()
+    suite = parse_suite(data.decode(), f"<embedded {DEFAULT_SUITE}>")
+    suite.source_sha256 = hashlib.sha256(data).hexdigest()  # of the file; the built-ins added below are not in it
     present = {m.method for m in suite.methods} | {m.label for m in suite.methods}
     for name, ep in sorted(registry.available().items()):
         if ep.value.startswith("reconstructors.") and name not in present and name not in NOT_IN_DEFAULT:

@@ -165,8 +165,10 @@ def main(argv: list[str]) -> int:
         cap = _limit_address_space(int(spec["memory_limit_bytes"]))
         print(f"worker: address space limited to {cap / 2**30:.2f} GiB", flush=True)
     print(f"worker: {task.name}: {task.method} {task.overrides}", flush=True)
+    from wildbench.runner.provenance import harness_details
+
     result = execute(reconstructor, sequence, task.run_dir, seed=task.seed, progress=progress, label=task.label,
-                     extra={"compare": task.identity()})
+                     extra={"compare": task.identity(), "harness": harness_details(task)})
     print(f"worker: {task.name}: {result.status} in {result.wall_s:.2f} s", flush=True)
     left = kill_descendants()
     if left:
