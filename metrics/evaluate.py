@@ -1,13 +1,13 @@
 """Evaluate a run folder: :func:`evaluate_run` -> :class:`RunMetrics` -> ``metrics.json``.
 
 ``evaluate_run(run_dir, sequence=None, config=None)`` reads ``result.json`` and
-``models/`` (and the sequence's ground truth when there is one; without a
+``models/`` (and the sequence's ground truth and GPS when it has them; without a
 ``sequence`` argument the path recorded in ``result.json`` is tried).  A run
 whose status is not ``ok`` gives metrics with that status and failure-aware
 scores (nothing registered, every frame ``run_failed``), never an exception.  Each frame outside the
 largest model has a reason (:mod:`metrics.unregistered`): counted per kind in the flat columns, listed
 per frame (``unregistered_frames``: frame, kind, reason) in ``metrics.json``'s full dict.  Definitions are in
-:mod:`metrics.robustness` and :mod:`metrics.accuracy` and are printed by
+:mod:`metrics.robustness`, :mod:`metrics.accuracy` and :mod:`metrics.gps` and are printed by
 :meth:`MetricsConfig.describe`.
 
 Flat columns (:meth:`RunMetrics.to_flat`; every key is always present, ``None``
@@ -51,6 +51,12 @@ and AUC columns on ``auc_thresholds_deg``; lengths in ground-truth units, metres
 * ``auc_<T>deg``: COLMAP-style relative pose AUC at T degrees, percent
 * ``path_length``: ground-truth path length over the largest model's matched frames
 * ``est_path_length``: path length of the largest model, in its own units
+* ``gps_ate_m``: RMSE in metres of the largest model's camera centres against the sequence's GPS positions
+  (``gps.csv``, local ENU) after a 3D Sim(3) alignment on the frames with both (:mod:`metrics.gps`);
+  horizontal only with ``gps_horizontal``; None without GPS
+* ``gps_ate_pct``: gps_ate_m / GPS path length over those frames * 100
+* ``gps_frames``: frames used for gps_ate_m (in the largest model and with GPS)
+* ``gps_accuracy_m``: the GPS track's stated accuracy (metres), None when not stated
 """
 
 from __future__ import annotations
@@ -63,6 +69,7 @@ from typing import TYPE_CHECKING, Any, Literal, Mapping
 import numpy as np
 
 from metrics import accuracy, robustness
+from metrics.gps import common_frames, gps_ate
 from metrics.align import AlignmentError
 from metrics.unregistered import counts_column, explain
 from wildbench.config import from_overrides, help_text as _help
@@ -71,6 +78,7 @@ from wildbench.fsutil import atomic_write_json, to_jsonable
 from wildbench.geometry import invert
 
 if TYPE_CHECKING:
+    from wildbench.gps import FrameGps
     from wildbench.sequence import Intrinsics, Sequence
     from wildbench.trajectory import Trajectory
 
@@ -100,6 +108,8 @@ class MetricsConfig:
     auc_max_pairs: int = field(default=20_000, metadata=_help("most ordered frame pairs for the AUC (seeded sample)"))
     auc_min_baseline: float = field(default=1e-3, metadata=_help("GT baseline below which only rotation counts (m)"))
     seed: int = field(default=0, metadata=_help("seed of the AUC pair sample"))
+    gps_horizontal: bool = field(default=False, metadata=_help(
+        "GPS ATE from the east/north residuals only (the alignment stays a 3D Sim(3))"))
 
     def __post_init__(self) -> None:
         if self.break_k < 1 or self.outlier_k < 1:
@@ -157,6 +167,14 @@ class MetricsConfig:
             f"AUC: COLMAP benchmark relative pose error max(dR, dt) over ordered frame pairs (at most "
             f"{c.auc_max_pairs}, seed {c.seed}); 180° when not in one common model; dt = 0 below a "
             f"{c.auc_min_baseline:g} m baseline; area under recall up to {auc}, percent.",
+            "GPS ATE (sequences with a GPS track, gps.csv): RMSE in metres of the largest model's camera centres "
+            "against the frames' GPS positions (local ENU at the track's first fix, the track interpolated at "
+            "each frame's time) after a Sim(3) Umeyama alignment on the frames with both (3D: the model's "
+            "frame has no known up or scale; "
+            + ("east/north residuals only, gps_horizontal" if c.gps_horizontal else "3D residuals") +
+            "); percent of the GPS path length over those frames (GPS noise lengthens that path); "
+            "frames used; the track's stated accuracy. GPS noise bounds it from below: a perfect model "
+            "scores about the track's own RMS error.",
         ])
 
 
@@ -237,6 +255,11 @@ class RunMetrics:
     auc_thresholds_deg: tuple[float, ...] = ()
     path_length: float | None = None
     est_path_length: float | None = None
+    gps_ate_m: float | None = None
+    gps_ate_pct: float | None = None
+    gps_frames: int | None = None
+    gps_accuracy_m: float | None = None
+    gps_scale: float | None = None  # metres per model unit of the GPS alignment (metrics.json only)
     models: list[ModelMetrics] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
 
@@ -273,6 +296,8 @@ class RunMetrics:
             flat[auc_key(t)] = self.auc.get(t)
         flat["path_length"] = self.path_length
         flat["est_path_length"] = self.est_path_length
+        for key in ("gps_ate_m", "gps_ate_pct", "gps_frames", "gps_accuracy_m"):
+            flat[key] = getattr(self, key)
         return flat
 
     def to_dict(self) -> dict[str, Any]:
@@ -315,12 +340,14 @@ def _jumps(model, cfg: MetricsConfig) -> tuple[robustness.Jumps, robustness.Jump
 
 def evaluate_models(models: list, *, n_frames: int | None, gt: "Trajectory | None" = None,
                     intrinsics: "Intrinsics | None" = None, config: MetricsConfig | None = None,
-                    metrics: RunMetrics | None = None, details: Mapping[str, Any] | None = None) -> RunMetrics:
+                    metrics: RunMetrics | None = None, details: Mapping[str, Any] | None = None,
+                    gps: "FrameGps | None" = None) -> RunMetrics:
     """Score model poses (``ModelPoses``-like: frame_indices, R, t, intrinsics) against optional ground truth.
 
     ``gt`` is a world-to-camera :class:`~wildbench.trajectory.Trajectory` with
     frame indices; ``intrinsics`` the sequence's camera; ``details`` the run's
-    ``result.json`` details (per-frame reasons of unregistered frames).  No I/O.
+    ``result.json`` details (per-frame reasons of unregistered frames); ``gps`` the
+    sequence's per-frame GPS positions.  No I/O.
     """
     cfg = config or MetricsConfig()
     m = metrics or RunMetrics(status="ok")
@@ -347,6 +374,8 @@ def evaluate_models(models: list, *, n_frames: int | None, gt: "Trajectory | Non
         penalty_error = cfg.penalty * accuracy.rms_radius(gt_C)
     elif m.n_frames:
         m.completeness = accuracy.completeness(m.n_registered, m.n_frames)
+    if gps is not None:
+        m.gps_accuracy_m, m.gps_frames = gps.accuracy_m, 0
     if not models:
         if has_gt:
             m.ate_penalised = penalty_error
@@ -395,6 +424,8 @@ def evaluate_models(models: list, *, n_frames: int | None, gt: "Trajectory | Non
         if m.ate_penalised is None:  # the largest model could not be aligned: every frame counts as missing
             m.ate_penalised = penalty_error
         m.auc = _auc(models, gt, cfg)
+    if gps is not None:
+        _gps_accuracy(m, models[0], gps, cfg)
     if intrinsics is not None and models[0].intrinsics:
         cams = models[0].intrinsics
         m.focal_error_pct = accuracy.focal_error_pct(float(np.mean([c.focal for c in cams])), cams[0].width,
@@ -416,6 +447,17 @@ def _model_accuracy(mm: ModelMetrics, cfg: MetricsConfig, res: accuracy.AteResul
     except ValueError as exc:
         notes.append(f"model {mm.index} RPE: {exc}")
     mm.scale_drift_pct = accuracy.scale_drift_pct(ref_C, res.est_C, cfg.scale_window)
+
+
+def _gps_accuracy(m: RunMetrics, model, gps: "FrameGps", cfg: MetricsConfig) -> None:
+    """The GPS ATE columns of the largest ``model`` (:mod:`metrics.gps`)."""
+    m.gps_frames = int(len(common_frames(model.frame_indices, gps)[0]))
+    try:
+        res = gps_ate(model.frame_indices, model.centers, gps, horizontal=cfg.gps_horizontal)
+    except AlignmentError as exc:
+        m.notes.append(f"GPS ATE: {exc}")
+        return
+    m.gps_ate_m, m.gps_ate_pct, m.gps_scale = res.rmse_m, res.pct_path, res.scale
 
 
 def _auc(models: list, gt, cfg: MetricsConfig) -> dict[float, float]:
@@ -458,9 +500,10 @@ def evaluate_run(run_dir: Path, sequence: "Sequence | None" = None, config: Metr
         m.notes.append("no sequence: frames are ordered by image name and every registered image counts")
     gt = sequence.groundtruth() if sequence is not None else None
     intrinsics = sequence.intrinsics if sequence is not None else None
+    gps = sequence.gps() if sequence is not None else None
     models = read_models(folder.root, sequence) if res.status == "ok" else []
     return evaluate_models(models, n_frames=m.n_frames, gt=gt, intrinsics=intrinsics, config=cfg, metrics=m,
-                           details=res.details)
+                           details=res.details, gps=gps)
 
 
 def write_metrics(run_dir: Path, metrics: RunMetrics, config: MetricsConfig | None = None) -> Path:

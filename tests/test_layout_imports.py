@@ -14,7 +14,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 CORE = ("wildbench.alignment", "wildbench.config", "wildbench.errors", "wildbench.geometry", "wildbench.trajectory",
-        "wildbench.sequence", "wildbench.fsutil", "wildbench.progress", "wildbench.timing", "wildbench.labels")
+        "wildbench.sequence", "wildbench.fsutil", "wildbench.progress", "wildbench.timing", "wildbench.labels",
+        "wildbench.gps")
 APP = ("wildbench.cli", "wildbench.runner", "wildbench.execute")
 #: package (prefix) -> the project modules (prefixes) it must not import
 FORBIDDEN = {

@@ -9,6 +9,8 @@ Layout (``FORMAT`` = ``wildbench-sequence/1``)::
     semantics/<stem>.png   optional uint8 labels, table in :mod:`wildbench.labels`
     instances/<stem>.png   optional uint16 instance ids (0 = none)
     masks/<stem>.png  optional uint8 keep-masks, nonzero = keep
+    gps.csv           optional per-frame GPS positions (local ENU metres and lat/lon), described by
+                      ``extra.gps`` in sequence.json; see :mod:`wildbench.gps`
 
 ``<stem>`` is the image file name without its extension.  ``frames`` is a
 list of ``{"image": "images/000000.png", "timestamp": 0.0}``.  Ground-truth
@@ -28,6 +30,7 @@ import numpy as np
 
 from wildbench.errors import InputError
 from wildbench.fsutil import atomic_write_json, to_jsonable
+from wildbench.gps import GPS_FILE, FrameGps, read_frame_gps
 from wildbench.trajectory import Trajectory, associate, read_tum, write_tum
 
 FORMAT = "wildbench-sequence/1"
@@ -287,6 +290,12 @@ class Sequence:
         for folder in OPTIONAL_FOLDERS:
             if self.info.ground_truth.get(folder) and not (self.root / folder).is_dir():
                 raise InputError(self.root / folder, f"sequence.json declares {folder} but the folder is missing")
+        if "gps" in self.info.extra:
+            gps = self.info.extra["gps"]
+            if not isinstance(gps, dict):
+                raise InputError(self.root / "sequence.json", f"extra.gps: expected an object, got {gps!r}")
+            if not (self.root / GPS_FILE).is_file():
+                raise InputError(self.root / GPS_FILE, "sequence.json declares GPS (extra.gps) but the file is missing")
 
     def _read_groundtruth(self, path: Path) -> Trajectory:
         traj = read_tum(path)
@@ -395,13 +404,34 @@ class Sequence:
             self._groundtruth = self._read_groundtruth(gt) if gt.is_file() else None
         return self._groundtruth
 
+    @property
+    def has_gps(self) -> bool:
+        return "gps" in self.info.extra
+
+    def gps(self) -> FrameGps | None:
+        """The frames' GPS positions (``gps.csv``, with the track's stated accuracy), or None without GPS."""
+        if not self.has_gps:
+            return None
+        if not hasattr(self, "_gps"):
+            accuracy = self.info.extra["gps"].get("accuracy_m")
+            if accuracy is not None:
+                accuracy = _number(self.root / "sequence.json", "extra.gps.accuracy_m", accuracy)
+            gps = read_frame_gps(self.root / GPS_FILE, accuracy_m=accuracy)
+            if len(gps) and gps.frame_indices[-1] >= len(self):
+                raise InputError(self.root / GPS_FILE, f"frame {gps.frame_indices[-1]} is beyond the sequence's "
+                                                       f"{len(self)} frames")
+            self._gps = gps
+        return self._gps
+
     def content_hash(self) -> str:
-        """A stable hash of the sequence's description, ground truth and image files (names and sizes)."""
+        """A stable hash of the sequence's description, ground truth, GPS and image files (names and sizes)."""
         h = hashlib.sha256()
         h.update((self.root / "sequence.json").read_bytes())
         gt = self.root / "groundtruth.txt"
         if gt.is_file():
             h.update(gt.read_bytes())
+        if self.has_gps:
+            h.update((self.root / GPS_FILE).read_bytes())
         for frame in self.frames:
             h.update(f"{frame.image}:{self.image_path(frame.index).stat().st_size};".encode())
         return h.hexdigest()[:16]

@@ -11,6 +11,55 @@ from wildbench.fsutil import check_writable
 from wildbench.progress import PrintProgress
 
 
+def gps_options(command):
+    """``--gps TRACK``, ``--gps-offset``, ``--gps-accuracy``, ``--gps-max-gap`` (see :mod:`wildbench.ingest.gps`)."""
+    options = [
+        click.option("--gps", "gps", type=click.Path(path_type=Path), default=None, metavar="TRACK.gpx|TRACK.csv",
+                     help="GPS track of the video: stored with the sequence as gps.csv (per-frame ENU metres, "
+                          "origin at the first fix) for the gps_ate_m metric. CSV: a header with time (ISO 8601 "
+                          "or seconds), lat, lon and optionally ele/alt."),
+        click.option("--gps-offset", "gps_offset", type=float, default=None, metavar="SECONDS",
+                     help="Track time of frame 0, in seconds after the track's first fix (default 0: the first "
+                          "fix is frame 0's time; negative when the video started before the track)."),
+        click.option("--gps-accuracy", "gps_accuracy", type=float, default=None, metavar="METRES",
+                     help="The track's stated accuracy (recorded, reported as gps_accuracy_m)."),
+        click.option("--gps-max-gap", "gps_max_gap", type=float, default=None, metavar="SECONDS",
+                     help="Frames between fixes further apart than this get no GPS (default: 10)."),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+def read_gps_options(gps: Path | None, offset: float | None, accuracy: float | None, max_gap: float | None):
+    """The parsed track and its settings, checked before any work starts (None without ``--gps``)."""
+    from wildbench.errors import InputError
+    from wildbench.ingest.gps import DEFAULT_MAX_GAP_S, check_gps_options, read_track
+
+    if gps is None:
+        given = [flag for flag, value in (("--gps-offset", offset), ("--gps-accuracy", accuracy),
+                                          ("--gps-max-gap", max_gap)) if value is not None]
+        if given:
+            raise InputError(None, f"{given[0]} needs --gps TRACK")
+        return None
+    settings = {"offset_s": 0.0 if offset is None else offset, "accuracy_m": accuracy,
+                "max_gap_s": DEFAULT_MAX_GAP_S if max_gap is None else max_gap}
+    check_gps_options(**settings)
+    return read_track(gps), settings
+
+
+def attach_and_report(root: Path, gps_input) -> None:
+    """Attach a track read by :func:`read_gps_options` to the sequence folder ``root`` and print one line."""
+    from wildbench.ingest.gps import attach_gps
+
+    track, settings = gps_input
+    gps = attach_gps(root, track, **settings)
+    accuracy = settings["accuracy_m"]
+    click.echo(f"{root}: GPS for {len(gps)} frames from {track.path} ({len(track)} fixes over "
+               f"{track.duration:.1f} s, offset {settings['offset_s']:g} s"
+               + ("" if accuracy is None else f", accuracy {accuracy:g} m") + f", path {gps.path_length():.1f} m)")
+
+
 @click.command("ingest")
 @click.argument("source", type=click.Path(path_type=Path))
 @click.option("--fps", type=float, default=None,
@@ -30,17 +79,20 @@ from wildbench.progress import PrintProgress
 @click.option("--name", default=None, help="Sequence name (default: the output folder's name).")
 @click.option("--out", "out", type=click.Path(path_type=Path), required=True, help="Sequence folder to write.")
 @click.option("--overwrite", is_flag=True, help="Replace an existing, different sequence folder.")
+@gps_options
 def ingest_command(source: Path, fps: float | None, size: str | None, intrinsics: str | None, start: float,
                    duration: float | None, max_frames: int | None, resize: str, image_format: str, name: str | None,
-                   out: Path, overwrite: bool) -> None:
+                   out: Path, overwrite: bool, gps: Path | None = None, gps_offset: float | None = None,
+                   gps_accuracy: float | None = None, gps_max_gap: float | None = None) -> None:
     """Turn a video file (exact PTS timestamps) or a folder of images into a sequence folder.
 
     Resumable: an interrupted ingest restarted with the same arguments continues where it
-    stopped; re-running a finished one does nothing.
+    stopped; re-running a finished one does nothing (but for --gps, which is matched again).
     """
     from wildbench.ingest.core import DEFAULT_FOLDER_FPS, IngestConfig, ingest, parse_intrinsics, parse_size
 
     check_writable(out)
+    gps_input = read_gps_options(gps, gps_offset, gps_accuracy, gps_max_gap)
     width, height = parse_size(size) if size is not None else (None, None)
     camera = parse_intrinsics(intrinsics) if intrinsics is not None else None
     config = IngestConfig(fps=fps, width=width, height=height, start=start, duration=duration,
@@ -54,6 +106,26 @@ def ingest_command(source: Path, fps: float | None, size: str | None, intrinsics
         ", intrinsics " + ",".join(f"{v:.6g}" for v in seq.intrinsics.params)
     click.echo(f"{out}: {len(seq)} frames, {seq.width}x{seq.height}, "
                f"t = {seq.timestamps[0]:.3f} .. {seq.timestamps[-1]:.3f} s{camera_text}")
+    if gps_input is not None:
+        attach_and_report(out, gps_input)
+
+
+@click.command("add-gps")
+@click.argument("sequence", type=click.Path(path_type=Path))
+@gps_options
+def add_gps_command(sequence: Path, gps: Path | None, gps_offset: float | None, gps_accuracy: float | None,
+                    gps_max_gap: float | None) -> None:
+    """Attach a GPS track (--gps TRACK) to the existing sequence folder SEQUENCE (replacing any earlier one).
+
+    The same as 'datasets ingest --gps' for a sequence made otherwise (datasets import, render).
+    """
+    from wildbench.errors import InputError
+    from wildbench.sequence import Sequence
+
+    if gps is None:
+        raise InputError(None, "add-gps needs --gps TRACK.gpx|TRACK.csv")
+    Sequence.load(sequence, check="none")
+    attach_and_report(sequence, read_gps_options(gps, gps_offset, gps_accuracy, gps_max_gap))
 
 
 @click.command("fetch")
@@ -146,5 +218,5 @@ def manifest_command(name: str | None, as_json: bool) -> None:
 
 def register(datasets: click.Group) -> None:
     """Add the ingestion subcommands to ``wildbench datasets``."""
-    for command in (ingest_command, fetch_command, import_command, manifest_command):
+    for command in (ingest_command, add_gps_command, fetch_command, import_command, manifest_command):
         datasets.add_command(command)

@@ -58,11 +58,14 @@ def check_writable(out: Path) -> None:
 @click.option("--seed", default="0", show_default=True, help="seed of world, path and actors")
 @click.option("--spp", default="4", show_default=True, help="samples per pixel")
 @click.option("--fov", default="70", show_default=True, help="horizontal field of view, degrees")
+@click.option("--gps", type=click.Choice(["none", "gpx", "csv"]), default="none", show_default=True,
+              help="also a noisy 1 Hz GPS track of the path (gps_track.gpx|csv, matched to the frames as gps.csv)")
+@click.option("--gps-noise", default="3", show_default=True, help="RMS 3D error of the GPS fixes, metres")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="sequence folder to write (default: only the cache; its path is printed)")
 @click.option("--force", is_flag=True, help="render again even when cached")
 def render_command(preset: str, frames: str, size: str, fps: str, seed: str, spp: str, fov: str,
-                   out: Path | None, force: bool) -> None:
+                   out: Path | None, force: bool, gps: str = "none", gps_noise: str = "3") -> None:
     """Render PRESET of the synthetic mitsuba world as a sequence folder with full ground truth.
 
     Presets: forward, rotation, crowd, textureless, loop, far, drone, tour, lookalike.
@@ -74,7 +77,8 @@ def render_command(preset: str, frames: str, size: str, fps: str, seed: str, spp
     width, height = parse_size(size)
     config = RenderConfig(preset=preset, frames=_number(frames, int, "--frames"), width=width, height=height,
                           fps=_number(fps, float, "--fps"), seed=_number(seed, int, "--seed"),
-                          spp=_number(spp, int, "--spp"), fov=_number(fov, float, "--fov")).validate()
+                          spp=_number(spp, int, "--spp"), fov=_number(fov, float, "--fov"), gps=gps,
+                          gps_noise_m=_number(gps_noise, float, "--gps-noise")).validate()
     if out is not None:
         out = out.expanduser().resolve()
         check_writable(out)

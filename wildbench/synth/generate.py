@@ -3,7 +3,9 @@
 Ground truth written per frame (``SequenceWriter``): RGB PNG, z-depth
 (float32 metres; sky = +inf), semantic labels, instance ids, keep-masks
 (dynamic classes and sky removed), the exact world-to-camera pose
-(``groundtruth.txt``) and pinhole intrinsics (``sequence.json``).
+(``groundtruth.txt``) and pinhole intrinsics (``sequence.json``).  With ``gps`` (``gpx`` or ``csv``)
+also a noisy 1 Hz GPS track of the path (:mod:`wildbench.synth.gps`), stored as ``datasets ingest --gps``
+stores one (``gps_track.gpx|csv``, ``gps.csv``, ``extra.gps``), its noise as the stated accuracy.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from wildbench.errors import InputError
+from wildbench.geometry import camera_centers
 from wildbench.labels import DEFAULT_MASKED_CLASSES, LABELS, keep_mask_from_labels
 from wildbench.progress import Progress, null_progress
 from wildbench.sequence import Sequence, SequenceWriter
@@ -28,6 +31,7 @@ MAX_PIXELS = 4096 * 4096
 MAX_FRAMES = 100_000
 #: Bytes one frame takes on disk per pixel: RGB and label PNGs, float32 depth (measured at 512x288).
 BYTES_PER_PIXEL = 5.5
+GPS_CHOICES = ("none", "gpx", "csv")
 
 
 @dataclass(kw_only=True, frozen=True)
@@ -42,6 +46,8 @@ class RenderConfig:
     seed: int = 0
     spp: int = 4
     fov: float = 70.0  # horizontal field of view, degrees
+    gps: str = "none"  # none, gpx or csv: also write a synthetic GPS track of the path
+    gps_noise_m: float = 3.0  # RMS 3D error of the GPS fixes (metres)
 
     def validate(self) -> "RenderConfig":
         """Raise :class:`InputError` (one clear line) for a bad value."""
@@ -65,15 +71,30 @@ class RenderConfig:
             raise InputError(None, f"fov must be in 10..150 degrees, got {self.fov}")
         if self.seed < 0:
             raise InputError(None, f"seed must be >= 0, got {self.seed}")
+        if self.gps not in GPS_CHOICES:
+            raise InputError(None, f"gps must be one of {', '.join(GPS_CHOICES)}, got {self.gps!r}")
+        if not (np.isfinite(self.gps_noise_m) and self.gps_noise_m >= 0):
+            raise InputError(None, f"gps_noise must be a number of metres >= 0, got {self.gps_noise_m}")
+        if self.gps != "none" and (self.frames - 1) / self.fps < 1.0:
+            raise InputError(None, f"gps needs at least 1 s of video (2 fixes at 1 Hz), got {self.frames} frames "
+                                   f"at {self.fps:g} fps")
         return self
 
     def disk_bytes(self) -> int:
         """About how many bytes the sequence folder takes (:data:`BYTES_PER_PIXEL`)."""
         return int(self.frames * self.width * self.height * BYTES_PER_PIXEL)
 
+    def fields(self) -> dict:
+        """Every field, less the GPS ones when there is no track (as configs were before they existed)."""
+        fields = asdict(self)
+        if self.gps == "none":
+            del fields["gps"], fields["gps_noise_m"]
+        return fields
+
     def key(self) -> str:
-        """Cache key: hash of every field and :data:`GENERATOR_VERSION`."""
-        blob = json.dumps({**asdict(self), "version": GENERATOR_VERSION}, sort_keys=True)
+        """Cache key: hash of every field and :data:`GENERATOR_VERSION` (the GPS fields only with a track, so
+        renders without one keep their keys)."""
+        blob = json.dumps({**self.fields(), "version": GENERATOR_VERSION}, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
     @property
@@ -83,7 +104,8 @@ class RenderConfig:
     def spec(self) -> str:
         """The dataset name that resolves to this sequence (see :mod:`wildbench.synth.sources`)."""
         return (f"synth:{self.preset}?frames={self.frames}&size={self.width}x{self.height}&fps={self.fps:g}"
-                f"&seed={self.seed}&spp={self.spp}" + ("" if self.fov == 70.0 else f"&fov={self.fov:g}"))
+                f"&seed={self.seed}&spp={self.spp}" + ("" if self.fov == 70.0 else f"&fov={self.fov:g}")
+                + ("" if self.gps == "none" else f"&gps={self.gps}&gps_noise={self.gps_noise_m:g}"))
 
 
 def format_bytes(n: float) -> str:
@@ -150,7 +172,7 @@ def render_sequence(config: RenderConfig, out: str | Path, *, progress: Progress
     progress("world", 1, 1)
     extra = {
         "generator": "wildbench.synth", "generator_version": GENERATOR_VERSION, "cache_key": config.key(),
-        "config": asdict(config), "spec": config.spec(), "mitsuba_variant": mi.variant(),
+        "config": config.fields(), "spec": config.spec(), "mitsuba_variant": mi.variant(),
         "preset_description": PRESETS[config.preset].description,
         "path_length_m": round(path.length, 3), "path_duration_s": round(path.duration, 3),
         "depth": {"kind": "z", "units": "m", "sky": "inf" if np.isinf(SKY_DEPTH) else SKY_DEPTH,
@@ -166,6 +188,10 @@ def render_sequence(config: RenderConfig, out: str | Path, *, progress: Progress
                             width=config.width, height=config.height, intrinsics=renderer.intrinsics,
                             extra=extra, overwrite=overwrite)
     try:
+        if config.gps != "none":
+            writer.info.extra["gps"] = write_synthetic_gps(writer.stage, camera_centers(R, t),
+                                                           np.arange(config.frames) / config.fps, fmt=config.gps,
+                                                           noise_m=config.gps_noise_m, seed=config.seed)
         for i in range(config.frames):
             time = i / config.fps
             renderer.set_frame(R[i], t[i], time)
@@ -179,6 +205,25 @@ def render_sequence(config: RenderConfig, out: str | Path, *, progress: Progress
         writer.abort()
         raise
     return writer.close()
+
+
+def write_synthetic_gps(folder: Path, centres: np.ndarray, timestamps: np.ndarray, *, fmt: str, noise_m: float,
+                        seed: int) -> dict:
+    """Write a noisy 1 Hz GPS track of ``centres`` into the sequence folder (or its stage) ``folder``, read it
+    back and match it to the frames as ``datasets ingest --gps`` does (``gps_track.<fmt>``, ``gps.csv``);
+    return its ``extra.gps``."""
+    from wildbench.gps import GPS_FILE, write_frame_gps
+    from wildbench.ingest.gps import DEFAULT_MAX_GAP_S, TRACK_COPY, frame_gps, gps_metadata, read_track
+    from wildbench.synth.gps import synthetic_gps_track
+
+    written = synthetic_gps_track(centres, timestamps, Path(folder) / f"{TRACK_COPY}.{fmt}", noise_m=noise_m,
+                                  seed=seed)
+    track = read_track(written.path)
+    accuracy = noise_m if noise_m > 0 else None
+    gps = frame_gps(track, timestamps, accuracy_m=accuracy)
+    write_frame_gps(Path(folder) / GPS_FILE, gps)
+    return gps_metadata(track, gps, offset_s=0.0, max_gap_s=DEFAULT_MAX_GAP_S, accuracy_m=accuracy,
+                        source=f"wildbench.synth.gps (noise {noise_m:g} m RMS, 1 Hz, seed {seed})")
 
 
 def copy_sequence(source: Path, target: Path) -> None:

@@ -1,7 +1,8 @@
 """Synthetic presets as dataset names: ``synth:PRESET[?key=value&...]``.
 
 Keys (all optional; defaults in brackets): ``frames`` [300], ``size`` WxH
-[512x288], ``fps`` [10], ``seed`` [0], ``spp`` [4], ``fov`` degrees [70].
+[512x288], ``fps`` [10], ``seed`` [0], ``spp`` [4], ``fov`` degrees [70],
+``gps`` none|gpx|csv [none]: a noisy GPS track of the path, ``gps_noise`` metres RMS [3].
 Examples: ``synth:forward``, ``synth:tour?frames=1000``,
 ``synth:crowd?frames=100&size=320x180&seed=3``.  A name renders into the
 cache on first use (``$WILDBENCH_CACHE/sequences/synth``) and resolves to
@@ -18,7 +19,7 @@ from wildbench.datasets import DatasetSource
 from wildbench.errors import InputError
 
 PREFIX = "synth:"
-KEYS = ("frames", "size", "fps", "seed", "spp", "fov")
+KEYS = ("frames", "size", "fps", "seed", "spp", "fov", "gps", "gps_noise")
 
 
 def parse_spec(spec: str):
@@ -42,6 +43,10 @@ def parse_spec(spec: str):
             fields["width"], fields["height"] = parse_size(value)
         elif key in ("frames", "seed", "spp"):
             fields[key] = _number(value, int, key)
+        elif key == "gps":
+            fields["gps"] = value
+        elif key == "gps_noise":
+            fields["gps_noise_m"] = _number(value, float, key)
         else:
             fields[key] = _number(value, float, key)
     return RenderConfig(**fields).validate()
