@@ -1,4 +1,10 @@
-"""Assemble a compare's report: Markdown, single-file HTML (images embedded) and LaTeX."""
+"""Assemble a compare's report: Markdown, single-file HTML (images embedded), LaTeX and ``report.json``.
+
+Every format carries the provenance of the numbers (:mod:`reports.provenance`: when the report
+was built and the runs ran, code version and git commit, machines, seeds, limits, the suite file and
+its SHA-256, package versions and each method's config); ``report.json`` holds it under
+``provenance``.
+"""
 
 from __future__ import annotations
 
@@ -9,12 +15,15 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from reports.columns import ACCURACY, PSNR, ROBUSTNESS
-from reports.latex import document, psnr_table, robustness_table
+from reports.columns import ACCURACY, PSNR, ROBUSTNESS, TIME_TOLERANCE
+from reports.latex import accuracy_table, document, has_published, psnr_table, robustness_table
 from reports.load import CompareResults, load_compare
-from reports.tables import INPUT_TAGS, SequenceTable, build_tables, display_label, markdown_table, method_inputs
+from reports.provenance import collect_provenance, provenance_items
+from reports.tables import (INPUT_TAGS, SequenceTable, build_tables, display_label, markdown_table, method_inputs,
+                            reference_methods)
 from wildbench.fsutil import atomic_write_text
 from wildbench.logs import brief
+from wildbench.progress import Progress, null_progress
 
 FORMATS = ("md", "html", "latex")
 
@@ -32,6 +41,12 @@ class Report:
     #: sequence, method, seed, the whole reason (from the run folder's result.json), status, run folder
     failures: list[tuple[str, str, int, str, str, str]]
     plots: dict[str, Path] = field(default_factory=dict)  # caption -> PNG
+    #: :func:`reports.provenance.collect_provenance` of the compare folder.
+    provenance: dict = field(default_factory=dict)
+
+    @property
+    def provenance_items(self) -> list[tuple[str, str]]:
+        return provenance_items(self.provenance) if self.provenance else []
 
 
 def _definitions() -> list[str]:
@@ -50,16 +65,25 @@ def _definitions() -> list[str]:
                  "not Nerfacto itself; the paper's published Nerfacto values are shown beside it, never ranked "
                  "against it. Compute it with 'wildbench compare --psnr' or 'wildbench metrics --psnr'.")
     lines.append("Cells show the mean over successful seeds (± standard deviation when several); "
-                 "a run that failed is shown as failed with its reason and never ranked.")
-    lines.append("Ranks: the best three distinct values per sequence and metric (ties share a rank; reference "
-                 "runs such as the oracle are shown but not ranked); "
+                 "a run that failed is shown by how it failed — timeout, oom (out of memory), killed or failed, "
+                 "from its status (or, for a plain failure, a time or memory limit its error names) — with its "
+                 "reason, and never ranked.")
+    lines.append("Ranks: the best three distinct values per sequence and metric (ties share a rank); reference "
+                 "runs such as the oracle (marked '(reference)': it reads the ground truth) are shown but never "
+                 "ranked or shaded; "
                  "published values from the paper take part in the ranking and are marked as published.")
+    lines.append("Time ranks count only differences outside the noise: two times tie when the ranges (min..max) "
+                 "of their seeds overlap, or, where either has a single seed, when they differ by at most "
+                 f"{TIME_TOLERANCE:.0%} of the larger one; each value ties with the best value of the rank above "
+                 "it when within that noise. The LaTeX Time Average (references left out) ties the same way "
+                 f"within {TIME_TOLERANCE:.0%}.")
     return lines
 
 
 def _method_descriptions(results: CompareResults) -> dict[str, str]:
     out: dict[str, str] = {}
     inputs = method_inputs(results.runs)
+    references = reference_methods(results.runs)
     for method, group in results.runs.groupby("method", sort=False):
         row = group.iloc[0]
         name = row.get("method_name", method)
@@ -73,9 +97,9 @@ def _method_descriptions(results: CompareResults) -> dict[str, str]:
             text += " — input " + "; ".join(
                 f"{INPUT_TAGS[c][0]}: {INPUT_TAGS[c][1]}" if c in INPUT_TAGS else c for c in conditions) + \
                 ", not monocular"
-        if bool(row.get("reference", False)):
+        if str(method) in references:
             text += " — REFERENCE (ground truth, not a method to rank)"
-        out[display_label(str(method), inputs)] = text
+        out[display_label(str(method), inputs, str(method) in references)] = text
     return out
 
 
@@ -171,7 +195,7 @@ def _html_reason(reason: str) -> str:
             "</details>")
 
 
-def collect(results: CompareResults, plots_dir: Path | None = None) -> Report:
+def collect(results: CompareResults, plots_dir: Path | None = None, progress: Progress = null_progress) -> Report:
     runs = results.runs
     published = _published(results.sequences)
     failures = _failures(results)
@@ -179,11 +203,12 @@ def collect(results: CompareResults, plots_dir: Path | None = None) -> Report:
                     robustness=build_tables(runs, ROBUSTNESS, results.methods, published),
                     accuracy=build_tables(runs, ACCURACY, results.methods),
                     psnr=build_tables(runs, PSNR, results.methods, published),
-                    definitions=_definitions(), methods=_method_descriptions(results), failures=failures)
+                    definitions=_definitions(), methods=_method_descriptions(results), failures=failures,
+                    provenance=collect_provenance(results))
     if plots_dir is not None:
         from reports.plots import make_plots
 
-        report.plots = make_plots(results, plots_dir)
+        report.plots = make_plots(results, plots_dir, progress=progress)
     return report
 
 
@@ -200,6 +225,10 @@ def _sections(report: Report):
 def to_markdown(report: Report, image_links: bool = True) -> str:
     parts = [f"# {report.title}", "", "## Methods", ""]
     parts += [f"- **{m}**: {d}" for m, d in report.methods.items()]
+    if report.provenance_items:
+        parts += ["", "## Provenance", ""]
+        parts += [f"- **{html.escape(label, quote=False)}**: {html.escape(text, quote=False)}"
+                  for label, text in report.provenance_items]
     for heading, shown, specs in _sections(report):
         parts += ["", f"## {heading}"]
         for table in shown:
@@ -219,6 +248,11 @@ def to_html(report: Report) -> str:
     body = [f"<h1>{html.escape(report.title)}</h1>", "<h2>Methods</h2><ul>"]
     body += [f"<li><b>{html.escape(m)}</b>: {html.escape(d)}</li>" for m, d in report.methods.items()]
     body.append("</ul>")
+    if report.provenance_items:
+        body.append("<h2>Provenance</h2><ul class='provenance'>")
+        body += [f"<li><b>{html.escape(label)}</b>: {html.escape(text)}</li>"
+                 for label, text in report.provenance_items]
+        body.append("</ul>")
     for heading, shown, specs in _sections(report):
         body.append(f"<h2>{html.escape(heading)}</h2>")
         for table in shown:
@@ -235,6 +269,8 @@ def to_html(report: Report) -> str:
                     text = cell.text(spec) if cell else "–"
                     title = html.escape(cell.failure or "") if cell and cell.failed else ""
                     cls = f"r{cell.rank}" if cell and cell.rank else ("failed" if cell and cell.failed else "")
+                    if method in table.references:
+                        cls = (cls + " ref").strip()
                     cells.append(f'<td class="{cls}" title="{title}">{html.escape(text)}</td>')
                 body.append(f"<tr><td>{html.escape(spec.label)}</td>{''.join(cells)}</tr>")
             body.append("</table>")
@@ -256,23 +292,55 @@ def to_html(report: Report) -> str:
     style = ("body{font-family:sans-serif;max-width:1200px;margin:auto}table{border-collapse:collapse;margin:8px 0}"
              "td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}td:first-child,td.reason{text-align:left}"
              ".r1{background:#8fd18f;font-weight:bold}.r2{background:#b8f0c8}.r3{background:#fff3a0}"
-             ".failed{color:#999}img{max-width:100%}pre{white-space:pre-wrap;margin:0;text-align:left}")
+             ".failed{color:#999}.ref{font-style:italic;background:#f0f0f0}"
+             "img{max-width:100%}pre{white-space:pre-wrap;margin:0;text-align:left}")
     return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(report.title)}</title>"
             f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n")
 
 
+def _caption_notes(tables: list[SequenceTable], time: bool = False) -> str:
+    """What a caption must say about its cells: italics (only when published values are shown), references,
+    time ties."""
+    notes = []
+    if has_published(tables):
+        notes.append("published numbers from the paper in italics")
+    references = sorted(set().union(*(t.references for t in tables)) & set(tables[0].methods)) if tables else []
+    if references:
+        notes.append(", ".join(references) + " (reference) reads the ground truth and is not ranked")
+    if time:
+        notes.append(f"times within noise share a colour (seed ranges overlap, or within {TIME_TOLERANCE:.0%} "
+                     "with one seed); Time Average over the sequences each method succeeded on")
+    return "; ".join(notes)
+
+
 def to_latex(report: Report) -> str:
-    bodies = [robustness_table([t for t in report.robustness if t.cells], ROBUSTNESS,
-                               caption="Reconstruction results (measured; published numbers in italics).")]
-    if any(t.cells for t in report.psnr):
-        bodies.append(psnr_table(report.psnr, PSNR, caption="Rendering results: average/min/max PSNR (CPU "
-                                                              "radiance-field proxy) over segments."))
-    return document(*bodies)
+    robustness = [t for t in report.robustness if t.cells]
+    notes = _caption_notes(robustness, time=True)
+    bodies = [robustness_table(robustness, ROBUSTNESS, caption="Reconstruction results (measured"
+                                                                + (f"; {notes}" if notes else "") + ").")]
+    accuracy = [t for t in report.accuracy if t.cells]
+    if accuracy:
+        notes = _caption_notes(accuracy)
+        bodies.append(accuracy_table(accuracy, ACCURACY, caption="Accuracy against ground truth (Sim(3)-aligned; "
+                                                                   "AUC and completeness: higher is better"
+                                                                   + (f"; {notes}" if notes else "") + ")."))
+    psnr = [t for t in report.psnr if t.cells]
+    if psnr:
+        notes = _caption_notes(psnr)
+        bodies.append(psnr_table(psnr, PSNR, caption="Rendering results: average/min/max PSNR (CPU "
+                                                      "radiance-field proxy) over segments"
+                                                      + (f"; {notes}" if notes else "") + "."))
+    header = ["Provenance of these tables (wildbench report):"] + [f"{label}: {text}" for label, text in
+                                                                    report.provenance_items]
+    return document(*bodies, header=header if report.provenance_items else None)
 
 
 def write_report(compare_dir: str | Path, formats: tuple[str, ...] = FORMATS, out: str | Path | None = None,
-                 plots: bool = True) -> list[Path]:
-    """Write the report files; returns their paths. ``out`` is a file (one format) or a folder."""
+                 plots: bool = True, progress: Progress = null_progress) -> list[Path]:
+    """Write the report files; returns their paths. ``out`` is a file (one format) or a folder.
+
+    ``progress`` is called as plots are drawn (stage ``plots``, one call per figure).
+    """
     results = load_compare(compare_dir)
     unknown = set(formats) - set(FORMATS)
     if unknown:
@@ -283,7 +351,7 @@ def write_report(compare_dir: str | Path, formats: tuple[str, ...] = FORMATS, ou
     single_file = out is not None and len(formats) == 1 and out_path.suffix != ""
     folder = out_path.parent if single_file else out_path
     folder.mkdir(parents=True, exist_ok=True)
-    report = collect(results, plots_dir=folder / "plots" if plots else None)
+    report = collect(results, plots_dir=folder / "plots" if plots else None, progress=progress)
     writers = {"md": ("report.md", to_markdown), "html": ("report.html", to_html), "latex": ("tables.tex", to_latex)}
     written = []
     for fmt in formats:
@@ -291,8 +359,9 @@ def write_report(compare_dir: str | Path, formats: tuple[str, ...] = FORMATS, ou
         target = out_path if single_file else folder / name
         atomic_write_text(target, writer(report))
         written.append(target)
-    atomic_write_text(folder / "report.json", json.dumps({"definitions": report.definitions,
+    atomic_write_text(folder / "report.json", json.dumps({"provenance": report.provenance,
+                                                          "definitions": report.definitions,
                                                           "failures": report.failures,
                                                           "plots": {k: str(v) for k, v in report.plots.items()}},
-                                                         indent=2))
+                                                         indent=2, default=str))
     return written

@@ -24,6 +24,14 @@ class MetricSpec:
     #: Whether the paper's published values take part in the ranking (not for the PSNR *proxy*, whose
     #: published counterpart is Nerfacto's PSNR: shown beside it, never ranked against it).
     rank_published: bool = True
+    #: Rank only differences outside the noise (timings): two values tie when the seeds' ranges
+    #: (min..max) overlap, or, where either has a single seed, when they differ by at most this fraction
+    #: of the larger one. None: every distinct value (as displayed) ranks.
+    noise_tolerance: float | None = None
+
+
+#: Relative tolerance within which single-seed timings tie (machine load alone moves them by several percent).
+TIME_TOLERANCE = 0.10
 
 
 #: The paper's Table II rows, in its order (and the outlier frames beside the breaks).
@@ -33,15 +41,20 @@ ROBUSTNESS = (
     MetricSpec(column="n_breaks", label="# Breaks", better="lower"),
     # beyond the paper: single frames thrown off the path and back, which its break ratio can miss
     MetricSpec(column="n_outliers", label="# Outlier frames", better="lower"),
-    MetricSpec(column="wall_s", label="Time (min)", better="lower", fmt="{:.2f}", scale=1 / 60),
+    MetricSpec(column="wall_s", label="Time (min)", better="lower", fmt="{:.2f}", scale=1 / 60,
+               noise_tolerance=TIME_TOLERANCE),
 )
 ACCURACY = (
     MetricSpec(column="completeness", label="Completeness", better="higher", fmt="{:.3f}", group="accuracy"),
     MetricSpec(column="ate_rmse", label="ATE RMSE (m)", better="lower", fmt="{:.4f}", group="accuracy"),
     MetricSpec(column="ate_rmse_pct_path", label="ATE (% path)", better="lower", fmt="{:.2f}", group="accuracy"),
     MetricSpec(column="ate_penalised", label="ATE penalised (m)", better="lower", fmt="{:.4f}", group="accuracy"),
-    MetricSpec(column="rpe_trans", label="RPE trans", better="lower", fmt="{:.4f}", group="accuracy"),
+    MetricSpec(column="rpe_trans", label="RPE trans (m)", better="lower", fmt="{:.4f}", group="accuracy"),
     MetricSpec(column="rpe_rot_deg", label="RPE rot (deg)", better="lower", fmt="{:.3f}", group="accuracy"),
+    MetricSpec(column="scale_drift_pct", label="Scale drift (%)", better="lower", fmt="{:.1f}", group="accuracy"),
+    MetricSpec(column="auc_1deg", label="AUC@1° (%)", better="higher", fmt="{:.1f}", group="accuracy"),
+    MetricSpec(column="auc_5deg", label="AUC@5° (%)", better="higher", fmt="{:.1f}", group="accuracy"),
+    MetricSpec(column="auc_10deg", label="AUC@10° (%)", better="higher", fmt="{:.1f}", group="accuracy"),
     MetricSpec(column="n_rotation_jumps", label="# Rotation jumps", better="lower", group="accuracy"),
     MetricSpec(column="focal_error_pct", label="Focal error (%)", better="lower", fmt="{:.2f}", group="accuracy"),
 )

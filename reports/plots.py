@@ -6,6 +6,11 @@ model is Sim(3)-aligned to it separately (disconnected models have
 independent gauges) and the ground truth is drawn in grey; breaks found by
 the metrics are marked with red crosses.  The top-down view is the plane of
 the two main axes of the ground-truth (else the largest model's) centres.
+
+Fonts are sized for a page (:data:`TITLE_SIZE`, :data:`LEGEND_SIZE`), and
+legends sit outside the axes so they never hide what is drawn.
+:func:`make_plots` reports each figure to a progress callback
+(:mod:`wildbench.progress`), stage ``plots``.
 """
 
 from __future__ import annotations
@@ -21,8 +26,14 @@ import pandas as pd  # noqa: E402
 
 from reports.load import CompareResults  # noqa: E402
 from reports.tables import display_label, method_inputs  # noqa: E402
+from wildbench.progress import Progress, null_progress  # noqa: E402
 
 MODEL_COLOURS = plt.get_cmap("tab10").colors
+#: Font sizes (points) of figure titles, panel titles, legends and tick labels.
+SUPTITLE_SIZE = 15
+TITLE_SIZE = 13
+LEGEND_SIZE = 11
+TICK_SIZE = 10
 
 
 def _plane(points: np.ndarray) -> np.ndarray:
@@ -101,16 +112,18 @@ def trajectory_figure(results: CompareResults, sequence_name: str, out: Path) ->
     if sequence is None:
         return None
     gt = sequence.groundtruth()
-    fig, axes = plt.subplots(1, len(chosen), figsize=(4.2 * len(chosen), 4.2), squeeze=False)
+    fig, axes = plt.subplots(1, len(chosen), figsize=(5.2 * len(chosen), 5.6), squeeze=False)
     projection = None
     if gt is not None and len(gt) >= 3:
         projection = _plane(gt.centers)
     for ax, (method, row) in zip(axes[0], chosen):
-        ax.set_title(f"{display_label(method, inputs)} (seed {int(row['seed'])})", fontsize=9)
+        ax.set_title(f"{display_label(method, inputs)}\n(seed {int(row['seed'])})", fontsize=TITLE_SIZE)
         ax.set_aspect("equal", adjustable="datalim")
+        ax.tick_params(labelsize=TICK_SIZE)
         run_dir = results.run_dir(row)
         if row["status"] != "ok" or run_dir is None or not run_dir.is_dir():
-            ax.text(0.5, 0.5, f"{row['status']}", ha="center", va="center", transform=ax.transAxes, color="gray")
+            ax.text(0.5, 0.5, f"{row['status']}", ha="center", va="center", transform=ax.transAxes, color="gray",
+                    fontsize=TITLE_SIZE)
             continue
         models = [m for m in _models(run_dir, sequence) if len(m)]
         if not models:
@@ -129,36 +142,51 @@ def trajectory_figure(results: CompareResults, sequence_name: str, out: Path) ->
             if k == 0 and breaks:
                 at = np.isin(frames, list(breaks))
                 ax.plot(p[at, 0], p[at, 1], "x", color="red", ms=9, mew=2, label="break", zorder=3)
-        ax.legend(fontsize=7, loc="best")
+        # below the panel, so it hides no part of the path
+        ax.legend(fontsize=LEGEND_SIZE, loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=2, frameon=False)
     fig.suptitle(f"{sequence_name}: top-down trajectories" + (" (Sim(3)-aligned to ground truth)" if gt else ""),
-                 fontsize=10)
+                 fontsize=SUPTITLE_SIZE)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return out
 
 
-def time_figure(results: CompareResults, out: Path) -> Path | None:
-    """Stacked per-stage wall time (mean over ok seeds) per sequence and method."""
+def time_plot(results: CompareResults):
+    """The figure of :func:`time_figure` (not saved), or None without per-stage timings.
+
+    The legend (one entry per stage that took time) stands to the right of the axes, outside them.
+    """
     runs = results.runs[results.runs["status"] == "ok"]
     stage_cols = [c for c in runs.columns if c.startswith("time_") and c.endswith("_s")]  # metrics.evaluate columns
     if runs.empty or not stage_cols:
         return None
     means = runs.groupby(["sequence", "method"], sort=False)[stage_cols].mean().fillna(0.0)
+    stage_cols = [c for c in stage_cols if (means[c] > 0).any()] or stage_cols  # stages no run spent time in
     labels = [f"{s}\n{m}" for s, m in means.index]
-    fig, ax = plt.subplots(figsize=(max(5, 0.9 * len(labels) + 2), 4))
+    fig, ax = plt.subplots(figsize=(max(6, 1.0 * len(labels) + 3), 5))
     bottom = np.zeros(len(means))
     for k, col in enumerate(stage_cols):
         ax.bar(range(len(means)), means[col].to_numpy(), bottom=bottom, label=col[5:-2],
                color=plt.get_cmap("tab20").colors[k % 20])
         bottom += means[col].to_numpy()
-    ax.set_xticks(range(len(means)), labels, fontsize=7, rotation=45, ha="right")
-    ax.set_ylabel("wall time (s)")
-    ax.set_title("time per stage (mean over successful seeds)", fontsize=10)
-    ax.legend(fontsize=7)
+    ax.set_xticks(range(len(means)), labels, fontsize=TICK_SIZE, rotation=45, ha="right")
+    ax.tick_params(axis="y", labelsize=TICK_SIZE)
+    ax.set_ylabel("wall time (s)", fontsize=LEGEND_SIZE)
+    ax.set_title("time per stage (mean over successful seeds)", fontsize=TITLE_SIZE)
+    ax.legend(fontsize=LEGEND_SIZE, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+              ncol=max(1, int(np.ceil(len(stage_cols) / 18))), title="stage", title_fontsize=LEGEND_SIZE)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    return fig
+
+
+def time_figure(results: CompareResults, out: Path) -> Path | None:
+    """Stacked per-stage wall time (mean over ok seeds) per sequence and method."""
+    fig = time_plot(results)
+    if fig is None:
+        return None
+    fig.savefig(out, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return out
 
@@ -174,7 +202,7 @@ def ate_figure(results: CompareResults, sequence_name: str, out: Path) -> Path |
     if gt is None:
         return None
     gt_centres = dict(zip(gt.frame_indices.tolist(), gt.centers))
-    fig, ax = plt.subplots(figsize=(7, 3.5))
+    fig, ax = plt.subplots(figsize=(9, 4.5))
     drawn = False
     for method, row in chosen:
         run_dir = results.run_dir(row)
@@ -191,12 +219,13 @@ def ate_figure(results: CompareResults, sequence_name: str, out: Path) -> Path |
     if not drawn:
         plt.close(fig)
         return None
-    ax.set_xlabel("frame")
-    ax.set_ylabel("camera-centre error (Sim(3)-aligned)")
-    ax.set_title(f"{sequence_name}: ATE over frames (largest model)", fontsize=10)
-    ax.legend(fontsize=7)
+    ax.set_xlabel("frame", fontsize=LEGEND_SIZE)
+    ax.set_ylabel("camera-centre error (Sim(3)-aligned)", fontsize=LEGEND_SIZE)
+    ax.tick_params(labelsize=TICK_SIZE)
+    ax.set_title(f"{sequence_name}: ATE over frames (largest model)", fontsize=TITLE_SIZE)
+    ax.legend(fontsize=LEGEND_SIZE, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return out
 
@@ -205,18 +234,25 @@ def _safe(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)[:80]
 
 
-def make_plots(results: CompareResults, folder: Path) -> dict[str, Path]:
-    """Every plot of a report, as ``caption -> PNG path``."""
+def make_plots(results: CompareResults, folder: Path, progress: Progress = null_progress) -> dict[str, Path]:
+    """Every plot of a report, as ``caption -> PNG path``.
+
+    ``progress("plots", done, total, plot=...)`` is called before each figure is drawn (loading a sequence
+    and its models can take a while) and once when all are done.
+    """
     folder.mkdir(parents=True, exist_ok=True)
     plots: dict[str, Path] = {}
+    jobs = []
     for sequence in results.sequences:
-        path = trajectory_figure(results, sequence, folder / f"trajectory_{_safe(sequence)}.png")
+        jobs.append((f"{sequence}: trajectories",
+                     lambda s=sequence: trajectory_figure(results, s, folder / f"trajectory_{_safe(s)}.png")))
+        jobs.append((f"{sequence}: ATE over frames",
+                     lambda s=sequence: ate_figure(results, s, folder / f"ate_{_safe(s)}.png")))
+    jobs.append(("time per stage", lambda: time_figure(results, folder / "time_per_stage.png")))
+    for done, (caption, draw) in enumerate(jobs):
+        progress("plots", done, len(jobs), plot=caption)
+        path = draw()
         if path:
-            plots[f"{sequence}: trajectories"] = path
-        path = ate_figure(results, sequence, folder / f"ate_{_safe(sequence)}.png")
-        if path:
-            plots[f"{sequence}: ATE over frames"] = path
-    path = time_figure(results, folder / "time_per_stage.png")
-    if path:
-        plots["time per stage"] = path
+            plots[caption] = path
+    progress("plots", len(jobs), len(jobs), drawn=len(plots))
     return plots

@@ -1,5 +1,7 @@
 """Report tables, LaTeX and the regression gate on results tables the tests build."""
 
+import hashlib
+import json
 import shutil
 import subprocess
 
@@ -59,21 +61,41 @@ def test_seed_aggregation_mean_std():
 
 def test_latex_layout_and_colours():
     tex = robustness_table(build_tables(_runs(), ROBUSTNESS), ROBUSTNESS, caption="x")
-    assert r"\multirow{4}{*}{s1}" in tex and r"\textbf{Time Average} (min)" in tex
+    assert r"s1 & 100 & \# Registered" in tex and r"\textbf{Time Average} (min)" in tex
     row = next(line for line in tex.splitlines() if "# Breaks" in line)  # the first sequence's row
     assert r"\fs 0" in row and r"\nd 1" in row and r"\rd 3" in row
-    assert tex.count(r"\hdashline") == 1 and r"\toprule" in tex and r"\bottomrule" in tex
+    # sequences are separated by a booktabs rule (no multirow, no arydshln)
+    assert tex.count(r"\cmidrule") == 1 and r"\toprule" in tex and r"\bottomrule" in tex
+    assert r"\multirow" not in tex and r"\hdashline" not in tex
 
 
 def test_latex_compiles(tmp_path):
+    """The whole tables.tex (provenance comment, robustness, accuracy and PSNR tables, failed and published
+    cells) compiles with pdflatex and the packages of texlive-latex-recommended."""
     if shutil.which("pdflatex") is None:
-        pytest.skip("pdflatex is not installed (apt-get install texlive-latex-extra to run this check)")
-    tex = document(robustness_table(build_tables(_runs(), ROBUSTNESS), ROBUSTNESS, caption="Results & more"))
+        pytest.skip("pdflatex is not installed (apt-get install texlive-latex-recommended to run this check)")
+    from reports.build import collect, to_latex
+    from reports.load import CompareResults
+
+    runs = _runs(seeds=(0, 1))
+    runs["method_name"] = runs["method"].map({"A": "oracle", "B": "colmap", "C": "wildslam"})
+    runs["auc_1deg"], runs["scale_drift_pct"], runs["psnr_proxy_avg"] = 50.0, 1.5, 20.0
+    runs.loc[(runs.sequence == "s2") & (runs.method == "C") & (runs.seed == 1), ["status", "error"]] = \
+        ["timeout", "run exceeded the wall-time limit"]
+    report = collect(CompareResults(root=tmp_path, runs=runs))
+    report.robustness = build_tables(runs, ROBUSTNESS, published={"s1": {"colmap": {"n_registered": 90.0}}})
+    tex = to_latex(report)
+    assert r"\label{tab:psnr}" in tex and r"\label{tab:accuracy}" in tex
     (tmp_path / "t.tex").write_text(tex)
     proc = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "t.tex"], cwd=tmp_path,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout[-2000:]
     assert (tmp_path / "t.pdf").stat().st_size > 1000
+    tex = document(robustness_table(build_tables(_runs(), ROBUSTNESS), ROBUSTNESS, caption="Results & more"))
+    (tmp_path / "u.tex").write_text(tex)
+    proc = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "u.tex"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-2000:]
 
 
 def test_input_condition_is_shown_beside_labels_that_are_not_monocular(tmp_path):
@@ -93,7 +115,7 @@ def test_input_condition_is_shown_beside_labels_that_are_not_monocular(tmp_path)
     assert set(report.methods) == {"A", "B [RGB-D]", "C [simulated depth]"}
     assert "depth=file" in report.methods["B [RGB-D]"] and "depth=oracle" in report.methods["C [simulated depth]"]
     assert "B [RGB-D]" in to_markdown(report) and "<th>B [RGB-D]</th>" in to_html(report)
-    assert r"\textit{B [RGB-D]}" in to_latex(report) and r"\textit{A}" in to_latex(report)
+    assert r"& B [RGB-D] &" in to_latex(report) and r"\textit{A}" not in to_latex(report)
     legacy = _runs()  # a results table written before the input column: no tags
     assert build_tables(legacy, ROBUSTNESS)[0].header("B") == "B"
 
@@ -178,3 +200,11 @@ def test_report_of_a_compare_shows_breaks_and_models(tmp_path):
     assert "Breaks: per model" in md and "Penalised ATE" in md  # the definitions are printed
     tex = (out / "report" / "tables.tex").read_text()
     assert r"\textbf{Time Average}" in tex and r"\fs" not in tex.split(r"\begin{document}")[1]
+    # provenance: the suite file's hash and each run's commit and limits, recorded at the source
+    sha = hashlib.sha256(suite.read_bytes()).hexdigest()
+    assert json.loads((out / "compare.json").read_text())["suite"]["source_sha256"] == sha
+    result = json.loads(next((out / "runs").glob("*/clean/seed-0/result.json")).read_text())
+    assert set(result["details"]["harness"]) >= {"git_commit", "git_dirty", "timeout_s", "memory_limit_gb"}
+    provenance = json.loads((out / "report" / "report.json").read_text())["provenance"]
+    assert provenance["suite"]["sha256"] == sha and provenance["limits"]["source"].startswith("result.json")
+    assert sha in tex.split(r"\documentclass")[0] and "## Provenance" in md

@@ -141,8 +141,11 @@ def _report(out_dir: Path) -> None:
         from reports.build import write_report
     except ImportError:
         return
+    from wildbench.progress import PrintProgress
+
     try:
-        for path in write_report(out_dir, ("md", "html", "latex"), None, plots=True):
+        for path in write_report(out_dir, ("md", "html", "latex"), None, plots=True,
+                                 progress=PrintProgress(interval=0.0, prefix="report: ")):
             click.echo(f"wrote {path}", err=True)
     except Exception as exc:  # noqa: BLE001 - the results are written; a report problem must not hide them
         click.echo(f"warning: report not written ({type(exc).__name__}: {exc}); "

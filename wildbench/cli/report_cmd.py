@@ -18,9 +18,10 @@ import click
 def report_command(compare_dir: Path, formats: str, out: Path | None, no_plots: bool) -> None:
     """Write tables, plots and LaTeX for a compare folder."""
     from reports.build import write_report
+    from wildbench.progress import PrintProgress
 
     written = write_report(compare_dir, tuple(f.strip() for f in formats.split(",") if f.strip()), out,
-                           plots=not no_plots)
+                           plots=not no_plots, progress=PrintProgress(interval=0.0, prefix="report: "))
     for path in written:
         click.echo(f"wrote {path}")
 

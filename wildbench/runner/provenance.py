@@ -9,7 +9,6 @@ commits.  Run folders written before this was recorded simply lack the key.
 
 from __future__ import annotations
 
-import hashlib
 import subprocess
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -46,10 +45,3 @@ def harness_details(task: "RunTask") -> dict[str, Any]:
     return {"git_commit": git_commit(), "git_dirty": git_dirty(), "timeout_s": task.timeout_s,
             "memory_limit_gb": task.memory_limit_gb}
 
-
-def file_sha256(path: str | Path) -> str | None:
-    """SHA-256 of a file's bytes, or None when it cannot be read."""
-    try:
-        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-    except OSError:
-        return None
