@@ -292,3 +292,32 @@ def test_a_frame_with_a_bad_slam_pose_is_re_posed_not_lost(room, tmp_path):
         if k != bad:
             np.testing.assert_allclose(tk, gt.t[k], atol=1e-9)
     assert abs(result.focal_after - room.intrinsics.params[0]) / room.intrinsics.params[0] < 0.01
+
+
+def test_slam_path_refuses_a_pose_that_jumps_off_a_smooth_path():
+    """A frame on a smooth turn in place: a pose a few degrees or steps off what its neighbours predict does not
+    keep to the path; one off by as much as the frame's own (bad) pose, or closer, does."""
+    import pycolmap
+    from scipy.spatial.transform import Rotation
+
+    from reconstructors.refine.refine import SlamPath
+
+    n = 9
+    yaw = np.radians(5.0 * np.arange(n))
+    R = Rotation.from_euler("y", yaw[:, None]).as_matrix()
+    C = np.c_[0.1 * np.arange(n) * (np.arange(n) < 4), np.zeros(n), np.zeros(n)]  # a walk, then a turn in place
+    t = -np.einsum("nij,nj->ni", R, C)
+
+    def pose(Rk, Ck):
+        return pycolmap.Rigid3d(pycolmap.Rotation3d(Rk), -Rk @ Ck)
+
+    names = {f"{i:06d}.png": i for i in range(n)}
+    path = SlamPath.of({name: pose(R[i], C[i]) for name, i in names.items()}, names)
+    own = pose(R[6], C[6])
+    assert path.keeps_to(6, own, own)[0]
+    turned = Rotation.from_euler("y", np.radians(6.0)).as_matrix() @ R[6]
+    ok, why = path.keeps_to(6, own, pose(turned, C[6]))
+    assert not ok and "deg" in why
+    assert not path.keeps_to(6, own, pose(R[6], C[6] + np.array([0.3, 0.0, 0.0])))[0]
+    assert path.keeps_to(6, pose(turned, C[6]), own)[0]  # a bad own pose may be corrected
+    assert path.keeps_to(0, own, pose(R[0], C[0]))[0]  # an end frame: its one neighbour predicts it

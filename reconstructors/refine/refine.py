@@ -43,7 +43,12 @@ With ``resect_weak`` (default) it is re-posed first: PnP (LO-RANSAC at
 ``max_reproj_error``, the focal held) on the 2D-3D correspondences its
 verified matches give into the well-observed frames, then the tracks are
 re-triangulated with the new pose (``details.resection``, one entry per
-pass, with how far each pose moved).  A frame that still has too few
+pass, with how far each pose moved).  A PnP pose that leaves the input
+trajectory (:class:`SlamPath`: further off what the frame's neighbours
+predict than its own pose, beyond a degree and three local steps) is not
+taken and does not count against the frame: in a turn in place the points
+a frame sees were triangulated from the walks, at the scale the SLAM had
+there, and the pose that fits them best jumps off the turn's centre.  A frame that still has too few
 observations is deregistered when the refined map contradicts it (a PnP pose
 with ``min_observations`` inliers that the frame could not take), and listed in
 :attr:`RefineResult.lost` with the reason; the paper lost 2 frames this way
@@ -78,6 +83,7 @@ from reconstructors.colmap.common import (ColmapLog, SfmConfig, _seed, extract, 
 from wildbench.colmap_model import build_reconstruction, camera_to_intrinsics, image_name
 from wildbench.config import help_text as _help
 from wildbench.errors import InputError
+from wildbench.geometry import camera_centers, rotation_angle
 from wildbench.progress import Progress, null_progress
 from wildbench.sequence import CAMERA_MODELS, Intrinsics, Sequence
 from wildbench.timing import StageTiming, Stopwatch
@@ -120,7 +126,9 @@ class RefineConfig(ReconstructorConfig):
     resect_weak: bool = field(default=True, metadata=_help(
         "a frame left with fewer than min_observations triangulated observations is first re-posed by PnP on its "
         "2D-3D matches to the refined map (verified matches into the well-observed frames) and the tracks are "
-        "re-triangulated; only a frame that still has too few is deregistered.  false: deregister at once"))
+        "re-triangulated; only a frame that still has too few is deregistered.  A PnP pose further off the path "
+        "its neighbours predict than the frame's own pose (by more than 1 deg and 3 local steps) is not taken: "
+        "it neither re-poses nor refutes the frame.  false: deregister at once"))
     max_num_features: int = field(default=8192, metadata=_help("SIFT features per image (COLMAP's default)"))
     first_octave: int = field(default=-1, metadata=_help(
         "SIFT's first octave: -1 (COLMAP's default) doubles the image first, 0 starts at its own size (about a "
@@ -406,21 +414,96 @@ class PoseSupport:
     pose_inliers: int  # of them, reprojected within max_reproj_error by the frame's pose as it is
     pnp_inliers: int  # inliers of the best PnP pose (0: too few correspondences to try)
     pnp_pose: Any = None  # that pose (pycolmap.Rigid3d), None when PnP was not tried or failed
+    #: whether the PnP pose keeps to the input trajectory (:meth:`SlamPath.keeps_to`); True without a path
+    on_path: bool = True
+    off_path: str = ""  # how far off it is, when not
 
     def refutes(self, min_inliers: int) -> bool:
-        """Whether the map holds another pose for the frame: a PnP pose with at least ``min_inliers`` inliers.
-        Fewer (too few correspondences, or too few agreeing, as when the points seen from a turn in place
-        were triangulated at another scale) neither confirm nor refute the frame's own pose."""
-        return self.pnp_inliers >= min_inliers
+        """Whether the map holds another pose for the frame: a PnP pose with at least ``min_inliers`` inliers
+        that keeps to the input trajectory.  Fewer inliers (too few correspondences, or too few agreeing), or a
+        pose that would jump off a path the frame's own pose follows (points seen from a turn in place were
+        triangulated from the walks at another scale), neither confirm nor refute the frame's own pose."""
+        return self.pnp_inliers >= min_inliers and self.on_path
 
-    def to_dict(self) -> dict[str, int]:
-        return {"correspondences": self.correspondences, "pose_inliers": self.pose_inliers,
-                "pnp_inliers": self.pnp_inliers}
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"correspondences": self.correspondences, "pose_inliers": self.pose_inliers,
+                               "pnp_inliers": self.pnp_inliers}
+        if not self.on_path:
+            out["pnp_off_path"] = self.off_path
+        return out
 
 
-def _pose_support(rec, db, image, strong: list[int], cfg: RefineConfig) -> PoseSupport:
-    """:class:`PoseSupport` of ``image``: its correspondences into the ``strong`` images, how many its current
-    pose explains, and the best PnP pose on them (LO-RANSAC at ``max_reproj_error``, the camera held)."""
+@dataclass(frozen=True, kw_only=True)
+class SlamPath:
+    """The input trajectory in frame order: a re-posed frame must not leave it further than its own pose does.
+
+    A frame's pose is compared with the one its neighbours in the input predict (rotation slerped, centre
+    interpolated by frame number; the one neighbour at an end): a new pose keeps to the path when it is off
+    that prediction by at most ``max(own rotation offset, max_turn_deg)`` and ``max(own centre offset,
+    max_steps x local step)``, the local step being the neighbours' distance per frame, at least
+    ``floor`` of the mean step (as the break detector's floor)."""
+
+    frames: np.ndarray  # (N,) frame indices, sorted
+    R: np.ndarray  # (N, 3, 3) world-to-camera
+    C: np.ndarray  # (N, 3) camera centres
+    mean_step: float
+    max_turn_deg: float = 1.0
+    max_steps: float = 3.0
+    floor: float = 0.05
+
+    @classmethod
+    def of(cls, poses: dict, index_of: dict[str, int]) -> "SlamPath":
+        names = sorted(poses, key=lambda n: index_of[n])
+        R = np.stack([poses[n].rotation.matrix() for n in names])
+        t = np.stack([np.asarray(poses[n].translation, dtype=np.float64) for n in names])
+        C = camera_centers(R, t)
+        steps = np.linalg.norm(np.diff(C, axis=0), axis=1)
+        return cls(frames=np.array([index_of[n] for n in names]), R=R, C=C,
+                   mean_step=float(steps.mean()) if len(steps) else 0.0)
+
+    def _prediction(self, frame: int) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """Rotation, centre and local step the neighbours of ``frame`` predict; None without neighbours."""
+        from scipy.spatial.transform import Rotation, Slerp
+
+        k = int(np.searchsorted(self.frames, frame))
+        lo = k - 1
+        hi = k + 1 if k < len(self.frames) and self.frames[k] == frame else k
+        if lo < 0 and hi >= len(self.frames):
+            return None
+        if lo < 0 or hi >= len(self.frames):
+            j = hi if lo < 0 else lo
+            return self.R[j], self.C[j], 0.0
+        w = (frame - self.frames[lo]) / (self.frames[hi] - self.frames[lo])
+        R = Slerp([0.0, 1.0], Rotation.from_matrix(self.R[[lo, hi]]))([w]).as_matrix()[0]
+        C = (1 - w) * self.C[lo] + w * self.C[hi]
+        return R, C, float(np.linalg.norm(self.C[hi] - self.C[lo]) / (self.frames[hi] - self.frames[lo]))
+
+    def keeps_to(self, frame: int, old: Any, new: Any) -> tuple[bool, str]:
+        """Whether pose ``new`` (pycolmap.Rigid3d) of ``frame`` keeps to the path as well as ``old`` does;
+        and, when not, how far off it is."""
+        pred = self._prediction(frame)
+        if pred is None:
+            return True, ""
+        R_pred, C_pred, step = pred
+
+        def offsets(pose) -> tuple[float, float]:
+            R = pose.rotation.matrix()
+            C = camera_centers(R[None], np.asarray(pose.translation, dtype=np.float64)[None])[0]
+            return float(np.degrees(rotation_angle((R @ R_pred.T)[None])[0])), float(np.linalg.norm(C - C_pred))
+
+        (a_old, d_old), (a_new, d_new) = offsets(old), offsets(new)
+        local = max(step, self.floor * self.mean_step)
+        if a_new <= max(a_old, self.max_turn_deg) and d_new <= max(d_old, self.max_steps * local):
+            return True, ""
+        return False, (f"{a_new:.2f} deg and {d_new / local:.1f} local steps off the path its neighbours "
+                       f"predict (its own pose: {a_old:.2f} deg, {d_old / local:.1f})")
+
+
+def _pose_support(rec, db, image, strong: list[int], cfg: RefineConfig, path: SlamPath | None = None,
+                  frame: int = -1) -> PoseSupport:
+    """:class:`PoseSupport` of ``image`` (sequence frame ``frame``): its correspondences into the ``strong``
+    images, how many its current pose explains, and the best PnP pose on them (LO-RANSAC at
+    ``max_reproj_error``, the camera held), checked against the input ``path`` when given."""
     import pycolmap
 
     xy, xyz = _correspondences(rec, db, image, strong)
@@ -443,8 +526,10 @@ def _pose_support(rec, db, image, strong: list[int], cfg: RefineConfig) -> PoseS
     answer = pycolmap.estimate_and_refine_absolute_pose(points2D, points3D, image.camera, estimation, refinement)
     if not answer:
         return PoseSupport(correspondences=len(keys), pose_inliers=pose_inliers, pnp_inliers=0)
+    on_path, off_path = (path.keeps_to(frame, image.cam_from_world(), answer["cam_from_world"]) if path is not None
+                         else (True, ""))
     return PoseSupport(correspondences=len(keys), pose_inliers=pose_inliers, pnp_inliers=int(answer["num_inliers"]),
-                       pnp_pose=answer["cam_from_world"])
+                       pnp_pose=answer["cam_from_world"], on_path=on_path, off_path=off_path)
 
 
 def _min_correspondences(cfg: RefineConfig) -> int:
@@ -461,7 +546,7 @@ def _weak_and_strong(rec, cfg: RefineConfig) -> tuple[list, list[int]]:
 
 
 def _unverifiable(rec, database: Path, cfg: RefineConfig, keypoints: dict[str, int],
-                  pair_counts: dict[str, int]) -> dict[str, PoseSupport]:
+                  pair_counts: dict[str, int], index_of: dict[str, int], path: SlamPath) -> dict[str, PoseSupport]:
     """Weak registered images (under ``min_observations``) with features and verified pairs whose pose the
     refined map can neither confirm nor refute (:meth:`PoseSupport.refutes`); name -> support (see
     ``keep_unverified``).  A featureless or unmatched frame is not among them: it is lost."""
@@ -474,16 +559,17 @@ def _unverifiable(rec, database: Path, cfg: RefineConfig, keypoints: dict[str, i
     out = {}
     with pycolmap.Database.open(database) as db:
         for image in weak:
-            support = _pose_support(rec, db, image, strong, cfg)
+            support = _pose_support(rec, db, image, strong, cfg, path, index_of[image.name])
             if not support.refutes(cfg.min_observations):
                 out[image.name] = support
     return out
 
 
-def _resect_weak(rec, database: Path, cfg: RefineConfig, index_of: dict[str, int]) -> dict[str, Any]:
+def _resect_weak(rec, database: Path, cfg: RefineConfig, index_of: dict[str, int], path: SlamPath) -> dict[str, Any]:
     """Re-pose every registered image of ``rec`` with fewer than ``min_observations`` triangulated observations
     by PnP on its 2D-3D correspondences (:func:`_pose_support`) when the PnP pose has at least
-    ``min_observations`` inliers.  Poses are changed in place; returns what was done."""
+    ``min_observations`` inliers and keeps to the input ``path``.  Poses are changed in place; returns what
+    was done."""
     import pycolmap
 
     weak, strong = _weak_and_strong(rec, cfg)
@@ -494,13 +580,14 @@ def _resect_weak(rec, database: Path, cfg: RefineConfig, index_of: dict[str, int
     with pycolmap.Database.open(database) as db:
         for image in weak:
             frame = index_of[image.name]
-            support = _pose_support(rec, db, image, strong, cfg)
+            support = _pose_support(rec, db, image, strong, cfg, path, frame)
             if support.correspondences < _min_correspondences(cfg):
                 info["failed"][frame] = f"{support.correspondences} 2D-3D correspondences"
                 continue
             if not support.refutes(cfg.min_observations):
                 info["failed"][frame] = (f"PnP: {support.pnp_inliers} inliers of {support.correspondences} 2D-3D "
-                                         f"correspondences (the frame's own pose: {support.pose_inliers})")
+                                         f"correspondences (the frame's own pose: {support.pose_inliers})"
+                                         + (f"; its pose {support.off_path}" if not support.on_path else ""))
                 continue
             old = image.cam_from_world()
             new = support.pnp_pose
@@ -515,7 +602,7 @@ def _resect_weak(rec, database: Path, cfg: RefineConfig, index_of: dict[str, int
 
 
 def _rescue_weak(rec, database: Path, image_root: Path, sparse: Path, cfg: RefineConfig, seed: int,
-                 index_of: dict[str, int], log: ColmapLog, records: list, passes: int = 3) -> Any:
+                 index_of: dict[str, int], log: ColmapLog, records: list, path: SlamPath, passes: int = 3) -> Any:
     """:func:`_resect_weak`, then (when a pose changed) the tracks triangulated again with every pose fixed,
     keeping the points already there; repeated while frames are weak (the re-triangulation's bundle adjustment
     and filtering can leave another frame under ``min_observations``),
@@ -525,7 +612,7 @@ def _rescue_weak(rec, database: Path, image_root: Path, sparse: Path, cfg: Refin
     if not cfg.resect_weak:
         return rec
     for k in range(passes):
-        info = _resect_weak(rec, database, cfg, index_of)
+        info = _resect_weak(rec, database, cfg, index_of, path)
         if not info["weak"]:
             break
         records.append({"pass": k + 1, **info})
@@ -758,6 +845,7 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
         pair_counts[kept[i]] = pair_counts.get(kept[i], 0) + 1
         pair_counts[kept[j]] = pair_counts.get(kept[j], 0) + 1
 
+    path = SlamPath.of({n: poses[n] for n in kept}, index_of)
     R = [poses[n].rotation.matrix() for n in kept]
     t = [poses[n].translation for n in kept]
     rec = build_reconstruction(working, kept, R, t, image_ids=image_ids)
@@ -782,8 +870,8 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     resections: list[dict[str, Any]] = []
     details["resection"] = resections
     with timer.stage("triangulate"):
-        rec = _rescue_weak(rec, database, image_root, sparse, cfg, seed, index_of, log, resections)
-    unverified = _unverifiable(rec, database, cfg, keypoints, pair_counts)
+        rec = _rescue_weak(rec, database, image_root, sparse, cfg, seed, index_of, log, resections, path)
+    unverified = _unverifiable(rec, database, cfg, keypoints, pair_counts, index_of, path)
     details["unverified"] = sorted(index_of[name] for name in unverified)
     details["unverified_support"] = {index_of[name]: s.to_dict() for name, s in unverified.items()}
     lost += _deregister_weak(rec, cfg, "triangulate", index_of, keypoints, pair_counts, unverified)
@@ -800,12 +888,12 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
                                                       refine_intrinsics=cfg.refine_focal)
                 solve = _bundle_adjust(rec, cfg, poses, sigma, index_of)
                 filtered = pycolmap.ObservationManager(rec).filter_all_points3D(cfg.max_reproj_error, 0.0)
-                rec = _rescue_weak(rec, database, image_root, sparse, cfg, seed, index_of, log, resections)
+                rec = _rescue_weak(rec, database, image_root, sparse, cfg, seed, index_of, log, resections, path)
             progress("ba", k + 1, cfg.ba_rounds)
             rounds.append({**solve, "points3D": int(rec.num_points3D()), "filtered_observations": int(filtered),
                            "focal": float(next(iter(rec.cameras.values())).mean_focal_length()),
                            "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error())})
-            unverified = _unverifiable(rec, database, cfg, keypoints, pair_counts)
+            unverified = _unverifiable(rec, database, cfg, keypoints, pair_counts, index_of, path)
             details["unverified"] = sorted(set(details["unverified"]) | {index_of[name] for name in unverified})
             details["unverified_support"].update({index_of[name]: s.to_dict() for name, s in unverified.items()})
             lost += _deregister_weak(rec, cfg, "ba", index_of, keypoints, pair_counts, unverified)
