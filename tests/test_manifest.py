@@ -9,7 +9,7 @@ import tomllib
 
 import pytest
 
-from tests.conftest import SHARED, run_cli
+from tests.conftest import REPO, SHARED, run_cli
 from wildbench.errors import InputError
 from wildbench.ingest import manifest as mf
 
@@ -221,3 +221,173 @@ def test_cli_manifest_and_fetch_errors():
     assert "2533 frames" in result.stdout and "registered  2531" in result.stdout
     result = run_cli("datasets", "fetch", "lund", "--from-file", "/nonexistent/video.mp4")
     assert result.returncode == 2 and "error: /nonexistent/video.mp4: --from-file" in result.stderr
+
+
+# -- a GPS track per entry ([gps]) ---------------------------------------------------------------
+@pytest.mark.parametrize("gps, message", [
+    ({"source": "t.gpx", "accuracy_m": -1.0}, "gps.accuracy_m: -1.0 <= exclusive minimum 0"),
+    ({"source": "t.gpx", "max_gap_s": 0}, "gps.max_gap_s: 0 <= exclusive minimum 0"),
+    ({"source": "t.gpx", "offset_s": "5 s"}, "gps.offset_s: must be of type number"),
+    ({"source": "t.gpx", "offset_s": float("nan")}, "gps.offset_s: nan is not a finite number"),
+    ({"source": "t.gpx", "accuracy_m": float("inf")}, "gps.accuracy_m: inf is not a finite number"),
+    ({"offset_s": 1.0}, "missing key 'source'"),
+    ({"source": "t.gpx", "offset": 1.0}, "unknown key 'offset'"),
+    ({"source": ""}, "gps.source: too short"),
+    ({"source": "track.txt"}, "gps.source: 'track.txt' is not a .gpx or .csv file"),
+    ({"source": "t.csv", "format": "gpx"}, "gps.format 'gpx' disagrees with the file 't.csv'"),
+    ({"source": "t.gpx", "format": "kml"}, "gps.format: must be one of ['gpx', 'csv']"),
+    ({"source": "ftp://example.org/t.gpx"}, "neither a file path nor an http(s):// URL"),
+    ({"source": "https://example.org/track?id=3"}, "does not end in .gpx or .csv; say which with gps.format"),
+])
+def test_a_bad_gps_table_is_an_error_naming_the_file_and_the_field(tmp_path, gps, message):
+    data = raw_entries()["lund"]
+    data["gps"] = gps
+    errors = mf.validate(data, mf.load_schema()) or mf.check_consistency(data)
+    assert any(message in e for e in errors), errors
+    # the same through the manifest's loader: one error naming the entry's file
+    folder = tmp_path / "manifest"
+    shutil.copytree(mf.manifest_dir(), folder)
+    with open(folder / "sequences" / "lund.toml", "a") as f:
+        f.write("\n[gps]\n" + "".join(f"{k} = {_toml(v)}\n" for k, v in gps.items()))
+    with pytest.raises(InputError, match=r"lund.toml: invalid manifest entry: .*" + re.escape(message)):
+        mf.load_manifest(folder)
+
+
+def _toml(value) -> str:
+    if isinstance(value, str):
+        return '"' + value + '"'
+    if isinstance(value, float) and value != value:
+        return "nan"
+    if value == float("inf"):
+        return "inf"
+    return repr(value)
+
+
+def test_good_gps_tables_load():
+    data = raw_entries()["lund"]
+    for gps in ({"source": "tracks/lund.gpx"}, {"source": "/data/lund.CSV", "offset_s": -2.5, "accuracy_m": 5},
+                {"source": "https://example.org/track?id=3", "format": "csv", "max_gap_s": 30, "note": "phone"}):
+        data["gps"] = gps
+        assert mf.validate(data, mf.load_schema()) == [] and mf.check_consistency(data) == [], gps
+    assert all(e.gps is None for e in mf.load_manifest().values())  # the paper gives no GPS
+
+
+def _manifest_with_gps(tmp_path, monkeypatch, gps_toml: str):
+    """A copy of the manifest whose lund entry is a 6-frame clip from 1 s (as in the fetch test) with ``[gps]``."""
+    folder = tmp_path / "manifest"
+    if folder.exists():
+        shutil.rmtree(folder)
+    shutil.copytree(REPO / "datasets_manifest", folder)
+    entry = (folder / "sequences" / "lund.toml").read_text()
+    entry = entry.replace("?t=1800", "?t=1").replace("start_s = 1800", "start_s = 1") \
+        .replace("expected_frames = 2700", "expected_frames = 6").replace("duration_s = 900.0", "duration_s = 2.0") \
+        .replace("registered = 2700", "registered = 6").replace("registered = 2697", "registered = 6") \
+        .replace("registered = 1437", "registered = 6")
+    (folder / "sequences" / "lund.toml").write_text(entry + "\n[gps]\n" + gps_toml)
+    mf._load.cache_clear()
+    monkeypatch.setenv("WILDBENCH_MANIFEST", str(folder))
+    return folder
+
+
+def _track(path, noise_m: float = 0.0):
+    """A 4 Hz track of a 3 s walk east at 2 m/s (first fix at 0 s)."""
+    import numpy as np
+
+    from wildbench.synth.gps import synthetic_gps_track
+
+    times = np.linspace(0.0, 3.0, 13)
+    centres = np.column_stack([2.0 * times, np.zeros_like(times), np.zeros_like(times)])
+    return synthetic_gps_track(centres, times, path, noise_m=noise_m, rate_hz=4.0)
+
+
+def test_fetch_attaches_the_entrys_local_gps_track_as_ingest_gps_does(tmp_path, monkeypatch):
+    import numpy as np
+
+    from tests.test_ingest import make_video
+    from wildbench.ingest.fetch import fetch
+    from wildbench.sequence import Sequence
+
+    folder = _manifest_with_gps(tmp_path, monkeypatch,
+                                'source = "tracks/lund.csv"  # relative to this file\noffset_s = 0.5\n'
+                                'accuracy_m = 4.0\nnote = "phone in a pocket"\n')
+    track = _track(folder / "sequences" / "tracks" / "lund.csv")
+    entry = mf.get_entry("lund")
+    assert entry.gps.format == "csv" and entry.gps.local_path() == track.path
+    result = run_cli("datasets", "manifest", "lund")
+    assert result.returncode == 0 and "GPS track: tracks/lund.csv (csv; offset 0.5 s, accuracy 4 m)" in result.stdout
+    video = make_video(tmp_path / "lund.mp4", n=120, size=(96, 54))
+    result = fetch("lund", from_file=video, out=tmp_path / "seq")
+    seq = result.sequence
+    assert result.warnings == [] and len(result.gps) == 6
+    gps = seq.gps()
+    assert gps.accuracy_m == 4.0 and gps.frame_indices.tolist() == list(range(6))
+    extra = seq.info.extra["gps"]
+    assert extra["offset_s"] == 0.5 and extra["source"] == str(track.path) and extra["track"] == "gps_track.csv"
+    # frame i is 0.5 + i / 3 s into the track: 2 m/s east from the first fix
+    np.testing.assert_allclose(gps.enu[:, 0], 2.0 * (0.5 + np.arange(6) / 3.0), atol=1e-3)
+    # gps=False (fetch --no-gps) leaves it out; 'datasets add-gps' with the entry's settings then writes the
+    # very same gps.csv
+    bare = fetch("lund", from_file=video, out=tmp_path / "bare", gps=False)
+    assert bare.gps is None and Sequence.load(bare.sequence.root).gps() is None
+    proc = run_cli("datasets", "add-gps", str(bare.sequence.root), "--gps", str(track.path), "--gps-offset", "0.5",
+                   "--gps-accuracy", "4")
+    assert proc.returncode == 0, proc.stderr
+    assert (bare.sequence.root / "gps.csv").read_text() == (seq.root / "gps.csv").read_text()
+    assert Sequence.load(bare.sequence.root).info.extra["gps"] == extra
+
+
+def test_a_missing_or_broken_entry_track_stops_fetch_before_any_frame(tmp_path, monkeypatch):
+    from tests.test_ingest import make_video
+
+    video = make_video(tmp_path / "lund.mp4", n=120, size=(96, 54))
+    _manifest_with_gps(tmp_path, monkeypatch, 'source = "missing.gpx"\n')
+    out = tmp_path / "seq"
+    proc = run_cli("datasets", "fetch", "lund", "--from-file", str(video), "--out", str(out))
+    assert proc.returncode == 2 and not out.exists()
+    assert re.search(r"error: \S*lund\.toml: manifest entry 'lund', gps\.source 'missing\.gpx': no such GPS track "
+                     r"file \S*missing\.gpx \(a relative path is relative to the entry's file\)", proc.stderr), \
+        proc.stderr
+    folder = _manifest_with_gps(tmp_path, monkeypatch, 'source = "bad.csv"\n')
+    (folder / "sequences" / "bad.csv").write_text("time,lat,lon\n0,46.0,7.0\n1,north,7.0\n")
+    proc = run_cli("datasets", "fetch", "lund", "--from-file", str(video), "--out", str(out))
+    assert proc.returncode == 2 and not out.exists()
+    assert re.search(r"lund\.toml: manifest entry 'lund', gps\.source 'bad\.csv': \S*bad\.csv: line 3: lat 'north' "
+                     "is not a number", proc.stderr), proc.stderr
+    # the video alone, on request
+    proc = run_cli("datasets", "fetch", "lund", "--from-file", str(video), "--out", str(out), "--no-gps")
+    assert proc.returncode == 0 and (out / "sequence.json").is_file() and not (out / "gps.csv").exists()
+
+
+def test_a_gps_url_is_downloaded_into_the_cache_once(tmp_path, monkeypatch):
+    import functools
+    import http.server
+    import threading
+
+    from tests.test_ingest import make_video
+    from wildbench.ingest.fetch import fetch, gps_dir
+
+    served = tmp_path / "served"
+    served.mkdir()
+    _track(served / "walk.gpx")
+    class Quiet(http.server.SimpleHTTPRequestHandler):
+        def log_message(self, *args):
+            pass
+
+    handler = functools.partial(Quiet, directory=str(served))
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        url = f"http://127.0.0.1:{server.server_address[1]}"
+        _manifest_with_gps(tmp_path, monkeypatch, f'source = "{url}/walk?v=2"\nformat = "gpx"\n')
+        video = make_video(tmp_path / "lund.mp4", n=120, size=(96, 54))
+        with pytest.raises(InputError, match=r"lund.toml: manifest entry 'lund', gps.source '.*/walk\?v=2': "
+                                             r"cannot download .*404.*save the track as .*lund\.gpx"):
+            fetch("lund", from_file=video, out=tmp_path / "a")
+        assert not (tmp_path / "a").exists() and not (gps_dir() / "lund.gpx").exists()
+        _manifest_with_gps(tmp_path, monkeypatch, f'source = "{url}/walk.gpx"\n')
+        result = fetch("lund", from_file=video, out=tmp_path / "b")
+        assert (gps_dir() / "lund.gpx").read_bytes() == (served / "walk.gpx").read_bytes()
+        assert result.sequence.info.extra["gps"]["source"] == f"{url}/walk.gpx" and len(result.gps) == 6
+    finally:
+        server.shutdown()
+        shutil.rmtree(gps_dir(), ignore_errors=True)

@@ -136,16 +136,29 @@ def add_gps_command(sequence: Path, gps: Path | None, gps_offset: float | None, 
 @click.option("--out", "out", type=click.Path(path_type=Path), default=None,
               help="Sequence folder (default: the dataset cache, so NAME works as a dataset name).")
 @click.option("--overwrite", is_flag=True, help="Replace an existing, different sequence folder.")
-def fetch_command(name: str, from_file: Path | None, start: float | None, out: Path | None, overwrite: bool) -> None:
-    """Download manifest entry NAME with yt-dlp (or take --from-file) and ingest it with its manifest settings."""
+@click.option("--no-gps", "no_gps", is_flag=True,
+              help="Leave out the GPS track the manifest entry names ([gps]), e.g. when its URL is unreachable.")
+def fetch_command(name: str, from_file: Path | None, start: float | None, out: Path | None, overwrite: bool,
+                  no_gps: bool = False) -> None:
+    """Download manifest entry NAME with yt-dlp (or take --from-file) and ingest it with its manifest settings.
+
+    An entry with a [gps] table gets its GPS track attached as 'datasets ingest --gps' does.
+    """
     from wildbench.ingest.fetch import fetch
 
     if out is not None:
         check_writable(out)
-    result = fetch(name, from_file=from_file, start=start, out=out, progress=PrintProgress(), overwrite=overwrite)
+    result = fetch(name, from_file=from_file, start=start, out=out, progress=PrintProgress(), overwrite=overwrite,
+                   gps=not no_gps)
     for warning in result.warnings:
         click.echo(f"warning: {warning}", err=True)
     click.echo(f"{result.sequence.root}: {len(result.sequence)} frames from {result.video}")
+    if result.gps is not None:
+        track, entry_gps = result.gps_track, result.sequence.info.extra["gps"]
+        click.echo(f"{result.sequence.root}: GPS for {len(result.gps)} frames from {entry_gps['source']} "
+                   f"({len(track)} fixes over {track.duration:.1f} s, offset {entry_gps['offset_s']:g} s"
+                   + ("" if entry_gps["accuracy_m"] is None else f", accuracy {entry_gps['accuracy_m']:g} m")
+                   + f", path {result.gps.path_length():.1f} m)")
 
 
 @click.command("import")
@@ -208,6 +221,8 @@ def manifest_command(name: str | None, as_json: bool) -> None:
         return
     for entry in entries:
         click.echo(f"{entry.name}: {entry.describe()}")
+        if name and entry.gps is not None:
+            click.echo(f"  GPS track: {entry.gps.describe()}")
         if name:
             for method, row in entry.published["overall"].items():
                 psnr = entry.published.get("psnr", {}).get(method)

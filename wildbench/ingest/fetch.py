@@ -1,4 +1,9 @@
-"""``wildbench datasets fetch NAME``: a manifest video, downloaded (or given) and ingested into the cache."""
+"""``wildbench datasets fetch NAME``: a manifest video, downloaded (or given) and ingested into the cache.
+
+An entry with a ``[gps]`` table gets its GPS track too: a local file is read where the entry says, a URL
+downloaded into ``<cache>/gps/``; the track is read and checked before any frame is ingested and attached
+afterwards by :func:`wildbench.ingest.gps.attach_gps`, as ``datasets ingest --gps`` does.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +13,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from wildbench.errors import InputError
+from wildbench.gps import FrameGps
 from wildbench.ingest.core import IngestConfig, ingest
+from wildbench.ingest.gps import DEFAULT_MAX_GAP_S, GpsTrack, attach_gps, read_track
 from wildbench.ingest.manifest import ManifestEntry, get_entry, sequence_folder
 from wildbench.progress import Progress, null_progress
 from wildbench.sequence import Sequence
@@ -22,6 +29,9 @@ class FetchResult:
     sequence: Sequence
     video: Path
     warnings: list[str] = field(default_factory=list)
+    #: The frames' GPS positions and the track they came from, when the entry has a ``[gps]`` table.
+    gps: FrameGps | None = None
+    gps_track: GpsTrack | None = None
 
 
 def videos_dir() -> Path:
@@ -75,16 +85,67 @@ def download(entry: ManifestEntry, progress: Progress = null_progress) -> Path:
     return found[0]
 
 
+def gps_dir() -> Path:
+    from wildbench.datasets import cache_dir
+
+    return cache_dir() / "gps"
+
+
+def _gps_where(entry: ManifestEntry) -> str:
+    return f"manifest entry {entry.name!r}, gps.source {entry.gps.source!r}"
+
+
+def download_track(entry: ManifestEntry, progress: Progress = null_progress) -> Path:
+    """The entry's GPS track URL downloaded into ``<cache>/gps/<name>.<format>`` (kept for later fetches)."""
+    import urllib.request
+
+    target = gps_dir() / f"{entry.name}.{entry.gps.format}"
+    if target.is_file():
+        return target
+    target.parent.mkdir(parents=True, exist_ok=True)
+    stage = target.with_name(f".{target.name}.part")
+    progress("download", 0, None, url=entry.gps.source)
+    try:
+        with urllib.request.urlopen(entry.gps.source, timeout=60) as response:
+            stage.write_bytes(response.read())
+    except Exception as exc:  # no network, 404, TLS, timeout: all end the same way
+        stage.unlink(missing_ok=True)
+        raise InputError(entry.path, f"{_gps_where(entry)}: cannot download ({' '.join(str(exc).split())[-200:]}); "
+                                     f"the network may be unreachable: save the track as {target} and fetch again, "
+                                     "or fetch with --no-gps") from None
+    stage.replace(target)
+    return target
+
+
+def manifest_track(entry: ManifestEntry, progress: Progress = null_progress) -> GpsTrack:
+    """The entry's GPS track, read and checked (a URL downloaded first); errors name the manifest file and
+    entry."""
+    if entry.gps.is_url:
+        path = download_track(entry, progress)
+    else:
+        path = entry.gps.local_path()
+        if not path.is_file():
+            raise InputError(entry.path, f"{_gps_where(entry)}: no such GPS track file {path}"
+                                         + (" (a relative path is relative to the entry's file)"
+                                            if not Path(entry.gps.source).expanduser().is_absolute() else ""))
+    try:
+        return read_track(path)
+    except InputError as exc:
+        raise InputError(entry.path, f"{_gps_where(entry)}: {exc}") from None
+
+
 def fetch(name: str, *, from_file: str | Path | None = None, start: float | None = None,
           out: str | Path | None = None, progress: Progress = null_progress,
-          overwrite: bool = False) -> FetchResult:
+          overwrite: bool = False, gps: bool = True) -> FetchResult:
     """Ingest manifest entry ``name`` (downloading it unless ``from_file``) with its manifest settings.
 
     ``start`` overrides the manifest's start offset; where the paper gives none
     and no ``start`` is passed, the clip starts at 0 s and a warning says so.
+    An entry's GPS track (``[gps]``) is attached unless ``gps`` is False.
     """
     entry = get_entry(name)
     warnings: list[str] = []
+    track = manifest_track(entry, progress) if gps and entry.gps is not None else None  # before any frame
     if from_file is not None:
         video = Path(from_file).expanduser()
         if not video.is_file():
@@ -109,4 +170,18 @@ def fetch(name: str, *, from_file: str | Path | None = None, start: float | None
     if len(seq) != entry.expected_frames:
         warnings.append(f"{len(seq)} frames ingested, the paper's Table II has {entry.expected_frames} "
                         "(a different cut or a shorter video)")
-    return FetchResult(sequence=seq, video=video, warnings=warnings)
+    frame_gps = None
+    if track is not None:
+        source = entry.gps.source if entry.gps.is_url else str(entry.gps.local_path())
+        try:
+            frame_gps = attach_gps(seq.root, track, offset_s=entry.gps.offset_s, accuracy_m=entry.gps.accuracy_m,
+                                   max_gap_s=DEFAULT_MAX_GAP_S if entry.gps.max_gap_s is None
+                                   else entry.gps.max_gap_s, source=source)
+        except InputError as exc:
+            raise InputError(entry.path, f"{_gps_where(entry)}: {exc} (the frames are ingested, without GPS)") \
+                from None
+        if len(frame_gps) < len(seq):
+            warnings.append(f"GPS for {len(frame_gps)} of {len(seq)} frames: the track does not cover the rest "
+                            f"(gps.offset_s {entry.gps.offset_s:g})")
+        seq = Sequence.load(seq.root, check="none")
+    return FetchResult(sequence=seq, video=video, warnings=warnings, gps=frame_gps, gps_track=track)

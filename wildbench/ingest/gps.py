@@ -332,9 +332,11 @@ def check_gps_options(offset_s: float, accuracy_m: float | None, max_gap_s: floa
 
 
 def attach_gps(sequence_root: str | Path, track: GpsTrack | str | Path, *, offset_s: float = 0.0,
-               accuracy_m: float | None = None, max_gap_s: float = DEFAULT_MAX_GAP_S) -> FrameGps:
+               accuracy_m: float | None = None, max_gap_s: float = DEFAULT_MAX_GAP_S,
+               source: str | None = None) -> FrameGps:
     """Write ``gps.csv`` and a copy of the track file (``gps_track.gpx|csv``) into the sequence folder and
-    record the track in its ``sequence.json`` (``extra.gps``).
+    record the track in its ``sequence.json`` (``extra.gps``; ``source``: where the track came from, when
+    not the file read, e.g. the URL it was downloaded from).
 
     InputError (and nothing written) when no frame falls within the track's time span.
     """
@@ -364,7 +366,8 @@ def attach_gps(sequence_root: str | Path, track: GpsTrack | str | Path, *, offse
     info_path = root / "sequence.json"
     data = json.loads(info_path.read_text())
     old = data.get("extra", {}).get("gps")
-    source = old.get("source") if isinstance(old, dict) and copy.samefile(track.path) else None
+    if source is None:
+        source = old.get("source") if isinstance(old, dict) and copy.samefile(track.path) else None
     data.setdefault("extra", {})["gps"] = gps_metadata(track, gps, offset_s=offset_s, max_gap_s=max_gap_s,
                                                        accuracy_m=accuracy_m, source=source)
     atomic_write_json(info_path, data)

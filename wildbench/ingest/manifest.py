@@ -7,6 +7,11 @@ frame count, and the paper's COLMAP / GLOMAP / own-method numbers);
 ``datasets_manifest/schema.json`` (JSON Schema) validates each entry.
 Values the paper does not give are the string ``"unknown"``.
 
+An entry may name a GPS track of its video (``[gps]``: ``source``, a ``.gpx``/``.csv`` file path, relative
+to the entry's file, or an ``http(s)://`` URL; optional ``format``, ``offset_s``, ``accuracy_m``,
+``max_gap_s``, ``note``: :class:`ManifestGps`).  ``wildbench datasets fetch`` applies it as
+``datasets ingest --gps`` does (:func:`wildbench.ingest.gps.attach_gps`).
+
 Manifest names are also dataset names (:func:`dataset_source`): they resolve
 to ``<cache>/sequences/<name>`` once ``wildbench datasets fetch NAME`` has
 ingested the video.
@@ -15,9 +20,11 @@ ingested the video.
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import tomllib
+from urllib.parse import urlparse
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -119,10 +126,86 @@ def check_consistency(data: dict[str, Any]) -> list[str]:
     match = re.search(r"[?&]t=(\d+)", data["source"]["url"])
     if (match is None) != (start == UNKNOWN) or (match and int(match.group(1)) != start):
         errors.append(f"source.start_s {start!r} disagrees with the URL {data['source']['url']}")
+    if "gps" in data:
+        errors += _check_gps(data["gps"])
+    return errors
+
+
+def is_url(source: str) -> bool:
+    return urlparse(source).scheme in ("http", "https")
+
+
+def gps_format(gps: dict[str, Any]) -> str | None:
+    """``gpx`` or ``csv``: a ``[gps]`` table's ``format``, else its source's suffix (None when neither says)."""
+    source = str(gps["source"])
+    suffix = Path(urlparse(source).path if is_url(source) else source).suffix.lower().lstrip(".")
+    return gps.get("format") or (suffix if suffix in GPS_FORMATS else None)
+
+
+def _check_gps(gps: dict[str, Any]) -> list[str]:
+    """What the schema cannot say of a ``[gps]`` table: finite numbers (TOML has nan and inf), a format."""
+    errors = []
+    for key in ("offset_s", "accuracy_m", "max_gap_s"):
+        if key in gps and not math.isfinite(gps[key]):
+            errors.append(f"gps.{key}: {gps[key]!r} is not a finite number")
+    source = str(gps["source"])
+    if urlparse(source).scheme and not is_url(source):
+        errors.append(f"gps.source: {source!r} is neither a file path nor an http(s):// URL")
+    elif is_url(source):
+        if gps_format(gps) is None:
+            errors.append(f"gps.source: the URL {source} does not end in .gpx or .csv; say which with "
+                          "gps.format = \"gpx\" or \"csv\"")
+    else:
+        suffix = Path(source).suffix.lower().lstrip(".")
+        if suffix not in GPS_FORMATS:
+            errors.append(f"gps.source: {source!r} is not a .gpx or .csv file")
+        elif gps.get("format", suffix) != suffix:
+            errors.append(f"gps.format {gps['format']!r} disagrees with the file {source!r}")
     return errors
 
 
 # -- entries ------------------------------------------------------------------
+#: Track formats a ``[gps]`` table may name (those :func:`wildbench.ingest.gps.read_track` reads).
+GPS_FORMATS = ("gpx", "csv")
+
+
+@dataclass(kw_only=True, frozen=True)
+class ManifestGps:
+    """An entry's ``[gps]`` table: where its video's GPS track is, and how to match it to the frames."""
+
+    #: As written in the entry: a file path (relative to the entry's file) or an http(s) URL.
+    source: str
+    format: str  # gpx or csv
+    #: ``--gps-offset``: track time of frame 0, seconds after the track's first fix.
+    offset_s: float = 0.0
+    #: ``--gps-accuracy``: the track's stated accuracy (metres), None when not stated.
+    accuracy_m: float | None = None
+    #: ``--gps-max-gap`` (None: the ingest default).
+    max_gap_s: float | None = None
+    note: str = ""
+    #: The entry's file, which a relative ``source`` is relative to.
+    entry_path: Path | None = None
+
+    @property
+    def is_url(self) -> bool:
+        return is_url(self.source)
+
+    def local_path(self) -> Path | None:
+        """The track file of a path ``source`` (None for a URL)."""
+        if self.is_url:
+            return None
+        path = Path(self.source).expanduser()
+        return path if path.is_absolute() or self.entry_path is None else self.entry_path.parent / path
+
+    def describe(self) -> str:
+        parts = [f"offset {self.offset_s:g} s"]
+        if self.accuracy_m is not None:
+            parts.append(f"accuracy {self.accuracy_m:g} m")
+        if self.max_gap_s is not None:
+            parts.append(f"max gap {self.max_gap_s:g} s")
+        return f"{self.source} ({self.format}; {', '.join(parts)})"
+
+
 @dataclass(kw_only=True, frozen=True)
 class ManifestEntry:
     """One real-video sequence of the manifest."""
@@ -143,6 +226,8 @@ class ManifestEntry:
     published: dict[str, Any]
     path: Path
     raw: dict[str, Any]
+    #: The ``[gps]`` table, None when the entry names no GPS track.
+    gps: ManifestGps | None = None
 
     @property
     def start_known(self) -> bool:
@@ -174,7 +259,17 @@ def _entry(path: Path, schema: dict[str, Any]) -> ManifestEntry:
                          drone=None if ex["drone"] == UNKNOWN else bool(ex["drone"]),
                          width=int(ex["width"]), height=int(ex["height"]),
                          expected_frames=int(ex["expected_frames"]), duration_s=float(ex["duration_s"]),
-                         published=data["published"], path=path, raw=data)
+                         published=data["published"], path=path, raw=data, gps=_gps(data.get("gps"), path))
+
+
+def _gps(table: dict[str, Any] | None, path: Path) -> ManifestGps | None:
+    if table is None:
+        return None
+    return ManifestGps(source=str(table["source"]), format=str(gps_format(table)),
+                       offset_s=float(table.get("offset_s", 0.0)),
+                       accuracy_m=None if table.get("accuracy_m") is None else float(table["accuracy_m"]),
+                       max_gap_s=None if table.get("max_gap_s") is None else float(table["max_gap_s"]),
+                       note=str(table.get("note", "")), entry_path=path)
 
 
 def load_schema(folder: Path | None = None) -> dict[str, Any]:
