@@ -15,7 +15,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from reports.columns import ACCURACY, PSNR, ROBUSTNESS, TIME_TOLERANCE
+from reports.columns import ACCURACY, GPS_COLUMNS, PSNR, ROBUSTNESS, TIME_TOLERANCE
 from reports.latex import accuracy_table, document, has_published, psnr_table, robustness_table
 from reports.load import CompareResults, load_compare
 from reports.provenance import collect_provenance, provenance_items
@@ -212,14 +212,28 @@ def collect(results: CompareResults, plots_dir: Path | None = None, progress: Pr
     return report
 
 
+def shows_gps(tables: list[SequenceTable]) -> bool:
+    """Whether any of ``tables`` has a GPS row (some run of its sequence was scored against a GPS track)."""
+    return any(column in t.cells for t in tables for column in GPS_COLUMNS)
+
+
+#: What the accuracy section says of its GPS rows, when it has any.
+GPS_NOTE = ("GPS rows: against the sequence's GPS track (local ENU metres), the largest model Sim(3)-aligned "
+            "to it on the frames with both; # GPS frames and the track's stated accuracy are not ranked")
+
+
 def _sections(report: Report):
-    """``(heading, tables with cells, metric specs)`` of every non-empty table section, in report order."""
-    for heading, tables, specs in (("Robustness (the paper's Table II)", report.robustness, ROBUSTNESS),
-                                   ("Accuracy against ground truth", report.accuracy, ACCURACY),
-                                   ("Rendering (PSNR proxy)", report.psnr, PSNR)):
+    """``(heading, tables with cells, metric specs, note)`` of every non-empty table section, in report order;
+    ``note`` (or "") says what the section's rows are measured against where the heading cannot."""
+    gps = shows_gps(report.accuracy)
+    for heading, tables, specs, note in (
+            ("Robustness (the paper's Table II)", report.robustness, ROBUSTNESS, ""),
+            ("Accuracy against ground truth" + (" and GPS" if gps else ""), report.accuracy, ACCURACY,
+             GPS_NOTE + "." if gps else ""),
+            ("Rendering (PSNR proxy)", report.psnr, PSNR, "")):
         shown = [t for t in tables if t.cells]
         if shown:
-            yield heading, shown, specs
+            yield heading, shown, specs, note
 
 
 def to_markdown(report: Report, image_links: bool = True) -> str:
@@ -229,8 +243,8 @@ def to_markdown(report: Report, image_links: bool = True) -> str:
         parts += ["", "## Provenance", ""]
         parts += [f"- **{html.escape(label, quote=False)}**: {html.escape(text, quote=False)}"
                   for label, text in report.provenance_items]
-    for heading, shown, specs in _sections(report):
-        parts += ["", f"## {heading}"]
+    for heading, shown, specs, note in _sections(report):
+        parts += ["", f"## {heading}"] + (["", note] if note else [])
         for table in shown:
             frames = f" ({table.n_frames} frames)" if table.n_frames else ""
             parts += ["", f"### {table.sequence}{frames}", "", markdown_table(table, specs)]
@@ -243,6 +257,12 @@ def to_markdown(report: Report, image_links: bool = True) -> str:
     return "\n".join(parts) + "\n"
 
 
+#: What the cell colours of the HTML tables mean, shown above the first table.
+COLOUR_KEY = ("<p class='key'>Cells: <span class='r1'>best</span><span class='r2'>second</span>"
+              "<span class='r3'>third</span><span class='ref'>reference, not ranked</span>"
+              "<span class='failed'>failed</span> (per sequence and metric; ties share a colour)</p>")
+
+
 def to_html(report: Report) -> str:
     """One self-contained HTML page: the Markdown tables rendered as HTML, images inlined as base64."""
     body = [f"<h1>{html.escape(report.title)}</h1>", "<h2>Methods</h2><ul>"]
@@ -253,8 +273,10 @@ def to_html(report: Report) -> str:
         body += [f"<li><b>{html.escape(label)}</b>: {html.escape(text)}</li>"
                  for label, text in report.provenance_items]
         body.append("</ul>")
-    for heading, shown, specs in _sections(report):
-        body.append(f"<h2>{html.escape(heading)}</h2>")
+    for n, (heading, shown, specs, note) in enumerate(_sections(report)):
+        body.append(f"<h2>{html.escape(heading)}</h2>" + (f"<p class='note'>{html.escape(note)}</p>" if note else ""))
+        if n == 0:
+            body.append(COLOUR_KEY)
         for table in shown:
             frames = f" ({table.n_frames} frames)" if table.n_frames else ""
             body.append(f"<h3>{html.escape(table.sequence + frames)}</h3><table><tr><th>Metric</th>"
@@ -290,7 +312,9 @@ def to_html(report: Report) -> str:
     body.append("<h2>Definitions</h2><ul>" + "".join(f"<li>{html.escape(d)}</li>" for d in report.definitions)
                 + "</ul>")
     style = ("body{font-family:sans-serif;max-width:1200px;margin:auto}table{border-collapse:collapse;margin:8px 0}"
-             "td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}td:first-child,td.reason{text-align:left}"
+             "td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}"
+             "td:first-child,th:first-child,td.reason{text-align:left}"
+             ".key span{display:inline-block;border:1px solid #ccc;padding:1px 8px;margin-right:6px}"
              ".r1{background:#8fd18f;font-weight:bold}.r2{background:#b8f0c8}.r3{background:#fff3a0}"
              ".failed{color:#999}.ref{font-style:italic;background:#f0f0f0}"
              "img{max-width:100%}pre{white-space:pre-wrap;margin:0;text-align:left}")
@@ -306,7 +330,9 @@ def _caption_notes(tables: list[SequenceTable], time: bool = False) -> str:
         notes.append("published numbers from the paper in italics")
     references = sorted(set().union(*(t.references for t in tables)) & set(tables[0].methods)) if tables else []
     if references:
-        notes.append(", ".join(references) + " (reference) reads the ground truth and is not ranked")
+        notes.append(", ".join(references) + (" (reference) reads the ground truth and is not ranked"
+                                               if len(references) == 1 else
+                                               " (references) read the ground truth and are not ranked"))
     if time:
         notes.append(f"times within noise share a colour (seed ranges overlap, or within {TIME_TOLERANCE:.0%} "
                      "with one seed); Time Average over the sequences each method succeeded on")
@@ -320,7 +346,7 @@ def to_latex(report: Report) -> str:
                                                                 + (f"; {notes}" if notes else "") + ").")]
     accuracy = [t for t in report.accuracy if t.cells]
     if accuracy:
-        notes = _caption_notes(accuracy)
+        notes = "; ".join(n for n in (_caption_notes(accuracy), GPS_NOTE if shows_gps(accuracy) else "") if n)
         bodies.append(accuracy_table(accuracy, ACCURACY, caption="Accuracy against ground truth (Sim(3)-aligned; "
                                                                    "AUC and completeness: higher is better"
                                                                    + (f"; {notes}" if notes else "") + ")."))

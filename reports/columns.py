@@ -28,6 +28,9 @@ class MetricSpec:
     #: (min..max) overlap, or, where either has a single seed, when they differ by at most this fraction
     #: of the larger one. None: every distinct value (as displayed) ranks.
     noise_tolerance: float | None = None
+    #: Whether the metric is ranked at all (False for what describes the input rather than the method, such as
+    #: the GPS track's stated accuracy).
+    ranked: bool = True
 
 
 #: Relative tolerance within which single-seed timings tie (machine load alone moves them by several percent).
@@ -44,6 +47,17 @@ ROBUSTNESS = (
     MetricSpec(column="wall_s", label="Time (min)", better="lower", fmt="{:.2f}", scale=1 / 60,
                noise_tolerance=TIME_TOLERANCE),
 )
+#: Against the sequence's GPS track (sequences without one have no value, so these rows are not shown):
+#: the ATE after the Sim(3) alignment onto the track's ENU positions, the frames it used, and the track's
+#: stated accuracy (the floor a perfect model reaches), which describes the track, not the method.
+GPS = (
+    MetricSpec(column="gps_ate_m", label="GPS ATE (m)", better="lower", fmt="{:.2f}", group="accuracy"),
+    MetricSpec(column="gps_ate_pct", label="GPS ATE (% path)", better="lower", fmt="{:.2f}", group="accuracy"),
+    MetricSpec(column="gps_frames", label="# GPS frames", better="higher", group="accuracy", ranked=False),
+    MetricSpec(column="gps_accuracy_m", label="GPS accuracy (m)", better="lower", fmt="{:.1f}", group="accuracy",
+               ranked=False),
+)
+GPS_COLUMNS = tuple(spec.column for spec in GPS)
 ACCURACY = (
     MetricSpec(column="completeness", label="Completeness", better="higher", fmt="{:.3f}", group="accuracy"),
     MetricSpec(column="ate_rmse", label="ATE RMSE (m)", better="lower", fmt="{:.4f}", group="accuracy"),
@@ -57,6 +71,7 @@ ACCURACY = (
     MetricSpec(column="auc_10deg", label="AUC@10° (%)", better="higher", fmt="{:.1f}", group="accuracy"),
     MetricSpec(column="n_rotation_jumps", label="# Rotation jumps", better="lower", group="accuracy"),
     MetricSpec(column="focal_error_pct", label="Focal error (%)", better="lower", fmt="{:.2f}", group="accuracy"),
+    *GPS,
 )
 PSNR = (
     MetricSpec(column="psnr_proxy_avg", label="Avg", better="higher", fmt="{:.2f}", group="psnr", rank_published=False),

@@ -9,13 +9,23 @@ coloured.  A "Time Average" row closes the robustness table; it leaves out
 references.
 
 Packages: only ``xcolor`` and ``booktabs`` (TeX Live's latex-recommended
-collection; Debian/Ubuntu ``texlive-latex-recommended``) and ``colortbl``
-and ``geometry`` (latex-base; ``texlive-latex-base``); no ``multirow`` or
-``arydshln``.  :data:`PACKAGES` lists them and :func:`document` writes them
-in a comment at the top of the file.
+collection; Debian/Ubuntu ``texlive-latex-recommended``) and ``colortbl``,
+``graphicx`` and ``geometry`` (latex-base; ``texlive-latex-base``); no
+``multirow`` or ``arydshln``.  :data:`PACKAGES` lists them and
+:func:`document` writes them in a comment at the top of the file.
+
+Layout for a page: method headings break before their input tag and
+``(reference)``/``(published)`` (a one-column ``tabular`` in the heading
+cell); a table wider than the text is scaled down to its width (the
+``wbfit`` environment of :data:`MACROS`, never scaled up); and a metric
+table of many sequences is split into floats of at most :data:`MAX_ROWS`
+metric rows (whole sequences; the first float keeps the label, the others
+are captioned "(continued)", the Time Average closes the last).
 """
 
 from __future__ import annotations
+
+import re
 
 import numpy as np
 
@@ -27,6 +37,7 @@ PACKAGES = {
     "xcolor": "latex-recommended (texlive-latex-recommended); options dvipsnames,table",
     "booktabs": "latex-recommended (texlive-latex-recommended)",
     "colortbl": "latex-base (texlive-latex-base); loaded by xcolor's table option",
+    "graphicx": "latex-base (texlive-latex-base); \\resizebox of the wbfit environment",
     "geometry": "latex-base (texlive-latex-base); only for this standalone document",
 }
 MACROS = r"""\colorlet{colorFst}{Green!40}
@@ -34,12 +45,22 @@ MACROS = r"""\colorlet{colorFst}{Green!40}
 \colorlet{colorTrd}{Yellow!40}
 \newcommand{\fs}{\cellcolor{colorFst}\bfseries}
 \newcommand{\nd}{\cellcolor{colorSnd}}
-\newcommand{\rd}{\cellcolor{colorTrd}}"""
+\newcommand{\rd}{\cellcolor{colorTrd}}
+\newsavebox{\wbbox}
+\newenvironment{wbfit}{\begin{lrbox}{\wbbox}}{\end{lrbox}%
+  \ifdim\wd\wbbox>\linewidth\resizebox{\linewidth}{!}{\usebox{\wbbox}}\else\usebox{\wbbox}\fi}"""
 PREAMBLE = r"""\documentclass{article}
 \usepackage[dvipsnames,table]{xcolor}
 \usepackage{booktabs}
+\usepackage{graphicx}
 \usepackage[margin=1.5cm,landscape]{geometry}
+\makeatletter
+\setlength{\@fptop}{0pt}
+\makeatother
 """ + MACROS + "\n\\begin{document}\n"
+#: Most metric rows in one float of the standalone document: a landscape page of 10 pt type holds about 36
+#: with the caption and headings; longer tables continue in the next float, whole sequences at a time.
+MAX_ROWS = 32
 RANK_MACRO = {1: r"\fs ", 2: r"\nd ", 3: r"\rd "}
 _SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{",
             "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "°": r"$^{\circ}$",
@@ -73,9 +94,40 @@ def has_published(tables: list[SequenceTable]) -> bool:
     return any(c.published and c.mean is not None for t in tables for row in t.cells.values() for c in row.values())
 
 
+def heading(text: str) -> str:
+    """A column heading, broken before its input tag and ``(reference)``/``(published)`` so that long labels
+    (``wildslam+simulated-depth [simulated depth]``) do not widen their column."""
+    parts = [escape(p) for p in re.split(r" (?=[\[(])", text) if p]
+    if len(parts) <= 1:
+        return escape(text)
+    return r"\begin{tabular}[b]{@{}c@{}}" + r"\\{}".join(parts) + r"\end{tabular}"
+
+
 def _header(tables: list[SequenceTable], methods: list[str]) -> str:
     """Method headings in plain type (italics mark published values only)."""
-    return " & ".join(escape(tables[0].header(m)) for m in methods)
+    return " & ".join(heading(tables[0].header(m)) for m in methods)
+
+
+def _floats(blocks: list[list[str]], head: list[str], tail: list[str], caption: str, label: str,
+            environment: str, rule: str) -> str:
+    """``blocks`` (each sequence's rows) in floats of at most :data:`MAX_ROWS` rows, sequences kept whole;
+    ``head`` opens each tabular, ``tail`` (e.g. the Time Average) closes the last, ``rule`` separates
+    sequences."""
+    chunks: list[list[list[str]]] = [[]]
+    for block in blocks:
+        if chunks[-1] and sum(map(len, chunks[-1])) + len(block) > MAX_ROWS:
+            chunks.append([])
+        chunks[-1].append(block)
+    short = escape(caption.split(" (")[0].rstrip("."))
+    out = []
+    for k, chunk in enumerate(chunks):
+        body = [line for i, block in enumerate(chunk) for line in ([rule] if i else []) + block]
+        last = k == len(chunks) - 1
+        out += [rf"\begin{{{environment}}}", r"\centering",
+                rf"\caption{{{escape(caption)}}}" if k == 0 else rf"\caption{{{short} (continued).}}",
+                r"\begin{wbfit}", *head, *body, *(tail if last else []), r"\bottomrule", r"\end{tabular}",
+                r"\end{wbfit}", *([rf"\label{{{label}}}"] if k == 0 else []), rf"\end{{{environment}}}"]
+    return "\n".join(out)
 
 
 def metric_table(tables: list[SequenceTable], specs: tuple[MetricSpec, ...], caption: str, label: str,
@@ -85,24 +137,25 @@ def metric_table(tables: list[SequenceTable], specs: tuple[MetricSpec, ...], cap
     tables = [t for t in tables if any(s.column in t.cells for s in specs)]
     methods = tables[0].methods if tables else []
     n_cols = 3 + len(methods)
-    lines = [r"\begin{table*}", r"\centering", rf"\caption{{{escape(caption)}}}",
-             r"\begin{tabular}[t]{lll" + "c" * len(methods) + "}", r"\toprule",
-             r"\textbf{Sequence} & \textbf{\#frames} & \textbf{Metrics} & " + _header(tables, methods) + r" \\",
-             r"\midrule"]
+    head = [r"\begin{tabular}[t]{lll" + "c" * len(methods) + "}", r"\toprule",
+            r"\textbf{Sequence} & \textbf{\#frames} & \textbf{Metrics} & " + _header(tables, methods) + r" \\",
+            r"\midrule"]
+    blocks: list[list[str]] = []
     time_means: dict[str, list[float]] = {m: [] for m in methods}
-    for k, table in enumerate(tables):
+    for table in tables:
         rows = [spec for spec in specs if spec.column in table.cells]
+        block = []
         for i, spec in enumerate(rows):
             frames = table.n_frames if table.n_frames is not None else "--"
-            head = f"{escape(table.sequence)} & {frames}" if i == 0 else " & "
+            first = f"{escape(table.sequence)} & {frames}" if i == 0 else " & "
             cells = [_cell(table.cells[spec.column].get(m), spec) for m in methods]
-            lines.append(f"{head} & {escape(spec.label)} & " + " & ".join(cells) + r" \\")
+            block.append(f"{first} & {escape(spec.label)} & " + " & ".join(cells) + r" \\")
+        blocks.append(block)
         for m in methods:
             cell = table.cells.get("wall_s", {}).get(m)
             if cell is not None and not cell.failed and cell.mean is not None:
                 time_means[m].append(cell.mean)
-        if k < len(tables) - 1:
-            lines.append(rf"\cmidrule(lr){{1-{n_cols}}}")
+    lines: list[str] = []
     time_spec = next((s for s in specs if s.column == "wall_s"), None)
     if time_average and time_spec is not None and tables:
         lines.append(r"\midrule")
@@ -114,8 +167,7 @@ def metric_table(tables: list[SequenceTable], specs: tuple[MetricSpec, ...], cap
         cells = [(RANK_MACRO.get(ranks.get(m, 0), "") + time_spec.fmt.format(averages[m].mean * time_spec.scale))
                  if m in averages else "--" for m in methods]
         lines.append(r"\textbf{Time Average} (min) & & & " + " & ".join(cells) + r" \\")
-    lines += [r"\bottomrule", r"\end{tabular}", rf"\label{{{label}}}", r"\end{table*}"]
-    return "\n".join(lines)
+    return _floats(blocks, head, lines, caption, label, "table*", rf"\cmidrule(lr){{1-{n_cols}}}")
 
 
 def robustness_table(tables: list[SequenceTable], specs: tuple[MetricSpec, ...], caption: str,
@@ -135,19 +187,18 @@ def psnr_table(tables: list[SequenceTable], specs: tuple[MetricSpec, ...], capti
     """The paper's PSNR table (Table IV): Avg/min/max rows per sequence, one column per method."""
     tables = [t for t in tables if any(s.column in t.cells for s in specs)]
     methods = tables[0].methods if tables else []
-    lines = [r"\begin{table}", r"\centering", rf"\caption{{{escape(caption)}}}",
-             r"\begin{tabular}[t]{l" + "c" * (len(methods) + 1) + "}", r"\toprule",
-             r"\textbf{Sequence} & & " + _header(tables, methods) + r" \\", r"\midrule"]
-    for k, table in enumerate(tables):
+    head = [r"\begin{tabular}[t]{l" + "c" * (len(methods) + 1) + "}", r"\toprule",
+            r"\textbf{Sequence} & & " + _header(tables, methods) + r" \\", r"\midrule"]
+    blocks = []
+    for table in tables:
         rows = [spec for spec in specs if spec.column in table.cells]
+        block = []
         for i, spec in enumerate(rows):
-            head = escape(table.sequence) if i == 0 else ""
+            first = escape(table.sequence) if i == 0 else ""
             cells = [_cell(table.cells[spec.column].get(m), spec) for m in methods]
-            lines.append(f"{head} & {escape(spec.label)} & " + " & ".join(cells) + r" \\")
-        if k < len(tables) - 1:
-            lines.append(rf"\cmidrule(lr){{1-{len(methods) + 2}}}")
-    lines += [r"\bottomrule", r"\end{tabular}", rf"\label{{{label}}}", r"\end{table}"]
-    return "\n".join(lines)
+            block.append(f"{first} & {escape(spec.label)} & " + " & ".join(cells) + r" \\")
+        blocks.append(block)
+    return _floats(blocks, head, [], caption, label, "table", rf"\cmidrule(lr){{1-{len(methods) + 2}}}")
 
 
 def comment(lines: list[str]) -> str:
@@ -159,7 +210,8 @@ def packages_comment() -> str:
     return comment(["Packages this file needs (nothing from texlive-latex-extra: no multirow, no arydshln):"]
                    + [f"  {name}: {where}" for name, where in PACKAGES.items()]
                    + ["To use a table in a paper: \\usepackage[dvipsnames,table]{xcolor} and \\usepackage{booktabs}",
-                      "in its preamble, with the \\colorlet/\\newcommand lines below, then copy the table."])
+                      "and \\usepackage{graphicx} in its preamble, with the \\colorlet/\\newcommand/\\newsavebox/",
+                      "\\newenvironment lines below, then copy the table."])
 
 
 def document(*bodies: str, header: list[str] | None = None) -> str:

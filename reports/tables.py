@@ -246,8 +246,8 @@ def build_tables(runs: pd.DataFrame, specs: tuple[MetricSpec, ...], methods: lis
                 row[name] = Cell(mean=value, n_ok=1 if value is not None else 0, n_runs=1 if value is not None else 0,
                                  published=True)
             # rank what the reader sees: values rounded as displayed, so equal-looking cells tie
-            rankable = {m: c for m, c in row.items() if not c.failed and c.mean is not None and m not in references
-                        and (spec.rank_published or not c.published)}
+            rankable = {m: c for m, c in row.items() if spec.ranked and not c.failed and c.mean is not None
+                        and m not in references and (spec.rank_published or not c.published)}
             shown = {m: float(spec.fmt.format(c.mean * spec.scale)) for m, c in rankable.items()}
             if spec.noise_tolerance is not None:
                 ranks = noise_ranks(rankable, spec.better, spec.noise_tolerance, shown)

@@ -69,33 +69,117 @@ def test_latex_layout_and_colours():
     assert r"\multirow" not in tex and r"\hdashline" not in tex
 
 
-def test_latex_compiles(tmp_path):
-    """The whole tables.tex (provenance comment, robustness, accuracy and PSNR tables, failed and published
-    cells) compiles with pdflatex and the packages of texlive-latex-recommended."""
+def _pdflatex(folder, name: str, tex: str):
+    """Compile ``tex`` as ``folder/name.tex``; the PDF's path (the log's tail in the assertion otherwise)."""
+    (folder / f"{name}.tex").write_text(tex)
+    proc = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", f"{name}.tex"], cwd=folder,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-2000:]
+    return folder / f"{name}.pdf"
+
+
+#: Long method labels, as suites name ablations: side by side they are wider than a landscape page.
+WIDE_METHODS = ("oracle", "colmap", "glomap", "wildslam", "wildslam+simulated-depth", "wildslam+no-masks",
+                "wildslam+no-depth-prior", "wildslam+no-loop-closure", "wildslam+no-backward-pass")
+
+
+@pytest.fixture(scope="module")
+def compiled_report(tmp_path_factory):
+    """The whole tables.tex of a report (provenance comment, robustness, accuracy with GPS rows and PSNR tables,
+    failed and published cells, nine long method labels over eight sequences) compiled with pdflatex."""
     if shutil.which("pdflatex") is None:
         pytest.skip("pdflatex is not installed (apt-get install texlive-latex-recommended to run this check)")
     from reports.build import collect, to_latex
     from reports.load import CompareResults
 
+    folder = tmp_path_factory.mktemp("latex")
+    rng = np.random.default_rng(0)
+    rows = [{"sequence": f"sequence_{k}", "method": m, "method_name": "oracle" if m == "oracle" else "x", "seed": seed,
+             "status": "ok", "error": None, "n_frames": 2700, "n_registered": int(rng.integers(1000, 2700)),
+             "n_models": int(rng.integers(1, 4)), "n_breaks": int(rng.integers(0, 9)), "n_outliers": 0,
+             "wall_s": float(rng.uniform(60, 6000)), "ate_rmse": float(rng.uniform(0.1, 3)), "auc_1deg": 50.0,
+             "scale_drift_pct": 1.5, "psnr_proxy_avg": 20.0, "gps_ate_m": float(rng.uniform(2, 30)),
+             "gps_ate_pct": 1.0, "gps_frames": 2000, "gps_accuracy_m": 5.0,
+             "input": "simulated-depth" if "simulated" in m else "monocular"}
+            for k in range(8) for m in WIDE_METHODS for seed in (0, 1)]
+    runs = pd.DataFrame(rows)
+    runs.loc[(runs.sequence == "sequence_1") & (runs.method == "colmap") & (runs.seed == 1), ["status", "error"]] = \
+        ["timeout", "run exceeded the wall-time limit"]
+    report = collect(CompareResults(root=folder, runs=runs))
+    report.robustness = build_tables(runs, ROBUSTNESS, published={"sequence_0": {"colmap": {"n_registered": 90.0}}})
+    tex = to_latex(report)
+    assert r"\label{tab:psnr}" in tex and r"\label{tab:accuracy}" in tex and "GPS ATE (m)" in tex
+    return _pdflatex(folder, "t", tex), tex
+
+
+def test_latex_compiles(compiled_report, tmp_path):
+    pdf, tex = compiled_report
+    assert pdf.stat().st_size > 1000
+    log = pdf.with_suffix(".log").read_text(errors="replace")
+    assert "Overfull \\hbox" not in log and "Float too large" not in log  # every table fits its page
+    # long tables continue in further floats, whole sequences at a time; the label stays on the first
+    assert tex.count(r"\label{tab:overall_res}") == 1 and r"\caption{Reconstruction results (continued).}" in tex
+    assert r"\begin{tabular}[b]{@{}c@{}}wildslam+simulated-depth\\{}[simulated depth]\end{tabular}" in tex
+    tex = document(robustness_table(build_tables(_runs(), ROBUSTNESS), ROBUSTNESS, caption="Results & more"))
+    assert _pdflatex(tmp_path, "u", tex).is_file()
+
+
+def _ink(image) -> np.ndarray:
+    """Whether each pixel of an RGB image is drawn on (not near-white)."""
+    return np.asarray(image.convert("L")) < 235
+
+
+def test_latex_page_one_renders_inside_its_margins(compiled_report, tmp_path):
+    """Page 1 of tables.tex as a PNG (pdftoppm): not blank, the rank colours shown, nothing in the side margins."""
+    if shutil.which("pdftoppm") is None:
+        pytest.skip("pdftoppm is not installed (apt-get install poppler-utils to render page 1 to PNG)")
+    from PIL import Image
+
+    pdf, _ = compiled_report
+    proc = subprocess.run(["pdftoppm", "-png", "-r", "60", "-f", "1", "-l", "1", "-singlefile", str(pdf),
+                           str(tmp_path / "page1")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    image = Image.open(tmp_path / "page1.png").convert("RGB")
+    width, height = image.size
+    assert (width, height) == (660, 510)  # landscape letter at 60 dpi
+    ink = _ink(image)
+    assert 0.03 < ink.mean() < 0.6  # a table, not a blank or a black page
+    pixels = np.asarray(image).reshape(-1, 3).astype(int)
+    green = np.abs(pixels - (153, 218, 161)).max(axis=1) < 25  # \fs: Green!40
+    assert green.mean() > 0.002
+    margin = int(1.5 / 2.54 * 60) - 3  # geometry's 1.5 cm, less antialiasing
+    assert not ink[:, :margin].any() and not ink[:, width - margin:].any()
+
+
+def test_html_report_screenshot_is_not_blank(tmp_path):
+    """The single-file HTML page as headless chromium renders it: a page of text and coloured tables."""
+    browser = next((shutil.which(b) for b in ("chromium", "chromium-browser", "google-chrome") if shutil.which(b)),
+                   None)
+    if browser is None:
+        pytest.skip("no headless browser (apt-get install chromium to screenshot the HTML report)")
+    from PIL import Image
+
+    from reports.build import collect, to_html
+    from reports.load import CompareResults
+
     runs = _runs(seeds=(0, 1))
     runs["method_name"] = runs["method"].map({"A": "oracle", "B": "colmap", "C": "wildslam"})
-    runs["auc_1deg"], runs["scale_drift_pct"], runs["psnr_proxy_avg"] = 50.0, 1.5, 20.0
-    runs.loc[(runs.sequence == "s2") & (runs.method == "C") & (runs.seed == 1), ["status", "error"]] = \
-        ["timeout", "run exceeded the wall-time limit"]
-    report = collect(CompareResults(root=tmp_path, runs=runs))
-    report.robustness = build_tables(runs, ROBUSTNESS, published={"s1": {"colmap": {"n_registered": 90.0}}})
-    tex = to_latex(report)
-    assert r"\label{tab:psnr}" in tex and r"\label{tab:accuracy}" in tex
-    (tmp_path / "t.tex").write_text(tex)
-    proc = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "t.tex"], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stdout[-2000:]
-    assert (tmp_path / "t.pdf").stat().st_size > 1000
-    tex = document(robustness_table(build_tables(_runs(), ROBUSTNESS), ROBUSTNESS, caption="Results & more"))
-    (tmp_path / "u.tex").write_text(tex)
-    proc = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "u.tex"], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stdout[-2000:]
+    runs.loc[(runs.sequence == "s2") & (runs.method == "C"), ["status", "error"]] = ["oom", "MemoryError"]
+    page = tmp_path / "report.html"
+    page.write_text(to_html(collect(CompareResults(root=tmp_path, runs=runs))))
+    shot = tmp_path / "shot.png"
+    proc = subprocess.run([browser, "--headless", "--disable-gpu", "--no-sandbox", "--hide-scrollbars",
+                           f"--user-data-dir={tmp_path / 'profile'}", f"--screenshot={shot}", "--window-size=1400,2000",
+                           page.as_uri()], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and shot.is_file(), proc.stderr[-2000:]
+    image = Image.open(shot).convert("RGB")
+    assert image.size == (1400, 2000) and shot.stat().st_size > 20_000
+    ink = _ink(image)
+    assert 0.01 < ink.mean() < 0.6
+    rows = np.nonzero(ink.any(axis=1))[0]
+    assert rows.max() - rows.min() > 500  # headings, lists and tables down the page, not one line
+    pixels = np.asarray(image).reshape(-1, 3).astype(int)
+    assert (np.abs(pixels - (0x8F, 0xD1, 0x8F)).max(axis=1) < 12).mean() > 0.001  # the best cells' green
 
 
 def test_input_condition_is_shown_beside_labels_that_are_not_monocular(tmp_path):
@@ -115,7 +199,9 @@ def test_input_condition_is_shown_beside_labels_that_are_not_monocular(tmp_path)
     assert set(report.methods) == {"A", "B [RGB-D]", "C [simulated depth]"}
     assert "depth=file" in report.methods["B [RGB-D]"] and "depth=oracle" in report.methods["C [simulated depth]"]
     assert "B [RGB-D]" in to_markdown(report) and "<th>B [RGB-D]</th>" in to_html(report)
-    assert r"& B [RGB-D] &" in to_latex(report) and r"\textit{A}" not in to_latex(report)
+    # LaTeX breaks the heading before the tag, so that it does not widen its column
+    assert r"& \begin{tabular}[b]{@{}c@{}}B\\{}[RGB-D]\end{tabular} &" in to_latex(report)
+    assert r"\textit{A}" not in to_latex(report)
     legacy = _runs()  # a results table written before the input column: no tags
     assert build_tables(legacy, ROBUSTNESS)[0].header("B") == "B"
 

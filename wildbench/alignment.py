@@ -31,6 +31,11 @@ class Similarity:
         """Transform camera-to-world poses: rotations ``R @ R_c2w``, centres ``s R C + t``."""
         return np.einsum("ij,njk->nik", self.R, np.asarray(R_c2w, dtype=np.float64)), self.apply_points(C)
 
+    def inverse(self) -> "Similarity":
+        """``y -> R^T (y - t) / s``: the transform undoing this one."""
+        R_inv = np.asarray(self.R, dtype=np.float64).T
+        return Similarity(R=R_inv, t=-(R_inv @ np.asarray(self.t, dtype=np.float64)) / self.s, s=1.0 / self.s)
+
     def matrix(self) -> np.ndarray:
         """The 4x4 Sim(3) matrix ``[[s R, t], [0, 1]]`` (evo's ``alignment_transformation_sim3``)."""
         T = np.eye(4)
