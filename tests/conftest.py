@@ -14,8 +14,11 @@ SHARED = Path(os.environ.get("WILDBENCH_SHARED", REPO.parent / "shared"))
 
 @pytest.fixture(autouse=True)
 def _isolated_cache(tmp_path_factory, monkeypatch):
-    """Each test session uses its own dataset cache, never the user's."""
+    """Each test session uses its own dataset cache and an empty Hugging Face cache, never the user's, and no
+    test calls the model hub (HF_HUB_OFFLINE=1: nothing waits on the network)."""
     monkeypatch.setenv("WILDBENCH_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setenv("HF_HUB_CACHE", str(tmp_path_factory.getbasetemp() / "hf_hub"))
 
 
 @pytest.fixture(scope="session")

@@ -17,7 +17,8 @@ Providers, by the name of config key ``depth=``:
   16-bit PNG scaled by ``png_scale`` (7-Scenes: millimetres, 0.001; 65535 and
   0 = invalid).
 - ``learned``: Depth Anything V2 (or any ``AutoModelForDepthEstimation``) read
-  through ``transformers`` from a local folder (:class:`LearnedDepth`).
+  through ``transformers`` from a local folder or a Hugging Face hub id
+  (:class:`LearnedDepth`, :mod:`.models`), its predictions cached per sequence (:mod:`.cache`).
 
 Errors: a missing, unreadable or wrong-size file raises
 :class:`~reconstructors.priors.errors.PriorFileError` naming the file; a frame
@@ -31,7 +32,7 @@ from __future__ import annotations
 import warnings
 from abc import ABC, abstractmethod
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 
@@ -39,10 +40,29 @@ from reconstructors.priors.errors import FrameSkippedWarning, FrameUnusable, Pri
 from wildbench.errors import ConfigError, InputError
 from wildbench.sequence import Intrinsics, Sequence
 
+if TYPE_CHECKING:
+    from reconstructors.priors.cache import PredictionCache
+
 #: Oracle corruption that resembles a learned monocular model's error (the synthetic default):
 #: 10% smooth multiplicative noise, 5% per-frame scale jitter, 2% holes, and a global scale
 #: 25% off (an unknown scale: the BA's per-frame alignment must absorb it).
 ORACLE_LEARNED_LIKE: dict[str, float] = {"noise": 0.10, "scale_jitter": 0.05, "holes": 0.02, "scale_error": 0.25}
+
+
+#: The file that ``wildbench models import-depth`` (:mod:`.external`) writes into a depth folder it fills:
+#: where the maps came from, so a run records a model's depth as ``learned-depth``, not as a sensor's.
+DEPTH_SOURCE_FILE = "depth_source.json"
+
+
+def depth_folder_source(folder: str | Path) -> dict[str, Any] | None:
+    """The :data:`DEPTH_SOURCE_FILE` record of a depth folder, or None when it has none (or it is unreadable)."""
+    import json
+
+    try:
+        data = json.loads((Path(folder) / DEPTH_SOURCE_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
 
 
 def clip_outliers(depth: np.ndarray, factor: float) -> np.ndarray:
@@ -150,6 +170,11 @@ class OracleDepth(DepthProvider):
         super().__init__(sequence, **kw)
         if not sequence.has("depth"):
             raise InputError(sequence.root / "depth", "depth=oracle needs the sequence's depth/ ground truth")
+        source = depth_folder_source(sequence.root / "depth")
+        if source is not None and source.get("kind") == "learned":
+            what = source.get("predictor") or "imported"
+            raise InputError(sequence.root / "depth", f"holds a model's predictions ({what}), not ground truth: "
+                             "use depth=file, not depth=oracle")
         if noise < 0 or scale_jitter < 0:
             raise ConfigError(f"depth noise and scale_jitter must be >= 0, got {noise}, {scale_jitter}")
         if scale_error <= -1:
@@ -224,13 +249,22 @@ class FileDepth(DepthProvider):
                                  frame=index)
         return d
 
+    @property
+    def source(self) -> dict[str, Any] | None:
+        """The folder's :data:`DEPTH_SOURCE_FILE` record (maps imported from a model), or None."""
+        return depth_folder_source(self.folder or self.sequence.root / "depth")
+
     def describe(self) -> dict[str, Any]:
-        return {**super().describe(), "folder": str(self.folder or self.sequence.root / "depth"),
-                "pattern": self.pattern}
+        out = {**super().describe(), "folder": str(self.folder or self.sequence.root / "depth"),
+               "pattern": self.pattern}
+        if self.source is not None:
+            out["source"] = self.source
+        return out
 
 
 class LearnedDepth(DepthProvider):
-    """``depth=learned``: Depth Anything V2 (``AutoModelForDepthEstimation``) from a local folder.
+    """``depth=learned``: Depth Anything V2 (``AutoModelForDepthEstimation``) from a local folder or a
+    Hugging Face hub id (``org/name[@revision]``, resolved through the hub cache: :mod:`.models`).
 
     ``kind`` says what the model predicts (``auto`` reads the config's
     ``depth_estimation_type``, Depth Anything's own field, default relative):
@@ -250,17 +284,23 @@ class LearnedDepth(DepthProvider):
 
     Without a ``preprocessor_config.json`` the image is resized to
     ``input_size`` (518) on its longer side, a multiple of 14, ImageNet-normalised.
+
+    ``cache`` (``on``, ``off``/None, a folder, or a :class:`~.cache.PredictionCache`) keeps the model's
+    prediction of each frame, at the model's resolution, for later runs (:mod:`.cache`); a frame read
+    from it gives exactly the depth a fresh prediction gives.
     """
 
     name = "learned"
 
     def __init__(self, sequence: Sequence, *, model: str | Path, kind: Literal["auto", "relative", "metric"] = "auto",
                  input_size: int = 518, min_disparity: float = 0.01, reference_focal: float | None = None,
-                 device: str = "cpu", **kw: Any):
+                 device: str = "cpu", cache: "str | Path | PredictionCache | None" = None, **kw: Any):
         super().__init__(sequence, **kw)
         from reconstructors.priors.masks import load_local_model
+        from reconstructors.priors.models import resolve_model
 
-        self.model_path = Path(model)
+        self.source = resolve_model(model, "depth_model")
+        self.model_path = self.source.path
         self.model, self.processor = load_local_model(self.model_path, "AutoModelForDepthEstimation")
         self.device = device
         self.model.to(device)
@@ -271,23 +311,62 @@ class LearnedDepth(DepthProvider):
             raise ConfigError(f"depth kind {kind!r} is not one of auto, relative, metric")
         self.kind, self.input_size = kind, int(input_size)
         self.min_disparity, self.reference_focal = float(min_disparity), reference_focal
+        self.cache = self._make_cache(cache)
 
-    def predict(self, image: np.ndarray) -> np.ndarray:
-        """The model's raw output at image resolution (H, W) float32."""
+    def _make_cache(self, cache: "str | Path | PredictionCache | None") -> "PredictionCache | None":
+        from reconstructors.priors.cache import PredictionCache, make_cache
+
+        if cache is None or isinstance(cache, PredictionCache):
+            return cache
+        return make_cache(str(cache), self.sequence, "depth", self.cache_fields())
+
+    def cache_fields(self) -> dict[str, Any]:
+        """What the stored prediction depends on (the cache key, :mod:`.cache`)."""
+        import torch
+        import transformers
+
+        return {"stored": "predicted_depth at the model's resolution, float32", "model": self.source.key,
+                "model_id": self.source.spec.repo_id or str(self.model_path), "commit": self.source.commit,
+                "input_size": None if self.processor is not None else self.input_size,
+                "processor": type(self.processor).__name__ if self.processor is not None else None,
+                "device": str(self.device), "transformers": transformers.__version__, "torch": torch.__version__}
+
+    def infer(self, image: np.ndarray) -> np.ndarray:
+        """The model's raw output at its own resolution (h, w) float32 (what the cache stores)."""
         import torch
 
         from reconstructors.priors.masks import preprocess
 
-        H, W = image.shape[:2]
         x = preprocess(image, self.processor, self.input_size, 14).to(self.device)
         with torch.inference_mode():
             pred = self.model(pixel_values=x).predicted_depth
-            pred = torch.nn.functional.interpolate(pred[:, None], size=(H, W), mode="bilinear", align_corners=False)
-        return pred[0, 0].cpu().numpy().astype(np.float32)
+        return pred[0].float().cpu().numpy()
+
+    @staticmethod
+    def upsample(raw: np.ndarray, height: int, width: int) -> np.ndarray:
+        """A raw (h, w) prediction bilinearly resized to (height, width), float32."""
+        import torch
+
+        with torch.inference_mode():
+            pred = torch.nn.functional.interpolate(torch.from_numpy(np.ascontiguousarray(raw))[None, None],
+                                                   size=(height, width), mode="bilinear", align_corners=False)
+        return pred[0, 0].numpy().astype(np.float32)
+
+    def predict(self, image: np.ndarray) -> np.ndarray:
+        """The model's raw output at image resolution (H, W) float32 (never cached)."""
+        H, W = image.shape[:2]
+        return self.upsample(self.infer(image), H, W)
+
+    def prediction(self, index: int, image: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`predict` of frame ``index``, from the cache when it has it."""
+        if self.cache is None:
+            return self.predict(self.sequence.read_image(index) if image is None else image)
+        raw = self.cache.get(index, lambda: self.infer(self.sequence.read_image(index) if image is None else image),
+                             check=lambda a: a.ndim == 2 and a.dtype == np.float32 and min(a.shape) > 0)
+        return self.upsample(raw, self.sequence.height, self.sequence.width)
 
     def _depth(self, index: int, intrinsics: Intrinsics | None, image: np.ndarray | None) -> np.ndarray:
-        image = self.sequence.read_image(index) if image is None else image
-        pred = self.predict(image)
+        pred = self.prediction(index, image)
         if self.kind == "metric":
             if self.reference_focal:
                 camera = intrinsics or self.sequence.intrinsics
@@ -304,7 +383,9 @@ class LearnedDepth(DepthProvider):
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "model": str(self.model_path), "kind": self.kind,
-                "input_size": self.input_size, "reference_focal": self.reference_focal}
+                "input_size": self.input_size, "reference_focal": self.reference_focal,
+                "model_source": self.source.record(),
+                "cache": self.cache.stats if self.cache is not None else {"enabled": False}}
 
 
 DEPTH_PROVIDERS: dict[str, type[DepthProvider]] = {"oracle": OracleDepth, "file": FileDepth, "learned": LearnedDepth}
@@ -316,7 +397,7 @@ def make_depth_provider(name: str, sequence: Sequence, **options: Any) -> DepthP
     ``options``: ``outlier_factor`` for all; ``noise``, ``scale_error``,
     ``scale_jitter``, ``holes``, ``noise_cells``, ``seed`` (oracle); ``folder``,
     ``pattern``, ``png_scale``, ``png_invalid`` (file); ``model``, ``kind``,
-    ``input_size``, ``min_disparity``, ``reference_focal``, ``device`` (learned).
+    ``input_size``, ``min_disparity``, ``reference_focal``, ``device``, ``cache`` (learned).
     """
     if name == "off":
         return None

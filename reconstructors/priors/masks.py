@@ -14,7 +14,8 @@ constraints (sky) are masked.  Providers, by the name of config key ``mask=``:
   (:func:`segment_sky`).  It cannot find vehicles or animals.
 - ``learned``: a semantic segmentation model (SegFormer-style logits or
   Mask2Former/MaskFormer queries) read through ``transformers`` from a local
-  folder, with an id -> class mapping taken from the model's ``id2label``
+  folder or a Hugging Face hub id (:mod:`.models`; predictions cached per
+  sequence, :mod:`.cache`), with an id -> class mapping taken from the model's ``id2label``
   through :data:`LABEL_SYNONYMS` or given explicitly.
 
 Every provider can dilate the masked area by ``dilate`` pixels, and raises
@@ -28,7 +29,7 @@ from __future__ import annotations
 import warnings
 from abc import ABC, abstractmethod
 from pathlib import Path
-from typing import Any, Callable, ClassVar, Iterable
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, Iterable
 
 import numpy as np
 
@@ -36,6 +37,9 @@ from reconstructors.priors.errors import FrameSkippedWarning, FrameUnusable, Pri
 from wildbench.errors import ConfigError, InputError
 from wildbench.labels import DEFAULT_MASKED_CLASSES, LABEL_IDS
 from wildbench.sequence import Sequence
+
+if TYPE_CHECKING:
+    from reconstructors.priors.cache import PredictionCache
 
 #: Alternative spellings accepted in ``classes=`` (config) for :mod:`wildbench.labels` names.
 CLASS_ALIASES: dict[str, str] = {"person": "pedestrian", "people": "pedestrian", "pedestrians": "pedestrian",
@@ -456,8 +460,7 @@ def load_local_model(folder: str | Path, auto_class: str) -> tuple[Any, Any | No
     """A ``transformers`` model (and its image processor, when the folder has one) from a local folder only."""
     folder = Path(folder)
     if not (folder / "config.json").is_file():
-        raise InputError(folder, "not a local transformers model folder (no config.json); "
-                                 "weights are never downloaded")
+        raise InputError(folder, "not a local transformers model folder (no config.json)")
     import transformers
 
     try:
@@ -487,7 +490,8 @@ def preprocess(image: np.ndarray, processor: Any | None, size: int, multiple: in
 
 
 class LearnedMasks(MaskProvider):
-    """``mask=learned``: a semantic segmentation model from a local ``transformers`` folder (``model=``).
+    """``mask=learned``: a semantic segmentation model (``model=``) from a local ``transformers`` folder or a
+    Hugging Face hub id (``org/name[@revision]``, resolved through the hub cache: :mod:`.models`).
 
     Semantic-logit models (SegFormer, UperNet, DPT, BEiT, MobileViT:
     ``AutoModelForSemanticSegmentation``) are argmaxed after bilinear
@@ -497,14 +501,21 @@ class LearnedMasks(MaskProvider):
     (model id -> wildbench class name) overrides the mapping from the model's
     ``id2label``.  Without a ``preprocessor_config.json`` the image is resized
     to ``input_size`` on its longer side (a multiple of 32) and ImageNet-normalised.
+
+    ``cache`` (``on``, ``off``/None, a folder, or a :class:`~.cache.PredictionCache`) keeps the model's
+    class per pixel of each frame for later runs (:mod:`.cache`); the classes masked are applied after it.
     """
 
     name = "learned"
 
     def __init__(self, sequence: Sequence, *, model: str | Path, classes: str | Iterable[str] | None = None,
-                 id2class: dict[int, str] | None = None, input_size: int = 512, device: str = "cpu", **kw: Any):
+                 id2class: dict[int, str] | None = None, input_size: int = 512, device: str = "cpu",
+                 cache: "str | Path | PredictionCache | None" = None, **kw: Any):
         super().__init__(sequence, **kw)
-        self.model_path = Path(model)
+        from reconstructors.priors.models import resolve_model
+
+        self.source = resolve_model(model, "mask_model")
+        self.model_path = self.source.path
         self.classes = parse_classes(classes)
         self.model, self.processor = load_local_model(self.model_path, "AutoModelForSemanticSegmentation"
                                                       if not self._is_universal(self.model_path)
@@ -521,6 +532,25 @@ class LearnedMasks(MaskProvider):
             raise ConfigError(f"mask=learned: no class of {self.model_path} maps to {', '.join(self.classes)}; "
                               f"give id2class (model labels: {list(self.model.config.id2label.values())[:20]})")
         self._masked_ids = np.array(sorted(self.id2class), dtype=np.int64)
+        self.cache = self._make_cache(cache)
+
+    def _make_cache(self, cache: "str | Path | PredictionCache | None") -> "PredictionCache | None":
+        from reconstructors.priors.cache import PredictionCache, make_cache
+
+        if cache is None or isinstance(cache, PredictionCache):
+            return cache
+        return make_cache(str(cache), self.sequence, "mask", self.cache_fields(), compress=True)
+
+    def cache_fields(self) -> dict[str, Any]:
+        """What the stored labels depend on (the cache key, :mod:`.cache`)."""
+        import torch
+        import transformers
+
+        return {"stored": "model class id per pixel at image resolution", "model": self.source.key,
+                "model_id": self.source.spec.repo_id or str(self.model_path), "commit": self.source.commit,
+                "input_size": None if self.processor is not None else self.input_size,
+                "processor": type(self.processor).__name__ if self.processor is not None else None,
+                "device": str(self.device), "transformers": transformers.__version__, "torch": torch.__version__}
 
     @staticmethod
     def _is_universal(folder: Path) -> bool:
@@ -549,12 +579,25 @@ class LearnedMasks(MaskProvider):
             logits = torch.nn.functional.interpolate(logits, size=(H, W), mode="bilinear", align_corners=False)
         return logits.argmax(1)[0].cpu().numpy().astype(np.int64)
 
+    def labels(self, index: int, image: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`predict_labels` of frame ``index``, from the cache when it has it."""
+        if self.cache is None:
+            return self.predict_labels(self._image(index, image))
+        n = len(self.model.config.id2label)
+        dtype = np.uint8 if n <= 256 else np.uint16 if n <= 65536 else np.int64
+        H, W = self.sequence.height, self.sequence.width
+        labels = self.cache.get(index, lambda: self.predict_labels(self._image(index, image)).astype(dtype),
+                                check=lambda a: a.shape == (H, W) and a.dtype == dtype)
+        return labels.astype(np.int64)
+
     def _keep(self, index: int, image: np.ndarray | None) -> np.ndarray:
-        return ~np.isin(self.predict_labels(self._image(index, image)), self._masked_ids)
+        return ~np.isin(self.labels(index, image), self._masked_ids)
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "model": str(self.model_path), "classes": list(self.classes),
-                "id2class": {str(k): v for k, v in self.id2class.items()}, "input_size": self.input_size}
+                "id2class": {str(k): v for k, v in self.id2class.items()}, "input_size": self.input_size,
+                "model_source": self.source.record(),
+                "cache": self.cache.stats if self.cache is not None else {"enabled": False}}
 
 
 MASK_PROVIDERS: dict[str, type[MaskProvider]] = {
@@ -567,7 +610,7 @@ def make_mask_provider(name: str, sequence: Sequence, **options: Any) -> MaskPro
     ``options`` go to the provider: ``dilate``, ``min_keep_fraction`` for all;
     ``classes`` (oracle, learned); ``folder`` (file); ``people``, ``sky``,
     ``min_person_height``, ``min_weight``, ``box_pad`` (classical); ``model``,
-    ``id2class``, ``input_size``, ``device`` (learned).
+    ``id2class``, ``input_size``, ``device``, ``cache`` (learned).
     """
     if name not in MASK_PROVIDERS:
         raise ConfigError(f"mask={name!r} is not one of {', '.join(MASK_PROVIDERS)}")

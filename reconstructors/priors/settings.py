@@ -28,7 +28,17 @@ The record's ``input`` names the input condition of the run, for tables and
 reports (:data:`INPUT_CONDITIONS`): ``monocular`` (images only, masks from
 any provider), ``rgbd`` (``depth=file``: a depth sensor), ``simulated-depth``
 (``depth=oracle``: a simulated learned prior from ground truth) or
-``learned-depth`` (``depth=learned``: a depth model run on the images).
+``learned-depth`` (``depth=learned``: a depth model run on the images, or
+``depth=file`` on a folder that ``wildbench models import-depth`` filled with a
+model's predictions).
+
+``depth_model=`` and ``mask_model=`` take a local model folder or a Hugging
+Face hub id ``org/name[@revision]`` (:mod:`reconstructors.priors.models`); a
+hub model must be in the hub cache or fetchable when the config is made, else
+the config is refused (CLI exit 2) with the ``wildbench models pull`` command
+that fetches it.  The record holds the model's commit and the SHA-256 of its
+files.  ``prior_cache`` keeps the learned models' predictions per sequence
+for later runs and seeds (:mod:`reconstructors.priors.cache`).
 """
 
 from __future__ import annotations
@@ -64,7 +74,9 @@ class PriorSettings:
         "mask=classical: run the people detector on every n-th frame; a frame between masks the union of the "
         "boxes of the detection frames around it (default 1 = every frame)"))
     mask_folder: str = field(default="", metadata=_h("mask=file: folder of PNGs (default: the sequence's masks/)"))
-    mask_model: str = field(default="", metadata=_h("mask=learned: local transformers segmentation model folder"))
+    mask_model: str = field(default="", metadata=_h(
+        "mask=learned: a local transformers segmentation model folder, or a Hugging Face hub id org/name[@revision] "
+        "(SegFormer, Mask2Former; known presets and their pinned revisions: wildbench models list)"))
     depth: Literal["auto", "off", "oracle", "file", "learned"] = field(default="auto", metadata=_h(
         "depth prior: auto (= off, on every sequence: what a real video would have), off, oracle (ground truth "
         "corrupted like a learned model; recorded as input simulated-depth), file (the sequence's depth/, e.g. "
@@ -77,7 +89,13 @@ class PriorSettings:
         "oracle: per-frame log-scale std (unset = 0.05)"))
     depth_holes: float | None = field(default=None, metadata=_h("oracle: fraction of pixels unknown (unset = 0.02)"))
     depth_folder: str = field(default="", metadata=_h("depth=file: folder of depth files (default: depth/)"))
-    depth_model: str = field(default="", metadata=_h("depth=learned: local Depth Anything model folder"))
+    depth_model: str = field(default="", metadata=_h(
+        "depth=learned: a local Depth Anything model folder, or a Hugging Face hub id org/name[@revision] (known "
+        "presets and their pinned revisions: wildbench models list; offline, a model must be in the hub cache: "
+        "wildbench models pull ID)"))
+    prior_cache: str = field(default="on", metadata=_h(
+        "learned depth and masks: keep each frame's prediction for later runs and seeds: on (<wildbench cache>/"
+        "priors/<sequence>/, the cache being $WILDBENCH_CACHE or ~/.cache/wildbench), off, or a folder"))
     calib: Literal["auto", "sequence"] = field(default="auto", metadata=_h(
         "intrinsics: auto (self-calibration from the images, paper Sec. III-A) or sequence (sequence.json)"))
     intrinsics: str = field(default="", metadata=_h(
@@ -86,14 +104,23 @@ class PriorSettings:
 
 
     def check_priors(self) -> None:
-        """Raise ValueError for settings that cannot work on any sequence (a config's ``__post_init__`` calls
-        this, so a bad value exits before any run)."""
+        """Raise ValueError (or ConfigError) for settings that cannot work on any sequence (a config's
+        ``__post_init__`` calls this, so a bad value exits before any run): a learned model that is not a
+        model folder, nor in the Hugging Face cache, nor fetchable now (:func:`~.models.check_models`)."""
         if self.mask == "learned" and not self.mask_model:
-            raise ValueError("mask=learned needs mask_model=<local model folder>")
+            raise ValueError("mask=learned needs mask_model=<local model folder or hub id>")
         if self.depth == "learned" and not self.depth_model:
-            raise ValueError("depth=learned needs depth_model=<local model folder>")
+            raise ValueError("depth=learned needs depth_model=<local model folder or hub id>")
         if self.mask_detect_every < 1:
             raise ValueError(f"mask_detect_every={self.mask_detect_every} must be >= 1")
+        if not self.prior_cache.strip():
+            raise ValueError("prior_cache must be on, off or a folder")
+        # a model that is neither a folder nor cached nor fetchable stops here, before any work: one line
+        # (ModelUnavailable, a ConfigError) naming the command that fetches it
+        from reconstructors.priors.models import check_models
+
+        check_models({**({"depth_model": self.depth_model} if self.depth == "learned" else {}),
+                      **({"mask_model": self.mask_model} if self.mask == "learned" else {})})
 
 
 @dataclass(kw_only=True)
@@ -128,8 +155,9 @@ def resolve_priors(sequence: Sequence, settings: PriorSettings, *, seed: int = 0
         mask_options["folder"] = settings.mask_folder
     if mask == "learned":
         if not settings.mask_model:
-            raise ConfigError("mask=learned needs mask_model=<local model folder>")
+            raise ConfigError("mask=learned needs mask_model=<local model folder or hub id>")
         mask_options["model"] = settings.mask_model
+        mask_options["cache"] = settings.prior_cache
     mask_provider = make_mask_provider(mask, sequence, **mask_options)
 
     depth = AUTO_DEPTH if settings.depth == "auto" else settings.depth
@@ -143,11 +171,15 @@ def resolve_priors(sequence: Sequence, settings: PriorSettings, *, seed: int = 0
         depth_options["folder"] = settings.depth_folder
     elif depth == "learned":
         if not settings.depth_model:
-            raise ConfigError("depth=learned needs depth_model=<local model folder>")
+            raise ConfigError("depth=learned needs depth_model=<local model folder or hub id>")
         depth_options["model"] = settings.depth_model
+        depth_options["cache"] = settings.prior_cache
     depth_provider = make_depth_provider(depth, sequence, **depth_options)
 
-    record = {"synthetic": synthetic, "input": INPUT_CONDITIONS[depth], "mask": mask_provider.describe(),
+    condition = INPUT_CONDITIONS[depth]
+    if depth == "file" and (getattr(depth_provider, "source", None) or {}).get("kind") == "learned":
+        condition = INPUT_CONDITIONS["learned"]  # a model's maps imported into a folder, not a sensor's
+    record = {"synthetic": synthetic, "input": condition, "mask": mask_provider.describe(),
               "depth": depth_provider.describe() if depth_provider is not None else {"depth": "off"},
               "calib": settings.calib, "requested": {"mask": settings.mask, "depth": settings.depth}}
     return Priors(mask=mask_provider, depth=depth_provider, record=record)

@@ -29,6 +29,7 @@ COMMANDS = {
     "ate": "wildbench.cli.metrics_cmd",
     "rpe": "wildbench.cli.metrics_cmd",
     "export": "wildbench.cli.export_cmd",
+    "models": "wildbench.cli.models_cmd",
 }
 
 
