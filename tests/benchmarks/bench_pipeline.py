@@ -15,7 +15,6 @@ and ``colmap`` (self-calibrated, no masks).  ``WILDBENCH_BENCH_METHODS=wildslam,
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
