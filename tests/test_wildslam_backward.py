@@ -154,8 +154,9 @@ def test_the_outcome_does_not_depend_on_the_input_size(tmp_path):
 
 
 def test_the_self_calibration_model_starts_a_pan_that_two_view_cannot(pan_then_walk, tmp_path):
+    # depth_hold=off: the SfM start alone (the hold on this pan: test_depth_hold_keeps_the_scale_of_a_pan_...)
     proc = run_cli("run", "wildslam", str(pan_then_walk), "--out", str(tmp_path / "sfm"), "--set", "refine=off",
-                   "--set", "calib=images", "--set", "backward=off")
+                   "--set", "calib=images", "--set", "backward=off", "--set", "depth_hold=off")
     assert proc.returncode == 0, proc.stderr
     details = json.loads((tmp_path / "sfm" / "result.json").read_text())["details"]
     (start,) = details["init"]

@@ -52,7 +52,9 @@ def tour_off_focal(request, tmp_path_factory):
     info["intrinsics"]["params"] = params
     meta.write_text(json.dumps(info))
     seq = Sequence.load(root)
-    out = WildSlamReconstructor(WildSlamConfig(calib="sequence", refine="off")).reconstruct(
+    # the free-depth VO: with depth_hold=on the held turn frames keep the too-small rotations the long focal
+    # gives, and refine=ba then brings the focal error only from 8.0 to 7.2 % (docs/results.md)
+    out = WildSlamReconstructor(WildSlamConfig(calib="sequence", refine="off", depth_hold="off")).reconstruct(
         seq, tmp_path_factory.mktemp("slam"), 0, null_progress)
     return seq, true_focal, out
 

@@ -121,7 +121,9 @@ def test_refinement_keeps_the_pure_rotation_frames(render, tmp_path):
     step = np.r_[np.inf, np.linalg.norm(np.diff(C, axis=0), axis=1)]
     print(f"unverified frames {unverified}: {details['unverified_support']}")
     assert unverified and np.all(step[unverified] < 0.05)  # all of them inside a turn in place
-    assert all(s["pnp_inliers"] < RefineConfig().min_observations for s in details["unverified_support"].values())
+    # neither a PnP pose with enough inliers nor one that keeps to the path: nothing refutes them
+    assert all(s["pnp_inliers"] < RefineConfig().min_observations or "pnp_off_path" in s
+               for s in details["unverified_support"].values())
 
 
 @pytest.mark.slow

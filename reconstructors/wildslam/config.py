@@ -190,13 +190,14 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "the prior constrains the shape of a frame's depths, not their scale; false (default): alpha_i frozen "
         "when the frame is added, as in the paper, so the prior also holds the scale through turns"))
     # low-parallax depth hold (rotation-dominant motion: turns in place, pans)
-    depth_hold: Literal["on", "off"] = field(default="off", metadata=_h(
-        "on: a patch without a depth prior whose observations are all explained by rotation alone "
+    depth_hold: Literal["on", "off"] = field(default="on", metadata=_h(
+        "on (default): a patch without a depth prior whose observations are all explained by rotation alone "
         "(within depth_hold_px of where it would be at infinite depth) keeps a common inverse depth in the BA, "
-        "the median over the window's patches that do show parallax, instead of drifting to any depth; the "
-        "camera centre and the model's scale then hold through a turn in place or a pan, and each patch's depth "
-        "is estimated once its parallax appears; a frame that a rotation alone explains keeps the previous "
-        "keyframe's centre.  off (default): every depth and centre is free (DPVO)"))
+        "the median over the window's patches that do show parallax (the self-calibration model's scene depth "
+        "with an SfM start), instead of drifting to any depth; the camera centre and the model's scale then hold "
+        "through a turn in place or a pan, and each patch's depth is estimated once its parallax appears; a "
+        "frame that a rotation alone explains keeps the previous keyframe's centre.  off: every depth and "
+        "centre is free (DPVO)"))
     depth_hold_px: float = field(default=1.5, metadata=_h(
         "a patch is held while every observation lies within this many working-size pixels of its "
         "infinite-depth position (default 1.5)"))
