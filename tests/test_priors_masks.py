@@ -322,19 +322,11 @@ def test_boxes_to_keep_and_patch_sampling():
 def tiny_segformer(tmp_path_factory) -> Path:
     """A tiny randomly initialised SegFormer saved to a local folder (no download)."""
     import torch
-    from transformers import SegformerConfig, SegformerForSemanticSegmentation
+
+    from tests.hub_mirror import save_tiny_segformer
 
     torch.set_num_threads(1)
-    torch.manual_seed(0)
-    labels = {0: "road", 1: "sky", 2: "person", 3: "car", 4: "building"}
-    config = SegformerConfig(num_channels=3, num_encoder_blocks=2, depths=[1, 1], sr_ratios=[2, 1],
-                             hidden_sizes=[8, 16], patch_sizes=[7, 3], strides=[4, 2], num_attention_heads=[1, 1],
-                             mlp_ratios=[2, 2], decoder_hidden_size=16, num_labels=5, id2label=labels,
-                             label2id={v: k for k, v in labels.items()})
-    model = SegformerForSemanticSegmentation(config)
-    folder = tmp_path_factory.mktemp("segformer") / "tiny-segformer"
-    model.save_pretrained(folder)
-    return folder
+    return save_tiny_segformer(tmp_path_factory.mktemp("segformer") / "tiny-segformer", keep_all=False)
 
 
 def test_learned_masks_follow_the_model(street, tiny_segformer):
