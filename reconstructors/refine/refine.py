@@ -592,8 +592,7 @@ def _resect_weak(rec, database: Path, cfg: RefineConfig, index_of: dict[str, int
             old = image.cam_from_world()
             new = support.pnp_pose
             rec.frame(image.frame_id).set_cam_from_world(image.camera_id, new)
-            dR = new.rotation.matrix() @ old.rotation.matrix().T
-            angle = float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1.0, 1.0))))
+            angle = float(np.degrees(rotation_angle(new.rotation.matrix() @ old.rotation.matrix().T)[0]))
             moved = float(np.linalg.norm(np.asarray(new.inverse().translation) - np.asarray(old.inverse().translation)))
             info["resected"].append({"frame": frame, "correspondences": support.correspondences,
                                      "inliers": support.pnp_inliers, "pose_inliers_before": support.pose_inliers,
