@@ -107,3 +107,49 @@ def test_se3_from_sim3_scales_depths():
     x_c_sim = S.apply(x_w)
     x_c_rigid = np.einsum("nij,nj->ni", R, x_w) + t
     np.testing.assert_allclose(x_c_rigid, x_c_sim * depth_scale[:, None], atol=1e-9)
+
+
+def _yaw(deg: float) -> np.ndarray:
+    return Rotation.from_euler("y", deg, degrees=True).as_matrix()  # about the camera's down axis
+
+
+def test_a_one_sided_edge_fixes_a_walk_scale_drift_through_the_turn_centre():
+    """Walk 1 (x), a 90 degree turn in place, walk 2 (z) that the VO made 1.5x too long, another turn in place:
+    an edge from a walk-1 frame to the last turn's centre, in walk 1's units, with no scale information,
+    brings that centre (and walk 2) back; the same edge measuring s = 1 with full scale information cannot."""
+    world_R = {0: np.eye(3), 1: _yaw(90), 2: _yaw(180)}
+    true_c, vo_c, heading = [], [], []
+    for k in range(4):  # walk 1 along +x
+        true_c.append([k, 0, 0]); vo_c.append([k, 0, 0]); heading.append(0)
+    for _ in range(2):  # turn in place at (3, 0, 0)
+        true_c.append([3, 0, 0]); vo_c.append([3, 0, 0]); heading.append(1)
+    for k in range(1, 4):  # walk 2 along +z, 1.5x too long in the VO
+        true_c.append([3, 0, k]); vo_c.append([3, 0, 1.5 * k]); heading.append(1)
+    for _ in range(2):  # turn in place at (3, 0, 3)
+        true_c.append([3, 0, 3]); vo_c.append([3, 0, 4.5]); heading.append(2)
+    R = np.stack([world_R[h].T for h in heading])  # world-to-camera
+    def poses(c):
+        c = np.asarray(c, float)
+        return sim3.Sim3.from_se3(R, -np.einsum("nij,nj->ni", R, c))
+    truth, vo = poses(true_c), poses(vo_c)
+    n, held, observed = len(R), len(R) - 1, 1
+    odometry = odometry_edges(vo)
+    measured = relative(truth, np.array([observed]), np.array([held]))  # in walk 1's (true) units, s = 1
+    centre = lambda S, k: S[k].inverse().t[0]  # noqa: E731
+
+    def solve(scale_information: float):
+        info = np.eye(7)[None].copy()
+        info[0, 6, 6] = scale_information
+        loop = PoseGraph(i=[observed], j=[held], measurement=measured, information=info * 100, is_loop=[True])
+        return optimize(vo, PoseGraph.concat([odometry, loop]), fixed=[0]).poses
+
+    one_sided, scaled = solve(1e-6), solve(100.0)
+    error = lambda S: np.linalg.norm(centre(S, held) - centre(truth, held))  # noqa: E731
+    assert np.linalg.norm(centre(vo, held) - centre(truth, held)) == pytest.approx(1.5)
+    assert error(one_sided) < 0.05 and error(scaled) < 0.05
+    # the held turn's depths are walk 2's, 1.5x too large: the one-sided edge lets them shrink with walk 2
+    # (s = 1.5 scales its camera-frame points by 1 / 1.5), so the next walk goes on at the right scale; an edge
+    # claiming s = 1 pins them to walk 1's frame, where they were never measured
+    assert one_sided.s[held] == pytest.approx(1.5, rel=0.05)
+    assert scaled.s[held] < 1.1
+    assert abs(np.log(one_sided.s[observed])) < 0.01 and n == 11
