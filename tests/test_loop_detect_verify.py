@@ -8,7 +8,6 @@ from reconstructors.loop.verify import (
     VerifyConfig,
     dense_depth_lookup,
     keypoint_depth_lookup,
-    relative_pose_pnp,
     relative_sim3,
     sift_features,
 )
@@ -78,25 +77,6 @@ def test_relative_sim3_recovers_pose_and_scale(tiny_sequence_dir):
     assert abs(S.s[0] * scale_b - 1.0) < 0.02
     np.testing.assert_allclose(S.R[0], R_ab[0], atol=0.02)
     np.testing.assert_allclose(S.t[0], t_ab[0], atol=0.05 * np.linalg.norm(t_ab[0]) + 0.01)
-
-
-def test_one_sided_verification_poses_a_frame_without_depth_in_the_other_frames_units(tiny_sequence_dir):
-    """Only B's depths are known (A turned in place): PnP gives A's rigid pose in B's units, whatever B's scale."""
-    seq = Sequence.load(tiny_sequence_dir)
-    gt = seq.groundtruth()
-    a, b = 6, 10
-    scale_b = 2.5
-    result = relative_pose_pnp(seq.read_image(a, gray=True), seq.read_image(b, gray=True),
-                               dense_depth_lookup(seq.read_depth(b) * scale_b), seq.intrinsics.K())
-    assert result.accepted, result.reason
-    R_ab, t_ab = compose(gt.R[a], gt.t[a], *invert(gt.R[b], gt.t[b]))
-    S = result.a_from_b
-    assert S.s[0] == 1.0
-    np.testing.assert_allclose(S.R[0], R_ab[0], atol=0.02)
-    np.testing.assert_allclose(S.t[0], scale_b * t_ab[0], atol=0.05 * np.linalg.norm(scale_b * t_ab[0]) + 0.01)
-    noise = np.random.default_rng(0).integers(0, 255, size=(seq.height, seq.width), dtype=np.uint8)
-    assert not relative_pose_pnp(noise, seq.read_image(b, gray=True), dense_depth_lookup(seq.read_depth(b)),
-                                 seq.intrinsics.K()).accepted
 
 
 def test_unrelated_frames_are_not_verified(tiny_sequence_dir):

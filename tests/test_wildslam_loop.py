@@ -108,24 +108,17 @@ def test_forced_candidate_between_neighbours_is_no_revisit(tiny_sequence_dir):
 
 
 def test_a_rotation_dominant_frame_cannot_measure_a_loop_scale():
-    """A frame whose centre the VO held (a turn in place) has patch depths no parallax ever observed: a pair of
-    two such frames is refused, and a pair with one is refused with loop_one_sided=off."""
+    """A frame whose centre the VO held (a turn in place) has patch depths no parallax ever observed."""
     from types import SimpleNamespace
 
     from reconstructors.loop.detect import LoopCandidate
     from reconstructors.wildslam.graph import PatchGraph
     from reconstructors.wildslam.loops import LoopCloser
 
-    def close(held: list[int], one_sided: str) -> dict:
-        g = PatchGraph(n_frames=12, n_patches=4, patch_size=3, appearance_size=7, K=np.eye(3), width=64, height=48)
-        g.centre_held[held] = True
-        g.is_keyframe[[3, 7]] = True
-        cfg = WildSlamConfig(depth_hold="on", loop_one_sided=one_sided)
-        closer = LoopCloser(SimpleNamespace(cfg=cfg, graph=g, initialized=True), seed=0)
-        closer._stored = {3: None, 7: None}  # never read: the pair is refused before verification
-        closer._close(LoopCandidate(query_frame=7, match_frame=3, score=0.5, support=((7, 3),)))
-        assert closer.accepted == [] and len(closer.rejected) == 1
-        return closer.rejected[0]
-
-    assert "both frames of the pair are rotation-dominant" in close([3, 7], "on")["reason"]
-    assert "rotation-dominant" in close([7], "off")["reason"]
+    g = PatchGraph(n_frames=12, n_patches=4, patch_size=3, appearance_size=7, K=np.eye(3), width=64, height=48)
+    g.centre_held[7] = True
+    g.is_keyframe[[3, 7]] = True
+    closer = LoopCloser(SimpleNamespace(cfg=WildSlamConfig(depth_hold="on"), graph=g, initialized=True), seed=0)
+    closer._stored = {3: None, 7: None}  # never read: the pair is refused before verification
+    closer._close(LoopCandidate(query_frame=7, match_frame=3, score=0.5, support=((7, 3),)))
+    assert closer.accepted == [] and "rotation-dominant" in closer.rejected[-1]["reason"]

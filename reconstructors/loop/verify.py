@@ -14,9 +14,6 @@
 5. accepted when at least ``min_inliers`` (25) and a fraction ``min_inlier_ratio`` (0.3) of the lifted
    matches are (reprojection) inliers.
 
-When only one frame's depths were observed (the other turned in place), :func:`relative_pose_pnp` poses the
-other frame by PnP on the observed frame's points: a rigid relative pose, without a scale.
-
 ``docs/results.md`` has the measurements behind the defaults.
 """
 
@@ -174,58 +171,6 @@ def refine_by_reprojection(Xb: np.ndarray, pa: np.ndarray, za: np.ndarray, K: np
             ratio = ratio2
     s = float(np.median(ratio))
     return Sim3(s=[s], R=R[None], t=(s * tp)[None]), inliers
-
-
-def robust_pnp(X: np.ndarray, x: np.ndarray, K: np.ndarray, max_error: float, iterations: int = 200
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """Camera pose ``(R, t)`` (``x ~ K (R X + t)``) of 3D points ``X`` (N, 3) seen at pixels ``x`` (N, 2):
-    EPnP in RANSAC at ``max_error`` pixels, then Levenberg-Marquardt on the inliers.  Returns the pose and the
-    inlier indices, or None when RANSAC finds no pose (fewer than 6 points, or no consensus)."""
-    import cv2
-
-    if len(X) < 6:
-        return None
-    X, x = X.astype(np.float64), x.astype(np.float64)
-    ok, rvec, tvec, inliers = cv2.solvePnPRansac(X, x, K.astype(np.float64), None, iterationsCount=iterations,
-                                                 reprojectionError=max_error, confidence=0.999,
-                                                 flags=cv2.SOLVEPNP_EPNP)
-    if not ok or inliers is None or len(inliers) < 6:
-        return None
-    idx = inliers.ravel()
-    rvec, tvec = cv2.solvePnPRefineLM(X[idx], x[idx], K.astype(np.float64), None, rvec, tvec)
-    return cv2.Rodrigues(rvec)[0], tvec.ravel(), idx
-
-
-def relative_pose_pnp(gray_a: np.ndarray | Features, gray_b: np.ndarray | Features, depth_b: DepthLookup,
-                      K: np.ndarray, config: VerifyConfig | None = None) -> LoopVerification:
-    """Verify a loop between frames A and B when only B's depths were observed, and estimate ``A_from_B``.
-
-    B's matches are lifted to 3D and A is posed by :func:`robust_pnp` on them (inliers at ``max_reprojection``
-    px, accepted with ``min_inliers`` and ``min_inlier_ratio`` of the lifted matches).  The result is the rigid
-    pose of A in B's units (``s = 1``): A's own scale is not measured.
-    """
-    config = config or VerifyConfig()
-    fa = gray_a if isinstance(gray_a, Features) else Features.from_gray(gray_a, config)
-    fb = gray_b if isinstance(gray_b, Features) else Features.from_gray(gray_b, config)
-    pa, pb = match_features(fa, fb, config)
-    n_matches = len(pa)
-    if n_matches < config.min_matches:
-        return LoopVerification(accepted=False, reason=f"only {n_matches} feature matches", n_matches=n_matches)
-    zb = depth_b(pb)
-    lifted = np.isfinite(zb) & (zb > 0)
-    n_lifted = int(lifted.sum())
-    if n_lifted < config.min_matches:
-        return LoopVerification(accepted=False, reason=f"only {n_lifted} matches with depth in the observed frame",
-                                n_matches=n_matches, n_lifted=n_lifted)
-    pose = robust_pnp(backproject(pb[lifted], zb[lifted], K), pa[lifted], K, config.max_reprojection)
-    n_inliers = 0 if pose is None else len(pose[2])
-    reason = f"{n_inliers}/{n_lifted} PnP inliers"
-    if pose is None or n_inliers < config.min_inliers or n_inliers < config.min_inlier_ratio * n_lifted:
-        return LoopVerification(accepted=False, reason=reason, n_matches=n_matches, n_lifted=n_lifted,
-                                n_inliers=n_inliers)
-    R, t, _ = pose
-    return LoopVerification(accepted=True, reason=reason, a_from_b=Sim3(s=[1.0], R=R[None], t=t[None]),
-                            n_matches=n_matches, n_lifted=n_lifted, n_inliers=n_inliers)
 
 
 def backproject(pixels: np.ndarray, depth: np.ndarray, K: np.ndarray) -> np.ndarray:

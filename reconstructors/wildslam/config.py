@@ -246,10 +246,6 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "reject a verified loop that moves the query camera, against the VO, by more than this fraction of the "
         "path the VO travelled since the matched keyframe (default 0.25; guards against repeated geometry that "
         "verifies at the wrong place)"))
-    loop_one_sided: Literal["on", "off"] = field(default="on", metadata=_h(
-        "verify a loop candidate one of whose frames is rotation-dominant (its centre held) by PnP on the other "
-        "frame's points: the edge constrains the relative pose, not the scale (default on; off refuses such "
-        "pairs); a pair of two held frames is always refused"))
     loop_scale_weight: float = field(default=1.0, metadata=_h(
         "information of a loop edge's log-scale in the PGO, relative to its translation/rotation (default 1)"))
     # post-refinement (paper Sec. III-D)

@@ -32,18 +32,13 @@ likewise, and culled frames' stored relative translations by the scale of the ke
 stored loop measurement is then re-expressed in the keyframes' new scales (otherwise the next PGO applies its
 scale once more).
 
-A frame whose centre the VO held (a turn in place, ``depth_hold=on``) has patch depths no parallax observed,
-so it cannot measure a scale.  A pair with one such frame is verified one-sided (``loop_one_sided=on``):
-:func:`~reconstructors.loop.verify.relative_pose_pnp` poses the held frame by PnP on the other frame's points,
-and the edge ``observed <- held`` constrains the relative rotation and the held camera's position in the
-observed frame's units, its log-scale with (almost) no information.  After a turn wider than the field of
-view this is what ties the walks on either side together: the turn's centre, seen again from a later walk,
-fixes how long the walks in between were.  A pair of two held frames is refused.
+A pair with a rotation-dominant frame (its centre held, ``depth_hold=on``) is refused: that frame's patch
+depths were never observed, so they cannot measure a scale.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -52,26 +47,9 @@ import numpy as np
 from reconstructors.loop.detect import LoopCandidate, LoopDetector, LoopDetectorConfig
 from reconstructors.loop.pgo import PoseGraph, odometry_edges, optimize, se3_from_sim3
 from reconstructors.loop.sim3 import Sim3
-from reconstructors.loop.verify import (Features, VerifyConfig, keypoint_depth_lookup, relative_pose_pnp, relative_sim3,
-                                        upsampling)
+from reconstructors.loop.verify import Features, VerifyConfig, keypoint_depth_lookup, relative_sim3, upsampling
 from reconstructors.priors.scale import align_scale_pairs, sample_depth
 from reconstructors.retrieval import make_descriptor
-
-
-#: Log-scale information of a one-sided loop edge: none in principle; a little keeps the 7x7 information
-#: positive definite (the PGO whitens by its Cholesky factor).
-ONE_SIDED_SCALE_INFORMATION = 1e-6
-
-
-@dataclass(frozen=True)
-class _LoopEdge:
-    """An accepted loop: ``measurement`` ≈ ``S_i S_j^-1`` (camera j coordinates to camera i coordinates, in the
-    keyframes' current units); ``scale_measured`` is False for a one-sided edge (``i`` the observed frame)."""
-
-    i: int
-    j: int
-    measurement: Sim3
-    scale_measured: bool
 
 
 @dataclass(frozen=True)
@@ -115,7 +93,7 @@ class LoopCloser:
         self._stored: dict[int, _StoredKeyframe] = {}  # what verification needs of every described keyframe
         self.verify_config: VerifyConfig = cfg.loop_verify
         self._described = -1  # newest described keyframe
-        self.edges: list[_LoopEdge] = []
+        self.edges: list[tuple[int, int, Sim3]] = []
         self.accepted: list[dict] = []
         self.rejected: list[dict] = []
         self.pgo: list[dict] = []
@@ -200,17 +178,9 @@ class LoopCloser:
         if q not in self._stored or m not in self._stored or not (g.is_keyframe[q] and g.is_keyframe[m]):
             self.rejected.append({**record, "reason": "a frame of the pair is no longer a keyframe"})
             return
-        held_q, held_m = bool(g.centre_held[q]), bool(g.centre_held[m])
-        if held_q and held_m:
-            self.rejected.append({**record, "reason": "both frames of the pair are rotation-dominant (centres held): "
-                                  "their patch depths were not observed"})
-            return
-        if held_q or held_m:
-            if self.cfg.loop_one_sided != "on":
-                self.rejected.append({**record, "reason": "a frame of the pair is rotation-dominant (its centre "
-                                      "held): its patch depths were not observed and cannot measure the scale"})
-                return
-            self._close_one_sided(c, record, observed=m if held_q else q)
+        if g.centre_held[q] or g.centre_held[m]:
+            self.rejected.append({**record, "reason": "a frame of the pair is rotation-dominant (its centre held): "
+                                  "its patch depths were not observed and cannot measure the scale"})
             return
         ver, src = self._verify(q, m)
         record.update({"depth": src, "reason": ver.reason, "matches": ver.n_matches,
@@ -230,31 +200,8 @@ class LoopCloser:
                                "matches": ver2.n_matches, "lifted": ver2.n_lifted, "inliers": ver2.n_inliers})
                 m, ver = near, ver2
         record["scale"] = float(ver.a_from_b.s[0])
-        if self._plausible(record, q, m, ver.a_from_b):
-            self._accept(c, record, _LoopEdge(i=q, j=m, measurement=ver.a_from_b, scale_measured=True))
-
-    def _close_one_sided(self, c: LoopCandidate, record: dict[str, Any], observed: int) -> None:
-        """Verify and add a candidate one of whose frames is rotation-dominant (see the module doc)."""
-        q, m = c.query_frame, c.match_frame
-        held = m if observed == q else q
-        ver = relative_pose_pnp(self._stored[held].features, self._stored[observed].features,
-                                self.vo.graph.depth_lookup(observed), self.vo.graph.K, self.verify_config)
-        record.update({"depth": ["patches", "none"] if observed == q else ["none", "patches"],
-                       "one_sided": {"observed": observed, "held": held}, "reason": ver.reason,
-                       "matches": ver.n_matches, "lifted": ver.n_lifted, "inliers": ver.n_inliers})
-        if not ver.accepted or ver.a_from_b is None:
-            self.rejected.append(record)
-            return
-        held_from_observed = ver.a_from_b
-        q_from_m = held_from_observed if held == q else held_from_observed.inverse()
-        if self._plausible(record, q, m, q_from_m):
-            self._accept(c, record, _LoopEdge(i=observed, j=held, measurement=held_from_observed.inverse(),
-                                              scale_measured=False))
-
-    def _plausible(self, record: dict[str, Any], q: int, m: int, q_from_m: Sim3) -> bool:
-        """The revisit and VO-agreement rules (module doc); records the figures, and the reason when not."""
-        record["baseline"] = float(np.linalg.norm(q_from_m.inverse().t[0]))
-        correction, travelled = self._correction(q, m, q_from_m)
+        record["baseline"] = float(np.linalg.norm(ver.a_from_b.inverse().t[0]))
+        correction, travelled = self._correction(q, m, ver.a_from_b)
         record["correction"] = round(correction / max(travelled, 1e-12), 4)
         record["revisit"] = round(record["baseline"] / max(travelled, 1e-12), 4)
         if record["baseline"] > self.cfg.loop_max_baseline * travelled:
@@ -262,19 +209,16 @@ class LoopCloser:
                                  f"after {travelled:.3g} travelled ({100 * record['revisit']:.0f}%, "
                                  f"loop_max_baseline {self.cfg.loop_max_baseline:g})")
             self.rejected.append(record)
-            return False
+            return
         if correction > self.cfg.loop_max_correction * travelled:
             record["reason"] += (f"; rejected: moves the query {correction:.3g} against the VO, "
                                  f"{100 * record['correction']:.0f}% of the {travelled:.3g} travelled since the match "
                                  f"(loop_max_correction {self.cfg.loop_max_correction:g})")
             self.rejected.append(record)
-            return False
-        return True
-
-    def _accept(self, c: LoopCandidate, record: dict[str, Any], edge: "_LoopEdge") -> None:
+            return
         self.detector.mark_accepted(c)
         self.accepted.append(record)
-        self.edges.append(edge)
+        self.edges.append((q, m, ver.a_from_b))
         self._optimize()
 
     def _correction(self, q: int, m: int, q_from_m: Sim3) -> tuple[float, float]:
@@ -327,14 +271,14 @@ class LoopCloser:
         g = self.vo.graph
         kf = np.asarray(sorted(g.keyframes))
         index = {int(k): i for i, k in enumerate(kf)}
-        edges = [e for e in self.edges if e.i in index and e.j in index]
+        edges = [(index[q], index[m], S) for q, m, S in self.edges if q in index and m in index]
         poses = Sim3.from_se3(g.R[kf], g.t[kf])
         odo = odometry_edges(poses, weight=self.cfg.loop_odometry_weight)
-        loops = PoseGraph(i=np.array([index[e.i] for e in edges]), j=np.array([index[e.j] for e in edges]),
-                          measurement=Sim3(s=np.concatenate([e.measurement.s for e in edges]),
-                                           R=np.concatenate([e.measurement.R for e in edges]),
-                                           t=np.concatenate([e.measurement.t for e in edges])),
-                          information=np.stack([self._loop_information(e.scale_measured) for e in edges]),
+        loops = PoseGraph(i=np.array([e[0] for e in edges]), j=np.array([e[1] for e in edges]),
+                          measurement=Sim3(s=np.concatenate([e[2].s for e in edges]),
+                                           R=np.concatenate([e[2].R for e in edges]),
+                                           t=np.concatenate([e[2].t for e in edges])),
+                          information=np.broadcast_to(self._loop_information(), (len(edges), 7, 7)).copy(),
                           is_loop=np.ones(len(edges), dtype=bool))
         res = optimize(poses, PoseGraph.concat([odo, loops]), fixed=[0])
         R, t, depth_scale = se3_from_sim3(res.poses)
@@ -342,15 +286,11 @@ class LoopCloser:
         # every loop measurement in them, x_q / s_q = (s s_m / s_q) R (x_m / s_m) + t / s_q, so that a satisfied
         # edge reads as the identity next time (kept in the old units, the next PGO would apply its scale
         # again: each PGO shrank the whole map by the loops' scale ratios, 25% over 7 loops)
-        # (a one-sided edge keeps s = 1: its log-scale carries no information, and the poses start each PGO
-        # at s = 1 too)
         s_new = res.poses.s
-        for k, e in enumerate(self.edges):
-            if e.i in index and e.j in index:
-                si, sj = float(s_new[index[e.i]]), float(s_new[index[e.j]])
-                S = e.measurement
-                s = S.s * sj / si if e.scale_measured else S.s
-                self.edges[k] = replace(e, measurement=Sim3(s=s, R=S.R, t=S.t / si))
+        for k, (q, m, S) in enumerate(self.edges):
+            if q in index and m in index:
+                sq, sm = float(s_new[index[q]]), float(s_new[index[m]])
+                self.edges[k] = (q, m, Sim3(s=S.s * sm / sq, R=S.R, t=S.t / sq))
         # culled frames hang on a keyframe (possibly through other culled frames): scale their translations
         scale_of = {int(k): float(s) for k, s in zip(kf, depth_scale)}
         frames = np.flatnonzero(g.added)
@@ -365,11 +305,10 @@ class LoopCloser:
                          "final_cost": res.final_cost, "iterations": res.iterations, "converged": res.converged,
                          "scale_range": [float(depth_scale.min()), float(depth_scale.max())]})
 
-    def _loop_information(self, scale_measured: bool = True) -> np.ndarray:
-        """7x7 information of a loop edge (tangent ``[v, w, sigma]``): 1, the log-scale ``loop_scale_weight``
-        (``ONE_SIDED_SCALE_INFORMATION`` for an edge that does not measure the scale)."""
+    def _loop_information(self) -> np.ndarray:
+        """7x7 information of a loop edge (tangent ``[v, w, sigma]``): 1, the log-scale ``loop_scale_weight``."""
         info = np.eye(7)
-        info[6, 6] = self.cfg.loop_scale_weight if scale_measured else ONE_SIDED_SCALE_INFORMATION
+        info[6, 6] = self.cfg.loop_scale_weight
         return info
 
     # -- what other models' checks read -----------------------------------------
