@@ -173,6 +173,26 @@ def refine_by_reprojection(Xb: np.ndarray, pa: np.ndarray, za: np.ndarray, K: np
     return Sim3(s=[s], R=R[None], t=(s * tp)[None]), inliers
 
 
+def robust_pnp(X: np.ndarray, x: np.ndarray, K: np.ndarray, max_error: float, iterations: int = 200
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Camera pose ``(R, t)`` (``x ~ K (R X + t)``) of 3D points ``X`` (N, 3) seen at pixels ``x`` (N, 2):
+    EPnP in RANSAC at ``max_error`` pixels, then Levenberg-Marquardt on the inliers.  Returns the pose and the
+    inlier indices, or None when RANSAC finds no pose (fewer than 6 points, or no consensus)."""
+    import cv2
+
+    if len(X) < 6:
+        return None
+    X, x = X.astype(np.float64), x.astype(np.float64)
+    ok, rvec, tvec, inliers = cv2.solvePnPRansac(X, x, K.astype(np.float64), None, iterationsCount=iterations,
+                                                 reprojectionError=max_error, confidence=0.999,
+                                                 flags=cv2.SOLVEPNP_EPNP)
+    if not ok or inliers is None or len(inliers) < 6:
+        return None
+    idx = inliers.ravel()
+    rvec, tvec = cv2.solvePnPRefineLM(X[idx], x[idx], K.astype(np.float64), None, rvec, tvec)
+    return cv2.Rodrigues(rvec)[0], tvec.ravel(), idx
+
+
 def backproject(pixels: np.ndarray, depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     """Camera-frame 3D points of pixels (N, 2) at z-depths (N,)."""
     rays = np.column_stack([(pixels[:, 0] - K[0, 2]) / K[0, 0], (pixels[:, 1] - K[1, 2]) / K[1, 1],

@@ -14,10 +14,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
-from reconstructors.loop.verify import Features, VerifyConfig, match_features
+from reconstructors.loop.verify import Features, VerifyConfig, match_features, robust_pnp
 from reconstructors.wildslam.graph import PatchGraph
 
 
@@ -90,18 +89,13 @@ class Relocalizer:
             return None, (f"{n} 2D-3D correspondences with keyframes {candidates} "
                           f"(< relocalize_min_inliers={opt.min_inliers})")
         X, x = np.concatenate(points), np.concatenate(pixels)
-        ok, rvec, tvec, inliers = cv2.solvePnPRansac(
-            X.astype(np.float64), x.astype(np.float64), graph.K, None, iterationsCount=200,
-            reprojectionError=opt.max_error_px, confidence=0.999, flags=cv2.SOLVEPNP_EPNP)
-        n_in = 0 if not ok or inliers is None else len(inliers)
+        pose = robust_pnp(X, x, graph.K, opt.max_error_px)
+        n_in = 0 if pose is None else len(pose[2])
         if n_in < max(opt.min_inliers, opt.min_inlier_ratio * n):
             return None, (f"PnP: {n_in} inliers of {n} 2D-3D correspondences with keyframes {used} "
                           f"(needs {opt.min_inliers} and {opt.min_inlier_ratio:g} of them)")
-        idx = inliers.ravel()
-        rvec, tvec = cv2.solvePnPRefineLM(X[idx].astype(np.float64), x[idx].astype(np.float64), graph.K, None,
-                                          rvec, tvec)
-        return Relocalization(R=cv2.Rodrigues(rvec)[0], t=tvec.ravel(), keyframes=used, correspondences=n,
-                              inliers=n_in), ""
+        R, t, _ = pose
+        return Relocalization(R=R, t=t, keyframes=used, correspondences=n, inliers=n_in), ""
 
 
 def _inside_mask(points: np.ndarray, mask: np.ndarray) -> np.ndarray:
