@@ -276,31 +276,58 @@ def test_classical_provider_masks_people_on_real_frames(street, shared_real):
         assert keep.mean() > 0.5
 
 
-def test_classical_people_detected_every_nth_frame_mask_the_union_between(street, monkeypatch):
-    # a stand-in detector: one box whose column depends on the image, and a count of the calls
+def _pan_sequence(out: Path, shifts: list[int], width: int = 192, height: int = 144) -> Sequence:
+    """Frames cut from one wide street picture, frame i starting ``shifts[i]`` pixels right of the first (a pan;
+    the image content moves left by that much); a shift of None is an unrelated picture (a cut)."""
+    rng = np.random.default_rng(7)
+    wide, _ = street_frame(rng, height, width + max(s for s in shifts if s is not None), walker_x=0.5 * width)
+    f = 0.8 * width
+    intr = Intrinsics.pinhole(fx=f, fy=f, cx=width / 2, cy=height / 2, width=width, height=height)
+    with SequenceWriter(out, name="pan", source="tests", fps=10.0, width=width, height=height,
+                        intrinsics=intr) as writer:
+        for i, shift in enumerate(shifts):
+            rgb = street_frame(rng, height, width, walker_x=0.3 * width)[0] if shift is None else \
+                np.ascontiguousarray(wide[:, shift:shift + width])
+            writer.add_frame(timestamp=i / 10.0, image=rgb)
+    return Sequence.load(out)
+
+
+def test_classical_people_detected_every_nth_frame_follow_the_image_between(tmp_path, monkeypatch):
+    """With detect_every=3 a frame between detection frames masks the boxes of both, each moved by the
+    image's shift since its detection frame; a detection frame across a cut lends it no boxes."""
     import reconstructors.priors.masks as masks_module
+
+    pan = [0, 6, 12, 18, 24, 30, 36]
+    seq = _pan_sequence(tmp_path / "pan", pan + [None])  # 8 frames: detection frames 0, 3, 6 and the last, 7
+    person = np.array([[100.0, 30.0, 124.0, 110.0]])  # where the person stands in frame 0
 
     calls: list[int] = []
 
-    def fake_detect(image, **_):
-        calls.append(1)
-        x = 10 + int(image.astype(np.int64).sum()) % 150
-        return np.array([[x, 20.0, x + 16, 100.0]]), np.ones(1)
+    def fake_detect(image, **_):  # finds the person where the pan has moved them (none after the cut)
+        i = calls.append(1) or len(calls) - 1
+        frame = [0, 3, 6, 7][i] if len(calls) <= 4 else -1
+        if frame == 7:
+            return np.zeros((0, 4)), np.zeros(0)
+        return person - np.array([pan[frame], 0, pan[frame], 0]), np.ones(1)
 
     monkeypatch.setattr(masks_module, "detect_people", fake_detect)
-    every_frame = make_mask_provider("classical", street, sky=False)
-    every_third = make_mask_provider("classical", street, sky=False, detect_every=3)
-    n = len(street)  # 6 frames: detection frames 0, 3 and the last, 5
-    assert [every_third.detection_frames(i) for i in range(n)] == [(0,), (0, 3), (0, 3), (3,), (3, 5), (5,)]
-    singles = [every_frame.keep_mask(i) for i in range(n)]
-    calls.clear()
-    for i in reversed(range(n)):  # any order: a frame's mask depends on its index only
-        expected = singles[i] if i in (0, 3, 5) else singles[i - i % 3] & singles[min(i - i % 3 + 3, n - 1)]
-        assert np.array_equal(every_third.keep_mask(i), expected), f"frame {i}"
-    assert len(calls) == 3  # each detection frame once
-    assert every_third.describe()["detect_every"] == 3
+    masks = make_mask_provider("classical", seq, sky=False, detect_every=3)
+    assert [masks.detection_frames(i) for i in range(8)] == [(0,), (0, 3), (0, 3), (3,), (3, 6), (3, 6), (6,), (7,)]
+    for f in (0, 3, 6, 7):  # detection order fixed for the stand-in detector
+        masks.keep_mask(f)
+    assert len(calls) == 4
+    for i in (1, 2, 4, 5):
+        boxes = np.concatenate([masks.moved_boxes(f, i, seq.read_image(i)) for f in masks.detection_frames(i)])
+        expected = person - np.array([pan[i], 0, pan[i], 0])
+        assert len(boxes) == 2 and np.abs(boxes - expected).max() < 1.5, (i, boxes, expected)
+        keep = masks.keep_mask(i)
+        x0, y0, x1, y1 = expected[0].astype(int)
+        assert not keep[y0 + 2:y1 - 2, x0 + 2:x1 - 2].any()
+    assert len(masks.moved_boxes(6, 7, seq.read_image(7))) == 0  # across the cut: nothing to shift by
+    assert len(calls) == 4  # each detection frame once
+    assert masks.describe()["detect_every"] == 3
     with pytest.raises(ConfigError, match="detect_every"):
-        make_mask_provider("classical", street, detect_every=0)
+        make_mask_provider("classical", seq, detect_every=0)
 
 
 def test_boxes_to_keep_and_patch_sampling():

@@ -390,9 +390,18 @@ class ClassicalMasks(MaskProvider):
 
     The people detector runs on every ``detect_every``-th frame (and the last one); a frame in between masks
     the union of the boxes found on the detection frames before and after it, so a person walking between
-    them stays covered.  Frames may be asked for in any order: the result of a frame depends only on its
-    index.  ``detect_every=1`` detects on every frame.
+    them stays covered.  Each detection frame's boxes follow the image to the frame in between: shifted by
+    the global translation between the two images (phase correlation of small grey copies, the longer side
+    ``SHIFT_SIDE`` pixels), and dropped when the two views share too little for one (correlation peak below
+    ``MIN_SHIFT_RESPONSE``: a fast turn), so a camera turning between detections does not carry boxes onto
+    what has moved into their place.  Frames may be asked for in any order: the result of a frame depends
+    only on its index.  ``detect_every=1`` detects on every frame.
     """
+
+    #: longer side (pixels) of the grey copies the boxes' shift is measured on
+    SHIFT_SIDE = 160
+    #: phase-correlation peak below which two frames are taken to share too little for one shift
+    MIN_SHIFT_RESPONSE = 0.2
 
     name = "classical"
 
@@ -409,6 +418,7 @@ class ClassicalMasks(MaskProvider):
         self._hog = cv2.HOGDescriptor()
         self._hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
         self._boxes: dict[int, np.ndarray] = {}  # detection frame -> boxes
+        self._small: dict[int, np.ndarray] = {}  # detection frame -> its small grey copy (SHIFT_SIDE)
 
     def detection_frames(self, index: int) -> tuple[int, ...]:
         """The frames whose people boxes frame ``index`` masks: itself, or the detection frames around it."""
@@ -426,13 +436,39 @@ class ClassicalMasks(MaskProvider):
             self._boxes[frame] = boxes
         return self._boxes[frame]
 
+    def _small_gray(self, image: np.ndarray) -> tuple[np.ndarray, float]:
+        """A float32 grey copy of ``image`` with its longer side ``SHIFT_SIDE`` pixels, and its scale."""
+        import cv2
+
+        scale = self.SHIFT_SIDE / max(image.shape[:2])
+        gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+        return cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA).astype(np.float32), scale
+
+    def moved_boxes(self, frame: int, index: int, image: np.ndarray) -> np.ndarray:
+        """The people boxes of detection frame ``frame`` moved into frame ``index`` (RGB ``image``) by the global
+        shift between the two images; none when the views share too little for a shift (see the class doc)."""
+        import cv2
+
+        boxes = self.people_boxes(frame)
+        if frame == index or len(boxes) == 0:
+            return boxes
+        if frame not in self._small:
+            self._small[frame] = self._small_gray(self._image(frame, None))[0]
+        here, scale = self._small_gray(image)
+        window = cv2.createHanningWindow(here.shape[::-1], cv2.CV_32F)
+        (dx, dy), response = cv2.phaseCorrelate(self._small[frame], here, window)
+        if response < self.MIN_SHIFT_RESPONSE:
+            return np.zeros((0, 4))
+        return boxes + np.array([dx, dy, dx, dy]) / scale
+
     def _keep(self, index: int, image: np.ndarray | None) -> np.ndarray:
         image = self._image(index, image)
         H, W = image.shape[:2]
         keep = np.ones((H, W), bool)
         if self.people:
-            boxes = np.concatenate([self.people_boxes(f, image if f == index else None)
-                                    for f in self.detection_frames(index)])
+            if index in self.detection_frames(index):
+                self.people_boxes(index, image)  # detected on the image at hand, not read again
+            boxes = np.concatenate([self.moved_boxes(f, index, image) for f in self.detection_frames(index)])
             if len(boxes):
                 keep &= boxes_to_keep(boxes, H, W, self.box_pad)
         if self.sky:
@@ -442,7 +478,8 @@ class ClassicalMasks(MaskProvider):
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "people": self.people, "sky": self.sky,
                 "min_person_height": self.min_person_height, "min_weight": self.min_weight, "box_pad": self.box_pad,
-                "detect_every": self.detect_every}
+                "detect_every": self.detect_every,
+                "boxes_between_detections": "shifted by phase correlation" if self.detect_every > 1 else None}
 
 
 # -- learned -----------------------------------------------------------------
