@@ -129,15 +129,22 @@ def test_covisible_pairs_from_the_poses_and_scene_depth(room, tmp_path):
 
 def test_sift_from_the_image_size_finds_fewer_keypoints_and_still_refines(room, tmp_path):
     """``first_octave=0`` (no doubled image) extracts fewer keypoints than COLMAP's -1 and still brings a 5 %
-    focal error back within 1 %, losing no frame."""
+    focal error back within 1 %, losing no frame; frames below ``double_below`` are doubled whatever it says."""
     frames = list(range(FRAMES))
     rec = gt_model(room, frames, 1.05)
-    doubled = refine_reconstruction(room, rec, tmp_path / "m1", config=RefineConfig(**FAST))
-    native = refine_reconstruction(room, rec, tmp_path / "o0", config=RefineConfig(**FAST, first_octave=0))
+    doubled = refine_reconstruction(room, rec, tmp_path / "m1", config=RefineConfig(**FAST, first_octave=-1))
+    native = refine_reconstruction(room, rec, tmp_path / "o0",
+                                   config=RefineConfig(**FAST, first_octave=0, double_below=0))
+    assert doubled.details["first_octave"] == -1 and native.details["first_octave"] == 0
     assert native.details["keypoints_per_image"]["mean"] < doubled.details["keypoints_per_image"]["mean"]
     assert native.lost == [] and native.registered_after == FRAMES
     true_f = room.intrinsics.params[0]
     assert abs(native.focal_after - true_f) / true_f < 0.01
+    small = RefineConfig(first_octave=0)  # the default double_below, 288
+    assert small.octave_for(256, 144) == -1 and small.octave_for(512, 288) == 0 and small.octave_for(640, 480) == 0
+    assert RefineConfig(first_octave=0, max_image_size=320).octave_for(640, 480) == -1  # extracted at 320x240
+    with pytest.raises(ValueError, match="double_below"):
+        RefineConfig(double_below=-1)
 
 
 def test_ba_brings_noisy_poses_closer_to_the_truth(room, tmp_path):

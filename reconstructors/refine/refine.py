@@ -130,9 +130,13 @@ class RefineConfig(ReconstructorConfig):
         "its neighbours predict than the frame's own pose (by more than 1 deg and 3 local steps) is not taken: "
         "it neither re-poses nor refutes the frame.  false: deregister at once"))
     max_num_features: int = field(default=8192, metadata=_help("SIFT features per image (COLMAP's default)"))
-    first_octave: int = field(default=-1, metadata=_help(
-        "SIFT's first octave: -1 (COLMAP's default) doubles the image first, 0 starts at its own size (about a "
-        "third of the keypoints at a quarter of the extraction cost, and far cheaper matching)"))
+    first_octave: int = field(default=0, metadata=_help(
+        "SIFT's first octave: 0 (default) starts at the image's own size, -1 (COLMAP's default) doubles it first "
+        "(about 3x the keypoints at 4x the extraction cost, and far dearer matching); see double_below"))
+    double_below: int = field(default=288, metadata=_help(
+        "images whose shorter side (as extracted) is below this many pixels are doubled first (first octave -1) "
+        "whatever first_octave says: small frames have too few keypoints at their own size (default 288, the "
+        "loop verification's min_side; 0 = never)"))
     max_image_size: int = field(default=0, metadata=_help(
         "longest image side for SIFT extraction, 0 = the sequence's size"))
     threads: int = field(default=-1, metadata=_help(
@@ -174,6 +178,8 @@ class RefineConfig(ReconstructorConfig):
             raise ValueError(f"overlap={self.overlap} must be positive")
         if self.first_octave < -1:
             raise ValueError(f"first_octave={self.first_octave} must be >= -1")
+        if self.double_below < 0:
+            raise ValueError(f"double_below={self.double_below} must be >= 0")
         if self.pairs not in PAIR_SELECTIONS:
             raise ValueError(f"pairs={self.pairs!r} must be one of {', '.join(PAIR_SELECTIONS)}")
         if self.pairs_near < 1 or self.pairs_window < 1 or self.pairs_growth <= 1.0:
@@ -202,12 +208,19 @@ class RefineConfig(ReconstructorConfig):
         """Whether the distortion parameters are refined: the camera is refined and ``refine_extra_params``."""
         return self.refine_focal and self.refine_extra_params
 
-    def sfm_config(self, camera_model: str) -> SfmConfig:
-        """The shared extraction/matching options for a camera of ``camera_model`` (no retrieval)."""
+    def octave_for(self, width: int, height: int) -> int:
+        """The SIFT first octave for frames of ``width`` x ``height`` (``first_octave``, ``double_below``)."""
+        longest = max(width, height)
+        scale = min(1.0, self.max_image_size / longest) if self.max_image_size > 0 else 1.0
+        return -1 if min(width, height) * scale < self.double_below else self.first_octave
+
+    def sfm_config(self, camera_model: str, size: tuple[int, int] | None = None) -> SfmConfig:
+        """The shared extraction/matching options for a camera of ``camera_model`` on frames of ``size``
+        (width, height; ``first_octave`` as given when None), no retrieval."""
         return SfmConfig(max_image_size=self.max_image_size, threads=self.threads,
                          camera_model=camera_model,  # type: ignore[arg-type]
                          known_intrinsics=False, use_masks=self.use_masks, max_num_features=self.max_num_features,
-                         first_octave=self.first_octave,
+                         first_octave=self.first_octave if size is None else self.octave_for(*size),
                          overlap=self.overlap, quadratic_overlap=False, loop_candidates=0,
                          max_H_inlier_ratio=self.max_H_inlier_ratio, min_num_inliers=self.min_num_inliers,
                          match_chunk=self.match_chunk)
@@ -808,7 +821,8 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     pycolmap.set_random_seed(_seed(seed))
     working = _work_intrinsics(camera, cfg.single_focal)
     details["working_camera_model"] = working.model
-    sfm = cfg.sfm_config(working.model)
+    sfm = cfg.sfm_config(working.model, (sequence.width, sequence.height))
+    details["first_octave"] = sfm.first_octave
 
     with timer.stage("extract"):
         database, extraction = extract(sequence, workdir, sfm, seed, progress, log, image_names=names,
