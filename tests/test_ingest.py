@@ -10,7 +10,8 @@ import pytest
 
 from tests.conftest import run_cli
 from wildbench.errors import InputError
-from wildbench.ingest.core import IngestConfig, ingest, parse_size
+from wildbench.config import parse_size
+from wildbench.ingest.core import IngestConfig, ingest
 from wildbench.sequence import Sequence
 
 W, H = 64, 48

@@ -10,11 +10,12 @@ listed in the metadata's ``set_by`` and refused."""
 from __future__ import annotations
 
 import dataclasses
+import re
 import types
 import typing
 from typing import Any, Literal, Mapping, TypeVar
 
-from wildbench.errors import ConfigError
+from wildbench.errors import ConfigError, InputError
 
 T = TypeVar("T")
 
@@ -96,6 +97,26 @@ def parse_set_options(items: list[str] | tuple[str, ...]) -> dict[str, str]:
             raise ConfigError(f"--set {item!r}: expected key=value")
         out[key.strip()] = value.strip()
     return out
+
+
+def parse_size(text: str, flag: str = "size", positive: bool = False) -> tuple[int, int]:
+    """``"512x288"`` -> ``(512, 288)``; anything else raises :class:`InputError` naming ``flag`` (the option or key
+    it came from), and so does a zero width or height when ``positive``."""
+    match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", str(text))
+    if not match:
+        raise InputError(None, f"{flag} must look like WIDTHxHEIGHT (e.g. 512x288), got {text!r}")
+    width, height = int(match.group(1)), int(match.group(2))
+    if positive and (width <= 0 or height <= 0):
+        raise InputError(None, f"{flag} {text}: width and height must be positive")
+    return width, height
+
+
+def parse_number(text: str, kind: type, flag: str):
+    """``text`` as ``kind`` (``int`` or ``float``); :class:`InputError` naming ``flag`` otherwise."""
+    try:
+        return kind(text)
+    except (TypeError, ValueError):
+        raise InputError(None, f"{flag} must be {'an integer' if kind is int else 'a number'}, got {text!r}") from None
 
 
 def coerce(value: Any, annotation: Any, key: str) -> Any:

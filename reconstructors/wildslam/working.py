@@ -25,7 +25,7 @@ NATIVE = "native"
 
 def parse_working_size(text: str) -> tuple[int, int] | None:
     """``"WxH"`` -> (W, H); ``"native"`` -> None.  Raises ConfigError naming the key otherwise."""
-    from wildbench.ingest.core import parse_size
+    from wildbench.config import parse_size
     from wildbench.errors import InputError
 
     if str(text).strip().lower() == NATIVE:

@@ -89,7 +89,8 @@ def ingest_command(source: Path, fps: float | None, size: str | None, intrinsics
     Resumable: an interrupted ingest restarted with the same arguments continues where it
     stopped; re-running a finished one does nothing (but for --gps, which is matched again).
     """
-    from wildbench.ingest.core import DEFAULT_FOLDER_FPS, IngestConfig, ingest, parse_intrinsics, parse_size
+    from wildbench.config import parse_size
+    from wildbench.ingest.core import DEFAULT_FOLDER_FPS, IngestConfig, ingest, parse_intrinsics
 
     check_writable(out)
     gps_input = read_gps_options(gps, gps_offset, gps_accuracy, gps_max_gap)

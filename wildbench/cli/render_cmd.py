@@ -3,31 +3,13 @@
 from __future__ import annotations
 
 import os
-import re
 import shutil
 from pathlib import Path
 
 import click
 
+from wildbench.config import parse_number, parse_size
 from wildbench.errors import InputError
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    """``WxH`` to (width, height); raises :class:`InputError` on anything else."""
-    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", str(text))
-    if not m:
-        raise InputError(None, f"--size must look like WIDTHxHEIGHT (e.g. 512x288), got {text!r}")
-    w, h = int(m.group(1)), int(m.group(2))
-    if w <= 0 or h <= 0:
-        raise InputError(None, f"--size {text}: width and height must be positive")
-    return w, h
-
-
-def _number(text: str, kind: type, flag: str):
-    try:
-        return kind(text)
-    except (TypeError, ValueError):
-        raise InputError(None, f"{flag} must be {'an integer' if kind is int else 'a number'}, got {text!r}") from None
 
 
 def check_writable(out: Path) -> None:
@@ -74,11 +56,11 @@ def render_command(preset: str, frames: str, size: str, fps: str, seed: str, spp
     from wildbench.progress import PrintProgress
     from wildbench.synth.generate import RenderConfig, cached_folder, copy_sequence, is_complete, render_cached
 
-    width, height = parse_size(size)
-    config = RenderConfig(preset=preset, frames=_number(frames, int, "--frames"), width=width, height=height,
-                          fps=_number(fps, float, "--fps"), seed=_number(seed, int, "--seed"),
-                          spp=_number(spp, int, "--spp"), fov=_number(fov, float, "--fov"), gps=gps,
-                          gps_noise_m=_number(gps_noise, float, "--gps-noise")).validate()
+    width, height = parse_size(size, "--size", positive=True)
+    config = RenderConfig(preset=preset, frames=parse_number(frames, int, "--frames"), width=width, height=height,
+                          fps=parse_number(fps, float, "--fps"), seed=parse_number(seed, int, "--seed"),
+                          spp=parse_number(spp, int, "--spp"), fov=parse_number(fov, float, "--fov"), gps=gps,
+                          gps_noise_m=parse_number(gps_noise, float, "--gps-noise")).validate()
     if out is not None:
         out = out.expanduser().resolve()
         check_writable(out)

@@ -166,14 +166,6 @@ def fitted_intrinsics(values: tuple[float, ...], src_size: tuple[int, int], widt
                               height=height)
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    """``"512x288"`` -> ``(512, 288)``."""
-    match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
-    if not match:
-        raise InputError(None, f"size must look like WIDTHxHEIGHT (e.g. 512x288), got {text!r}")
-    return int(match.group(1)), int(match.group(2))
-
-
 def fit_image(image: np.ndarray, width: int, height: int, mode: str) -> np.ndarray:
     """Resize an (H, W, 3) image to ``width`` x ``height`` (centre-cropping first in ``crop`` mode)."""
     import cv2

@@ -24,7 +24,7 @@ KEYS = ("frames", "size", "fps", "seed", "spp", "fov", "gps", "gps_noise")
 
 def parse_spec(spec: str):
     """``synth:...`` to a validated :class:`RenderConfig`; InputError names the bad part."""
-    from wildbench.cli.render_cmd import _number, parse_size
+    from wildbench.config import parse_number, parse_size
     from wildbench.synth.generate import RenderConfig
 
     if not spec.startswith(PREFIX):
@@ -40,15 +40,15 @@ def parse_spec(spec: str):
         if key not in KEYS:
             raise InputError(None, f"{spec!r}: unknown key {key!r}; known: {', '.join(KEYS)}")
         if key == "size":
-            fields["width"], fields["height"] = parse_size(value)
+            fields["width"], fields["height"] = parse_size(value, "--size", positive=True)
         elif key in ("frames", "seed", "spp"):
-            fields[key] = _number(value, int, key)
+            fields[key] = parse_number(value, int, key)
         elif key == "gps":
             fields["gps"] = value
         elif key == "gps_noise":
-            fields["gps_noise_m"] = _number(value, float, key)
+            fields["gps_noise_m"] = parse_number(value, float, key)
         else:
-            fields[key] = _number(value, float, key)
+            fields[key] = parse_number(value, float, key)
     return RenderConfig(**fields).validate()
 
 
