@@ -4,6 +4,9 @@ Every format carries the provenance of the numbers (:mod:`reports.provenance`: w
 was built and the runs ran, code version and git commit, machines, seeds, limits, the suite file and
 its SHA-256, package versions and each method's config); ``report.json`` holds it under
 ``provenance``.
+
+What the report knows of the datasets comes from its caller: the paper's published numbers of the
+sequences (``published``) and the way from a sequence spec to its folder for the plots (``resolve``).
 """
 
 from __future__ import annotations
@@ -14,10 +17,11 @@ import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Callable, Mapping
 
 from reports.columns import ACCURACY, GPS_COLUMNS, PSNR, ROBUSTNESS, TIME_TOLERANCE
 from reports.latex import accuracy_table, document, has_published, psnr_table, robustness_table
-from reports.load import CompareResults, load_compare
+from reports.load import CompareResults, Resolve, as_folder, load_compare
 from reports.provenance import collect_provenance, provenance_items
 from reports.tables import (INPUT_TAGS, SequenceTable, build_tables, display_label, markdown_table, method_inputs,
                             reference_methods)
@@ -50,17 +54,12 @@ class Report:
 
 
 def _definitions() -> list[str]:
+    from metrics.evaluate import MetricsConfig
+    from metrics.psnr import PROXY_LABEL
+
     lines = []
-    try:
-        from metrics.evaluate import MetricsConfig
-    except ImportError:
-        return ["(metric definitions unavailable: the metrics package is not installed)"]
     text = MetricsConfig().describe()
     lines += [line for line in str(text).splitlines() if line.strip()]
-    try:
-        from metrics.psnr import PROXY_LABEL
-    except ImportError:
-        PROXY_LABEL = "PSNR proxy"
     lines.append(f"PSNR: {PROXY_LABEL} — a CPU radiance-field proxy of the paper's Nerfacto protocol (metrics.psnr), "
                  "not Nerfacto itself; the paper's published Nerfacto values are shown beside it, never ranked "
                  "against it. Compute it with 'wildbench compare --psnr' or 'wildbench metrics --psnr'.")
@@ -108,18 +107,18 @@ PUBLISHED_COLUMNS = {"registered": ("n_registered", 1.0), "models": ("n_models",
                      "minutes": ("wall_s", 60.0)}
 
 
-def _published(sequences: list[str]) -> dict[str, dict[str, dict[str, float]]]:
-    """``{sequence: {method: {column: value}}}`` of the paper's numbers for sequences in the manifest."""
-    try:
-        from wildbench.ingest.manifest import load_manifest, published_numbers
-    except ImportError:
-        return {}
-    known = load_manifest()
+#: The paper's published numbers of those of the given sequences that it has numbers for, by sequence, as
+#: :func:`wildbench.ingest.manifest.published_of` gives them (the application passes that function).
+Published = Callable[[list[str]], Mapping[str, Mapping[str, Any]]]
+
+
+def _published(sequences: list[str], published: Published | None) -> dict[str, dict[str, dict[str, float]]]:
+    """``{sequence: {method: {column: value}}}`` of the paper's numbers for ``sequences`` (none without
+    ``published``)."""
     found: dict[str, dict[str, dict[str, float]]] = {}
-    for sequence in sequences:
-        if sequence not in known:
-            continue
-        numbers = published_numbers(sequence)
+    if published is None:
+        return found
+    for sequence, numbers in published(sequences).items():
         per_method: dict[str, dict[str, float]] = {}
         for method, values in numbers.get("overall", {}).items():
             for key, (column, scale) in PUBLISHED_COLUMNS.items():
@@ -195,9 +194,12 @@ def _html_reason(reason: str) -> str:
             "</details>")
 
 
-def collect(results: CompareResults, plots_dir: Path | None = None, progress: Progress = null_progress) -> Report:
+def collect(results: CompareResults, plots_dir: Path | None = None, progress: Progress = null_progress, *,
+            published: Published | None = None, resolve: Resolve = as_folder) -> Report:
+    """The report of ``results``: tables beside the paper's numbers that ``published`` gives, and with ``plots_dir``
+    the plots, their sequences found by ``resolve``."""
     runs = results.runs
-    published = _published(results.sequences)
+    published = _published(results.sequences, published)
     failures = _failures(results)
     report = Report(title=f"wildbench compare: {results.root.name}",
                     robustness=build_tables(runs, ROBUSTNESS, results.methods, published),
@@ -208,7 +210,7 @@ def collect(results: CompareResults, plots_dir: Path | None = None, progress: Pr
     if plots_dir is not None:
         from reports.plots import make_plots
 
-        report.plots = make_plots(results, plots_dir, progress=progress)
+        report.plots = make_plots(results, plots_dir, progress=progress, resolve=resolve)
     return report
 
 
@@ -362,10 +364,12 @@ def to_latex(report: Report) -> str:
 
 
 def write_report(compare_dir: str | Path, formats: tuple[str, ...] = FORMATS, out: str | Path | None = None,
-                 plots: bool = True, progress: Progress = null_progress) -> list[Path]:
+                 plots: bool = True, progress: Progress = null_progress, *, published: Published | None = None,
+                 resolve: Resolve = as_folder) -> list[Path]:
     """Write the report files; returns their paths. ``out`` is a file (one format) or a folder.
 
-    ``progress`` is called as plots are drawn (stage ``plots``, one call per figure).
+    ``progress`` is called as plots are drawn (stage ``plots``, one call per figure); ``published`` and
+    ``resolve`` are those of :func:`collect`.
     """
     results = load_compare(compare_dir)
     unknown = set(formats) - set(FORMATS)
@@ -377,7 +381,8 @@ def write_report(compare_dir: str | Path, formats: tuple[str, ...] = FORMATS, ou
     single_file = out is not None and len(formats) == 1 and out_path.suffix != ""
     folder = out_path.parent if single_file else out_path
     folder.mkdir(parents=True, exist_ok=True)
-    report = collect(results, plots_dir=folder / "plots" if plots else None, progress=progress)
+    report = collect(results, plots_dir=folder / "plots" if plots else None, progress=progress, published=published,
+                     resolve=resolve)
     writers = {"md": ("report.md", to_markdown), "html": ("report.html", to_html), "latex": ("tables.tex", to_latex)}
     written = []
     for fmt in formats:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import pandas as pd
 
@@ -11,6 +12,14 @@ from wildbench.errors import InputError
 
 REQUIRED = ("sequence", "method", "seed", "status")
 TABLE_NAMES = ("results.parquet", "results.csv")
+#: From a run's sequence spec (``sequence_spec`` of the results table) to the sequence folder.  The application
+#: passes the dataset registry's (:func:`wildbench.datasets.resolve_sequence`, which knows dataset names too).
+Resolve = Callable[[str], Path]
+
+
+def as_folder(spec: str) -> Path:
+    """The :data:`Resolve` of a report that is given none: a spec is the path of a sequence folder."""
+    return Path(spec).expanduser()
 
 
 @dataclass(kw_only=True)

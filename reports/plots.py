@@ -34,7 +34,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from reports.load import CompareResults  # noqa: E402
+from reports.load import CompareResults, Resolve, as_folder  # noqa: E402
 from reports.tables import display_label, method_inputs  # noqa: E402
 from wildbench.progress import Progress, null_progress  # noqa: E402
 
@@ -135,28 +135,26 @@ def _first_ok_runs(results: CompareResults, sequence: str) -> list[tuple[str, pd
     return chosen
 
 
-def _load_sequence(row: pd.Series):
+def _load_sequence(row: pd.Series, resolve: Resolve):
     from wildbench.errors import InputError
     from wildbench.sequence import Sequence
-
-    from wildbench.datasets import resolve_sequence
 
     spec = row.get("sequence_spec", row.get("sequence_path"))
     if spec is None or (isinstance(spec, float) and np.isnan(spec)):
         return None
     try:
-        return Sequence.load(resolve_sequence(str(spec)), check="none")
+        return Sequence.load(resolve(str(spec)), check="none")
     except InputError:
         return None
 
 
-def trajectory_plot(results: CompareResults, sequence_name: str):
+def trajectory_plot(results: CompareResults, sequence_name: str, resolve: Resolve = as_folder):
     """The figure of :func:`trajectory_figure` (not saved), or None when no run or sequence can be drawn."""
     chosen = _first_ok_runs(results, sequence_name)
     if not chosen:
         return None
     inputs = method_inputs(results.runs)
-    sequence = _load_sequence(chosen[0][1])
+    sequence = _load_sequence(chosen[0][1], resolve)
     if sequence is None:
         return None
     gt = sequence.groundtruth()
@@ -238,9 +236,10 @@ def trajectory_plot(results: CompareResults, sequence_name: str):
     return fig
 
 
-def trajectory_figure(results: CompareResults, sequence_name: str, out: Path) -> Path | None:
+def trajectory_figure(results: CompareResults, sequence_name: str, out: Path,
+                      resolve: Resolve = as_folder) -> Path | None:
     """Top-down trajectories of ``sequence_name``, one panel per method, saved as PNG ``out``."""
-    fig = trajectory_plot(results, sequence_name)
+    fig = trajectory_plot(results, sequence_name, resolve)
     if fig is None:
         return None
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -287,13 +286,13 @@ def time_figure(results: CompareResults, out: Path) -> Path | None:
     return out
 
 
-def ate_figure(results: CompareResults, sequence_name: str, out: Path) -> Path | None:
+def ate_figure(results: CompareResults, sequence_name: str, out: Path, resolve: Resolve = as_folder) -> Path | None:
     """Camera-centre error of each method's largest model (Sim(3)-aligned) along the frames."""
     chosen = [(m, r) for m, r in _first_ok_runs(results, sequence_name) if r["status"] == "ok"]
     if not chosen:
         return None
     inputs = method_inputs(results.runs)
-    sequence = _load_sequence(chosen[0][1])
+    sequence = _load_sequence(chosen[0][1], resolve)
     gt = sequence.groundtruth() if sequence is not None else None
     if gt is None:
         return None
@@ -330,8 +329,9 @@ def _safe(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)[:80]
 
 
-def make_plots(results: CompareResults, folder: Path, progress: Progress = null_progress) -> dict[str, Path]:
-    """Every plot of a report, as ``caption -> PNG path``.
+def make_plots(results: CompareResults, folder: Path, progress: Progress = null_progress,
+               resolve: Resolve = as_folder) -> dict[str, Path]:
+    """Every plot of a report, as ``caption -> PNG path``; ``resolve`` finds the runs' sequence folders.
 
     ``progress("plots", done, total, plot=...)`` is called before each figure is drawn (loading a sequence
     and its models can take a while) and once when all are done.
@@ -341,9 +341,9 @@ def make_plots(results: CompareResults, folder: Path, progress: Progress = null_
     jobs = []
     for sequence in results.sequences:
         jobs.append((f"{sequence}: trajectories",
-                     lambda s=sequence: trajectory_figure(results, s, folder / f"trajectory_{_safe(s)}.png")))
+                     lambda s=sequence: trajectory_figure(results, s, folder / f"trajectory_{_safe(s)}.png", resolve)))
         jobs.append((f"{sequence}: ATE over frames",
-                     lambda s=sequence: ate_figure(results, s, folder / f"ate_{_safe(s)}.png")))
+                     lambda s=sequence: ate_figure(results, s, folder / f"ate_{_safe(s)}.png", resolve)))
     jobs.append(("time per stage", lambda: time_figure(results, folder / "time_per_stage.png")))
     for done, (caption, draw) in enumerate(jobs):
         progress("plots", done, len(jobs), plot=caption)

@@ -294,3 +294,16 @@ def test_report_of_a_compare_shows_breaks_and_models(tmp_path):
     provenance = json.loads((out / "report" / "report.json").read_text())["provenance"]
     assert provenance["suite"]["sha256"] == sha and provenance["limits"]["source"].startswith("result.json")
     assert sha in tex.split(r"\documentclass")[0] and "## Provenance" in md
+
+
+def test_the_report_command_shows_the_papers_numbers_of_a_manifest_sequence(tmp_path):
+    """``wildbench report`` gives the report the datasets manifest's published numbers (here of ``lund``)."""
+    runs = _runs()
+    runs["sequence"] = runs["sequence"].map({"s1": "lund", "s2": "s2"})
+    runs.to_csv(tmp_path / "results.csv", index=False)
+    proc = run_cli("report", str(tmp_path), "--format", "md", "--no-plots")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    md = (tmp_path / "report" / "report.md").read_text()
+    header = next(line for line in md.splitlines() if "colmap (published)" in line)
+    registered = next(line for line in md.splitlines()[md.splitlines().index(header):] if "# Registered" in line)
+    assert "1437" in registered

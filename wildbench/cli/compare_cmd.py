@@ -136,16 +136,13 @@ def _table_text(runs) -> str:
 
 
 def _report(out_dir: Path) -> None:
-    """The report of the reports package, when it is installed (``wildbench report DIR``)."""
-    try:
-        from reports.build import write_report
-    except ImportError:
-        return
+    """The report of the compare (``wildbench report DIR``)."""
+    from wildbench.cli.report_cmd import write_compare_report
     from wildbench.progress import PrintProgress
 
     try:
-        for path in write_report(out_dir, ("md", "html", "latex"), None, plots=True,
-                                 progress=PrintProgress(interval=0.0, prefix="report: ")):
+        for path in write_compare_report(out_dir, ("md", "html", "latex"), None, plots=True,
+                                         progress=PrintProgress(interval=0.0, prefix="report: ")):
             click.echo(f"wrote {path}", err=True)
     except Exception as exc:  # noqa: BLE001 - the results are written; a report problem must not hide them
         click.echo(f"warning: report not written ({type(exc).__name__}: {exc}); "

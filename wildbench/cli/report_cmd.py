@@ -8,6 +8,18 @@ from pathlib import Path
 import click
 
 
+def write_compare_report(compare_dir: Path, formats: tuple[str, ...], out: Path | None, plots: bool,
+                         progress) -> list[Path]:
+    """:func:`reports.build.write_report` beside the datasets manifest's published numbers, the runs' sequences
+    found by the dataset registry (dataset names too)."""
+    from reports.build import write_report
+    from wildbench.datasets import resolve_sequence
+    from wildbench.ingest.manifest import published_of
+
+    return write_report(compare_dir, formats, out, plots=plots, progress=progress, published=published_of,
+                        resolve=resolve_sequence)
+
+
 @click.command("report")
 @click.argument("compare_dir", type=click.Path(path_type=Path))
 @click.option("--format", "formats", default="md,html,latex", show_default=True,
@@ -17,11 +29,10 @@ import click
 @click.option("--no-plots", is_flag=True, help="skip the matplotlib plots")
 def report_command(compare_dir: Path, formats: str, out: Path | None, no_plots: bool) -> None:
     """Write tables, plots and LaTeX for a compare folder."""
-    from reports.build import write_report
     from wildbench.progress import PrintProgress
 
-    written = write_report(compare_dir, tuple(f.strip() for f in formats.split(",") if f.strip()), out,
-                           plots=not no_plots, progress=PrintProgress(interval=0.0, prefix="report: "))
+    written = write_compare_report(compare_dir, tuple(f.strip() for f in formats.split(",") if f.strip()), out,
+                                   plots=not no_plots, progress=PrintProgress(interval=0.0, prefix="report: "))
     for path in written:
         click.echo(f"wrote {path}")
 

@@ -334,6 +334,13 @@ def published_numbers(name: str, method: str | None = None) -> dict[str, Any]:
     return out
 
 
+def published_of(sequences: list[str]) -> dict[str, dict[str, Any]]:
+    """:func:`published_numbers` of each of ``sequences`` that is in the manifest, by name (what a report shows
+    beside its own tables)."""
+    known = load_manifest()
+    return {name: published_numbers(name) for name in sequences if name in known}
+
+
 # -- dataset names ------------------------------------------------------------
 def sequence_folder(name: str) -> Path:
     """Where ``wildbench datasets fetch NAME`` puts the ingested sequence."""
