@@ -2,7 +2,7 @@
 
 Poses here are **camera-to-world** ``(R_c2w, C)`` arrays of poses already matched
 one-to-one (reference i <-> estimate i), which is what evo works on; convert
-with :func:`wildbench.geometry.invert`.  Definitions:
+with :func:`wildbench.core.geometry.invert`.  Definitions:
 
 * **ATE** (evo ``evo_ape``, translation part): after aligning the estimated
   centres to the reference (``none`` / ``se3`` / ``sim3`` Umeyama, evo's ``-a`` /

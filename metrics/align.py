@@ -1,5 +1,5 @@
 """Trajectory alignment modes as evo's: ``-a`` (SE(3)), ``-as`` (Sim(3)) and ``-s`` (the Sim(3)'s scale alone),
-on :func:`wildbench.alignment.umeyama`."""
+on :func:`wildbench.core.alignment.umeyama`."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from typing import Literal
 
 import numpy as np
 
-from wildbench.alignment import AlignmentError, Similarity, umeyama
+from wildbench.core.alignment import AlignmentError, Similarity, umeyama
 
 __all__ = ["ALIGNMENTS", "Alignment", "AlignmentError", "Similarity", "align", "umeyama"]
 

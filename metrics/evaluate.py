@@ -72,15 +72,15 @@ from metrics import accuracy, robustness
 from metrics.gps import common_frames, gps_ate
 from metrics.align import AlignmentError
 from metrics.unregistered import counts_column, explain
-from wildbench.config import from_overrides, help_text as _help
-from wildbench.errors import InputError
-from wildbench.fsutil import atomic_write_json, to_jsonable
-from wildbench.geometry import invert
+from wildbench.core.config import from_overrides, help_text as _help
+from wildbench.core.errors import InputError
+from wildbench.core.fsutil import atomic_write_json, to_jsonable
+from wildbench.core.geometry import invert
 
 if TYPE_CHECKING:
-    from wildbench.gps import FrameGps
-    from wildbench.sequence import Intrinsics, Sequence
-    from wildbench.trajectory import Trajectory
+    from wildbench.core.gps import FrameGps
+    from wildbench.core.sequence import Intrinsics, Sequence
+    from wildbench.core.trajectory import Trajectory
 
 FORMAT = "wildbench-metrics/1"
 Flat = dict[str, float | int | str | None]
@@ -312,7 +312,7 @@ def auc_key(threshold_deg: float) -> str:
 
 
 def _recorded_sequence(result) -> "Sequence | None":
-    from wildbench.sequence import Sequence
+    from wildbench.core.sequence import Sequence
 
     path = (result.sequence or {}).get("path")
     if not path or not Path(path).is_dir():
@@ -344,7 +344,7 @@ def evaluate_models(models: list, *, n_frames: int | None, gt: "Trajectory | Non
                     gps: "FrameGps | None" = None) -> RunMetrics:
     """Score model poses (``ModelPoses``-like: frame_indices, R, t, intrinsics) against optional ground truth.
 
-    ``gt`` is a world-to-camera :class:`~wildbench.trajectory.Trajectory` with
+    ``gt`` is a world-to-camera :class:`~wildbench.core.trajectory.Trajectory` with
     frame indices; ``intrinsics`` the sequence's camera; ``details`` the run's
     ``result.json`` details (per-frame reasons of unregistered frames); ``gps`` the
     sequence's per-frame GPS positions.  No I/O.
@@ -481,7 +481,7 @@ def _auc(models: list, gt, cfg: MetricsConfig) -> dict[float, float]:
 def evaluate_run(run_dir: Path, sequence: "Sequence | None" = None, config: MetricsConfig | None = None
                  ) -> RunMetrics:
     """Metrics of one run folder (see the module docstring); a failed run gives failed metrics."""
-    from wildbench.run import RunFolder
+    from wildbench.core.run import RunFolder
 
     from metrics.io import read_models
 

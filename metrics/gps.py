@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wildbench.alignment import AlignmentError, Similarity, umeyama
-from wildbench.gps import FrameGps
+from wildbench.core.alignment import AlignmentError, Similarity, umeyama
+from wildbench.core.gps import FrameGps
 
 #: Fewest common frames for the alignment (a Sim(3) has 7 degrees of freedom).
 MIN_FRAMES = 3

@@ -1,9 +1,9 @@
 """Readers and writers beside the metrics: TUM, KITTI, EuRoC trajectories, COLMAP models, association.
 
-In memory every trajectory is a :class:`wildbench.trajectory.Trajectory`
+In memory every trajectory is a :class:`wildbench.core.trajectory.Trajectory`
 (world-to-camera); the file formats are camera-to-world:
 
-* ``tum``: ``t tx ty tz qx qy qz qw`` per line (:mod:`wildbench.trajectory`).
+* ``tum``: ``t tx ty tz qx qy qz qw`` per line (:mod:`wildbench.core.trajectory`).
 * ``kitti``: 12 numbers per line, the first three rows of the 4x4
   camera-to-world matrix; no timestamps (pose k gets time k, and two KITTI
   files are matched by index, so they must have the same length, as in evo).
@@ -16,7 +16,7 @@ of the other within ``max_diff`` (default 0.01 s; a tie goes to the earlier
 stamp).  Files whose timestamps repeat or go back are read in file order with
 ``strict=False`` and matched as evo matches them (repeated stamps: the last of
 those below or the first of those above; stamps out of order: evo's linear
-search, the first nearest).  Every problem raises :class:`wildbench.errors.InputError` naming the file.
+search, the first nearest).  Every problem raises :class:`wildbench.core.errors.InputError` naming the file.
 """
 
 from __future__ import annotations
@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from wildbench.errors import InputError
-from wildbench.fsutil import atomic_write_text
-from wildbench.geometry import check_rotations, invert, quat_wxyz_to_xyzw, quat_xyzw_to_wxyz, tum_to_w2c, w2c_to_tum
-from wildbench.trajectory import Trajectory, check_increasing, parse_tum, read_text, read_tum, write_tum
+from wildbench.core.errors import InputError
+from wildbench.core.fsutil import atomic_write_text
+from wildbench.core.geometry import check_rotations, invert, quat_wxyz_to_xyzw, quat_xyzw_to_wxyz, tum_to_w2c, w2c_to_tum
+from wildbench.core.trajectory import Trajectory, check_increasing, parse_tum, read_text, read_tum, write_tum
 
 FORMATS: tuple[str, ...] = ("tum", "kitti", "euroc")
 DEFAULT_MAX_DIFF = 0.01
@@ -228,14 +228,14 @@ def matched_pair(ref: Trajectory, est: Trajectory, *, ref_path: str | Path | Non
 
 
 def read_models(run_dir: str | Path, sequence=None) -> list:
-    """The COLMAP models of a run folder as :class:`wildbench.colmap_model.ModelPoses`, in folder order.
+    """The COLMAP models of a run folder as :class:`wildbench.core.colmap_model.ModelPoses`, in folder order.
 
     With a sequence, frames are matched by image name (images that are not
     frames are dropped); without one, the frame index of an image is its rank
     among all image names of the run, sorted.
     """
-    from wildbench.colmap_model import ModelPoses, camera_to_intrinsics, model_poses
-    from wildbench.run import RunFolder
+    from wildbench.core.colmap_model import ModelPoses, camera_to_intrinsics, model_poses
+    from wildbench.core.run import RunFolder
 
     folder = RunFolder(run_dir)
     recs = folder.reconstructions()

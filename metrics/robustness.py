@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from wildbench.geometry import camera_centers, rotation_angle
+from wildbench.core.geometry import camera_centers, rotation_angle
 
 #: Relative round-off floor of the break test (times the largest centre coordinate).
 NUMERIC_FLOOR = 1e-9

@@ -17,11 +17,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar, Mapping
 
-from wildbench.config import from_overrides, parse_set_options
-from wildbench.errors import ConfigError
-from wildbench.progress import Progress
-from wildbench.sequence import Sequence
-from wildbench.timing import StageTiming
+from wildbench.core.config import from_overrides, parse_set_options
+from wildbench.core.errors import ConfigError
+from wildbench.core.progress import Progress
+from wildbench.core.sequence import Sequence
+from wildbench.core.timing import StageTiming
 
 __all__ = ["ConfigError", "Reconstructor", "ReconstructorConfig", "ReconstructionFailed", "ReconstructionOutOfMemory",
            "ReconstructionOutput", "ReconstructionTimeout", "out_of_memory_line", "parse_set_options"]
@@ -74,7 +74,7 @@ class ReconstructorConfig:
     a field's ``metadata["help"]`` documents it."""
 
     def to_dict(self) -> dict[str, Any]:
-        from wildbench.fsutil import to_jsonable
+        from wildbench.core.fsutil import to_jsonable
 
         return to_jsonable(self)
 

@@ -37,13 +37,13 @@ import numpy as np
 
 from reconstructors.base import (ReconstructionFailed, ReconstructionOutOfMemory, ReconstructionOutput,
                                  ReconstructionTimeout, Reconstructor, ReconstructorConfig, out_of_memory_line)
-from wildbench.colmap_model import build_reconstruction, image_name, read_reconstruction
-from wildbench.errors import InputError
-from wildbench.logs import collapse_repeats, read_end
-from wildbench.progress import Progress
-from wildbench.sequence import Intrinsics, Sequence
-from wildbench.timing import Stopwatch
-from wildbench.trajectory import associate, read_tum
+from wildbench.core.colmap_model import build_reconstruction, image_name, read_reconstruction
+from wildbench.core.errors import InputError
+from wildbench.core.logs import collapse_repeats, read_end
+from wildbench.core.progress import Progress
+from wildbench.core.sequence import Intrinsics, Sequence
+from wildbench.core.timing import Stopwatch
+from wildbench.core.trajectory import associate, read_tum
 
 LOG_TAIL_CHARS = 4000
 #: Every placeholder the command template may use.

@@ -29,12 +29,12 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor, ReconstructorConfig
-from wildbench.colmap_model import build_reconstruction, image_name
-from wildbench.config import help_text as _help
-from wildbench.geometry import invert, rotation_angle
-from wildbench.progress import Progress
-from wildbench.sequence import Intrinsics, Sequence
-from wildbench.timing import Stopwatch
+from wildbench.core.colmap_model import build_reconstruction, image_name
+from wildbench.core.config import help_text as _help
+from wildbench.core.geometry import invert, rotation_angle
+from wildbench.core.progress import Progress
+from wildbench.core.sequence import Intrinsics, Sequence
+from wildbench.core.timing import Stopwatch
 
 
 @dataclass(kw_only=True)

@@ -25,9 +25,9 @@ from reports.load import CompareResults, Resolve, as_folder, load_compare
 from reports.provenance import collect_provenance, provenance_items
 from reports.tables import (INPUT_TAGS, SequenceTable, build_tables, display_label, markdown_table, method_inputs,
                             reference_methods)
-from wildbench.fsutil import atomic_write_text
-from wildbench.logs import brief
-from wildbench.progress import Progress, null_progress
+from wildbench.core.fsutil import atomic_write_text
+from wildbench.core.logs import brief
+from wildbench.core.progress import Progress, null_progress
 
 FORMATS = ("md", "html", "latex")
 
@@ -108,7 +108,7 @@ PUBLISHED_COLUMNS = {"registered": ("n_registered", 1.0), "models": ("n_models",
 
 
 #: The paper's published numbers of those of the given sequences that it has numbers for, by sequence, as
-#: :func:`wildbench.ingest.manifest.published_of` gives them (the application passes that function).
+#: :func:`wildbench.data.ingest.manifest.published_of` gives them (the application passes that function).
 Published = Callable[[list[str]], Mapping[str, Mapping[str, Any]]]
 
 
@@ -374,7 +374,7 @@ def write_report(compare_dir: str | Path, formats: tuple[str, ...] = FORMATS, ou
     results = load_compare(compare_dir)
     unknown = set(formats) - set(FORMATS)
     if unknown:
-        from wildbench.errors import InputError
+        from wildbench.core.errors import InputError
 
         raise InputError(None, f"unknown report format(s) {', '.join(sorted(unknown))}; known: {', '.join(FORMATS)}")
     out_path = Path(out) if out is not None else results.root / "report"

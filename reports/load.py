@@ -8,12 +8,12 @@ from typing import Callable
 
 import pandas as pd
 
-from wildbench.errors import InputError
+from wildbench.core.errors import InputError
 
 REQUIRED = ("sequence", "method", "seed", "status")
 TABLE_NAMES = ("results.parquet", "results.csv")
 #: From a run's sequence spec (``sequence_spec`` of the results table) to the sequence folder.  The application
-#: passes the dataset registry's (:func:`wildbench.datasets.resolve_sequence`, which knows dataset names too).
+#: passes the dataset registry's (:func:`wildbench.data.datasets.resolve_sequence`, which knows dataset names too).
 Resolve = Callable[[str], Path]
 
 

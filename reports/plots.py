@@ -20,7 +20,7 @@ alignment.
 Fonts are sized for a page (:data:`TITLE_SIZE`, :data:`LEGEND_SIZE`), and
 legends sit outside the axes so they never hide what is drawn.
 :func:`make_plots` reports each figure to a progress callback
-(:mod:`wildbench.progress`), stage ``plots``.
+(:mod:`wildbench.core.progress`), stage ``plots``.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ import pandas as pd  # noqa: E402
 
 from reports.load import CompareResults, Resolve, as_folder  # noqa: E402
 from reports.tables import display_label, method_inputs  # noqa: E402
-from wildbench.progress import Progress, null_progress  # noqa: E402
+from wildbench.core.progress import Progress, null_progress  # noqa: E402
 
 MODEL_COLOURS = plt.get_cmap("tab10").colors
 #: Font sizes (points) of figure titles, panel titles, legends and tick labels.
@@ -65,8 +65,8 @@ def _break_frames(row: pd.Series) -> list[int]:
 
 
 def _models(run_dir: Path, sequence):
-    from wildbench.colmap_model import model_poses
-    from wildbench.run import RunFolder
+    from wildbench.core.colmap_model import model_poses
+    from wildbench.core.run import RunFolder
 
     return [model_poses(rec, sequence) for rec in RunFolder(run_dir).reconstructions()]
 
@@ -98,7 +98,7 @@ def _aligned_centres(model, gt) -> tuple[np.ndarray, np.ndarray]:
 def _gps_alignment(model, gps):
     """The metric's alignment of ``model`` onto the GPS track (:func:`metrics.gps.gps_alignment`), or None."""
     from metrics.gps import gps_alignment
-    from wildbench.alignment import AlignmentError
+    from wildbench.core.alignment import AlignmentError
 
     try:
         return gps_alignment(model.frame_indices, model.centers, gps).sim
@@ -136,8 +136,8 @@ def _first_ok_runs(results: CompareResults, sequence: str) -> list[tuple[str, pd
 
 
 def _load_sequence(row: pd.Series, resolve: Resolve):
-    from wildbench.errors import InputError
-    from wildbench.sequence import Sequence
+    from wildbench.core.errors import InputError
+    from wildbench.core.sequence import Sequence
 
     spec = row.get("sequence_spec", row.get("sequence_path"))
     if spec is None or (isinstance(spec, float) and np.isnan(spec)):
@@ -159,7 +159,7 @@ def trajectory_plot(results: CompareResults, sequence_name: str, resolve: Resolv
         return None
     gt = sequence.groundtruth()
     gt = gt if gt is not None and len(gt) else None
-    from wildbench.errors import InputError
+    from wildbench.core.errors import InputError
 
     try:
         gps = sequence.gps()

@@ -33,8 +33,8 @@ from typing import Literal
 import numpy as np
 import pandas as pd
 
-from wildbench.errors import InputError
-from wildbench.fsutil import atomic_write_json
+from wildbench.core.errors import InputError
+from wildbench.core.fsutil import atomic_write_json
 
 FORMAT = "wildbench-baseline/1"
 Verdict = Literal["better", "worse", "equivalent", "inconclusive"]

@@ -24,7 +24,7 @@ def _isolated_cache(tmp_path_factory, monkeypatch):
 @pytest.fixture(scope="session")
 def tiny_sequence_dir(tmp_path_factory) -> Path:
     """The embedded tiny sequence, made once per session (read-only: copy before changing)."""
-    from wildbench.tiny import make_tiny_sequence
+    from wildbench.data.tiny import make_tiny_sequence
 
     folder = tmp_path_factory.mktemp("tiny") / "tiny"
     make_tiny_sequence(folder)
@@ -52,11 +52,11 @@ def shared_real() -> Path:
 def synth_sequence(tmp_path_factory):
     """Factory ``synth_sequence(preset, frames=40, size=(160, 90), seed=0, spp=4, fps=10.0) -> Path``.
 
-    Renders a synthetic mitsuba sequence (:mod:`wildbench.synth`) once per test session and
+    Renders a synthetic mitsuba sequence (:mod:`wildbench.data.synth`) once per test session and
     returns its folder (read-only: copy before changing). Keep sizes small: about 0.05-0.3 s per frame.
     Every preset path is >= 20 m, so few frames mean big steps (40 frames: about 0.5 m per frame).
     """
-    from wildbench.synth.generate import RenderConfig, render_cached
+    from wildbench.data.synth.generate import RenderConfig, render_cached
 
     root = tmp_path_factory.getbasetemp() / "synth"
     made: dict[RenderConfig, Path] = {}
@@ -76,7 +76,7 @@ def synth_sequence(tmp_path_factory):
 def synth_loaded(request):
     """Factory ``synth_loaded(preset, frames, size) -> Sequence`` over :func:`synth_sequence`, skipping the test
     when the synthetic world or mitsuba (its LLVM back-end) is unavailable."""
-    from wildbench.sequence import Sequence
+    from wildbench.core.sequence import Sequence
 
     try:
         factory = request.getfixturevalue("synth_sequence")

@@ -18,8 +18,8 @@ from reconstructors.calib import (
     select_init_frames,
     sharpness,
 )
-from wildbench.errors import ConfigError
-from wildbench.sequence import Intrinsics, Sequence
+from wildbench.core.errors import ConfigError
+from wildbench.core.sequence import Intrinsics, Sequence
 
 #: Focal accuracy the self-calibration must reach.
 MAX_FOCAL_ERROR = 0.03
@@ -28,7 +28,7 @@ MAX_FOCAL_ERROR = 0.03
 @pytest.fixture(scope="module")
 def room(tmp_path_factory) -> Sequence:
     """The tiny textured room at 320x240 with 40 frames (f = 288 px): enough parallax for SfM."""
-    from wildbench.tiny import make_tiny_sequence
+    from wildbench.data.tiny import make_tiny_sequence
 
     return make_tiny_sequence(tmp_path_factory.mktemp("room") / "room", frames=40, width=320, height=240)
 
@@ -187,7 +187,7 @@ def test_a_partial_answer_lets_the_next_mapper_try_and_the_better_one_wins(room,
     incremental run too; more frames win, between equals the lower mean reprojection error."""
 
     import reconstructors.calib.init as init
-    from wildbench.colmap_model import image_name
+    from wildbench.core.colmap_model import image_name
 
     W, H = room.width, room.height
 
@@ -223,7 +223,7 @@ def test_the_cross_check_scores_every_answer_on_the_common_frames(room, tmp_path
     registered, and the lowest common-ground error wins whatever the mappers' own errors say."""
 
     import reconstructors.calib.init as init
-    from wildbench.colmap_model import image_name
+    from wildbench.core.colmap_model import image_name
 
     W, H = room.width, room.height
     config = CalibConfig(n_init=10, min_registered=3)
@@ -278,7 +278,7 @@ def test_a_degenerate_model_is_refused_and_the_mapper_runs_again_with_the_next_s
     the mapper failed."""
 
     import reconstructors.calib.init as init
-    from wildbench.colmap_model import image_name
+    from wildbench.core.colmap_model import image_name
 
     W, H = room.width, room.height
     config = CalibConfig(n_init=10, min_registered=3, mappers=("glomap",))

@@ -8,7 +8,7 @@ import sys
 
 import click
 
-from wildbench.cli import COMMANDS
+from wildbench.app.cli import COMMANDS
 
 
 def test_every_command_is_mapped_to_the_module_that_registers_it():
@@ -21,7 +21,7 @@ def test_every_command_is_mapped_to_the_module_that_registers_it():
 def test_ate_does_not_import_the_reconstructors_or_scipy(tmp_path):
     ref = tmp_path / "ref.txt"
     ref.write_text("".join(f"{i * 0.1:.1f} {i:.1f} 0 0 0 0 0 1\n" for i in range(10)))
-    code = ("import sys; from wildbench.cli import main\n"
+    code = ("import sys; from wildbench.app.cli import main\n"
             f"try: main(['ate', {str(ref)!r}, {str(ref)!r}])\n"
             "except SystemExit: pass\n"
             "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('reconstructors', 'scipy', 'pycolmap', 'torch'))\n"

@@ -13,14 +13,14 @@ from reconstructors.colmap.common import (ColmapLog, SfmConfig, camera_params, e
                                           prepared_from_database, reads_mask_folder, sequential_pairs)
 from reconstructors.colmap.incremental import FAST_PROFILE, ColmapConfig, incremental_options
 from reconstructors.colmap import incremental as incremental_module
-from wildbench import registry
-from wildbench.colmap_model import model_poses
-from wildbench.errors import ConfigError
-from wildbench.execute import execute
-from wildbench.geometry import camera_centers
-from wildbench.run import RunFolder
-from wildbench.sequence import Intrinsics, Sequence, SequenceWriter
-from wildbench.timing import Stopwatch
+from wildbench.app import registry
+from wildbench.app.execute import execute
+from wildbench.core.colmap_model import model_poses
+from wildbench.core.errors import ConfigError
+from wildbench.core.geometry import camera_centers
+from wildbench.core.run import RunFolder
+from wildbench.core.sequence import Intrinsics, Sequence, SequenceWriter
+from wildbench.core.timing import Stopwatch
 
 METHODS = ("colmap", "glomap")
 
@@ -279,7 +279,7 @@ def test_textureless_frames_fail_with_a_reason(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("method", METHODS)
 def test_single_thread_runs_are_repeatable(method, tmp_path):
-    from wildbench.tiny import make_tiny_sequence
+    from wildbench.data.tiny import make_tiny_sequence
 
     seq = make_tiny_sequence(tmp_path / "seq", frames=16, width=192, height=144)
     runs = []

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from reconstructors.command import CommandConfig, CommandReconstructor
-from wildbench.execute import execute
-from wildbench.run import RunFolder
-from wildbench.sequence import Sequence
+from wildbench.app.execute import execute
+from wildbench.core.run import RunFolder
+from wildbench.core.sequence import Sequence
 
 PY = sys.executable
 

@@ -24,8 +24,8 @@ import pandas as pd
 import pytest
 
 from tests.conftest import run_cli
-from wildbench import registry
-from wildbench.runner.results import stable_view
+from wildbench.app import registry
+from wildbench.app.runner.results import stable_view
 
 WILDBENCH = str(Path(sys.executable).with_name("wildbench"))
 HAS_COLMAP = "colmap" in registry.available()
@@ -142,7 +142,7 @@ def _workers_of(out: Path) -> list[int]:
     found = []
     for proc in psutil.process_iter(["pid", "cmdline"]):
         cmdline = proc.info["cmdline"] or []
-        if "wildbench.runner.worker" in cmdline and any(str(out) in part for part in cmdline):
+        if "wildbench.app.runner.worker" in cmdline and any(str(out) in part for part in cmdline):
             found.append(proc.info["pid"])
     return found
 

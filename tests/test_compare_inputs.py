@@ -10,11 +10,11 @@ import pandas as pd
 import pytest
 
 from tests.conftest import run_cli
-from wildbench.errors import InputError, WildbenchError
-from wildbench.runner.plan import make_plan
-from wildbench.runner.results import aggregate, input_condition
-from wildbench.runner.suite import default_suite, load_suite, methods_from_names, parse_suite
-from wildbench.runner.view import MatrixState
+from wildbench.app.runner.plan import make_plan
+from wildbench.app.runner.results import aggregate, input_condition
+from wildbench.app.runner.suite import default_suite, load_suite, methods_from_names, parse_suite
+from wildbench.app.runner.view import MatrixState
+from wildbench.core.errors import InputError, WildbenchError
 
 
 def _suite(tmp_path, body: str):
@@ -122,7 +122,7 @@ def test_malformed_suites_are_rejected_before_any_run(case, seq, tmp_path):
 
 
 def test_bad_command_lines_are_rejected_before_running(seq, tmp_path):
-    from wildbench.runner.suite import Suite, methods_from_names
+    from wildbench.app.runner.suite import Suite, methods_from_names
 
     corrupt = tmp_path / "seqs" / "corrupt"
     shutil.copytree(seq, corrupt)
@@ -155,7 +155,7 @@ def test_bad_command_lines_are_rejected_before_running(seq, tmp_path):
 def test_multi_value_options(seq, tmp_path):
     from click.testing import CliRunner
 
-    from wildbench.cli import main
+    from wildbench.app.cli import main
 
     result = CliRunner().invoke(main, ["compare", "--sequences", str(seq), str(tmp_path / "nope"), "--methods",
                                        "oracle", "--out", str(tmp_path / "o")])
@@ -165,7 +165,7 @@ def test_multi_value_options(seq, tmp_path):
 
 
 def test_default_suite_holds_every_builtin_but_command():
-    from wildbench import registry
+    from wildbench.app import registry
 
     suite = default_suite()
     methods = {m.method for m in suite.methods}
@@ -238,7 +238,7 @@ def test_code_version_follows_the_reconstructor_source(tmp_path, monkeypatch):
     import importlib
     import sys
 
-    from wildbench.runner.plan import code_version
+    from wildbench.app.runner.plan import code_version
 
     pkg = tmp_path / "mymethods"
     pkg.mkdir()

@@ -4,11 +4,11 @@ import pytest
 
 from metrics.psnr import PsnrConfig, psnr_for_run, write_psnr
 from reconstructors.oracle import OracleReconstructor
-from wildbench.errors import InputError
-from wildbench.execute import execute
-from wildbench.runner.results import metrics_columns
-from wildbench.runner.suite import parse_suite
-from wildbench.sequence import Sequence
+from wildbench.app.execute import execute
+from wildbench.app.runner.results import metrics_columns
+from wildbench.app.runner.suite import parse_suite
+from wildbench.core.errors import InputError
+from wildbench.core.sequence import Sequence
 
 
 def test_psnr_json_becomes_columns(tiny_sequence_dir, tmp_path):

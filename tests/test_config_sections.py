@@ -8,8 +8,8 @@ import pytest
 
 from reconstructors.wildslam.config import WildSlamConfig
 from tests.conftest import run_cli
-from wildbench.config import config_values, describe_keys, from_overrides, section
-from wildbench.errors import ConfigError
+from wildbench.core.config import config_values, describe_keys, from_overrides, section
+from wildbench.core.errors import ConfigError
 
 
 @dataclass(kw_only=True)

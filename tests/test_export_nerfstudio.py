@@ -8,12 +8,12 @@ import numpy as np
 
 from reconstructors.oracle import OracleConfig, OracleReconstructor
 from tests.conftest import run_cli
-from wildbench.colmap_model import model_poses
-from wildbench.execute import execute
-from wildbench.export.nerfstudio import export_nerfstudio, read_transforms
-from wildbench.geometry import w2c_to_opengl_c2w
-from wildbench.run import RunFolder
-from wildbench.sequence import Sequence
+from wildbench.app.execute import execute
+from wildbench.core.colmap_model import model_poses
+from wildbench.core.geometry import w2c_to_opengl_c2w
+from wildbench.core.run import RunFolder
+from wildbench.core.sequence import Sequence
+from wildbench.data.export.nerfstudio import export_nerfstudio, read_transforms
 
 
 def test_transforms_round_trip_to_world_to_camera(tiny_sequence_dir, tmp_path):

@@ -12,7 +12,7 @@ import pytest
 from click.testing import CliRunner
 from scipy.spatial.transform import Rotation
 
-from wildbench.cli import main
+from wildbench.app.cli import main
 
 # --- ate / rpe on files with repeated timestamps, as evo reads and associates them -------------------------------
 
@@ -118,7 +118,7 @@ def test_association_of_repeated_and_unsorted_stamps_equals_evo():
 
 def test_sequence_groundtruth_still_refuses_repeated_timestamps(tmp_path):
     from metrics.io import read_trajectory
-    from wildbench.errors import InputError
+    from wildbench.core.errors import InputError
 
     path = tmp_path / "gt.txt"
     path.write_text("0 0 0 0 0 0 0 1\n0 1 0 0 0 0 0 1\n")
@@ -154,7 +154,7 @@ def _block_images(folder: Path, n: int, size: tuple[int, int], block: tuple[int,
 
 
 def test_ingest_intrinsics_are_scaled_to_the_output_and_make_the_sequence_calibrated(tmp_path):
-    from wildbench.sequence import Sequence
+    from wildbench.core.sequence import Sequence
 
     # 64x48 source, camera (50, 52, 40, 30): a white block centred on the principal point (pixels 36..43, 26..33)
     _block_images(tmp_path / "imgs", 3, (64, 48), (36, 26, 44, 34))
@@ -184,7 +184,7 @@ def test_ingest_intrinsics_are_scaled_to_the_output_and_make_the_sequence_calibr
 def test_ingest_with_intrinsics_is_not_self_calibrated(tmp_path):
     """Reconstructors take the ingested camera as known: calib=auto resolves to the sequence's camera."""
     from reconstructors.calib.init import resolve_intrinsics
-    from wildbench.sequence import Sequence
+    from wildbench.core.sequence import Sequence
 
     _block_images(tmp_path / "imgs", 2, (64, 48), (30, 20, 34, 24))
     assert _ingest(str(tmp_path / "imgs"), "--fps", "5", "--intrinsics", "70,70,32,24", "--size", "64x48",
@@ -210,7 +210,7 @@ def test_ingest_bad_intrinsics_exit_2_with_one_line(tmp_path, value, message):
 
 def test_portrait_source_gets_a_portrait_default_size(tmp_path):
     from tests.test_ingest import make_video
-    from wildbench.ingest.core import IngestConfig, ingest
+    from wildbench.data.ingest.core import IngestConfig, ingest
 
     video = make_video(tmp_path / "tall.mp4", n=6, size=(48, 64))
     seq = ingest(video, tmp_path / "tall", IngestConfig(fps=30))
@@ -226,8 +226,8 @@ def test_portrait_source_gets_a_portrait_default_size(tmp_path):
 
 
 def test_image_folder_without_fps_assumes_the_default_and_says_so(tmp_path):
-    from wildbench.ingest.core import DEFAULT_FOLDER_FPS
-    from wildbench.sequence import Sequence
+    from wildbench.core.sequence import Sequence
+    from wildbench.data.ingest.core import DEFAULT_FOLDER_FPS
 
     _block_images(tmp_path / "imgs", 4, (64, 48), (30, 20, 34, 24))
     result = _ingest(str(tmp_path / "imgs"), "--size", "64x48", "--out", str(tmp_path / "seq"))
@@ -247,7 +247,7 @@ def test_image_folder_without_fps_assumes_the_default_and_says_so(tmp_path):
 
 
 def test_opengl_c2w_to_w2c_known_pose_and_round_trip():
-    from wildbench.geometry import opengl_c2w_to_w2c, w2c_to_opengl_c2w
+    from wildbench.core.geometry import opengl_c2w_to_w2c, w2c_to_opengl_c2w
 
     # an OpenGL camera at (1, 2, 3) with the world's axes: it looks down world -z, its up is world +y
     T = np.eye(4)
@@ -281,8 +281,8 @@ def _transforms_scene(root: Path, names: list[str], size=(64, 48)) -> np.ndarray
 
 
 def test_import_nerfstudio_transforms_with_its_poses_and_camera(tmp_path):
-    from wildbench.geometry import opengl_c2w_to_w2c
-    from wildbench.sequence import Sequence
+    from wildbench.core.geometry import opengl_c2w_to_w2c
+    from wildbench.core.sequence import Sequence
 
     names = ["images/frame_1.png", "images/frame_2.png", "images/frame_10.png", "images/frame_11.jpg"]
     T = _transforms_scene(tmp_path / "ns", names)
@@ -306,7 +306,7 @@ def test_import_nerfstudio_transforms_with_its_poses_and_camera(tmp_path):
 
 
 def test_import_nerf_synthetic_camera_angle_and_per_frame_intrinsics(tmp_path):
-    from wildbench.ingest.readers import READERS
+    from wildbench.data.ingest.readers import READERS
 
     names = ["train/r_0.png", "train/r_1.png", "train/r_2.png"]
     T = _transforms_scene(tmp_path / "lego", names, size=(40, 30))

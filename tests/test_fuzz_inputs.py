@@ -25,7 +25,7 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from wildbench.cli import main
+from wildbench.app.cli import main
 
 #: Deterministic by default; ``WILDBENCH_FUZZ_EXAMPLES=700 WILDBENCH_FUZZ_RANDOM=1`` explores further.
 FUZZ = settings(max_examples=int(os.environ.get("WILDBENCH_FUZZ_EXAMPLES", 60)),
@@ -293,7 +293,7 @@ def test_suite_values_found_by_fuzzing_exit_2(tiny_sequence_dir, line, message):
 
 def test_a_memory_limit_beyond_any_machine_is_no_address_space_cap():
     """memory_limit = 1e10 (GB) made the worker's setrlimit overflow; a cap beyond the machine is the largest one."""
-    code = "from wildbench.runner.worker import _limit_address_space; print(_limit_address_space(10 ** 20))"
+    code = "from wildbench.app.runner.worker import _limit_address_space; print(_limit_address_space(10 ** 20))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and int(out.stdout) == 2**63 - 1, out.stderr
 
@@ -305,7 +305,7 @@ def _suite_case(tiny: Path, text: str, message: str | None = None) -> None:
         os.symlink(tiny, root / "seq")
         (root / "suite.toml").write_text(text)
         before = _listing(root)
-        with mock.patch("wildbench.runner.compare.run_compare", _no_runs):
+        with mock.patch("wildbench.app.runner.compare.run_compare", _no_runs):
             result = _invoke(["compare", "--suite", str(root / "suite.toml"), "--out", str(root / "out"),
                               "--no-report"])
         _check(result, "compare", root, before)

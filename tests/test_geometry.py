@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from wildbench import geometry as g
+from wildbench.core import geometry as g
 
 
 @pytest.fixture
@@ -75,7 +75,7 @@ def test_check_rotations(poses):
 def test_quaternion_conversions_agree_with_scipy():
     from scipy.spatial.transform import Rotation
 
-    from wildbench.geometry import matrix_to_quat_xyzw, quat_xyzw_to_matrix
+    from wildbench.core.geometry import matrix_to_quat_xyzw, quat_xyzw_to_matrix
 
     rot = Rotation.random(500, random_state=3)
     # near 180 degrees and the identity too, where a trace-only formula loses precision

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from tests.conftest import run_cli
-from wildbench.errors import InputError
-from wildbench.geometry import camera_centers, look_at_w2c
-from wildbench.ingest.gps import frame_gps, read_track, to_enu
-from wildbench.sequence import Sequence
+from wildbench.core.errors import InputError
+from wildbench.core.geometry import camera_centers, look_at_w2c
+from wildbench.core.sequence import Sequence
+from wildbench.data.ingest.gps import frame_gps, read_track, to_enu
 
 WGS84_A, WGS84_F = 6378137.0, 1 / 298.257223563
 
@@ -146,7 +146,7 @@ def test_ingest_with_gps_writes_gps_csv_and_metadata(tmp_path):
 
 def test_sequences_without_gps_load_and_score_as_before(tiny_sequence_dir):
     from metrics.evaluate import evaluate_models
-    from wildbench.colmap_model import ModelPoses
+    from wildbench.core.colmap_model import ModelPoses
 
     seq = Sequence.load(tiny_sequence_dir)
     assert not seq.has_gps and seq.gps() is None
@@ -259,7 +259,7 @@ def test_a_broken_gps_csv_names_its_line(tiny_copy, tmp_path):
 # -- synthetic tracks -------------------------------------------------------------------------
 @pytest.mark.parametrize("suffix", ["gpx", "csv"])
 def test_synthetic_track_round_trips_through_the_reader(tmp_path, suffix):
-    from wildbench.synth.gps import synthetic_gps_track
+    from wildbench.data.synth.gps import synthetic_gps_track
 
     stamps = np.arange(301) / 10.0
     centres = np.column_stack([1.4 * stamps, 20 * np.sin(stamps / 10), 0.05 * stamps])
@@ -275,8 +275,8 @@ def test_synthetic_track_round_trips_through_the_reader(tmp_path, suffix):
 
 
 def test_render_config_gps_keeps_old_cache_keys_and_round_trips_its_spec():
-    from wildbench.synth.generate import RenderConfig
-    from wildbench.synth.sources import parse_spec
+    from wildbench.data.synth.generate import RenderConfig
+    from wildbench.data.synth.sources import parse_spec
 
     plain = RenderConfig(preset="tour")
     assert plain.key() == "2f4b53be3a85"  # the key before the GPS fields existed
@@ -291,7 +291,7 @@ def test_render_config_gps_keeps_old_cache_keys_and_round_trips_its_spec():
 
 
 def test_synthetic_gps_is_stored_as_ingest_stores_a_track(tiny_copy):
-    from wildbench.synth.generate import write_synthetic_gps
+    from wildbench.data.synth.generate import write_synthetic_gps
 
     seq = Sequence.load(tiny_copy)
     meta = write_synthetic_gps(tiny_copy, seq.groundtruth().centers, seq.timestamps, fmt="gpx", noise_m=1.0, seed=2)
@@ -314,9 +314,9 @@ def _tour_poses(frames: int, fps: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_gps_ate_of_the_ground_truth_equals_the_direct_value_at_the_noise_level(tmp_path):
-    from wildbench.alignment import umeyama
-    from wildbench.synth.gps import synthetic_gps_track
-    from wildbench.tiny import make_tiny_sequence
+    from wildbench.core.alignment import umeyama
+    from wildbench.data.synth.gps import synthetic_gps_track
+    from wildbench.data.tiny import make_tiny_sequence
 
     fps, noise = 2.0, 3.0
     R, t = _tour_poses(400, fps)
@@ -350,8 +350,8 @@ def test_gps_ate_of_the_ground_truth_equals_the_direct_value_at_the_noise_level(
 
 def test_gps_ate_horizontal_and_too_few_frames():
     from metrics.evaluate import MetricsConfig, evaluate_models
-    from wildbench.colmap_model import ModelPoses
-    from wildbench.gps import FrameGps
+    from wildbench.core.colmap_model import ModelPoses
+    from wildbench.core.gps import FrameGps
 
     rng = np.random.default_rng(0)
     R, t = _tour_poses(200, 1.0)

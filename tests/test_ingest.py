@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from tests.conftest import run_cli
-from wildbench.errors import InputError
-from wildbench.config import parse_size
-from wildbench.ingest.core import IngestConfig, ingest
-from wildbench.sequence import Sequence
+from wildbench.core.config import parse_size
+from wildbench.core.errors import InputError
+from wildbench.core.sequence import Sequence
+from wildbench.data.ingest.core import IngestConfig, ingest
 
 W, H = 64, 48
 

@@ -8,10 +8,10 @@ import json
 import pytest
 
 from tests.conftest import run_cli
-from wildbench import registry
-from wildbench.execute import execute
-from wildbench.ingest.readers import READERS, ReaderConfig
-from wildbench.sequence import Sequence
+from wildbench.app import registry
+from wildbench.app.execute import execute
+from wildbench.core.sequence import Sequence
+from wildbench.data.ingest.readers import READERS, ReaderConfig
 
 #: Small SIFT settings so that three methods fit a unit-test budget on two cores.
 SFM = {"max_image_size": 320, "max_num_features": 1024, "threads": 1}

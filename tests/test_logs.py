@@ -4,7 +4,7 @@ import os
 import subprocess
 import sys
 
-from wildbench.logs import RunCollapser, collapse_file, collapse_repeats
+from wildbench.core.logs import RunCollapser, collapse_file, collapse_repeats
 
 CERES = ("W20250101 12:00:{s:02d}.{us:06d} {tid} levenberg_marquardt_strategy.cc:123] Linear solver failure. "
          "Failed to compute a step: Eigen failure. Unable to perform dense Cholesky factorization.")
@@ -54,7 +54,7 @@ def test_collapse_file_rewrites_a_log(tmp_path):
 def test_captured_stderr_of_a_library_is_shown_collapsed(tmp_path):
     # what a C++ library writes to file descriptor 2, seen by the terminal (here: a pipe) collapsed
     code = ("import os, sys\n"
-            "from wildbench.logs import collapsed_stderr\n"
+            "from wildbench.core.logs import collapsed_stderr\n"
             f"with collapsed_stderr({str(tmp_path / 'calib.log')!r}):\n"
             f"    for i in range(200):\n"
             f"        os.write(2, b{_ceres(0)!r} + b'\\n')\n"
@@ -68,7 +68,7 @@ def test_captured_stderr_of_a_library_is_shown_collapsed(tmp_path):
 
 
 def test_run_folder_log_is_collapsed(tmp_path):
-    from wildbench.run import RunResult, write_run
+    from wildbench.core.run import RunResult, write_run
 
     result = RunResult(status="failed", method="m", config={}, seed=0, error="e")
     write_run(tmp_path / "run", result, log="\n".join([_ceres(i) for i in range(40)] + ["the end"]))
@@ -78,8 +78,8 @@ def test_run_folder_log_is_collapsed(tmp_path):
 
 def test_command_failure_reason_keeps_what_came_before_the_repeats(tiny_sequence_dir, tmp_path):
     from reconstructors.command import CommandConfig, CommandReconstructor
-    from wildbench.execute import execute
-    from wildbench.sequence import Sequence
+    from wildbench.app.execute import execute
+    from wildbench.core.sequence import Sequence
 
     command = "echo 'the real reason'; for i in $(seq 2000); do echo 'W0101 warn: dense Cholesky'; done; exit 3"
     result = execute(CommandReconstructor(CommandConfig(command=command)), Sequence.load(tiny_sequence_dir),
@@ -89,7 +89,7 @@ def test_command_failure_reason_keeps_what_came_before_the_repeats(tiny_sequence
 
 
 def test_brief_keeps_the_first_and_the_last_line():
-    from wildbench.logs import brief
+    from wildbench.core.logs import brief
 
     assert brief("command exited with code 127; output tail:\nfoo\nbash: x: command not found\n") == \
         "command exited with code 127; output tail: … bash: x: command not found"

@@ -11,8 +11,8 @@ from reconstructors.loop.verify import (
     relative_sim3,
     sift_features,
 )
-from wildbench.geometry import compose, invert
-from wildbench.sequence import Sequence
+from wildbench.core.geometry import compose, invert
+from wildbench.core.sequence import Sequence
 
 
 def _unit(v):

@@ -10,8 +10,8 @@ import tomllib
 import pytest
 
 from tests.conftest import REPO, SHARED, run_cli
-from wildbench.errors import InputError
-from wildbench.ingest import manifest as mf
+from wildbench.core.errors import InputError
+from wildbench.data.ingest import manifest as mf
 
 TABLE_II = ["yanshan_park", "taicang_park", "uppsala", "nanxun_ancient_town", "helsingborg_seq1",
             "helsingborg_seq2", "lund", "the_backyard"]
@@ -160,7 +160,7 @@ def test_published_numbers():
 
 
 def test_manifest_names_are_dataset_names(tiny_sequence_dir):
-    from wildbench.datasets import list_datasets, resolve_sequence
+    from wildbench.data.datasets import list_datasets, resolve_sequence
 
     names = {name for kind, name, _ in list_datasets() if kind == "manifest"}
     assert names == set(TABLE_II)
@@ -176,7 +176,7 @@ def test_manifest_names_are_dataset_names(tiny_sequence_dir):
 
 
 def test_fetch_without_yt_dlp_says_how_to_give_the_file(monkeypatch):
-    from wildbench.ingest.fetch import fetch
+    from wildbench.data.ingest.fetch import fetch
 
     monkeypatch.setitem(sys.modules, "yt_dlp", None)  # import fails as if not installed
     monkeypatch.setenv("PATH", "/nonexistent")
@@ -186,7 +186,7 @@ def test_fetch_without_yt_dlp_says_how_to_give_the_file(monkeypatch):
 
 def test_fetch_from_file_uses_the_manifest_settings(tmp_path, monkeypatch):
     from tests.test_ingest import make_video, source_index
-    from wildbench.ingest.fetch import fetch
+    from wildbench.data.ingest.fetch import fetch
 
     folder = tmp_path / "manifest"
     shutil.copytree(mf.manifest_dir(), folder)
@@ -205,7 +205,7 @@ def test_fetch_from_file_uses_the_manifest_settings(tmp_path, monkeypatch):
     assert [round(t, 6) for t in seq.timestamps] == [1.0, 1.333333, 1.666667, 2.0, 2.333333, 2.666667]
     assert source_index(seq, 1) == 40
     assert seq.info.extra["manifest"]["start_from"] == "manifest"
-    from wildbench.datasets import resolve_sequence
+    from wildbench.data.datasets import resolve_sequence
 
     assert resolve_sequence("lund") == seq.root
     # the paper gives no offset for the backyard: start at 0 and say so
@@ -293,7 +293,7 @@ def _track(path, noise_m: float = 0.0):
     """A 4 Hz track of a 3 s walk east at 2 m/s (first fix at 0 s)."""
     import numpy as np
 
-    from wildbench.synth.gps import synthetic_gps_track
+    from wildbench.data.synth.gps import synthetic_gps_track
 
     times = np.linspace(0.0, 3.0, 13)
     centres = np.column_stack([2.0 * times, np.zeros_like(times), np.zeros_like(times)])
@@ -304,8 +304,8 @@ def test_fetch_attaches_the_entrys_local_gps_track_as_ingest_gps_does(tmp_path, 
     import numpy as np
 
     from tests.test_ingest import make_video
-    from wildbench.ingest.fetch import fetch
-    from wildbench.sequence import Sequence
+    from wildbench.core.sequence import Sequence
+    from wildbench.data.ingest.fetch import fetch
 
     folder = _manifest_with_gps(tmp_path, monkeypatch,
                                 'source = "tracks/lund.csv"  # relative to this file\noffset_s = 0.5\n'
@@ -364,7 +364,7 @@ def test_a_gps_url_is_downloaded_into_the_cache_once(tmp_path, monkeypatch):
     import threading
 
     from tests.test_ingest import make_video
-    from wildbench.ingest.fetch import fetch, gps_dir
+    from wildbench.data.ingest.fetch import fetch, gps_dir
 
     served = tmp_path / "served"
     served.mkdir()

@@ -20,11 +20,11 @@ from scipy.spatial.transform import Rotation
 
 from metrics.robustness import neighbour_mean, path_outliers, pose_breaks, rotation_jumps, translation_breaks
 from reconstructors.oracle import OracleConfig, OracleReconstructor
-from wildbench.colmap_model import model_poses
-from wildbench.geometry import invert
-from wildbench.progress import null_progress
-from wildbench.sequence import Sequence
-from wildbench.trajectory import Trajectory, write_tum
+from wildbench.core.colmap_model import model_poses
+from wildbench.core.geometry import invert
+from wildbench.core.progress import null_progress
+from wildbench.core.sequence import Sequence
+from wildbench.core.trajectory import Trajectory, write_tum
 
 N = 200
 K = 10

@@ -14,10 +14,10 @@ from metrics import accuracy
 from metrics.align import AlignmentError, align, umeyama
 from metrics.evaluate import MetricsConfig, RunMetrics, auc_key, evaluate_run, read_metrics, write_metrics
 from reconstructors.oracle import OracleConfig, OracleReconstructor
-from wildbench.errors import ConfigError, InputError
-from wildbench.execute import execute
-from wildbench.run import RunResult, write_run
-from wildbench.sequence import Sequence
+from wildbench.app.execute import execute
+from wildbench.core.errors import ConfigError, InputError
+from wildbench.core.run import RunResult, write_run
+from wildbench.core.sequence import Sequence
 
 
 def oracle(seq_dir, out, seed: int = 0, **config):
@@ -123,7 +123,7 @@ def test_without_sequence_counts_images(runs, tmp_path):
 
 
 def test_metrics_cli_writes_json(runs, tmp_path):
-    from wildbench.cli import main
+    from wildbench.app.cli import main
 
     run_dir = tmp_path / "cli"
     shutil.copytree(runs["jump"][0], run_dir)
@@ -188,7 +188,7 @@ def test_relative_pose_errors_are_gauge_free_and_fail_across_models():
     rng = np.random.default_rng(2)
     R_c2w = Rotation.random(6, random_state=3).as_matrix()
     C = rng.normal(size=(6, 3))
-    from wildbench.geometry import invert
+    from wildbench.core.geometry import invert
 
     R, t = invert(R_c2w, C)
     Q = Rotation.random(random_state=4).as_matrix()

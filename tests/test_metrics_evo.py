@@ -22,8 +22,8 @@ from scipy.spatial.transform import Rotation
 
 from metrics.accuracy import ate, rpe
 from metrics.io import associate, matched_pair, read_trajectory, write_trajectory
-from wildbench.geometry import invert
-from wildbench.trajectory import Trajectory
+from wildbench.core.geometry import invert
+from wildbench.core.trajectory import Trajectory
 
 TOL = 1e-6
 STATS = ("rmse", "mean", "median", "std", "min", "max", "sse")
@@ -162,7 +162,7 @@ def test_association_equals_evo_matching():
 
 @pytest.mark.parametrize("alignment,flags", [("se3", ["--align", "se3"]), ("sim3", ["--align", "sim3"])])
 def test_cli_ate_and_rpe_json_equal_evo(files, alignment, flags):
-    from wildbench.cli import main
+    from wildbench.app.cli import main
 
     case = files[("tum", 3)]
     evo_ref, evo_est = case["evo"]
@@ -184,7 +184,7 @@ def test_cli_ate_and_rpe_json_equal_evo(files, alignment, flags):
 
 def test_cli_euroc_reference_tum_estimate_equals_evo(tmp_path):
     """evo_ape euroc GT.csv EST.tum -as: EuRoC ground truth against a TUM estimate."""
-    from wildbench.cli import main
+    from wildbench.app.cli import main
 
     ref, est = random_pair(11, 200, scale=0.05)
     write_trajectory(tmp_path / "gt.csv", ref, "euroc")

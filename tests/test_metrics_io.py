@@ -10,9 +10,9 @@ from click.testing import CliRunner
 from scipy.spatial.transform import Rotation
 
 from metrics.io import associate, detect_format, matched_pair, read_trajectory, write_trajectory
-from wildbench.errors import InputError
-from wildbench.geometry import invert
-from wildbench.trajectory import Trajectory
+from wildbench.core.errors import InputError
+from wildbench.core.geometry import invert
+from wildbench.core.trajectory import Trajectory
 
 
 def traj(n: int = 30, seed: int = 0, t0: float = 0.0) -> Trajectory:
@@ -106,7 +106,7 @@ def test_association_tolerance_and_default():
 
 
 def test_cli_bad_input_is_one_error_line(tmp_path):
-    from wildbench.cli import main
+    from wildbench.app.cli import main
 
     good, bad = tmp_path / "good.txt", tmp_path / "bad.txt"
     write_trajectory(good, traj(), "tum")
@@ -124,7 +124,7 @@ def test_cli_bad_input_is_one_error_line(tmp_path):
 
 
 def test_cli_ate_table(tmp_path):
-    from wildbench.cli import main
+    from wildbench.app.cli import main
 
     a = tmp_path / "a.csv"
     write_trajectory(a, traj(), "euroc")

@@ -13,9 +13,9 @@ from metrics.evaluate import evaluate_run, read_metrics, write_metrics
 from metrics.unregistered import (IN_OTHER_MODEL, NOT_REGISTERED, RUN_FAILED, counts_column, counts_line, explain,
                                   explain_run, parse_counts_column)
 from reconstructors.oracle import OracleConfig, OracleReconstructor
-from wildbench.execute import execute
-from wildbench.run import RunResult, write_run
-from wildbench.sequence import Sequence
+from wildbench.app.execute import execute
+from wildbench.core.run import RunResult, write_run
+from wildbench.core.sequence import Sequence
 
 
 def oracle(seq_dir, out, seed: int = 0, **config) -> dict:
@@ -103,7 +103,7 @@ def test_failed_run_every_frame_run_failed(tiny_sequence_dir, tmp_path):
 
 
 def test_metrics_cli_prints_counts(runs, tmp_path):
-    from wildbench.cli import main
+    from wildbench.app.cli import main
 
     run_dir = tmp_path / "cli"
     shutil.copytree(runs["split_drop"][0], run_dir)
@@ -154,7 +154,7 @@ def test_column_format():
 def test_results_table_keeps_the_column(runs, tiny_sequence_dir, tmp_path):
     import pandas as pd
 
-    from wildbench.runner.results import aggregate, arrow_safe, metrics_columns
+    from wildbench.app.runner.results import aggregate, arrow_safe, metrics_columns
 
     seq = Sequence.load(tiny_sequence_dir, check="none")
     write_run(tmp_path / "failed", RunResult(status="failed", method="x", config={}, seed=0, error="boom",

@@ -8,10 +8,10 @@ import pytest
 
 from reconstructors.oracle import OracleConfig, OracleReconstructor
 from tests.conftest import run_cli
-from wildbench.colmap_model import model_poses
-from wildbench.execute import execute
-from wildbench.run import RunFolder
-from wildbench.sequence import Sequence
+from wildbench.app.execute import execute
+from wildbench.core.colmap_model import model_poses
+from wildbench.core.run import RunFolder
+from wildbench.core.sequence import Sequence
 
 
 def test_cli_run_oracle_roundtrip(tiny_sequence_dir, tmp_path):

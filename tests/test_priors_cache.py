@@ -16,7 +16,7 @@ from reconstructors.priors import make_depth_provider, make_mask_provider
 from reconstructors.priors.masks import dilate_masked
 from tests.conftest import run_cli
 from tests.hub_mirror import COMMIT, mirror_model, offline_hub, save_tiny_depth_anything, save_tiny_segformer
-from wildbench.sequence import Sequence
+from wildbench.core.sequence import Sequence
 
 FRAMES = (0, 5, 11, 23)
 

@@ -23,8 +23,8 @@ from reconstructors.priors import (
     sample_depth,
 )
 from reconstructors.priors.depth import clip_outliers, smooth_field
-from wildbench.errors import ConfigError, InputError
-from wildbench.sequence import Intrinsics, Sequence, SequenceWriter
+from wildbench.core.errors import ConfigError, InputError
+from wildbench.core.sequence import Intrinsics, Sequence, SequenceWriter
 
 
 @pytest.fixture(scope="module")

@@ -13,8 +13,8 @@ from reconstructors.priors import make_depth_provider, resolve_priors
 from reconstructors.priors.depth import DEPTH_SOURCE_FILE
 from reconstructors.priors.external import import_depth
 from tests.test_priors_settings import DemoConfig, _as_real_import
-from wildbench.errors import InputError
-from wildbench.sequence import Sequence
+from wildbench.core.errors import InputError
+from wildbench.core.sequence import Sequence
 
 
 @pytest.fixture
@@ -107,7 +107,7 @@ def test_ground_truth_depth_folder_is_refused(tiny_sequence_dir, tmp_path):
 def test_import_depth_command(real, tmp_path):
     from click.testing import CliRunner
 
-    from wildbench.cli import main
+    from wildbench.app.cli import main
 
     _predictions(real, tmp_path / "pred", name="{stem}.png")
     result = CliRunner().invoke(main, ["models", "import-depth", str(real.root), str(tmp_path / "pred"),

@@ -19,9 +19,9 @@ from reconstructors.priors import (
     segment_sky,
 )
 from reconstructors.priors.masks import boxes_to_keep, detect_people, model_ids_for_classes, parse_classes
-from wildbench.errors import ConfigError, InputError
-from wildbench.labels import LABEL_IDS
-from wildbench.sequence import Intrinsics, Sequence, SequenceWriter
+from wildbench.core.errors import ConfigError, InputError
+from wildbench.core.labels import LABEL_IDS
+from wildbench.core.sequence import Intrinsics, Sequence, SequenceWriter
 
 SKY, GROUND, BUILDING, VEGETATION, PEDESTRIAN, VEHICLE = (LABEL_IDS[n] for n in (
     "sky", "ground", "building", "vegetation", "pedestrian", "vehicle"))

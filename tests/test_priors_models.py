@@ -22,8 +22,8 @@ from reconstructors.priors.models import (
 )
 from tests.conftest import run_cli
 from tests.hub_mirror import COMMIT, mirror_model, offline_hub, save_tiny_depth_anything, save_tiny_segformer
-from wildbench.errors import ConfigError
-from wildbench.sequence import Sequence
+from wildbench.core.errors import ConfigError
+from wildbench.core.sequence import Sequence
 
 DA_SMALL = "depth-anything/Depth-Anything-V2-Small-hf"
 
@@ -163,7 +163,7 @@ def test_cli_run_offline_exits_2_before_any_work(hub, tmp_path):
 def _cli(*args: str):
     from click.testing import CliRunner
 
-    from wildbench.cli import main
+    from wildbench.app.cli import main
 
     return CliRunner().invoke(main, list(args))
 

@@ -12,8 +12,8 @@ import pytest
 
 from reconstructors.base import ReconstructorConfig
 from reconstructors.priors import ORACLE_LEARNED_LIKE, PriorSettings, is_synthetic, resolve_priors
-from wildbench.errors import ConfigError, InputError
-from wildbench.sequence import Sequence
+from wildbench.core.errors import ConfigError, InputError
+from wildbench.core.sequence import Sequence
 
 
 @dataclass(kw_only=True)

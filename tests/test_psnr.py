@@ -12,12 +12,12 @@ import torch
 from metrics.psnr import (PROXY_LABEL, PsnrConfig, fill_unregistered, holdout_mask, psnr, psnr_for_run, read_psnr,
                           segment_bounds, ssim, write_psnr)
 from reconstructors.oracle import OracleConfig, OracleReconstructor
-from wildbench import tiny
-from wildbench.colmap_model import build_reconstruction, image_name
-from wildbench.execute import execute
-from wildbench.geometry import look_at_w2c
-from wildbench.run import RunResult, write_run
-from wildbench.sequence import Intrinsics, Sequence, SequenceWriter
+from wildbench.app.execute import execute
+from wildbench.core.colmap_model import build_reconstruction, image_name
+from wildbench.core.geometry import look_at_w2c
+from wildbench.core.run import RunResult, write_run
+from wildbench.core.sequence import Intrinsics, Sequence, SequenceWriter
+from wildbench.data import tiny
 
 #: Small enough for the test suite (a few seconds per fit on one core).
 TEST_CONFIG = dict(width=64, grid_size=64, samples_per_ray=32, iterations=200, rays_per_batch=768, threads=1)
@@ -25,7 +25,7 @@ TEST_CONFIG = dict(width=64, grid_size=64, samples_per_ray=32, iterations=200, r
 
 def make_revisit_sequence(out: Path, *, frames: int = 64, width: int = 64, height: int = 48,
                           seed: int = 0) -> Sequence:
-    """The tiny room (:mod:`wildbench.tiny`) walked there and back, the return leg 0.3 m to the side.
+    """The tiny room (:mod:`wildbench.data.tiny`) walked there and back, the return leg 0.3 m to the side.
 
     The second half revisits what the first half saw (as a loop does), so a
     break between the halves makes their observations disagree.  In the

@@ -11,11 +11,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from tests.conftest import run_cli
-from wildbench.errors import InputError
-from wildbench.geometry import camera_centers, invert
-from wildbench.ingest.readers import READERS, ReaderConfig
-from wildbench.sequence import Sequence
-from wildbench.trajectory import read_tum
+from wildbench.core.errors import InputError
+from wildbench.core.geometry import camera_centers, invert
+from wildbench.core.sequence import Sequence
+from wildbench.core.trajectory import read_tum
+from wildbench.data.ingest.readers import READERS, ReaderConfig
 
 W, H = 64, 48
 
@@ -301,8 +301,8 @@ def test_cli_import(tmp_path):
 
 # -- COLMAP model -----------------------------------------------------------------------------
 def test_colmap_model_as_reference_poses(tmp_path):
-    from wildbench.colmap_model import build_reconstruction
-    from wildbench.sequence import Intrinsics
+    from wildbench.core.colmap_model import build_reconstruction
+    from wildbench.core.sequence import Intrinsics
 
     names = [f"img{i}.png" for i in (1, 2, 9, 10, 11)]  # natural order, not lexical
     (tmp_path / "proj" / "images").mkdir(parents=True)

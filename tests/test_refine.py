@@ -14,11 +14,11 @@ from reconstructors.base import ReconstructionFailed
 from reconstructors.colmap.common import sequential_pairs
 from reconstructors.oracle import OracleConfig, OracleReconstructor
 from reconstructors.refine import RefineConfig, refine_reconstruction
-from wildbench.colmap_model import build_reconstruction, image_name, model_poses
-from wildbench.errors import ConfigError, InputError
-from wildbench.geometry import invert
-from wildbench.progress import null_progress
-from wildbench.sequence import Intrinsics, Sequence
+from wildbench.core.colmap_model import build_reconstruction, image_name, model_poses
+from wildbench.core.errors import ConfigError, InputError
+from wildbench.core.geometry import invert
+from wildbench.core.progress import null_progress
+from wildbench.core.sequence import Intrinsics, Sequence
 
 FRAMES, SIZE = 30, (320, 240)
 #: Small but real settings for the 2-core CI: fewer features and a shorter sequential window.
@@ -28,7 +28,7 @@ FAST = dict(overlap=10, max_num_features=1024, threads=2)
 @pytest.fixture(scope="module")
 def room(tmp_path_factory) -> Sequence:
     """The tiny room at 320x240, 30 frames (read-only)."""
-    from wildbench.tiny import make_tiny_sequence
+    from wildbench.data.tiny import make_tiny_sequence
 
     return make_tiny_sequence(tmp_path_factory.mktemp("refine") / "room", frames=FRAMES, width=SIZE[0],
                               height=SIZE[1])

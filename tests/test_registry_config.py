@@ -5,8 +5,8 @@ import pytest
 
 from reconstructors.base import parse_set_options
 from reconstructors.oracle import OracleConfig
-from wildbench import registry
-from wildbench.errors import ConfigError
+from wildbench.app import registry
+from wildbench.core.errors import ConfigError
 
 
 def test_builtins_are_registered():

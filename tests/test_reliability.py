@@ -38,8 +38,8 @@ def test_command_run_with_relative_out(tiny_sequence_dir, tmp_path):
 
 def test_command_placeholders_are_absolute(tiny_sequence_dir, tmp_path, monkeypatch):
     from reconstructors.command import CommandConfig, CommandReconstructor
-    from wildbench.execute import execute
-    from wildbench.sequence import Sequence
+    from wildbench.app.execute import execute
+    from wildbench.core.sequence import Sequence
 
     monkeypatch.chdir(tmp_path)
     command = "echo {out} {intrinsics} {timestamps} {intrinsics_json}; false"
@@ -83,7 +83,7 @@ def test_command_template_with_escaped_braces_is_accepted():
 
 @pytest.mark.parametrize("umask", [0o022, 0o002, 0o077])
 def test_atomic_writes_follow_the_umask(tmp_path, umask):
-    from wildbench.fsutil import atomic_write_json, atomic_write_text, current_umask
+    from wildbench.core.fsutil import atomic_write_json, atomic_write_text, current_umask
 
     previous = os.umask(umask)
     try:
@@ -346,7 +346,7 @@ def test_bad_sequence_json_values_name_the_key(tiny_copy, tmp_path, case):
 def test_writer_records_a_rate_when_the_source_has_none(tmp_path):
     import numpy as np
 
-    from wildbench.sequence import Sequence, SequenceWriter
+    from wildbench.core.sequence import Sequence, SequenceWriter
 
     with SequenceWriter(tmp_path / "s", name="s", source="test", fps=0.0, width=8, height=6) as writer:
         for k in range(5):
@@ -451,8 +451,8 @@ def test_compare_retry_refuses_an_unknown_status(tiny_sequence_dir, tmp_path):
 
 
 def test_parse_retry():
-    from wildbench.errors import ConfigError
-    from wildbench.runner.compare import RETRYABLE, parse_retry
+    from wildbench.app.runner.compare import RETRYABLE, parse_retry
+    from wildbench.core.errors import ConfigError
 
     assert parse_retry([]) == frozenset()
     assert parse_retry(["all"]) == frozenset(RETRYABLE)
@@ -462,8 +462,8 @@ def test_parse_retry():
 
 
 def _isolated_task(seq: Path, tmp_path: Path, command: str, memory_limit: float | None = None, timeout=60.0):
-    from wildbench.runner.plan import make_plan
-    from wildbench.runner.suite import MethodEntry, Suite
+    from wildbench.app.runner.plan import make_plan
+    from wildbench.app.runner.suite import MethodEntry, Suite
 
     suite = Suite(sequences=[str(seq)], methods=[MethodEntry(label="m", method="command",
                                                              config={"command": command})])
@@ -471,8 +471,8 @@ def _isolated_task(seq: Path, tmp_path: Path, command: str, memory_limit: float 
 
 
 def test_an_outside_sigkill_with_little_memory_is_killed_not_oom(tiny_sequence_dir, tmp_path):
-    from wildbench.run import RunFolder
-    from wildbench.runner.isolate import run_isolated
+    from wildbench.app.runner.isolate import run_isolated
+    from wildbench.core.run import RunFolder
 
     task = _isolated_task(tiny_sequence_dir, tmp_path, "echo about to be killed; kill -KILL $PPID; sleep 5")
     assert run_isolated(task)["status"] == "killed"
@@ -482,7 +482,7 @@ def test_an_outside_sigkill_with_little_memory_is_killed_not_oom(tiny_sequence_d
 
 
 def test_sigkill_cause_reads_the_watchdog_and_the_kernel(monkeypatch):
-    from wildbench.runner import isolate
+    from wildbench.app.runner import isolate
 
     gib = 2**30
     monkeypatch.setattr(isolate, "cgroup_oom_kills", lambda: 3)
@@ -496,7 +496,7 @@ def test_sigkill_cause_reads_the_watchdog_and_the_kernel(monkeypatch):
 
 
 def test_kernel_log_oom_finds_the_worker():
-    from wildbench.runner.isolate import kernel_log_oom
+    from wildbench.app.runner.isolate import kernel_log_oom
 
     log = ("[  10.0] eth0: link up\n"
            "[ 99.1] oom-kill:constraint=CONSTRAINT_NONE,nodemask=(null),task=python,pid=4242,uid=1000\n"
@@ -506,8 +506,8 @@ def test_kernel_log_oom_finds_the_worker():
 
 
 def test_a_memory_error_under_the_address_space_cap_is_oom(tiny_sequence_dir, tmp_path):
-    from wildbench.run import RunFolder
-    from wildbench.runner.isolate import run_isolated
+    from wildbench.app.runner.isolate import run_isolated
+    from wildbench.core.run import RunFolder
 
     task = _isolated_task(tiny_sequence_dir, tmp_path, f"{sys.executable} -c \"x = bytearray(2 << 30)\"",
                           memory_limit=0.25)
@@ -521,7 +521,7 @@ def test_a_daemonised_program_does_not_outlive_its_run(tiny_sequence_dir, tmp_pa
 
     import psutil
 
-    from wildbench.runner.isolate import run_isolated
+    from wildbench.app.runner.isolate import run_isolated
 
     pidfile = tmp_path / "daemon.pid"
     # setsid: a session of its own; the subshell exits at once, so the daemon's parent is gone
@@ -564,8 +564,8 @@ def test_a_daemonised_program_does_not_outlive_wildbench_run(tiny_sequence_dir, 
 
 
 def test_killed_runs_are_final_in_the_view_and_tables():
-    from wildbench.run import STATUSES
-    from wildbench.runner.view import FINAL
+    from wildbench.app.runner.view import FINAL
+    from wildbench.core.run import STATUSES
 
     assert "killed" in STATUSES and "killed" in FINAL
 
@@ -587,7 +587,7 @@ TUM_OK = "0.0 0 0 0 0 0 0 1\n"
 ])
 def test_trajectory_errors_name_the_line_of_the_file(tmp_path, fmt, text, message):
     from metrics.io import read_trajectory
-    from wildbench.errors import InputError
+    from wildbench.core.errors import InputError
 
     path = tmp_path / f"gt.{fmt}"
     path.write_text(text)
@@ -606,8 +606,8 @@ def test_ate_cli_and_sequence_groundtruth_number_lines_alike(tiny_copy, tmp_path
     gt.write_text("\n".join(lines) + "\n")
     line = _one_error_line(run_cli("ate", str(gt), str(gt)))
     assert f"groundtruth.txt: line {bad + 1}: quaternion norm" in line
-    from wildbench.errors import InputError
-    from wildbench.sequence import Sequence
+    from wildbench.core.errors import InputError
+    from wildbench.core.sequence import Sequence
 
     with pytest.raises(InputError, match=f"line {bad + 1}: quaternion norm"):
         Sequence.load(tiny_copy)
@@ -617,8 +617,8 @@ def test_ate_cli_and_sequence_groundtruth_number_lines_alike(tiny_copy, tmp_path
 
 
 def test_trajectory_files_of_every_model(tiny_sequence_dir, tmp_path):
-    from wildbench.run import RunFolder
-    from wildbench.trajectory import read_tum
+    from wildbench.core.run import RunFolder
+    from wildbench.core.trajectory import read_tum
 
     run = tmp_path / "run"
     proc = run_cli("run", "oracle", str(tiny_sequence_dir), "--out", str(run), "--set", "split=2")
@@ -694,8 +694,8 @@ def test_render_refuses_absurd_frame_counts_at_once(tmp_path, args):
 
 
 def test_synth_dataset_name_refuses_absurd_frame_counts():
-    from wildbench.errors import InputError
-    from wildbench.synth.generate import RenderConfig
+    from wildbench.core.errors import InputError
+    from wildbench.data.synth.generate import RenderConfig
 
     with pytest.raises(InputError, match="at most 100000"):
         RenderConfig(preset="forward", frames=10**8).validate()
@@ -705,8 +705,8 @@ def test_synth_dataset_name_refuses_absurd_frame_counts():
 def test_render_prints_an_estimate_before_it_starts(tmp_path, monkeypatch):
     from click.testing import CliRunner
 
-    from wildbench.cli.render_cmd import render_command
-    from wildbench.synth import generate
+    from wildbench.app.cli.render_cmd import render_command
+    from wildbench.data.synth import generate
 
     calls = []
 

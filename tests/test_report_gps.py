@@ -12,7 +12,7 @@ import pytest
 from reports.columns import ACCURACY
 from reports.tables import build_tables
 from tests.conftest import run_cli
-from wildbench.geometry import camera_centers, look_at_w2c
+from wildbench.core.geometry import camera_centers, look_at_w2c
 
 GPS_ROWS = ("GPS ATE (m)", "GPS ATE (% path)", "# GPS frames", "GPS accuracy (m)")
 NOISE_M, ACCURACY_M = 2.0, 2.0
@@ -30,9 +30,9 @@ def _walk(frames: int, fps: float) -> tuple[np.ndarray, np.ndarray]:
 def gps_compare(tmp_path_factory):
     """A compare of two oracle variants (one moved by a random similarity, one split in two models) on a walk
     with a noisy synthetic GPS track and on a sequence without one."""
-    from wildbench.ingest.gps import attach_gps
-    from wildbench.synth.gps import synthetic_gps_track
-    from wildbench.tiny import make_tiny_sequence
+    from wildbench.data.ingest.gps import attach_gps
+    from wildbench.data.synth.gps import synthetic_gps_track
+    from wildbench.data.tiny import make_tiny_sequence
 
     root = tmp_path_factory.mktemp("gps_report")
     R, t = _walk(40, 2.0)
@@ -127,10 +127,10 @@ def test_the_trajectory_plot_draws_the_track_through_the_metrics_alignment(gps_c
     from metrics.align import align
     from reports.load import load_compare
     from reports.plots import _plane, trajectory_plot
-    from wildbench.alignment import umeyama
-    from wildbench.colmap_model import model_poses
-    from wildbench.run import RunFolder
-    from wildbench.sequence import Sequence
+    from wildbench.core.alignment import umeyama
+    from wildbench.core.colmap_model import model_poses
+    from wildbench.core.run import RunFolder
+    from wildbench.core.sequence import Sequence
 
     results = load_compare(gps_compare)
     fig = trajectory_plot(results, "walk")
@@ -167,9 +167,9 @@ def test_without_ground_truth_the_plot_is_the_tracks_east_north_frame(gps_compar
     from metrics.gps import gps_alignment, gps_ate
     from reports.load import load_compare
     from reports.plots import trajectory_plot
-    from wildbench.colmap_model import model_poses
-    from wildbench.run import RunFolder
-    from wildbench.sequence import Sequence
+    from wildbench.core.colmap_model import model_poses
+    from wildbench.core.run import RunFolder
+    from wildbench.core.sequence import Sequence
 
     runs = pd.read_parquet(gps_compare / "results.parquet")
     runs = runs[runs["sequence"] == "walk"].copy()

@@ -221,14 +221,14 @@ def test_time_legend_is_outside_the_bars_and_plots_report_progress(tmp_path):
 def test_harness_details_record_commit_and_limits(tmp_path, runner_wrote):
     """A run's result.json records the git commit and its limits (details.harness), also when the
     runner writes it for a killed run."""
-    from wildbench.runner.plan import RunTask
-    from wildbench.runner.provenance import harness_details
+    from wildbench.app.runner.plan import RunTask
+    from wildbench.app.runner.provenance import harness_details
 
     task = RunTask(key="k", sequence="s", sequence_spec="s", sequence_path=str(tmp_path), sequence_hash="h",
                    n_frames=1, label="A", method="oracle", overrides={}, config={}, config_hash="c", seed=0,
                    code_version="v", out_dir=str(tmp_path), timeout_s=123.0, memory_limit_gb=4.0)
     if runner_wrote:
-        from wildbench.runner.isolate import _failure_result
+        from wildbench.app.runner.isolate import _failure_result
 
         _failure_result(task, "timeout", "killed", wall_s=1.0, peak_rss=0, started_at="", exit_code=None, log="")
         details = json.loads((task.run_dir / "result.json").read_text())["details"]["harness"]
@@ -244,7 +244,7 @@ def test_harness_details_record_commit_and_limits(tmp_path, runner_wrote):
 
 
 def test_suite_file_hash_is_recorded(tmp_path):
-    from wildbench.runner.suite import load_suite
+    from wildbench.app.runner.suite import load_suite
 
     path = tmp_path / "s.toml"
     path.write_text(SUITE_TEXT)

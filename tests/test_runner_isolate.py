@@ -8,10 +8,10 @@ import sys
 
 import pytest
 
-from wildbench.run import RunFolder
-from wildbench.runner.isolate import run_isolated
-from wildbench.runner.plan import make_plan
-from wildbench.runner.suite import MethodEntry, Suite
+from wildbench.app.runner.isolate import run_isolated
+from wildbench.app.runner.plan import make_plan
+from wildbench.app.runner.suite import MethodEntry, Suite
+from wildbench.core.run import RunFolder
 
 PY = sys.executable
 
@@ -58,7 +58,7 @@ def test_python_error_outside_the_method_becomes_a_failed_run(tiny_sequence_dir,
 
 
 def test_progress_file_reports_stage_and_rate(tmp_path):
-    from wildbench.runner.worker import ProgressFile
+    from wildbench.app.runner.worker import ProgressFile
 
     progress = ProgressFile(tmp_path / "progress.json", interval=0.0)
     assert json.loads((tmp_path / "progress.json").read_text())["stage"] == "starting"

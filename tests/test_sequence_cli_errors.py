@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from tests.conftest import run_cli
-from wildbench.errors import InputError
-from wildbench.sequence import Sequence
+from wildbench.core.errors import InputError
+from wildbench.core.sequence import Sequence
 
 
 def _break_missing_image(seq: Path) -> Path:

@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from wildbench import registry
-from wildbench.runner.suite import load_suite
+from wildbench.app import registry
+from wildbench.app.runner.suite import load_suite
 
 SUITES = sorted((Path(__file__).resolve().parents[1] / "suites").glob("*.toml"))
 MODEL_KEYS = ("depth_model", "mask_model")

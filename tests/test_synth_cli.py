@@ -8,7 +8,7 @@ import time
 import pytest
 
 from tests.conftest import run_cli
-from wildbench.errors import InputError
+from wildbench.core.errors import InputError
 
 pytestmark = pytest.mark.slow
 
@@ -65,9 +65,9 @@ def test_render_then_cached_second_call(tmp_path):
 
 
 def test_dataset_names_render_on_first_use(tmp_path, monkeypatch):
-    from wildbench.datasets import resolve_sequence
-    from wildbench.sequence import Sequence
-    from wildbench.synth.sources import parse_spec
+    from wildbench.core.sequence import Sequence
+    from wildbench.data.datasets import resolve_sequence
+    from wildbench.data.synth.sources import parse_spec
 
     config = parse_spec("synth:rotation?frames=4&size=48x32&seed=2&spp=1")
     assert (config.preset, config.frames, config.width, config.height, config.seed, config.spp, config.fps) == (

@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from wildbench.geometry import invert, look_at_w2c, mitsuba_c2w_to_w2c, w2c_to_mitsuba_c2w
-from wildbench.labels import LABEL_IDS
-from wildbench.sequence import Sequence
+from wildbench.core.geometry import invert, look_at_w2c, mitsuba_c2w_to_w2c, w2c_to_mitsuba_c2w
+from wildbench.core.labels import LABEL_IDS
+from wildbench.core.sequence import Sequence
 
 pytestmark = pytest.mark.slow
 DYNAMIC = [LABEL_IDS[k] for k in ("pedestrian", "vehicle")]
@@ -60,7 +60,7 @@ def _reprojection(seq: Sequence, i: int, j: int):
 
 def test_mitsuba_look_at_to_opencv_w2c():
     """mitsuba's look_at frame (+X left, +Y up, +Z forward) converts to the OpenCV world-to-camera pose."""
-    from wildbench.synth.renderer import load_mitsuba
+    from wildbench.data.synth.renderer import load_mitsuba
 
     mi = load_mitsuba()
     rng = np.random.default_rng(0)
@@ -81,15 +81,15 @@ def test_mitsuba_look_at_to_opencv_w2c():
 
 def test_markers_land_at_projected_pixels():
     """Small spheres at known points, isolated by a white-minus-black render, sit < 1 px from their projection."""
-    from wildbench.synth.paths import build_path, frame_poses
-    from wildbench.synth.scene import SceneRenderer
-    from wildbench.synth.world import build_world
+    from wildbench.data.synth.paths import build_path, frame_poses
+    from wildbench.data.synth.scene import SceneRenderer
+    from wildbench.data.synth.world import build_world
 
     w, h = 320, 180
     path = build_path("forward", frames=10, fps=10, seed=2)
     R, t, _ = frame_poses(path, 10, seed=2)
     k = 3
-    from wildbench.synth.scene import intrinsics_for
+    from wildbench.data.synth.scene import intrinsics_for
 
     K = intrinsics_for(w, h, 70.0).K()
     targets = np.array([[60, 50], [250, 40], [160, 95], [40, 140], [280, 150], [120, 30], [200, 120]], float)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wildbench.geometry import camera_centers, rotation_angle
-from wildbench.synth.paths import MIN_LENGTH, PRESETS, build_path, frame_poses
-from wildbench.synth.world import build_world
+from wildbench.core.geometry import camera_centers, rotation_angle
+from wildbench.data.synth.paths import MIN_LENGTH, PRESETS, build_path, frame_poses
+from wildbench.data.synth.world import build_world
 
 
 def _poses(preset: str, frames: int, seed: int = 0):

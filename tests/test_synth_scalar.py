@@ -8,14 +8,14 @@ import sys
 import numpy as np
 import pytest
 
-from wildbench.sequence import Sequence
+from wildbench.core.sequence import Sequence
 
 pytestmark = pytest.mark.slow
 
 SCRIPT = """
 import sys
-from wildbench.synth.generate import RenderConfig, render_sequence
-from wildbench.synth.renderer import load_mitsuba
+from wildbench.data.synth.generate import RenderConfig, render_sequence
+from wildbench.data.synth.renderer import load_mitsuba
 seq = render_sequence(RenderConfig(preset="forward", frames=2, width=32, height=18, spp=2), sys.argv[1])
 print(load_mitsuba().variant())
 """
@@ -45,7 +45,7 @@ def test_scalar_fallback_matches_llvm(tmp_path):
 def test_llvm_is_found_and_used():
     import shutil
 
-    from wildbench.synth.renderer import find_libllvm, load_mitsuba
+    from wildbench.data.synth.renderer import find_libllvm, load_mitsuba
 
     if shutil.which("dpkg") is None or subprocess.run(["dpkg", "-s", "libllvm19"], capture_output=True).returncode:
         pytest.skip("Debian's libllvm19 is not installed here")

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from wildbench.errors import InputError
-from wildbench.trajectory import Trajectory, associate, parse_tum, read_tum, write_tum
+from wildbench.core.errors import InputError
+from wildbench.core.trajectory import Trajectory, associate, parse_tum, read_tum, write_tum
 
 
 def test_tum_roundtrip(tmp_path):

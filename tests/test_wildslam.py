@@ -16,12 +16,12 @@ from reconstructors.wildslam.frontend.patches import select_patches
 from reconstructors.wildslam.graph import Edges, PatchGraph
 from reconstructors.wildslam.slam import WildSlamReconstructor
 from reconstructors.wildslam.vo import PatchVO
-from wildbench.colmap_model import model_poses
-from wildbench.execute import execute
-from wildbench.geometry import camera_centers
-from wildbench.progress import null_progress
-from wildbench.sequence import Intrinsics, Sequence, SequenceWriter
-from wildbench.tiny import make_tiny_sequence
+from wildbench.app.execute import execute
+from wildbench.core.colmap_model import model_poses
+from wildbench.core.geometry import camera_centers
+from wildbench.core.progress import null_progress
+from wildbench.core.sequence import Intrinsics, Sequence, SequenceWriter
+from wildbench.data.tiny import make_tiny_sequence
 
 
 def _ate_pct(rec, seq: Sequence) -> tuple[float, int]:
@@ -189,7 +189,7 @@ def test_failure_becomes_a_failed_run_folder(tmp_path):
 
 
 def test_config_rejects_bad_values():
-    from wildbench.errors import ConfigError
+    from wildbench.core.errors import ConfigError
 
     with pytest.raises(ConfigError):
         WildSlamConfig.from_overrides({"optimization_window": "30", "removal_window": "22"})

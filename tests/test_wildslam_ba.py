@@ -7,7 +7,7 @@ import pytest
 
 from reconstructors.wildslam.backend import ba
 from reconstructors.wildslam.lie import left_update, se3_exp, se3_log, so3_exp
-from wildbench.geometry import look_at_w2c
+from wildbench.core.geometry import look_at_w2c
 
 K = (200.0, 200.0, 160.0, 120.0)
 

@@ -12,9 +12,9 @@ from reconstructors.loop.sim3 import Sim3
 from reconstructors.wildslam.bridge import BridgeOptions, Track, shared_similarity, transform_poses
 from reconstructors.wildslam.working import parse_working_size, working_frame
 from tests.conftest import run_cli
-from wildbench.errors import ConfigError
-from wildbench.geometry import camera_centers, look_at_w2c
-from wildbench.tiny import make_tiny_sequence
+from wildbench.core.errors import ConfigError
+from wildbench.core.geometry import camera_centers, look_at_w2c
+from wildbench.data.tiny import make_tiny_sequence
 
 PAN, WALK = 30, 40
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from reconstructors.wildslam.graph import Edges, PatchGraph
-from wildbench.geometry import look_at_w2c
+from wildbench.core.geometry import look_at_w2c
 
 
 def _graph(eyes: np.ndarray, targets_at: np.ndarray) -> tuple[PatchGraph, np.ndarray]:

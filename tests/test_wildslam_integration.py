@@ -14,8 +14,8 @@ import pytest
 from reconstructors.base import ReconstructionFailed
 from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.slam import WildSlamReconstructor
-from wildbench.progress import null_progress
-from wildbench.sequence import Sequence
+from wildbench.core.progress import null_progress
+from wildbench.core.sequence import Sequence
 
 
 def _run(seq: Sequence, tmp_path, **cfg):
@@ -144,7 +144,7 @@ def test_depth_prior_initialises_and_pulls_patch_depths(tiny_sequence_dir):
 
 @pytest.fixture(scope="module")
 def tiny_long(tmp_path_factory) -> Sequence:
-    from wildbench.tiny import make_tiny_sequence
+    from wildbench.data.tiny import make_tiny_sequence
 
     return make_tiny_sequence(tmp_path_factory.mktemp("tiny_long_int") / "seq", frames=60, width=160, height=120)
 

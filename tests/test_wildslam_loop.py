@@ -24,10 +24,10 @@ from metrics.accuracy import ate
 from metrics.drift import end_to_start_drift
 from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.slam import WildSlamReconstructor
-from wildbench.colmap_model import model_poses
-from wildbench.geometry import invert
-from wildbench.progress import null_progress
-from wildbench.sequence import Sequence
+from wildbench.core.colmap_model import model_poses
+from wildbench.core.geometry import invert
+from wildbench.core.progress import null_progress
+from wildbench.core.sequence import Sequence
 
 FRAMES = {"loop": 160, "lookalike": 200}
 #: The simulated-prior condition: oracle depth corrupted like a learned model, oracle (semantic-label) masks.

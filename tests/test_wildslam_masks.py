@@ -24,9 +24,9 @@ import pytest
 from reconstructors.wildslam import graph as graph_module
 from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.slam import WildSlamReconstructor
-from wildbench.labels import DEFAULT_MASKED_CLASSES, LABEL_IDS
-from wildbench.progress import null_progress
-from wildbench.sequence import Sequence
+from wildbench.core.labels import DEFAULT_MASKED_CLASSES, LABEL_IDS
+from wildbench.core.progress import null_progress
+from wildbench.core.sequence import Sequence
 
 FRAMES, SIZE = 100, (256, 144)
 DYNAMIC = ("pedestrian", "rider", "vehicle", "animal")

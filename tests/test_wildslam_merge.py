@@ -10,8 +10,8 @@ import pytest
 
 from metrics.evaluate import evaluate_run
 from tests.conftest import run_cli
-from wildbench.geometry import look_at_w2c
-from wildbench.tiny import make_tiny_sequence
+from wildbench.core.geometry import look_at_w2c
+from wildbench.data.tiny import make_tiny_sequence
 
 WALK, BLACK = 40, 10
 

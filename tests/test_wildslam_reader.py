@@ -11,10 +11,10 @@ import pytest
 from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.reader import Prefetcher
 from reconstructors.wildslam.slam import WildSlamReconstructor
-from wildbench.colmap_model import model_poses
-from wildbench.progress import null_progress
-from wildbench.sequence import Sequence
-from wildbench.timing import Stopwatch
+from wildbench.core.colmap_model import model_poses
+from wildbench.core.progress import null_progress
+from wildbench.core.sequence import Sequence
+from wildbench.core.timing import Stopwatch
 
 
 def test_prefetcher_reads_on_one_worker_thread_and_raises_in_the_caller():

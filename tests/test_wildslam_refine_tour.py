@@ -24,9 +24,9 @@ import pytest
 from reconstructors.refine import RefineConfig, refine_reconstruction
 from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.slam import WildSlamReconstructor
-from wildbench.colmap_model import model_poses
-from wildbench.progress import null_progress
-from wildbench.sequence import Sequence
+from wildbench.core.colmap_model import model_poses
+from wildbench.core.progress import null_progress
+from wildbench.core.sequence import Sequence
 
 FRAMES, SIZE = 100, (256, 144)
 FOCAL_FACTOR = 1.08

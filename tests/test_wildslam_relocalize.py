@@ -9,8 +9,8 @@ from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.frontend import make_estimator
 from reconstructors.wildslam.relocalize import RelocalizeOptions, Relocalizer
 from reconstructors.wildslam.vo import PatchVO
-from wildbench.geometry import rotation_angle
-from wildbench.tiny import make_tiny_sequence
+from wildbench.core.geometry import rotation_angle
+from wildbench.data.tiny import make_tiny_sequence
 
 
 @pytest.fixture(scope="module")

@@ -23,10 +23,10 @@ from metrics.align import umeyama
 from reconstructors.refine import RefineConfig
 from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.slam import WildSlamReconstructor
-from wildbench.colmap_model import model_poses
-from wildbench.geometry import camera_centers
-from wildbench.progress import null_progress
-from wildbench.sequence import Sequence
+from wildbench.core.colmap_model import model_poses
+from wildbench.core.geometry import camera_centers
+from wildbench.core.progress import null_progress
+from wildbench.core.sequence import Sequence
 
 FRAMES = 100
 #: The simulated-prior condition: oracle depth corrupted like a learned model, oracle (semantic-label) masks.

@@ -8,7 +8,7 @@ for the radiance field.
 """
 
 from metrics.psnr.image_metrics import psnr, ssim
-from metrics.psnr.protocol import FramePoses, Unregistered, fill_unregistered, holdout_mask, run_frame_poses, segment_bounds
+from wildbench.core.psnr_protocol import FramePoses, Unregistered, fill_unregistered, holdout_mask, run_frame_poses, segment_bounds
 from metrics.psnr.proxy import (PROXY_LABEL, PSNR_FILE, PsnrConfig, PsnrResult, SegmentResult, psnr_for_poses,
                                psnr_for_run, read_psnr, write_psnr)
 

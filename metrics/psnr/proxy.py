@@ -35,11 +35,11 @@ import torch
 
 from metrics.psnr.field import FieldSettings, Normalisation, fit_field, make_rays, render_rays
 from metrics.psnr.image_metrics import psnr, ssim
-from metrics.psnr.protocol import FramePoses, Unregistered, holdout_mask, run_frame_poses, segment_bounds
-from wildbench.config import from_overrides, help_text as _help
-from wildbench.errors import InputError
-from wildbench.progress import Progress, null_progress
-from wildbench.sequence import Sequence
+from wildbench.core.config import from_overrides, help_text as _help
+from wildbench.core.errors import InputError
+from wildbench.core.progress import Progress, null_progress
+from wildbench.core.psnr_protocol import FramePoses, Unregistered, holdout_mask, run_frame_poses, segment_bounds
+from wildbench.core.sequence import Sequence
 
 #: Label that every report of these numbers must carry.
 PROXY_LABEL = "PSNR proxy (CPU voxel radiance field, reduced resolution; not Nerfacto)"
@@ -231,7 +231,7 @@ def psnr_for_run(run_dir: str | Path, sequence: Sequence | str | Path | None = N
     run without any registered frame (failed, or empty models) gets NaN values
     and a note, not a fit.
     """
-    from wildbench.run import RunFolder
+    from wildbench.core.run import RunFolder
 
     config = config or PsnrConfig()
     run = RunFolder(run_dir)
@@ -253,7 +253,7 @@ def psnr_for_run(run_dir: str | Path, sequence: Sequence | str | Path | None = N
 
 def write_psnr(run_dir: str | Path, result: PsnrResult) -> Path:
     """Write ``RUN_DIR/psnr.json`` (atomically)."""
-    from wildbench.fsutil import atomic_write_json
+    from wildbench.core.fsutil import atomic_write_json
 
     path = Path(run_dir) / PSNR_FILE
     atomic_write_json(path, result.to_dict())

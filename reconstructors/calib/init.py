@@ -59,12 +59,12 @@ from typing import Any, Literal
 
 import numpy as np
 
-from wildbench.colmap_model import camera_to_intrinsics, image_name
-from wildbench.errors import ConfigError
-from wildbench.logs import collapsed_stderr
-from wildbench.progress import Progress, null_progress
-from wildbench.sequence import Intrinsics, Sequence
-from wildbench.timing import StageTiming, Stopwatch
+from wildbench.core.colmap_model import camera_to_intrinsics, image_name
+from wildbench.core.errors import ConfigError
+from wildbench.core.logs import collapsed_stderr
+from wildbench.core.progress import Progress, null_progress
+from wildbench.core.sequence import Intrinsics, Sequence
+from wildbench.core.timing import StageTiming, Stopwatch
 
 CalibPath = Literal["given", "sequence", "glomap", "incremental", "fov_prior"]
 
@@ -148,7 +148,7 @@ class SfmStart:
 
     @classmethod
     def from_model(cls, model: Any, sequence: Sequence) -> "SfmStart | None":
-        from wildbench.colmap_model import model_poses
+        from wildbench.core.colmap_model import model_poses
 
         poses = model_poses(model, sequence)
         if len(poses) < 2:

@@ -57,12 +57,12 @@ import numpy as np
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor, ReconstructorConfig
 from reconstructors.priors.settings import is_synthetic
 from reconstructors.retrieval import make_descriptor, top_k_pairs
-from wildbench.colmap_model import image_name
-from wildbench.config import help_text as _help
-from wildbench.logs import collapse_repeats
-from wildbench.progress import Progress
-from wildbench.sequence import Intrinsics, Sequence
-from wildbench.timing import Stopwatch
+from wildbench.core.colmap_model import image_name
+from wildbench.core.config import help_text as _help
+from wildbench.core.logs import collapse_repeats
+from wildbench.core.progress import Progress
+from wildbench.core.sequence import Intrinsics, Sequence
+from wildbench.core.timing import Stopwatch
 
 CameraModel = Literal["SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV"]
 #: COLMAP's focal prior when nothing is known: ``default_focal_length_factor`` times max(W, H).

@@ -26,8 +26,8 @@ import cv2  # noqa: F401  - load before pycolmap (see reconstructors.colmap.comm
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput
 from reconstructors.colmap.common import (ColmapLog, SfmConfig, _seed, log_reason_lines,
                                           models_summary, plain, Prepared, SfmReconstructor)
-from wildbench.progress import Progress
-from wildbench.timing import Stopwatch
+from wildbench.core.progress import Progress
+from wildbench.core.timing import Stopwatch
 
 
 #: What GLOMAP logs when too few cameras have a focal-length prior.

@@ -49,8 +49,8 @@ import cv2  # noqa: F401  - load before pycolmap (see reconstructors.colmap.comm
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput
 from reconstructors.colmap.common import (ColmapLog, SfmConfig, _help, _seed, log_reason_lines,
                                           models_summary, plain, Prepared, SfmReconstructor)
-from wildbench.progress import Progress
-from wildbench.timing import Stopwatch
+from wildbench.core.progress import Progress
+from wildbench.core.timing import Stopwatch
 
 #: The ``fast`` profile: option -> (value, why).  Defaults are read from pycolmap at run time.
 FAST_PROFILE: dict[str, tuple[Any, str]] = {

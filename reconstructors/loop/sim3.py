@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from wildbench.geometry import hat
+from wildbench.core.geometry import hat
 
 _EPS = 1e-8
 

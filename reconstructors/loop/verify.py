@@ -211,7 +211,7 @@ def relative_sim3(gray_a: np.ndarray | Features, gray_b: np.ndarray | Features, 
     """
     import pycolmap
 
-    from wildbench.alignment import umeyama
+    from wildbench.core.alignment import umeyama
 
     config = config or VerifyConfig()
     fa = gray_a if isinstance(gray_a, Features) else Features.from_gray(gray_a, config)

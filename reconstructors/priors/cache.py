@@ -36,7 +36,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from wildbench.sequence import Sequence
+from wildbench.core.sequence import Sequence
 
 
 def default_root() -> Path:

@@ -37,8 +37,8 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 import numpy as np
 
 from reconstructors.priors.errors import FrameSkippedWarning, FrameUnusable, PriorFileError
-from wildbench.errors import ConfigError, InputError
-from wildbench.sequence import Intrinsics, Sequence
+from wildbench.core.errors import ConfigError, InputError
+from wildbench.core.sequence import Intrinsics, Sequence
 
 if TYPE_CHECKING:
     from reconstructors.priors.cache import PredictionCache

@@ -2,7 +2,7 @@
 
 Two kinds of bad input, handled differently:
 
-- :class:`PriorFileError` (an :class:`~wildbench.errors.InputError`): a prior
+- :class:`PriorFileError` (an :class:`~wildbench.core.errors.InputError`): a prior
   file is missing, unreadable or of the wrong size.  The message names the
   file; the run stops (CLI exit 2) because the input is broken.
 - :class:`FrameUnusable`: the frame is fine but has no usable pixel (every
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from wildbench.errors import InputError
+from wildbench.core.errors import InputError
 
 
 class PriorFileError(InputError):

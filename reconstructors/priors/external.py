@@ -38,8 +38,8 @@ from typing import Any, Literal
 import numpy as np
 
 from reconstructors.priors.depth import DEPTH_SOURCE_FILE, depth_folder_source
-from wildbench.errors import InputError
-from wildbench.sequence import Sequence
+from wildbench.core.errors import InputError
+from wildbench.core.sequence import Sequence
 
 EXTENSIONS = (".npy", ".npz", ".png", ".tif", ".tiff", ".pfm")
 DEFAULT_PATTERNS = ("{stem}", "{name}", "{index:06d}", "{index:05d}", "{index:04d}", "{index}")

@@ -5,7 +5,7 @@ No patch or feature may be taken on a masked pixel: dynamic objects
 constraints (sky) are masked.  Providers, by the name of config key ``mask=``:
 
 - ``off``: every pixel kept.
-- ``oracle``: the sequence's ``semantics/`` labels (:mod:`wildbench.labels`) of the masked classes.
+- ``oracle``: the sequence's ``semantics/`` labels (:mod:`wildbench.core.labels`) of the masked classes.
 - ``file``: PNG keep-masks, nonzero = keep (the paper code's convention): the
   sequence's ``masks/`` or any folder of ``<stem>.png`` (or ``<image name>.png``, COLMAP's naming).
 - ``classical``: offline on real video, no model: OpenCV's HOG people detector
@@ -34,14 +34,14 @@ from typing import TYPE_CHECKING, Any, Callable, ClassVar, Iterable
 import numpy as np
 
 from reconstructors.priors.errors import FrameSkippedWarning, FrameUnusable, PriorFileError
-from wildbench.errors import ConfigError, InputError
-from wildbench.labels import DEFAULT_MASKED_CLASSES, LABEL_IDS
-from wildbench.sequence import Sequence
+from wildbench.core.errors import ConfigError, InputError
+from wildbench.core.labels import DEFAULT_MASKED_CLASSES, LABEL_IDS
+from wildbench.core.sequence import Sequence
 
 if TYPE_CHECKING:
     from reconstructors.priors.cache import PredictionCache
 
-#: Alternative spellings accepted in ``classes=`` (config) for :mod:`wildbench.labels` names.
+#: Alternative spellings accepted in ``classes=`` (config) for :mod:`wildbench.core.labels` names.
 CLASS_ALIASES: dict[str, str] = {"person": "pedestrian", "people": "pedestrian", "pedestrians": "pedestrian",
                                  "vehicles": "vehicle", "car": "vehicle", "riders": "rider", "animals": "animal"}
 

@@ -17,7 +17,7 @@ the cache first (``local_files_only``); only when the model is not there is the 
 it can be reached (not ``HF_HUB_OFFLINE=1``, and a ``model_info`` call answers within
 :data:`HUB_TIMEOUT_S`).  A cached ``main`` is used as cached (``wildbench models pull`` updates it), so a
 run never changes model behind the user's back.  When the model is neither cached nor reachable,
-:class:`ModelUnavailable` (a :class:`~wildbench.errors.ConfigError`: the CLI exits 2) says so in one line,
+:class:`ModelUnavailable` (a :class:`~wildbench.core.errors.ConfigError`: the CLI exits 2) says so in one line,
 with the command that fetches it on a connected machine (``wildbench models pull <id>``).  There is no
 fallback to another model or prior.
 
@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from wildbench.errors import ConfigError
+from wildbench.core.errors import ConfigError
 
 #: Seconds a hub call may take before the hub counts as unreachable (offline detection).
 HUB_TIMEOUT_S = 5.0

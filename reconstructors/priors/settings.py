@@ -48,9 +48,9 @@ from typing import Any, Literal
 
 from reconstructors.priors.depth import ORACLE_LEARNED_LIKE, DepthProvider, make_depth_provider
 from reconstructors.priors.masks import MaskProvider, make_mask_provider
-from wildbench.config import help_text as _h
-from wildbench.errors import ConfigError
-from wildbench.sequence import Sequence
+from wildbench.core.config import help_text as _h
+from wildbench.core.errors import ConfigError
+from wildbench.core.sequence import Sequence
 
 SYNTHETIC_GENERATORS = ("wildbench.synth", "wildbench.tiny")
 #: What ``mask=auto`` and ``depth=auto`` resolve to, on every sequence: what a real video would have.

@@ -1,6 +1,6 @@
 """Post-refinement of a finished SLAM model (paper Sec. III-D), through pycolmap.
 
-Steps, each timed as a :class:`wildbench.timing.StageTiming`:
+Steps, each timed as a :class:`wildbench.core.timing.StageTiming`:
 
 1. ``extract``: SIFT on every registered frame of the model, through the
    baselines' shared extraction (:func:`reconstructors.colmap.common.extract`),
@@ -80,13 +80,13 @@ from reconstructors.base import ReconstructionFailed, ReconstructorConfig
 from reconstructors.refine.pairs import covisible_pairs, pair_gaps
 from reconstructors.colmap.common import (ColmapLog, SfmConfig, _seed, extract, match, pycolmap_version,
                                           verified_pairs)
-from wildbench.colmap_model import build_reconstruction, camera_to_intrinsics, image_name
-from wildbench.config import help_text as _help
-from wildbench.errors import InputError
-from wildbench.geometry import camera_centers, rotation_angle
-from wildbench.progress import Progress, null_progress
-from wildbench.sequence import CAMERA_MODELS, Intrinsics, Sequence
-from wildbench.timing import StageTiming, Stopwatch
+from wildbench.core.colmap_model import build_reconstruction, camera_to_intrinsics, image_name
+from wildbench.core.config import help_text as _help
+from wildbench.core.errors import InputError
+from wildbench.core.geometry import camera_centers, rotation_angle
+from wildbench.core.progress import Progress, null_progress
+from wildbench.core.sequence import CAMERA_MODELS, Intrinsics, Sequence
+from wildbench.core.timing import StageTiming, Stopwatch
 
 RefineMode = Literal["off", "triangulate", "ba"]
 REFINE_MODES: tuple[str, ...] = ("off", "triangulate", "ba")
@@ -779,14 +779,14 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     """Post-refine a SLAM model of ``sequence`` (see the module docs).
 
     ``reconstruction``: a ``pycolmap.Reconstruction`` with the SLAM poses and one camera shared by every
-    registered image, named as :func:`wildbench.colmap_model.image_name` names frames (e.g. built with
-    :func:`wildbench.colmap_model.build_reconstruction`); it is not modified.  ``loop_pairs``: frame-index
+    registered image, named as :func:`wildbench.core.colmap_model.image_name` names frames (e.g. built with
+    :func:`wildbench.core.colmap_model.build_reconstruction`); it is not modified.  ``loop_pairs``: frame-index
     pairs of accepted loops, matched besides the sequential pairs (pairs with a frame outside the model
     are skipped and counted).  ``keep_mask(frame)``: keep-masks for feature extraction (the run's own masks,
     e.g. classical ones) instead of the sequence's masks/.  ``scene_depth``: frame index -> the scene's
     depth seen from that frame in the reconstruction's units (e.g. the SLAM's median patch depth), for the
     ``covisible`` pair selection.  ``workdir``: scratch folder (``database.db``, ``refine.log``, ``sparse/``;
-    an old database there is replaced).  Bad input raises :class:`wildbench.errors.InputError`; a
+    an old database there is replaced).  Bad input raises :class:`wildbench.core.errors.InputError`; a
     refinement that cannot triangulate anything raises :class:`ReconstructionFailed`.
     """
     import pycolmap

@@ -31,7 +31,7 @@ from reconstructors.calib import SfmStart
 from reconstructors.loop.sim3 import Sim3
 from reconstructors.wildslam.lie import se3_exp, se3_log
 from reconstructors.wildslam.sweep import PassModel, PassResult
-from wildbench.geometry import camera_centers
+from wildbench.core.geometry import camera_centers
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -17,9 +17,9 @@ from reconstructors.calib import CalibConfig
 from reconstructors.loop.verify import VerifyConfig
 from reconstructors.priors.settings import PriorSettings
 from reconstructors.refine import RefineConfig
-from wildbench.config import help_text as _h
-from wildbench.config import section
-from wildbench.errors import ConfigError
+from wildbench.core.config import help_text as _h
+from wildbench.core.config import section
+from wildbench.core.errors import ConfigError
 
 
 @dataclass(kw_only=True)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from wildbench.geometry import hat
+from wildbench.core.geometry import hat
 
 
 def so3_exp(w: np.ndarray) -> np.ndarray:

@@ -30,7 +30,7 @@ from reconstructors.loop.verify import relative_sim3
 from reconstructors.retrieval import make_descriptor
 from reconstructors.wildslam.loops import LoopCloser
 from reconstructors.wildslam.bridge import Track, transform_poses
-from wildbench.geometry import camera_centers
+from wildbench.core.geometry import camera_centers
 
 
 @dataclass(frozen=True, kw_only=True)

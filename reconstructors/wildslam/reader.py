@@ -13,7 +13,7 @@ from __future__ import annotations
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Callable, Generic, Iterable, TypeVar
 
-from wildbench.timing import Stopwatch
+from wildbench.core.timing import Stopwatch
 
 T = TypeVar("T")
 

@@ -30,14 +30,14 @@ from reconstructors.wildslam.bridge import BridgeOptions, Track, bridge
 from reconstructors.wildslam.loops import LoopCloser
 from reconstructors.wildslam.merge import MergeOptions, merge_tracks
 from reconstructors.wildslam.reader import Prefetcher
-from wildbench.timing import Stopwatch
+from wildbench.core.timing import Stopwatch
 from reconstructors.wildslam.relocalize import RelocalizeOptions, Relocalizer
 from reconstructors.wildslam.sweep import FrameInput, FrameOutcome, PassModel, PassResult, track_frames
 from reconstructors.wildslam.working import working_frame
-from wildbench.colmap_model import build_reconstruction, image_name
-from wildbench.progress import Progress
-from wildbench.sequence import Sequence
-from wildbench.errors import ConfigError, InputError
+from wildbench.core.colmap_model import build_reconstruction, image_name
+from wildbench.core.errors import ConfigError, InputError
+from wildbench.core.progress import Progress
+from wildbench.core.sequence import Sequence
 from reconstructors.wildslam.vo import PatchVO, VOStats
 
 #: A mask provider: frame index -> boolean keep-mask (True = usable) or None.

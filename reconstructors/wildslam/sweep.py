@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Callable, Iterable
 
 import numpy as np
 
-from wildbench.progress import Progress
+from wildbench.core.progress import Progress
 
 if TYPE_CHECKING:
     from reconstructors.wildslam.relocalize import Relocalizer

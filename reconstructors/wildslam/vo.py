@@ -26,8 +26,8 @@ from reconstructors.wildslam.frontend.base import CorrespondenceEstimator
 from reconstructors.wildslam.frontend.patches import sample_patches, select_patches
 from reconstructors.wildslam.graph import Edges, PatchGraph
 from reconstructors.wildslam.lie import interpolate, relative, se3_exp, se3_log, so3_exp, so3_log
-from wildbench.geometry import camera_centers
-from wildbench.timing import Stopwatch
+from wildbench.core.geometry import camera_centers
+from wildbench.core.timing import Stopwatch
 
 
 

@@ -18,15 +18,15 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from wildbench.errors import ConfigError
+from wildbench.core.errors import ConfigError
 
 NATIVE = "native"
 
 
 def parse_working_size(text: str) -> tuple[int, int] | None:
     """``"WxH"`` -> (W, H); ``"native"`` -> None.  Raises ConfigError naming the key otherwise."""
-    from wildbench.config import parse_size
-    from wildbench.errors import InputError
+    from wildbench.core.config import parse_size
+    from wildbench.core.errors import InputError
 
     if str(text).strip().lower() == NATIVE:
         return None

@@ -23,9 +23,9 @@ import pytest
 from reconstructors.colmap.common import ColmapLog, common_details, prepare
 from reconstructors.colmap.glomap import GlomapConfig, GlomapReconstructor
 from reconstructors.colmap.incremental import ColmapConfig, ColmapReconstructor
-from wildbench.progress import null_progress
-from wildbench.sequence import Sequence
-from wildbench.timing import Stopwatch
+from wildbench.core.progress import null_progress
+from wildbench.core.sequence import Sequence
+from wildbench.core.timing import Stopwatch
 
 FRAMES = [int(f) for f in os.environ.get("WILDBENCH_BENCH_FRAMES", "100,300").split(",")]
 MAPPERS = {

@@ -48,8 +48,8 @@ def evaluate(run_dir: str | Path) -> dict:
     from metrics.accuracy import ate
     from metrics.drift import end_to_start_drift
     from metrics.io import read_models
-    from wildbench.geometry import invert
-    from wildbench.sequence import Sequence
+    from wildbench.core.geometry import invert
+    from wildbench.core.sequence import Sequence
 
     run_dir = Path(run_dir)
     result = json.loads((run_dir / "result.json").read_text())
@@ -70,14 +70,14 @@ def evaluate(run_dir: str | Path) -> dict:
 def _reconstruct(preset: str, workdir: Path, seed: int = 0, **overrides):
     from reconstructors.wildslam.config import WildSlamConfig
     from reconstructors.wildslam.slam import WildSlamReconstructor
-    from wildbench.colmap_model import model_poses
-    from wildbench.progress import null_progress
-    from wildbench.sequence import Sequence
-    from wildbench.synth.generate import RenderConfig, render_cached
+    from wildbench.core.colmap_model import model_poses
+    from wildbench.core.progress import null_progress
+    from wildbench.core.sequence import Sequence
+    from wildbench.data.synth.generate import RenderConfig, render_cached
 
     from metrics.accuracy import ate
     from metrics.drift import end_to_start_drift
-    from wildbench.geometry import invert
+    from wildbench.core.geometry import invert
 
     seq = Sequence.load(render_cached(RenderConfig(preset=preset, frames=FRAMES, width=SIZE[0], height=SIZE[1],
                                                             seed=seed)))

@@ -14,9 +14,9 @@ from scipy.spatial.transform import Rotation
 from metrics.accuracy import ate, rpe
 from metrics.evaluate import MetricsConfig, evaluate_models
 from metrics.robustness import pose_breaks
-from wildbench.geometry import invert
-from wildbench.sequence import Intrinsics
-from wildbench.trajectory import Trajectory
+from wildbench.core.geometry import invert
+from wildbench.core.sequence import Intrinsics
+from wildbench.core.trajectory import Trajectory
 
 N = 10_000
 
@@ -70,7 +70,7 @@ def test_bench_ate_command_10k_poses_whole_process(benchmark, tmp_path):
     import sys
     import time
 
-    from wildbench.trajectory import write_tum
+    from wildbench.core.trajectory import write_tum
 
     gt, model, _camera = _trajectory()
     ref, est = tmp_path / "ref.txt", tmp_path / "est.txt"

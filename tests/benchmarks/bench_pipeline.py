@@ -67,7 +67,7 @@ def _run_method(name: str, sequence: Path, out: Path) -> dict:
 
 def _sequence(case: str, tmp: Path) -> Path:
     if case == "forward300":
-        from wildbench.synth.generate import RenderConfig, render_cached
+        from wildbench.data.synth.generate import RenderConfig, render_cached
 
         try:
             return render_cached(RenderConfig(preset="forward", frames=300, width=512, height=288, seed=0))

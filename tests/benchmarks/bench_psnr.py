@@ -1,6 +1,6 @@
 """One 500-frame segment of the PSNR proxy at the default settings (target: <= 2 min on 2 cores, < 4 GB).
 
-The sequence is the embedded tiny room (:mod:`wildbench.tiny`) with 500
+The sequence is the embedded tiny room (:mod:`wildbench.data.tiny`) with 500
 frames at 320x240, reconstructed by the oracle (ground-truth poses).  Run with::
 
     .venv/bin/python -m pytest tests/benchmarks/bench_psnr.py --benchmark-enable -s
@@ -18,8 +18,8 @@ import pytest
 
 from metrics.psnr import PsnrConfig, psnr_for_run
 from reconstructors.oracle import OracleReconstructor
-from wildbench.execute import execute
-from wildbench.tiny import make_tiny_sequence
+from wildbench.app.execute import execute
+from wildbench.data.tiny import make_tiny_sequence
 
 
 @pytest.mark.benchmark(group="psnr")

@@ -44,9 +44,9 @@ from pathlib import Path
 import cv2  # noqa: F401
 from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.slam import WildSlamReconstructor
-from wildbench.progress import null_progress
-from wildbench.sequence import Sequence
-from wildbench.synth.generate import RenderConfig, render_cached
+from wildbench.core.progress import null_progress
+from wildbench.core.sequence import Sequence
+from wildbench.data.synth.generate import RenderConfig, render_cached
 
 frames, width, height, mode, work = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4], sys.argv[5]
 seq = Sequence.load(render_cached(RenderConfig(preset="tour", frames=frames, width=width, height=height, seed=0,

@@ -17,7 +17,7 @@ import time
 import psutil
 import pytest
 
-from wildbench.synth.generate import RenderConfig, render_sequence
+from wildbench.data.synth.generate import RenderConfig, render_sequence
 
 
 class _Clock:
@@ -45,7 +45,7 @@ def _peak_rss_mib() -> float:
 
 @pytest.mark.timeout(3600)
 def test_render_speed_512x288(benchmark, tmp_path):
-    from wildbench.synth.renderer import load_mitsuba
+    from wildbench.data.synth.renderer import load_mitsuba
 
     frames = int(os.environ.get("WILDBENCH_BENCH_SPEED_FRAMES", "60"))
     config = RenderConfig(preset="forward", frames=frames, width=512, height=288, fps=10.0, seed=0, spp=4)

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import pytest
 
-from wildbench.fsutil import atomic_write_json
+from wildbench.core.fsutil import atomic_write_json
 
 BASE_FRAMES = 100
 SIZE = (512, 288)
@@ -42,7 +42,7 @@ def _pingpong(k: int, n: int) -> int:
 
 @pytest.fixture(scope="module")
 def base_room(tmp_path_factory) -> Path:
-    from wildbench.tiny import make_tiny_sequence
+    from wildbench.data.tiny import make_tiny_sequence
 
     folder = tmp_path_factory.mktemp("bench") / "room"
     make_tiny_sequence(folder, frames=BASE_FRAMES, width=SIZE[0], height=SIZE[1])
@@ -70,8 +70,8 @@ _CHILD = r"""
 import json, resource, sys, time
 from pathlib import Path
 from reconstructors.wildslam.slam import WildSlamReconstructor
-from wildbench.progress import null_progress
-from wildbench.sequence import Sequence
+from wildbench.core.progress import null_progress
+from wildbench.core.sequence import Sequence
 seq = Sequence.load(sys.argv[1])
 wall, cpu = time.perf_counter(), time.process_time()
 out = WildSlamReconstructor().reconstruct(seq, Path(sys.argv[1]), 0, null_progress)
@@ -110,8 +110,8 @@ def test_bench_reader_thread_speedup(benchmark, base_room, tmp_path):
 
     from reconstructors.wildslam.config import WildSlamConfig
     from reconstructors.wildslam.slam import WildSlamReconstructor
-    from wildbench.progress import null_progress
-    from wildbench.sequence import Sequence
+    from wildbench.core.progress import null_progress
+    from wildbench.core.sequence import Sequence
 
     seq = Sequence.load(_long_sequence(base_room, 200, tmp_path / "room200"))
 
@@ -156,10 +156,10 @@ def test_bench_synthetic_300_frames_512x288(benchmark, request, preset, tmp_path
 
     from metrics.align import umeyama
     from reconstructors.wildslam.slam import WildSlamReconstructor
-    from wildbench.colmap_model import model_poses
-    from wildbench.geometry import camera_centers
-    from wildbench.progress import null_progress
-    from wildbench.sequence import Sequence
+    from wildbench.core.colmap_model import model_poses
+    from wildbench.core.geometry import camera_centers
+    from wildbench.core.progress import null_progress
+    from wildbench.core.sequence import Sequence
 
     seq = Sequence.load(request.getfixturevalue("synth_sequence")(preset, frames=300, size=SIZE))
     wall, cpu = time.perf_counter(), time.process_time()
@@ -187,8 +187,8 @@ def test_bench_mask_detect_every_speedup(benchmark, base_room, tmp_path):
     reader's CPU in each."""
     from reconstructors.wildslam.config import WildSlamConfig
     from reconstructors.wildslam.slam import WildSlamReconstructor
-    from wildbench.progress import null_progress
-    from wildbench.sequence import Sequence
+    from wildbench.core.progress import null_progress
+    from wildbench.core.sequence import Sequence
 
     seq = Sequence.load(_long_sequence(base_room, 200, tmp_path / "room200"))
 
