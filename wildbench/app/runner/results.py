@@ -109,13 +109,9 @@ def base_row(task: "RunTask", result: dict[str, Any]) -> dict[str, Any]:
 def metrics_columns(run_dir: Path, sequence: "Sequence | None", psnr: bool = False) -> dict[str, Any]:
     """``evaluate_run(...).to_flat()``, also written as the run's ``metrics.json``, plus the PSNR proxy
     columns of ``psnr.json`` (computed first when ``psnr`` is asked for and the file is missing).
-
-    ``{}`` when the metrics package is not installed.
     """
-    try:
-        from metrics.evaluate import evaluate_run, write_metrics
-    except ImportError:
-        return {}
+    from metrics.evaluate import evaluate_run, write_metrics
+
     metrics = evaluate_run(run_dir, sequence)
     write_metrics(run_dir, metrics)
     flat = dict(metrics.to_flat())
