@@ -89,8 +89,7 @@ def ingest_command(source: Path, fps: float | None, size: str | None, intrinsics
     Resumable: an interrupted ingest restarted with the same arguments continues where it
     stopped; re-running a finished one does nothing (but for --gps, which is matched again).
     """
-    from wildbench.core.config import parse_size
-    from wildbench.data.ingest.core import DEFAULT_FOLDER_FPS, IngestConfig, ingest, parse_intrinsics
+    from wildbench.data.ingest.core import DEFAULT_FOLDER_FPS, IngestConfig, ingest, parse_intrinsics, parse_size
 
     check_writable(out)
     gps_input = read_gps_options(gps, gps_offset, gps_accuracy, gps_max_gap)

@@ -35,6 +35,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from wildbench.core.config import parse_size as _parse_size
 from wildbench.core.errors import InputError
 from wildbench.core.fsutil import atomic_write_json
 from wildbench.core.progress import Progress, null_progress
@@ -47,6 +48,8 @@ RESIZE_MODES = ("crop", "stretch")
 DEFAULT_SIZE = (512, 288)
 #: Rate assumed for a folder of images given without one (frames per second).
 DEFAULT_FOLDER_FPS = 30.0
+#: ``--size WxH`` to ``(width, height)``: :func:`wildbench.core.config.parse_size`, by its name here too.
+parse_size = _parse_size
 
 
 @dataclass(kw_only=True, frozen=True)
