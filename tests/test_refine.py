@@ -230,6 +230,11 @@ def test_config_validation_and_overrides():
         RefineConfig.from_overrides({"mode": "full"})
     with pytest.raises(ValueError, match="overlap"):
         RefineConfig(overlap=0)
+    assert RefineConfig().verify == "poses"
+    with pytest.raises(ConfigError, match="verify"):
+        RefineConfig.from_overrides({"verify": "guess"})
+    with pytest.raises(ValueError, match="verify_max_error"):
+        RefineConfig(verify_max_error=0.0)
     with pytest.raises(TypeError):
         RefineConfig("ba")  # type: ignore[misc]  - keyword-only
     assert all(help_text for _, help_text in RefineConfig.field_help().values())
@@ -287,6 +292,10 @@ def test_a_frame_with_a_bad_slam_pose_is_re_posed_not_lost(room, tmp_path):
 
     result = refine_reconstruction(room, rec, tmp_path / "work", config=RefineConfig(**FAST))
     assert result.lost == [] and result.registered_after == FRAMES
+    # the bad frame's pairs fail the test by the SLAM poses and are verified by RANSAC instead
+    verification = result.details["verification"]
+    assert verification["verifier"] == "slam_poses" and verification["left_to_ransac"] > 0, verification
+    assert result.details["pairs"]["verified"] == result.details["pairs"]["total"]
     resection = result.details["resection"][0]
     assert resection["pass"] == 1 and resection["weak"] == [bad]
     assert [r["frame"] for r in resection["resected"]] == [bad]

@@ -401,12 +401,17 @@ def loop_candidate_pairs(database: Path, image_ids: list[int], cfg: SfmConfig, s
 def match(database: Path, names: list[str], image_ids: list[int], cfg: SfmConfig, seed: int, progress: Progress,
           log: ColmapLog, workdir: Path, *, compute_relative_pose: bool = False,
           extra_pairs: Iterable[tuple[int, int]] = (),
-          base_pairs: Iterable[tuple[int, int]] | None = None) -> dict[str, Any]:
+          base_pairs: Iterable[tuple[int, int]] | None = None,
+          verifier: "Callable[[Path, list[tuple[int, int]]], tuple[dict[str, Any], list[tuple[int, int]]]] | None"
+          = None) -> dict[str, Any]:
     """Sequential + loop-candidate matching with geometric verification; returns the matching details.
 
     ``extra_pairs`` (indices into ``names``, e.g. a SLAM's accepted loops) are matched as well; pairs
     already sequential or retrieved are not matched twice.  ``base_pairs`` (``i < j``) replace the
-    sequential window (counted as ``sequential``), e.g. pairs chosen from known poses."""
+    sequential window (counted as ``sequential``), e.g. pairs chosen from known poses.  ``verifier(database,
+    pairs)`` (database image-id pairs), when given, verifies the matched pairs first (e.g. by known poses),
+    writing the two-view geometries of those it verifies; it returns its counts (in ``verification_options``)
+    and the pairs it could not verify, which COLMAP's RANSAC verification then tries."""
     import pycolmap
 
     n = len(names)
@@ -429,6 +434,7 @@ def match(database: Path, names: list[str], image_ids: list[int], cfg: SfmConfig
     verification.compute_relative_pose = compute_relative_pose
     verification.ransac.random_seed = _seed(seed)
     verification.ransac.num_threads = 1
+    matching.skip_geometric_verification = verifier is not None
     progress("match", 0, len(pairs))
     pairs_file = workdir / "pairs.txt"
     for start in range(0, len(pairs), cfg.match_chunk):
@@ -440,6 +446,15 @@ def match(database: Path, names: list[str], image_ids: list[int], cfg: SfmConfig
             pycolmap.match_image_pairs(database, matching_options=matching, pairing_options=pairing,
                                        verification_options=verification, device=pycolmap.Device.cpu)
         progress("match", start + len(chunk), len(pairs))
+    by_verifier = None
+    if verifier is not None:
+        by_verifier, left = verifier(database, [(image_ids[i], image_ids[j]) for i, j in pairs])
+        name_of = dict(zip(image_ids, names))
+        if left:
+            pairs_file.write_text("".join(f"{name_of[a]} {name_of[b]}\n" for a, b in left))
+            with log.capture("verify"):
+                pycolmap.verify_matches(database, pairs_file, verification)
+        by_verifier["ransac_options"] = plain(verification.todict())
     verified, configurations = verified_pairs(database, image_ids, cfg.min_num_inliers)
     loop_verified = [p for p in loop_pairs if p in verified]
     extra_verified = [p for p in extra if p in verified]
@@ -451,7 +466,9 @@ def match(database: Path, names: list[str], image_ids: list[int], cfg: SfmConfig
         "loop_verified_pairs": [[int(i), int(j)] for i, j in loop_verified[:200]],
         "retrieval": retrieval,
         "matching_options": plain(matching.todict()),
-        "verification_options": plain(verification.todict()),
+        "verification_options": (plain(verification.todict()) if verifier is None
+                                 else {"verifier": getattr(verifier, "__name__", type(verifier).__name__),
+                                       **(by_verifier or {})}),
     }
 
 

@@ -6,10 +6,11 @@ Steps, each timed as a :class:`wildbench.core.timing.StageTiming`:
    baselines' shared extraction (:func:`reconstructors.colmap.common.extract`),
    into a new database in ``workdir``; the database camera has the model's
    camera model.
-2. ``match``: sequential pairs (each frame with the ``overlap`` frames before
-   and after it, in frame order) plus the SLAM's accepted loop pairs, matched
-   and geometrically verified by the shared matching
+2. ``match``: the pairs the SLAM poses say overlap (``pairs``), plus the
+   SLAM's accepted loop pairs, matched by the shared matching
    (:func:`reconstructors.colmap.common.match`, ``extra_pairs``); no retrieval.
+   Matches are verified by the SLAM poses (``verify=poses``: the epipolar
+   distance, :mod:`reconstructors.refine.pose_verify`) or by COLMAP's RANSAC.
 3. ``triangulate``: the SLAM poses are copied into a new reconstruction whose
    camera and image ids are the database's (images are mapped by name), and
    ``pycolmap.triangulate_points(clear_points=True, refine_intrinsics=True)``
@@ -78,6 +79,7 @@ import numpy as np
 
 from reconstructors.base import ReconstructionFailed, ReconstructorConfig
 from reconstructors.refine.pairs import covisible_pairs, pair_gaps
+from reconstructors.refine.pose_verify import verify_pairs_with_poses
 from reconstructors.colmap.common import (ColmapLog, SfmConfig, _seed, extract, match, pycolmap_version,
                                           verified_pairs)
 from wildbench.core.colmap_model import build_reconstruction, camera_to_intrinsics, image_name
@@ -93,6 +95,8 @@ REFINE_MODES: tuple[str, ...] = ("off", "triangulate", "ba")
 BaLoss = Literal["trivial", "soft_l1", "cauchy", "huber"]
 PairSelection = Literal["sequential", "covisible"]
 PAIR_SELECTIONS = ("sequential", "covisible")
+PairVerification = Literal["poses", "ransac"]
+PAIR_VERIFICATIONS = ("poses", "ransac")
 
 
 @dataclass(kw_only=True)
@@ -142,6 +146,13 @@ class RefineConfig(ReconstructorConfig):
     threads: int = field(default=-1, metadata=_help(
         "threads for every stage, -1 = all cores; 1 makes the refinement repeatable for a given seed"))
     use_masks: bool = field(default=True, metadata=_help("ignore features outside the sequence's masks/ if present"))
+    verify: PairVerification = field(default="poses", metadata=_help(
+        "how matched pairs are verified: poses (default): each match must agree with the SLAM poses to within "
+        "verify_max_error (Sampson distance; reconstructors/refine/pose_verify.py), as the poses are held fixed "
+        "for the triangulation anyway; ransac: COLMAP's two-view geometry estimation, blind to the poses"))
+    verify_max_error: float = field(default=4.0, metadata=_help(
+        "verify=poses: largest distance (pixels) of a match to the epipolar geometry of the two SLAM poses "
+        "(COLMAP's RANSAC threshold is also 4)"))
     min_num_inliers: int = field(default=15, metadata=_help("two-view geometry: inliers for a verified pair"))
     max_H_inlier_ratio: float = field(default=0.95, metadata=_help(
         "two-view geometry: above this H/F inlier ratio a pair counts as planar (as the colmap baseline)"))
@@ -184,6 +195,10 @@ class RefineConfig(ReconstructorConfig):
             raise ValueError(f"pairs={self.pairs!r} must be one of {', '.join(PAIR_SELECTIONS)}")
         if self.pairs_near < 1 or self.pairs_window < 1 or self.pairs_growth <= 1.0:
             raise ValueError("pairs_near and pairs_window must be positive and pairs_growth > 1")
+        if self.verify not in PAIR_VERIFICATIONS:
+            raise ValueError(f"verify={self.verify!r} must be one of {', '.join(PAIR_VERIFICATIONS)}")
+        if not self.verify_max_error > 0:
+            raise ValueError(f"verify_max_error={self.verify_max_error} must be positive")
         if not 0.0 <= self.pairs_min_overlap <= 1.0:
             raise ValueError(f"pairs_min_overlap={self.pairs_min_overlap} must be in [0, 1]")
         if self.min_observations < 0:
@@ -847,9 +862,19 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     image_ids = [id_of[n] for n in kept]
     poses = {im.name: im.cam_from_world() for im in _registered(reconstruction)}
     base_pairs, details["pair_selection"] = _select_pairs(cfg, kept, index_of, poses, camera, scene_depth)
+    verifier = None
+    if cfg.verify == "poses":
+        by_id = {id_of[n]: poses[n] for n in kept}
+        K = camera.calibration_matrix()
+
+        def slam_poses(database: Path, id_pairs: list[tuple[int, int]]) -> dict[str, Any]:
+            return verify_pairs_with_poses(database, id_pairs, by_id, K, max_error=cfg.verify_max_error,
+                                           min_inliers=cfg.min_num_inliers)
+        verifier = slam_poses
     with timer.stage("match"):
         matching = match(database, kept, image_ids, sfm, seed, progress, log, workdir, extra_pairs=extra,
-                         base_pairs=base_pairs)
+                         base_pairs=base_pairs, verifier=verifier)
+    details["verification"] = matching["verification_options"]
     details["pairs"] = matching["pairs"]
     details["two_view_configurations"] = matching["two_view_configurations"]
     verified, _ = verified_pairs(database, image_ids, cfg.min_num_inliers)

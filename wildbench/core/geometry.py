@@ -176,6 +176,28 @@ def hat(w: np.ndarray) -> np.ndarray:
     return K
 
 
+def fundamental_from_pose(K1: np.ndarray, K2: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Fundamental matrices (N, 3, 3) of relative poses ``x2 = R x1 + t`` (N, 3, 3), (N, 3) between cameras
+    ``K1`` and ``K2`` (3, 3): ``p2^T F p1 = 0`` for pixels p1, p2 of one point.  Zero where ``t`` is zero."""
+    R, t = as_batch(R, t)
+    E = hat(t) @ R
+    return np.linalg.inv(K2).T[None] @ E @ np.linalg.inv(K1)[None]
+
+
+def sampson_distance(F: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> np.ndarray:
+    """First-order geometric distance (pixels) of matches ``p1`` -> ``p2`` (M, 2) to the epipolar geometry ``F``
+    (3, 3); infinite where F constrains nothing (a zero F)."""
+    x1 = np.concatenate([np.asarray(p1, np.float64), np.ones((len(p1), 1))], axis=1)
+    x2 = np.concatenate([np.asarray(p2, np.float64), np.ones((len(p2), 1))], axis=1)
+    Fx1 = x1 @ F.T
+    Ftx2 = x2 @ F
+    num = np.einsum("mi,mi->m", x2, Fx1) ** 2
+    den = Fx1[:, 0] ** 2 + Fx1[:, 1] ** 2 + Ftx2[:, 0] ** 2 + Ftx2[:, 1] ** 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d2 = num / den
+    return np.sqrt(np.where(den > 0, d2, np.inf))
+
+
 def rotation_angle(R: np.ndarray) -> np.ndarray:
     """Rotation angle in radians of each matrix in (N, 3, 3)."""
     R = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)
