@@ -340,8 +340,14 @@ def segment_sky(image: np.ndarray, *, work_size: int = 256, min_brightness: floa
     return sky
 
 
-def detect_people(image: np.ndarray, *, hog: Any | None = None, min_height: int = 64, min_weight: float = 0.3,
-                  win_stride: int = 8, max_side: int = 1280, scale_step: float = 1.05) -> tuple[np.ndarray, np.ndarray]:
+#: The smallest person (pixels tall) the classical people masks look for: HOG's cost grows steeply below it
+#: (the frame is upsampled so that such a person fills the detector's 128-pixel window).
+MIN_PERSON_HEIGHT = 96
+
+
+def detect_people(image: np.ndarray, *, hog: Any | None = None, min_height: int = MIN_PERSON_HEIGHT,
+                  min_weight: float = 0.3, win_stride: int = 8, max_side: int = 1280,
+                  scale_step: float = 1.05) -> tuple[np.ndarray, np.ndarray]:
     """OpenCV HOG people detections of an RGB uint8 image: boxes (N, 4) as x0, y0, x1, y1 and weights (N,).
 
     The detector's window is 64x128; the image is rescaled so that people
@@ -405,7 +411,8 @@ class ClassicalMasks(MaskProvider):
 
     name = "classical"
 
-    def __init__(self, sequence: Sequence, *, people: bool = True, sky: bool = True, min_person_height: int = 64,
+    def __init__(self, sequence: Sequence, *, people: bool = True, sky: bool = True,
+                 min_person_height: int = MIN_PERSON_HEIGHT,
                  min_weight: float = 0.3, box_pad: float = 0.1, detect_every: int = 1, **kw: Any):
         super().__init__(sequence, **kw)
         import cv2

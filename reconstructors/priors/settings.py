@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from reconstructors.priors.depth import ORACLE_LEARNED_LIKE, DepthProvider, make_depth_provider
-from reconstructors.priors.masks import MaskProvider, make_mask_provider
+from reconstructors.priors.masks import MIN_PERSON_HEIGHT, MaskProvider, make_mask_provider
 from wildbench.core.config import help_text as _h
 from wildbench.core.errors import ConfigError
 from wildbench.core.sequence import Sequence
@@ -73,6 +73,9 @@ class PriorSettings:
     mask_detect_every: int = field(default=1, metadata=_h(
         "mask=classical: run the people detector on every n-th frame; a frame between masks the union of the "
         "boxes of the detection frames around it (default 1 = every frame)"))
+    mask_min_height: int = field(default=MIN_PERSON_HEIGHT, metadata=_h(
+        "mask=classical: the smallest person (pixels tall, at the sequence's size) the people detector looks for; "
+        "smaller people cost more (the frame is upsampled so they fill the detector's 128-pixel window)"))
     mask_folder: str = field(default="", metadata=_h("mask=file: folder of PNGs (default: the sequence's masks/)"))
     mask_model: str = field(default="", metadata=_h(
         "mask=learned: a local transformers segmentation model folder, or a Hugging Face hub id org/name[@revision] "
@@ -113,6 +116,8 @@ class PriorSettings:
             raise ValueError("depth=learned needs depth_model=<local model folder or hub id>")
         if self.mask_detect_every < 1:
             raise ValueError(f"mask_detect_every={self.mask_detect_every} must be >= 1")
+        if self.mask_min_height < 16:
+            raise ValueError(f"mask_min_height={self.mask_min_height} must be >= 16 (pixels)")
         if not self.prior_cache.strip():
             raise ValueError("prior_cache must be on, off or a folder")
         # a model that is neither a folder nor cached nor fetchable stops here, before any work: one line
@@ -151,6 +156,7 @@ def resolve_priors(sequence: Sequence, settings: PriorSettings, *, seed: int = 0
         mask_options["classes"] = settings.mask_classes
     if mask == "classical":
         mask_options["detect_every"] = settings.mask_detect_every
+        mask_options["min_person_height"] = settings.mask_min_height
     if mask == "file" and settings.mask_folder:
         mask_options["folder"] = settings.mask_folder
     if mask == "learned":
