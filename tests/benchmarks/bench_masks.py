@@ -82,3 +82,43 @@ def test_bench_detect_every_cost_and_recall(benchmark, synth_loaded):
         print(f"\ndetect_every={every}: {1000 * cpu:.0f} CPU ms per frame ({base / cpu:.2f}x), pedestrian pixels "
               f"masked {recall:.3f}, other pixels masked {spill:.3f}")
     benchmark.extra_info.update({str(k): v for k, v in table.items()})
+
+
+#: (smallest person in pixels, window stride, pyramid step): the default first
+HOG_SETTINGS = ((96, 8, 1.05), (64, 8, 1.05), (64, 16, 1.05), (80, 8, 1.05), (64, 8, 1.1))
+
+
+@pytest.mark.benchmark(group="masks")
+def test_bench_hog_min_height_cost_and_recall(benchmark, synth_loaded):
+    """HOG people boxes on 40 frames of the synthetic crowd (300 frames 512x288) per (smallest person, window
+    stride, pyramid step): CPU per frame, the share of ground-truth pedestrian pixels inside a box and the
+    share of all other pixels inside one."""
+    import cv2
+
+    seq = synth_loaded("crowd", 300, (512, 288))
+    labels = {v: int(k) for k, v in json.loads((seq.root / "sequence.json").read_text())["extra"]["labels"].items()}
+    frames = range(0, len(seq), max(1, len(seq) // 40))
+    images = [seq.read_image(i) for i in frames]
+    people = [seq.read_semantics(i) == labels["pedestrian"] for i in frames]
+    hog = cv2.HOGDescriptor()
+    hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+
+    def sweep() -> dict[tuple, tuple[float, float, float]]:
+        out = {}
+        for height, stride, step in HOG_SETTINGS:
+            start, found, spill = time.process_time(), [], []
+            for image, person in zip(images, people):
+                boxes, _ = detect_people(image, hog=hog, min_height=height, win_stride=stride, scale_step=step)
+                masked = ~boxes_to_keep(boxes, *image.shape[:2])
+                if person.sum() > 200:
+                    found.append((masked & person).sum() / person.sum())
+                spill.append((masked & ~person).sum() / (~person).sum())
+            out[(height, stride, step)] = ((time.process_time() - start) / len(images), float(np.mean(found)),
+                                           float(np.mean(spill)))
+        return out
+
+    table = benchmark.pedantic(sweep, rounds=1, iterations=1)
+    for (height, stride, step), (cpu, recall, spill) in table.items():
+        print(f"\nHOG from {height} px, stride {stride}, step {step}: {1000 * cpu:.0f} CPU ms per frame, pedestrian "
+              f"pixels masked {recall:.3f}, other pixels masked {spill:.3f}")
+    benchmark.extra_info.update({str(k): v for k, v in table.items()})
