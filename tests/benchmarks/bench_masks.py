@@ -1,8 +1,9 @@
-"""Cost and recall of the classical people masks (OpenCV HOG) against the HOG pyramid step.
+"""Cost and recall of the classical people masks (OpenCV HOG) against its settings.
 
-Run with ``.venv/bin/python -m pytest tests/benchmarks/bench_masks.py --benchmark-enable -s``: renders the
-synthetic crowd (100 frames, 512x288), samples 40 frames and prints, per pyramid step, the CPU time per
-frame and the share of ground-truth pedestrian pixels inside a detection box (the default step is 1.05).
+Run with ``.venv/bin/python -m pytest tests/benchmarks/bench_masks.py --benchmark-enable -s -n 0``: renders
+the synthetic crowd (cached), and prints, per HOG setting (smallest person, window stride, pyramid step) and
+per ``detect_every``, the CPU time per frame and the share of ground-truth pedestrian pixels (and of the
+other pixels) inside a detection box.
 """
 
 from __future__ import annotations
@@ -15,37 +16,10 @@ import pytest
 
 from reconstructors.priors.masks import boxes_to_keep, detect_people
 
-STEPS = (1.05, 1.1, 1.15, 1.2)
-
-
-@pytest.mark.benchmark(group="masks")
-def test_bench_hog_step_cost_and_recall(benchmark, synth_loaded):
-    import cv2
-
-    seq = synth_loaded("crowd", 100, (512, 288))
+def pedestrian_truth(seq, frames) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The RGB images of ``frames`` and their ground-truth pedestrian pixels (bool)."""
     labels = {v: int(k) for k, v in json.loads((seq.root / "sequence.json").read_text())["extra"]["labels"].items()}
-    frames = range(0, len(seq), max(1, len(seq) // 40))
-    images = [seq.read_image(i) for i in frames]
-    people = [seq.read_semantics(i) == labels["pedestrian"] for i in frames]
-    hog = cv2.HOGDescriptor()
-    hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
-
-    def sweep() -> dict[float, tuple[float, float]]:
-        out = {}
-        for step in STEPS:
-            start, found = time.process_time(), []
-            for image, person in zip(images, people):
-                boxes, _ = detect_people(image, hog=hog, scale_step=step)
-                keep = boxes_to_keep(boxes, *image.shape[:2])
-                if person.sum() > 200:
-                    found.append((~keep & person).sum() / person.sum())
-            out[step] = ((time.process_time() - start) / len(images), float(np.mean(found)))
-        return out
-
-    table = benchmark.pedantic(sweep, rounds=1, iterations=1)
-    for step, (cpu, recall) in table.items():
-        print(f"\nHOG step {step}: {1000 * cpu:.0f} CPU ms per frame, pedestrian pixels masked {recall:.3f}")
-    benchmark.extra_info.update({str(k): v for k, v in table.items()})
+    return ([seq.read_image(i) for i in frames], [seq.read_semantics(i) == labels["pedestrian"] for i in frames])
 
 
 DETECT_EVERY = (1, 2, 3, 4)
@@ -58,10 +32,8 @@ def test_bench_detect_every_cost_and_recall(benchmark, synth_loaded):
     from reconstructors.priors.masks import ClassicalMasks
 
     seq = synth_loaded("crowd", 100, (512, 288))
-    labels = {v: int(k) for k, v in json.loads((seq.root / "sequence.json").read_text())["extra"]["labels"].items()}
     frames = range(20, 80)
-    images = {i: seq.read_image(i) for i in frames}
-    people = {i: seq.read_semantics(i) == labels["pedestrian"] for i in frames}
+    images, people = (dict(zip(frames, x)) for x in pedestrian_truth(seq, frames))
 
     def sweep() -> dict[int, tuple[float, float, float]]:
         out = {}
@@ -85,21 +57,19 @@ def test_bench_detect_every_cost_and_recall(benchmark, synth_loaded):
 
 
 #: (smallest person in pixels, window stride, pyramid step): the default first
-HOG_SETTINGS = ((96, 8, 1.05), (64, 8, 1.05), (64, 16, 1.05), (80, 8, 1.05), (64, 8, 1.1))
+HOG_SETTINGS = ((96, 8, 1.05), (64, 8, 1.05), (64, 16, 1.05), (80, 8, 1.05), (64, 8, 1.1), (64, 8, 1.15),
+                (64, 8, 1.2))
 
 
 @pytest.mark.benchmark(group="masks")
-def test_bench_hog_min_height_cost_and_recall(benchmark, synth_loaded):
+def test_bench_hog_settings_cost_and_recall(benchmark, synth_loaded):
     """HOG people boxes on 40 frames of the synthetic crowd (300 frames 512x288) per (smallest person, window
     stride, pyramid step): CPU per frame, the share of ground-truth pedestrian pixels inside a box and the
     share of all other pixels inside one."""
     import cv2
 
     seq = synth_loaded("crowd", 300, (512, 288))
-    labels = {v: int(k) for k, v in json.loads((seq.root / "sequence.json").read_text())["extra"]["labels"].items()}
-    frames = range(0, len(seq), max(1, len(seq) // 40))
-    images = [seq.read_image(i) for i in frames]
-    people = [seq.read_semantics(i) == labels["pedestrian"] for i in frames]
+    images, people = pedestrian_truth(seq, range(0, len(seq), max(1, len(seq) // 40)))
     hog = cv2.HOGDescriptor()
     hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
 
