@@ -69,9 +69,9 @@ def test_mask_detect_every_reaches_the_classical_provider_and_its_record(tiny_se
 
 def test_mask_min_height_reaches_the_classical_provider_and_its_record(tiny_sequence_dir):
     seq = Sequence.load(tiny_sequence_dir)
-    assert resolve_priors(seq, DemoConfig(mask="classical")).mask.min_person_height == 96
-    priors = resolve_priors(seq, DemoConfig.from_overrides({"mask": "classical", "mask_min_height": "64"}))
-    assert priors.mask.min_person_height == 64 and priors.record["mask"]["min_person_height"] == 64
+    assert resolve_priors(seq, DemoConfig(mask="classical")).mask.min_person_height == 64
+    priors = resolve_priors(seq, DemoConfig.from_overrides({"mask": "classical", "mask_min_height": "96"}))
+    assert priors.mask.min_person_height == 96 and priors.record["mask"]["min_person_height"] == 96
 
 
 def test_oracle_depth_is_explicit_and_labelled_simulated(tiny_sequence_dir):

@@ -230,7 +230,8 @@ def test_config_validation_and_overrides():
         RefineConfig.from_overrides({"mode": "full"})
     with pytest.raises(ValueError, match="overlap"):
         RefineConfig(overlap=0)
-    assert RefineConfig().verify == "poses"
+    assert RefineConfig().verify_by_poses and not RefineConfig(mode="ba").verify_by_poses
+    assert RefineConfig(mode="ba", verify="poses").verify_by_poses
     with pytest.raises(ConfigError, match="verify"):
         RefineConfig.from_overrides({"verify": "guess"})
     with pytest.raises(ValueError, match="verify_max_error"):

@@ -342,7 +342,7 @@ def segment_sky(image: np.ndarray, *, work_size: int = 256, min_brightness: floa
 
 #: The smallest person (pixels tall) the classical people masks look for: HOG's cost grows steeply below it
 #: (the frame is upsampled so that such a person fills the detector's 128-pixel window).
-MIN_PERSON_HEIGHT = 96
+MIN_PERSON_HEIGHT = 64
 
 
 def detect_people(image: np.ndarray, *, hog: Any | None = None, min_height: int = MIN_PERSON_HEIGHT,

@@ -95,8 +95,8 @@ REFINE_MODES: tuple[str, ...] = ("off", "triangulate", "ba")
 BaLoss = Literal["trivial", "soft_l1", "cauchy", "huber"]
 PairSelection = Literal["sequential", "covisible"]
 PAIR_SELECTIONS = ("sequential", "covisible")
-PairVerification = Literal["poses", "ransac"]
-PAIR_VERIFICATIONS = ("poses", "ransac")
+PairVerification = Literal["auto", "poses", "ransac"]
+PAIR_VERIFICATIONS = ("auto", "poses", "ransac")
 
 
 @dataclass(kw_only=True)
@@ -146,10 +146,12 @@ class RefineConfig(ReconstructorConfig):
     threads: int = field(default=-1, metadata=_help(
         "threads for every stage, -1 = all cores; 1 makes the refinement repeatable for a given seed"))
     use_masks: bool = field(default=True, metadata=_help("ignore features outside the sequence's masks/ if present"))
-    verify: PairVerification = field(default="poses", metadata=_help(
-        "how matched pairs are verified: poses (default): each match must agree with the SLAM poses to within "
-        "verify_max_error (Sampson distance; reconstructors/refine/pose_verify.py), as the poses are held fixed "
-        "for the triangulation anyway; ransac: COLMAP's two-view geometry estimation, blind to the poses"))
+    verify: PairVerification = field(default="auto", metadata=_help(
+        "how matched pairs are verified: poses: each match must agree with the SLAM poses to within "
+        "verify_max_error (Sampson distance; reconstructors/refine/pose_verify.py), pairs that fail go to "
+        "RANSAC; ransac: COLMAP's two-view geometry estimation for every pair, blind to the poses; auto "
+        "(default): poses for mode=triangulate (the poses are held fixed anyway), ransac for mode=ba (matches "
+        "kept for agreeing with poses that a wrong focal bent could not then correct them)"))
     verify_max_error: float = field(default=4.0, metadata=_help(
         "verify=poses: largest distance (pixels) of a match to the epipolar geometry of the two SLAM poses "
         "(COLMAP's RANSAC threshold is also 4)"))
@@ -217,6 +219,11 @@ class RefineConfig(ReconstructorConfig):
             raise ValueError(f"ba_position_prior={self.ba_position_prior} must be >= 0")
         if self.max_reproj_error <= 0:
             raise ValueError(f"max_reproj_error={self.max_reproj_error} must be positive")
+
+    @property
+    def verify_by_poses(self) -> bool:
+        """Whether matches are verified by the SLAM poses (``verify``, ``auto`` resolved by ``mode``)."""
+        return self.verify == "poses" or (self.verify == "auto" and self.mode == "triangulate")
 
     @property
     def refine_distortion(self) -> bool:
@@ -863,7 +870,7 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     poses = {im.name: im.cam_from_world() for im in _registered(reconstruction)}
     base_pairs, details["pair_selection"] = _select_pairs(cfg, kept, index_of, poses, camera, scene_depth)
     verifier = None
-    if cfg.verify == "poses":
+    if cfg.verify_by_poses:
         by_id = {id_of[n]: poses[n] for n in kept}
         K = camera.calibration_matrix()
 

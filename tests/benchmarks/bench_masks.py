@@ -57,7 +57,7 @@ def test_bench_detect_every_cost_and_recall(benchmark, synth_loaded):
 
 
 #: (smallest person in pixels, window stride, pyramid step): the default first
-HOG_SETTINGS = ((96, 8, 1.05), (64, 8, 1.05), (64, 16, 1.05), (80, 8, 1.05), (64, 8, 1.1), (64, 8, 1.15),
+HOG_SETTINGS = ((64, 8, 1.05), (96, 8, 1.05), (64, 16, 1.05), (80, 8, 1.05), (64, 8, 1.1), (64, 8, 1.15),
                 (64, 8, 1.2))
 
 
