@@ -44,8 +44,8 @@ def test_pose_inliers_keep_true_matches_and_drop_wrong_ones():
     wrong = rng.permutation(len(p2))[:50]
     shuffled = p2.copy()
     shuffled[wrong] = rng.uniform([0, 0], [320, 240], size=(50, 2))
-    good, rotation = pose_inliers(K, R1, t1, R2, t2, p1, shuffled, max_error=2.0)
-    assert not rotation
+    good, model = pose_inliers(K, R1, t1, R2, t2, p1, shuffled, max_error=2.0)
+    assert not model.rotation
     truth = np.ones(len(p1), bool)
     truth[wrong] = False
     assert np.all(good[truth])
@@ -72,8 +72,8 @@ def test_a_pure_rotation_is_held_to_its_homography():
     R1, t1, R2, _, p1, _ = two_views(rng, 0.5)
     X = np.concatenate([p1, np.ones((len(p1), 1))], axis=1) @ np.linalg.inv(K).T * 5.0  # any depth
     p2 = project(R2, np.zeros(3), X)
-    good, rotation = pose_inliers(K, R1, t1, R2, np.zeros(3), p1, p2, max_error=1.0)
-    assert rotation and good.all()
+    good, model = pose_inliers(K, R1, t1, R2, np.zeros(3), p1, p2, max_error=1.0)
+    assert model.rotation and good.all()
     H = K @ R2 @ np.linalg.inv(K)
     assert np.allclose(transfer_distance(H, p1, p2 + [[2.0, 0.0]]), 2.0)
     good, _ = pose_inliers(K, R1, t1, R2, np.zeros(3), p1, p2 + [[2.0, 0.0]], max_error=1.0)

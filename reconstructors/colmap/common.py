@@ -410,8 +410,8 @@ def match(database: Path, names: list[str], image_ids: list[int], cfg: SfmConfig
     already sequential or retrieved are not matched twice.  ``base_pairs`` (``i < j``) replace the
     sequential window (counted as ``sequential``), e.g. pairs chosen from known poses.  ``verifier(database,
     pairs)`` (database image-id pairs), when given, verifies the matched pairs first (e.g. by known poses),
-    writing the two-view geometries of those it verifies; it returns its counts (in ``verification_options``)
-    and the pairs it could not verify, which COLMAP's RANSAC verification then tries."""
+    writing the two-view geometries of those it verifies; it returns its record (``verification_options``,
+    with the RANSAC options added) and the pairs it could not verify, which COLMAP's RANSAC then tries."""
     import pycolmap
 
     n = len(names)
@@ -466,9 +466,7 @@ def match(database: Path, names: list[str], image_ids: list[int], cfg: SfmConfig
         "loop_verified_pairs": [[int(i), int(j)] for i, j in loop_verified[:200]],
         "retrieval": retrieval,
         "matching_options": plain(matching.todict()),
-        "verification_options": (plain(verification.todict()) if verifier is None
-                                 else {"verifier": getattr(verifier, "__name__", type(verifier).__name__),
-                                       **(by_verifier or {})}),
+        "verification_options": plain(verification.todict()) if by_verifier is None else by_verifier,
     }
 
 

@@ -14,7 +14,7 @@ only on the matches and the poses.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, NamedTuple
 
 import numpy as np
 
@@ -30,17 +30,32 @@ def transfer_distance(H: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> np.ndarr
     return np.where(x1[:, 2] > 0, d, np.inf)
 
 
-def pose_inliers(K: np.ndarray, R1: np.ndarray, t1: np.ndarray, R2: np.ndarray, t2: np.ndarray,
-                 p1: np.ndarray, p2: np.ndarray, max_error: float) -> tuple[np.ndarray, bool]:
-    """Which matches ``p1`` -> ``p2`` (pixels, M x 2) agree with world-to-camera poses 1 and 2 of camera ``K``
-    to within ``max_error`` pixels, and whether the pair was a pure rotation (tested by its homography)."""
+class PairModel(NamedTuple):
+    """What two poses say about the matches between their images: camera 2 from camera 1 (``x2 = R x1 + t``)
+    and the matrix matches are held to, the fundamental matrix, or for a pure rotation its homography."""
+
+    R: np.ndarray
+    t: np.ndarray
+    matrix: np.ndarray
+    rotation: bool
+
+
+def pair_model(K: np.ndarray, R1: np.ndarray, t1: np.ndarray, R2: np.ndarray, t2: np.ndarray) -> PairModel:
+    """The :class:`PairModel` of world-to-camera poses 1 and 2 of one camera ``K``."""
     R, t = compose(R2, t2, *invert(R1, t1))
     R, t = R[0], t[0]
     if not np.any(t):
-        H = K @ R @ np.linalg.inv(K)
-        return transfer_distance(H, p1, p2) <= max_error, True
-    F = fundamental_from_pose(K, K, R, t)[0]
-    return sampson_distance(F, p1, p2) <= max_error, False
+        return PairModel(R, t, K @ R @ np.linalg.inv(K), True)
+    return PairModel(R, t, fundamental_from_pose(K, K, R, t)[0], False)
+
+
+def pose_inliers(K: np.ndarray, R1: np.ndarray, t1: np.ndarray, R2: np.ndarray, t2: np.ndarray,
+                 p1: np.ndarray, p2: np.ndarray, max_error: float) -> tuple[np.ndarray, PairModel]:
+    """Which matches ``p1`` -> ``p2`` (pixels, M x 2) agree with world-to-camera poses 1 and 2 of camera ``K``
+    to within ``max_error`` pixels, and the pair's model (``rotation``: tested by its homography)."""
+    model = pair_model(K, R1, t1, R2, t2)
+    distance = transfer_distance if model.rotation else sampson_distance
+    return distance(model.matrix, p1, p2) <= max_error, model
 
 
 def verify_pairs_with_poses(database: Path, pairs: Iterable[tuple[int, int]], poses: dict[int, Any],
@@ -53,7 +68,8 @@ def verify_pairs_with_poses(database: Path, pairs: Iterable[tuple[int, int]], po
     import pycolmap
 
     config = pycolmap.TwoViewGeometryConfiguration
-    counts = {"pairs": 0, "verified": 0, "pure_rotation": 0, "matches": 0, "inliers": 0, "max_error_px": max_error}
+    counts = {"verifier": "slam_poses", "pairs": 0, "verified": 0, "pure_rotation": 0, "matches": 0, "inliers": 0,
+              "max_error_px": max_error}
     unverified: list[tuple[int, int]] = []
     matrices = {i: (p.rotation.matrix(), np.asarray(p.translation, np.float64)) for i, p in poses.items()}
     with pycolmap.Database.open(database) as db, pycolmap.DatabaseTransaction(db):
@@ -68,24 +84,23 @@ def verify_pairs_with_poses(database: Path, pairs: Iterable[tuple[int, int]], po
             if len(matches) < min_inliers:
                 unverified.append((a, b))
                 continue
-            good, rotation = pose_inliers(K, *matrices[a], *matrices[b], keypoints[a][matches[:, 0]],
-                                          keypoints[b][matches[:, 1]], max_error)
+            good, model = pose_inliers(K, *matrices[a], *matrices[b], keypoints[a][matches[:, 0]],
+                                       keypoints[b][matches[:, 1]], max_error)
             if good.sum() < min_inliers:
                 unverified.append((a, b))
                 continue
-            R, t = compose(*matrices[b], *invert(*matrices[a]))
             geometry = pycolmap.TwoViewGeometry()
-            geometry.config = config.PANORAMIC if rotation else config.CALIBRATED
+            geometry.config = config.PANORAMIC if model.rotation else config.CALIBRATED
             geometry.inlier_matches = matches[good]
-            geometry.cam2_from_cam1 = pycolmap.Rigid3d(pycolmap.Rotation3d(R[0]), t[0])
-            if rotation:
-                geometry.H = K @ R[0] @ np.linalg.inv(K)
+            geometry.cam2_from_cam1 = pycolmap.Rigid3d(pycolmap.Rotation3d(model.R), model.t)
+            if model.rotation:
+                geometry.H = model.matrix
             else:
-                geometry.F = fundamental_from_pose(K, K, R[0], t[0])[0]
-                geometry.E = hat(t)[0] @ R[0]
+                geometry.F = model.matrix
+                geometry.E = hat(model.t)[0] @ model.R
             db.write_two_view_geometry(a, b, geometry)
             counts["verified"] += 1
-            counts["pure_rotation"] += int(rotation)
+            counts["pure_rotation"] += int(model.rotation)
             counts["inliers"] += int(good.sum())
     counts["inlier_share"] = counts["inliers"] / counts["matches"] if counts["matches"] else 0.0
     counts["left_to_ransac"] = len(unverified)

@@ -9,8 +9,9 @@ Steps, each timed as a :class:`wildbench.core.timing.StageTiming`:
 2. ``match``: the pairs the SLAM poses say overlap (``pairs``), plus the
    SLAM's accepted loop pairs, matched by the shared matching
    (:func:`reconstructors.colmap.common.match`, ``extra_pairs``); no retrieval.
-   Matches are verified by the SLAM poses (``verify=poses``: the epipolar
-   distance, :mod:`reconstructors.refine.pose_verify`) or by COLMAP's RANSAC.
+   Matches are verified by the SLAM poses (the epipolar distance,
+   :mod:`reconstructors.refine.pose_verify`; ``verify``, by default when the
+   poses stay fixed) or by COLMAP's RANSAC.
 3. ``triangulate``: the SLAM poses are copied into a new reconstruction whose
    camera and image ids are the database's (images are mapped by name), and
    ``pycolmap.triangulate_points(clear_points=True, refine_intrinsics=True)``
@@ -69,6 +70,7 @@ threads COLMAP's matching is not deterministic between identical runs.
 
 from __future__ import annotations
 
+import functools
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -871,13 +873,9 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     base_pairs, details["pair_selection"] = _select_pairs(cfg, kept, index_of, poses, camera, scene_depth)
     verifier = None
     if cfg.verify_by_poses:
-        by_id = {id_of[n]: poses[n] for n in kept}
-        K = camera.calibration_matrix()
-
-        def slam_poses(database: Path, id_pairs: list[tuple[int, int]]) -> dict[str, Any]:
-            return verify_pairs_with_poses(database, id_pairs, by_id, K, max_error=cfg.verify_max_error,
-                                           min_inliers=cfg.min_num_inliers)
-        verifier = slam_poses
+        verifier = functools.partial(verify_pairs_with_poses, poses={id_of[n]: poses[n] for n in kept},
+                                     K=camera.calibration_matrix(), max_error=cfg.verify_max_error,
+                                     min_inliers=cfg.min_num_inliers)
     with timer.stage("match"):
         matching = match(database, kept, image_ids, sfm, seed, progress, log, workdir, extra_pairs=extra,
                          base_pairs=base_pairs, verifier=verifier)
