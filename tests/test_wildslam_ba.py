@@ -188,3 +188,18 @@ def test_depth_gauge_fixes_the_scale_of_a_turn_in_place():
     C_res = -np.einsum("nji,nj->ni", res.R, res.t)
     np.testing.assert_allclose(C_res[1:] - C[0], 2.0 * (C[1:] - C[0]), atol=0.02)
     assert np.median(res.residual) < 0.6
+
+
+def test_depth_gauge_by_targets_puts_the_chosen_patches_at_their_depths():
+    """With ``gauge_targets`` the free scale is the one that puts the patches that have a target at it (the
+    median ratio), whatever the other patches' depths: the ground's depths through a turn in place."""
+    pb, truth, rng = _scene(seed=5)
+    targets = np.full(len(pb.inv_depth), np.nan)
+    chosen = np.arange(0, len(targets), 3)
+    targets[chosen] = 0.5 * pb.inv_depth[chosen]  # these patches are twice as far: the map is twice as large
+    pb.gauge_inv_depth = float(np.median(pb.inv_depth))  # ignored while the targets are given
+    pb.gauge_targets = targets
+    res = ba.solve(pb, ba.BAOptions(iterations=10))
+    assert np.median(res.inv_depth[chosen] / targets[chosen]) == pytest.approx(1.0, rel=1e-9)
+    assert np.median(res.inv_depth) == pytest.approx(0.5 * np.median(pb.inv_depth), rel=0.05)
+    assert np.median(res.residual) < 0.6

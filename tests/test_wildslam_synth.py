@@ -131,16 +131,21 @@ def test_depth_hold_keeps_the_scale_through_turns_in_place(render, tmp_path):
     """Real-video condition (no depth prior, classical masks): with ``depth_hold=on`` the frames of a turn in
     place keep their centre and the low-parallax patches a common depth, so the scale survives the turns:
     every frame in one model and well under half the ATE of the free-depth VO (measured 3.9 % against
-    10.2 % of the path)."""
+    10.2 % of the path).  The ground plane fitted before each turn carries the scale better than the common
+    depth alone (``depth_hold_ground``; measured 2.7 % against 3.9 %)."""
     seq = render("rotation")
     ate = {}
-    for hold in ("on", "off"):
-        cfg = WildSlamConfig.from_overrides({"refine": "off", "loop": "off", "depth_hold": hold})
-        out = WildSlamReconstructor(cfg).reconstruct(seq, tmp_path / hold, 0, null_progress)
+    for name, hold, ground in (("on", "on", "on"), ("common depth", "on", "off"), ("off", "off", "on")):
+        cfg = WildSlamConfig.from_overrides({"refine": "off", "loop": "off", "depth_hold": hold,
+                                             "depth_hold_ground": ground})
+        out = WildSlamReconstructor(cfg).reconstruct(seq, tmp_path / name.replace(" ", "_"), 0, null_progress)
         poses = model_poses(out.reconstructions[0], seq)
-        ate[hold] = _ate_pct_of_path(poses, seq)[0]
+        ate[name] = _ate_pct_of_path(poses, seq)[0]
         if hold == "on":
             assert len(out.reconstructions) == 1 and len(poses) == len(seq)
             assert out.details["frames_rotation_dominant"][0] > 20  # about half of the frames turn in place
-    print(f"rotation, real-video condition: ATE depth_hold=on {ate['on']:.2f}%, off {ate['off']:.2f}%")
+        if name == "on":
+            assert out.details["ground_gauges"][0] > 0
+    print("rotation, real-video condition: ATE " + ", ".join(f"{k} {v:.2f}%" for k, v in ate.items()))
     assert ate["on"] < 5.0 and ate["on"] < 0.5 * ate["off"]
+    assert ate["on"] < ate["common depth"]

@@ -208,6 +208,14 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "depth, the scale is free and is fixed by the common depth: the window's median patch depth keeps the "
         "scene depth it had when the scale was last observed (default 1e-3: cameras that share one centre, as the "
         "held frames of a turn do; with depth_hold=on)"))
+    depth_hold_ground: Literal["on", "off"] = field(default="on", metadata=_h(
+        "on (default, with depth_hold=on): a plane fitted below the camera to the patches that show parallax "
+        "(the ground of a walk) carries the scale through a turn in place: the held patches whose rays meet it "
+        "are held at its depth, and the scale that no baseline fixes is the one that puts them there "
+        "(reconstructors/wildslam/ground.py); without such a plane, or with off, the common depth does both"))
+    depth_hold_ground_deg: float = field(default=8.0, metadata=_h(
+        "a ray counts as meeting the ground when it points at least this many degrees below the plane's "
+        "horizon (default 8: within about 7 camera heights)"))
     # loop closure (paper Sec. III-C; see reconstructors/wildslam/loops.py)
     loop: Literal["on", "off"] = field(default="on", metadata=_h(
         "loop closure: place recognition (SIFT + VLAD on the model's own keyframes), Sim(3) verification, "
@@ -299,6 +307,8 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
             raise ValueError("depth_weight must be >= 0")
         if self.depth_hold_px < 0 or self.depth_hold_weight < 0 or self.depth_hold_baseline < 0:
             raise ValueError("depth_hold_px, depth_hold_weight and depth_hold_baseline must be >= 0")
+        if not 0.0 < self.depth_hold_ground_deg < 90.0:
+            raise ValueError("depth_hold_ground_deg must be in (0, 90)")
         if not 0.0 <= self.motion_damping <= 1.0:
             raise ValueError("motion_damping must be in [0, 1]")
         if self.threads < 1 or self.read_ahead < 1:

@@ -300,7 +300,7 @@ class LoopCloser:
                 scale_of[int(f)] = s
                 g.rel_t[f] = g.rel_t[f] * s
         g.apply_similarity(kf, R, t, depth_scale)
-        self.vo.scale_depth_prior(kf, depth_scale)
+        self.vo.map_moved(kf, depth_scale)
         self.pgo.append({"keyframes": len(kf), "loop_edges": len(edges), "initial_cost": res.initial_cost,
                          "final_cost": res.final_cost, "iterations": res.iterations, "converged": res.converged,
                          "scale_range": [float(depth_scale.min()), float(depth_scale.max())]})

@@ -255,6 +255,7 @@ class WildSlamReconstructor(Reconstructor):
             "keyframes_culled": per_track(lambda v: v.stats.keyframes_culled),
             "pnp_jumps_refused": per_track(lambda v: v.stats.pnp_jumps_refused),
             "frames_rotation_dominant": per_track(lambda v: v.stats.frames_rotation_dominant),
+            "ground_gauges": per_track(lambda v: v.stats.ground_gauges),
             "init": [self._init_record(tr, parts) for tr, parts in zip(tracks, forward_parts)],
             "frames_dropped_before_init": [int(sum(m.vo.stats.frames_dropped_before_init for m in parts))
                                            for parts in forward_parts],

@@ -25,6 +25,7 @@ from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.frontend.base import CorrespondenceEstimator
 from reconstructors.wildslam.frontend.patches import sample_patches, select_patches
 from reconstructors.wildslam.graph import Edges, PatchGraph
+from reconstructors.wildslam.ground import GroundPlane, fit_ground_plane, ground_inv_depth
 from reconstructors.wildslam.lie import interpolate, relative, se3_exp, se3_log, so3_exp, so3_log
 from wildbench.core.geometry import camera_centers
 from wildbench.core.timing import Stopwatch
@@ -50,6 +51,8 @@ class VOStats:
     pnp_jumps_refused: int = 0
     #: Frames whose centre was held: a rotation alone explained their tracked patches (turns in place, pans).
     frames_rotation_dominant: int = 0
+    #: BA runs whose scale, with no baseline to fix it, was set by the ground plane (``depth_hold_ground``).
+    ground_gauges: int = 0
 
 
 class PatchVO:
@@ -83,6 +86,8 @@ class PatchVO:
         self.held = np.zeros(0, dtype=bool)  # patches of the last BA problem held at common_inv
         self.low_parallax = np.zeros(0, dtype=bool)  # ... explained by rotation alone (depth_hold_px)
         self.held_share = 0.0
+        #: The plane under the camera when the scale was last observed (``depth_hold_ground``), or None.
+        self.ground: GroundPlane | None = None
         #: How the model started: "depth", "two_view" or "sfm" (see :meth:`_initialize`).
         self.init_method = ""
         #: Poses of a structure-from-motion model by VO frame number, and its median scene depth, for
@@ -190,6 +195,13 @@ class PatchVO:
             self.prior_has[ids[has]] = True
             self.depth_alpha[k] = float(al.alpha)
         self._pending_depth.clear()
+
+    def map_moved(self, frames: np.ndarray, scale: np.ndarray) -> None:
+        """The graph's keyframes ``frames`` were moved and their depths scaled by ``scale``
+        (:meth:`PatchGraph.apply_similarity`, a pose-graph optimisation): keep the VO's state consistent.  The
+        ground plane is dropped (it was fitted in the old world; the next walk fits it again)."""
+        self.scale_depth_prior(frames, scale)
+        self.ground = None
 
     def scale_depth_prior(self, frames: np.ndarray, scale: np.ndarray) -> None:
         """Keep the prior consistent with :meth:`PatchGraph.apply_similarity` (depths of frame i times s_i)."""
@@ -663,7 +675,7 @@ class PatchVO:
                 if self._scale_frame is not None and np.any(g.host(patches[has]) == self._scale_frame):
                     pb.scale_anchor = None  # the scale frame's prior (alpha fixed) holds the scale
             prior = self._hold_depths(patches, prior)
-            by_depth = poses and self._choose_gauge(pb)
+            by_depth = poses and self._choose_gauge(pb, patches)
             res = ba.solve(pb, ba.BAOptions(iterations=iterations, robust=cfg.robust_loss,
                                             robust_scale=cfg.robust_scale), prior)
             free = ~self.held
@@ -673,6 +685,7 @@ class PatchVO:
                 # while most of them show no parallax (a pan: depths fitted to tracking noise say nothing)
                 seen = free if free.sum() >= cfg.min_tracked else np.ones(len(patches), dtype=bool)
                 self.common_inv = float(np.median(res.inv_depth[seen]))
+                self._fit_ground(patches, res.inv_depth, free & ~self.low_parallax)
             g.R[frames[pb.free]], g.t[frames[pb.free]] = res.R[pb.free], res.t[pb.free]
             g.inv_depth[patches] = res.inv_depth
             if reject:
@@ -705,16 +718,20 @@ class PatchVO:
         if len(idx) == 0:
             return prior
         value = np.full(len(idx), self.common_inv)
-        weight = np.full(len(idx), (cfg.depth_hold_weight / self.common_inv) ** 2)
+        on_ground = self._ground_targets(patches[idx])
+        has = np.isfinite(on_ground)
+        value[has] = on_ground[has]
+        weight = (cfg.depth_hold_weight / value) ** 2
         if prior is None:
             return ba.DepthPrior(patch=idx, value=value, weight=weight)
         return ba.DepthPrior(patch=np.concatenate([prior.patch, idx]), value=np.concatenate([prior.value, value]),
                              weight=np.concatenate([prior.weight, weight]))
 
-    def _choose_gauge(self, pb: ba.BAProblem) -> bool:
+    def _choose_gauge(self, pb: ba.BAProblem, patches: np.ndarray) -> bool:
         """Fix the scale by the common depth when neither the scale anchor nor the fixed poses have a
         baseline of at least ``depth_hold_baseline`` times the common depth (their cameras share one centre,
-        as after a turn in place: the scale is free).  Returns whether it did."""
+        as after a turn in place: the scale is free); by the ground plane's depths instead when at least
+        ``min_tracked`` of the problem's patches look at it.  Returns whether it did."""
         if not self._holding() or self.common_inv is None or pb.free.all() or not pb.free.any():
             return False
         tol = self.cfg.depth_hold_baseline / self.common_inv
@@ -729,7 +746,36 @@ class PatchVO:
                 return False
         pb.scale_anchor = None
         pb.gauge_inv_depth = self.common_inv
+        targets = self._ground_targets(patches)
+        if np.isfinite(targets).sum() >= self.cfg.min_tracked:
+            pb.gauge_targets = targets
+            self.stats.ground_gauges += 1
         return True
+
+    def _fit_ground(self, patches: np.ndarray, inv_depth: np.ndarray, use: np.ndarray) -> None:
+        """Refit :attr:`ground` to the world points of ``patches[use]`` (inverse depths ``inv_depth``) below
+        the newest keyframe; a failed fit keeps the last plane."""
+        if self.cfg.depth_hold_ground != "on" or use.sum() < 3:
+            return
+        g = self.graph
+        p, d = patches[use], inv_depth[use]
+        h = g.host(p)
+        Xc = g.bearing(p) / d[:, None]
+        Xw = np.einsum("nji,nj->ni", g.R[h], Xc - g.t[h])
+        f = g.keyframes[-1]
+        centre = camera_centers(g.R[f][None], g.t[f][None])[0]
+        plane = fit_ground_plane(Xw, centre, g.R[f][1], seed=g.counter)
+        if plane is not None:
+            self.ground = plane
+
+    def _ground_targets(self, patches: np.ndarray) -> np.ndarray:
+        """Inverse depth at which each patch's ray (from its host) meets :attr:`ground`; NaN where it does not
+        (or with no plane, or ``depth_hold_ground=off``)."""
+        if self.ground is None or self.cfg.depth_hold_ground != "on" or len(patches) == 0:
+            return np.full(len(patches), np.nan)
+        g = self.graph
+        h = g.host(patches)
+        return ground_inv_depth(self.ground, g.R[h], g.t[h], g.bearing(patches), self.cfg.depth_hold_ground_deg)
 
     def _residuals(self) -> np.ndarray:
         g = self.graph

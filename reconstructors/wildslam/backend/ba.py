@@ -20,7 +20,9 @@ When the fixed poses share one centre (a turn in place, a pan) the scale is
 free whatever their number; ``gauge_inv_depth`` then fixes it by convention:
 after each step the free part of the map is scaled about that centre so that
 the median inverse depth of the problem's patches is this value (a scaling
-about the common centre leaves every residual unchanged).
+about the common centre leaves every residual unchanged), or, with
+``gauge_targets``, so that the chosen patches sit at their target depths in
+the median (the ground's depths through a turn in place).
 
 Extra per-patch residuals on the inverse depth (part 2's depth prior,
 ``DepthPrior``: ``sqrt(w) * (d - value)``) only add to the diagonal depth
@@ -58,6 +60,9 @@ class BAProblem:
     scale_anchor: tuple[int, int] | None = None
     #: Median inverse depth that fixes the scale when the fixed poses share one centre, or None.
     gauge_inv_depth: float | None = None
+    #: (P,) inverse depth per patch (NaN: none), or None: with ``gauge_inv_depth`` set, the scale is fixed
+    #: instead so that the median ratio of these patches' inverse depths to their targets is 1.
+    gauge_targets: np.ndarray | None = None
     #: (F,) bool or None: free poses whose centre is held (only their rotation is optimised).
     rotation_only: np.ndarray | None = None
 
@@ -311,7 +316,7 @@ def solve(pb: BAProblem, opts: BAOptions | None = None, prior: DepthPrior | None
         if anchor_dist is not None and anchor_dist > 0:
             R_new, t_new, d_new = _rescale(pb, R_new, t_new, d_new, anchor_dist)
         elif pb.gauge_inv_depth is not None:
-            R_new, t_new, d_new = _rescale_to_depth(pb, R_new, t_new, d_new, pb.gauge_inv_depth)
+            R_new, t_new, d_new = _rescale_to_depth(pb, R_new, t_new, d_new)
         lin_new = _Linearisation(pb, R_new, t_new, d_new, jacobians=False)
         cost_new = _cost(pb, lin_new, d_new, opts, prior)
         if np.isfinite(cost_new) and cost_new <= cost:
@@ -328,12 +333,16 @@ def solve(pb: BAProblem, opts: BAOptions | None = None, prior: DepthPrior | None
     return result
 
 
-def _rescale_to_depth(pb: BAProblem, R: np.ndarray, t: np.ndarray, d: np.ndarray, inv_depth: float):
+def _rescale_to_depth(pb: BAProblem, R: np.ndarray, t: np.ndarray, d: np.ndarray):
     """Scale the free part of the map about the fixed poses' mean centre so the median inverse depth is
-    ``inv_depth``."""
+    ``pb.gauge_inv_depth`` (or the median ratio to ``pb.gauge_targets`` is 1)."""
     C = -np.einsum("nji,nj->ni", R, t)
     C0 = C[~pb.free].mean(axis=0)
-    s = float(np.median(d)) / inv_depth
+    if pb.gauge_targets is not None:
+        has = np.isfinite(pb.gauge_targets)
+        s = float(np.median(d[has] / pb.gauge_targets[has])) if has.any() else 1.0
+    else:
+        s = float(np.median(d)) / pb.gauge_inv_depth  # type: ignore[operator]
     if not np.isfinite(s) or s <= 0:
         return R, t, d
     C_new = np.where(pb.free[:, None], C0 + s * (C - C0), C)
