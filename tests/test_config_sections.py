@@ -86,6 +86,7 @@ def test_run_describe_lists_keys_with_the_set_values_and_exits_before_any_work()
     ("estimator=nope", "unknown correspondence estimator 'nope'; known: klt"),
     ("mask_detect_every=0", "mask_detect_every=0 must be >= 1"),
     ("mask_min_height=8", "mask_min_height=8 must be >= 16"),
+    ("mask_min_height_share=1.5", "mask_min_height_share=1.5 must be in [0, 1)"),
 ])
 def test_settings_that_cannot_work_exit_2_before_any_work(tiny_sequence_dir, tmp_path, setting, message):
     out = run_cli("run", "wildslam", str(tiny_sequence_dir), "--out", str(tmp_path / "run"), "--set", setting)

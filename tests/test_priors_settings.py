@@ -74,6 +74,19 @@ def test_mask_min_height_reaches_the_classical_provider_and_its_record(tiny_sequ
     assert priors.mask.min_person_height == 96 and priors.record["mask"]["min_person_height"] == 96
 
 
+def test_mask_min_height_share_sets_the_smallest_person_by_the_frame_height(tiny_sequence_dir):
+    """The smallest person is the larger of the pixel limit and the share of the frame height."""
+    seq = Sequence.load(tiny_sequence_dir)
+    share = 0.9 * 64 / seq.height  # below the pixel limit on this small sequence: 64 px
+    low = resolve_priors(seq, DemoConfig.from_overrides({"mask": "classical", "mask_min_height_share": str(share)}))
+    assert low.mask.min_person_height == 64 and low.record["mask"]["min_person_share"] == pytest.approx(share)
+    share = 0.9
+    tall = resolve_priors(seq, DemoConfig.from_overrides({"mask": "classical", "mask_min_height_share": "0.9"}))
+    assert tall.mask.min_person_height == round(share * seq.height) > 64
+    off = resolve_priors(seq, DemoConfig.from_overrides({"mask": "classical", "mask_min_height_share": "0"}))
+    assert off.mask.min_person_height == 64
+
+
 def test_oracle_depth_is_explicit_and_labelled_simulated(tiny_sequence_dir):
     seq = Sequence.load(tiny_sequence_dir)
     priors = resolve_priors(seq, DemoConfig(depth="oracle"), seed=3)

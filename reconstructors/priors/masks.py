@@ -343,6 +343,9 @@ def segment_sky(image: np.ndarray, *, work_size: int = 256, min_brightness: floa
 #: The smallest person (pixels tall) the classical people masks look for: HOG's cost grows steeply below it
 #: (the frame is upsampled so that such a person fills the detector's 128-pixel window).
 MIN_PERSON_HEIGHT = 64
+#: ... and as a share of the frame's height: the people masks look for people at least this tall (or
+#: ``MIN_PERSON_HEIGHT`` pixels, whichever is larger), so HOG's cost is the same at every frame size.
+MIN_PERSON_SHARE = 1.0 / 3.0
 
 
 def detect_people(image: np.ndarray, *, hog: Any | None = None, min_height: int = MIN_PERSON_HEIGHT,
@@ -412,7 +415,7 @@ class ClassicalMasks(MaskProvider):
     name = "classical"
 
     def __init__(self, sequence: Sequence, *, people: bool = True, sky: bool = True,
-                 min_person_height: int = MIN_PERSON_HEIGHT,
+                 min_person_height: int = MIN_PERSON_HEIGHT, min_person_share: float = MIN_PERSON_SHARE,
                  min_weight: float = 0.3, box_pad: float = 0.1, detect_every: int = 1, **kw: Any):
         super().__init__(sequence, **kw)
         import cv2
@@ -420,7 +423,12 @@ class ClassicalMasks(MaskProvider):
         if int(detect_every) < 1:
             raise ConfigError(f"mask detect_every must be >= 1, got {detect_every}")
         self.people, self.sky = bool(people), bool(sky)
-        self.min_person_height, self.min_weight, self.box_pad = int(min_person_height), float(min_weight), box_pad
+        if not 0.0 <= float(min_person_share) < 1.0:
+            raise ConfigError(f"mask min_person_share must be in [0, 1), got {min_person_share}")
+        self.min_person_share = float(min_person_share)
+        #: the smallest person looked for, in pixels: the larger of the two limits at this sequence's height
+        self.min_person_height = max(int(min_person_height), int(round(self.min_person_share * sequence.height)))
+        self.min_weight, self.box_pad = float(min_weight), box_pad
         self.detect_every = int(detect_every)
         self._hog = cv2.HOGDescriptor()
         self._hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
@@ -484,7 +492,8 @@ class ClassicalMasks(MaskProvider):
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "people": self.people, "sky": self.sky,
-                "min_person_height": self.min_person_height, "min_weight": self.min_weight, "box_pad": self.box_pad,
+                "min_person_height": self.min_person_height, "min_person_share": self.min_person_share,
+                "min_weight": self.min_weight, "box_pad": self.box_pad,
                 "detect_every": self.detect_every,
                 "boxes_between_detections": "shifted by phase correlation" if self.detect_every > 1 else None}
 
@@ -653,7 +662,7 @@ def make_mask_provider(name: str, sequence: Sequence, **options: Any) -> MaskPro
 
     ``options`` go to the provider: ``dilate``, ``min_keep_fraction`` for all;
     ``classes`` (oracle, learned); ``folder`` (file); ``people``, ``sky``,
-    ``min_person_height``, ``min_weight``, ``box_pad`` (classical); ``model``,
+    ``min_person_height``, ``min_person_share``, ``min_weight``, ``box_pad`` (classical); ``model``,
     ``id2class``, ``input_size``, ``device``, ``cache`` (learned).
     """
     if name not in MASK_PROVIDERS:

@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from reconstructors.priors.depth import ORACLE_LEARNED_LIKE, DepthProvider, make_depth_provider
-from reconstructors.priors.masks import MIN_PERSON_HEIGHT, MaskProvider, make_mask_provider
+from reconstructors.priors.masks import MIN_PERSON_HEIGHT, MIN_PERSON_SHARE, MaskProvider, make_mask_provider
 from wildbench.core.config import help_text as _h
 from wildbench.core.errors import ConfigError
 from wildbench.core.sequence import Sequence
@@ -76,6 +76,10 @@ class PriorSettings:
     mask_min_height: int = field(default=MIN_PERSON_HEIGHT, metadata=_h(
         "mask=classical: the smallest person (pixels tall, at the sequence's size) the people detector looks for; "
         "smaller people cost more (the frame is upsampled so they fill the detector's 128-pixel window)"))
+    mask_min_height_share: float = field(default=MIN_PERSON_SHARE, metadata=_h(
+        "mask=classical: ... and as a share of the frame's height; the larger of the two limits applies "
+        "(default 1/3: 96 pixels at 512x288, mask_min_height's 64 at 256x144, so the detector's cost per frame "
+        "is about the same at every size; 0: mask_min_height alone)"))
     mask_folder: str = field(default="", metadata=_h("mask=file: folder of PNGs (default: the sequence's masks/)"))
     mask_model: str = field(default="", metadata=_h(
         "mask=learned: a local transformers segmentation model folder, or a Hugging Face hub id org/name[@revision] "
@@ -118,6 +122,8 @@ class PriorSettings:
             raise ValueError(f"mask_detect_every={self.mask_detect_every} must be >= 1")
         if self.mask_min_height < 16:
             raise ValueError(f"mask_min_height={self.mask_min_height} must be >= 16 (pixels)")
+        if not 0.0 <= self.mask_min_height_share < 1.0:
+            raise ValueError(f"mask_min_height_share={self.mask_min_height_share} must be in [0, 1)")
         if not self.prior_cache.strip():
             raise ValueError("prior_cache must be on, off or a folder")
         # a model that is neither a folder nor cached nor fetchable stops here, before any work: one line
@@ -157,6 +163,7 @@ def resolve_priors(sequence: Sequence, settings: PriorSettings, *, seed: int = 0
     if mask == "classical":
         mask_options["detect_every"] = settings.mask_detect_every
         mask_options["min_person_height"] = settings.mask_min_height
+        mask_options["min_person_share"] = settings.mask_min_height_share
     if mask == "file" and settings.mask_folder:
         mask_options["folder"] = settings.mask_folder
     if mask == "learned":
