@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from reconstructors.wildslam.ground import fit_ground_plane, ground_inv_depth
+from reconstructors.wildslam.lie import so3_exp
 from wildbench.core.geometry import look_at_w2c
 
 HEIGHT = 1.6  # camera above the ground (world z up, ground z = 0)
@@ -56,3 +57,22 @@ def test_ground_inverse_depth_is_where_the_ray_meets_the_plane_in_any_heading():
         z = HEIGHT / -ray[:2, 2]  # exact z-depth of the ground along the two low rays
         np.testing.assert_allclose(1.0 / inv[:2], z, rtol=0.02)
         assert np.isnan(inv[2])  # above the horizon: never on the ground
+
+
+def test_the_plane_moves_and_scales_with_the_camera_it_was_seen_from():
+    """A pose-graph optimisation moves a keyframe and scales its scene: the plane seen from it follows."""
+    rng = np.random.default_rng(3)
+    centre = np.array([0.0, 0.0, HEIGHT])
+    plane = fit_ground_plane(_street(rng), centre, down=np.array([0.0, 0.0, -1.0]))
+    assert plane is not None
+    R, t = (a[0] for a in look_at_w2c(centre, centre + [0.3, 1.0, -0.2], up=np.array([0.0, 0.0, 1.0])))
+    normal_cam, height = plane.in_camera(R, t)
+    # the world is turned, shifted and scaled by 1.5; the camera's pose in it follows, its scene is 1.5x deeper
+    S, Rw, tw = 1.5, so3_exp(np.array([0.1, -0.2, 0.3]))[0], np.array([2.0, -1.0, 0.5])
+    moved_centre = S * Rw @ centre + tw
+    R2 = R @ Rw.T
+    t2 = -R2 @ moved_centre
+    moved = plane.moved_with(R2, t2, normal_cam, height, S)
+    ground_point = np.array([1.0, 5.0, 0.0])
+    assert moved.height(moved_centre) == pytest.approx(S * HEIGHT, rel=0.02)
+    assert moved.normal @ (S * Rw @ ground_point + tw) + moved.offset == pytest.approx(0.0, abs=0.05)

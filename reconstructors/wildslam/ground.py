@@ -30,6 +30,19 @@ class GroundPlane:
         """Signed distance of a camera centre from the plane (positive on the normal's side)."""
         return float(self.normal @ centre + self.offset)
 
+    def in_camera(self, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, float]:
+        """The plane seen from camera ``(R, t)`` (world-to-camera): its normal in camera axes and the
+        camera's height above it."""
+        return R @ self.normal, self.height(-R.T @ t)
+
+    def moved_with(self, R: np.ndarray, t: np.ndarray, normal_cam: np.ndarray, height: float,
+                   scale: float) -> "GroundPlane":
+        """The same plane after the camera it was seen from moved to ``(R, t)`` and its scene was scaled by
+        ``scale`` (a pose-graph optimisation): ``normal_cam`` and ``height`` from :meth:`in_camera` before."""
+        normal = R.T @ normal_cam
+        return GroundPlane(normal=normal, offset=float(scale * height - normal @ (-R.T @ t)),
+                           inlier_share=self.inlier_share, inliers=self.inliers)
+
 
 def fit_ground_plane(points: np.ndarray, centre: np.ndarray, down: np.ndarray, *, max_tilt_deg: float = 40.0,
                      tolerance: float = 0.04, min_points: int = 20, min_share: float = 0.3,

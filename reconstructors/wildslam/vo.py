@@ -88,6 +88,8 @@ class PatchVO:
         self.held_share = 0.0
         #: The plane under the camera when the scale was last observed (``depth_hold_ground``), or None.
         self.ground: GroundPlane | None = None
+        #: (frame, normal in its camera axes, its height) of the keyframe :attr:`ground` was fitted from.
+        self._ground_seen_from: tuple[int, np.ndarray, float] = (-1, np.zeros(3), 0.0)
         #: How the model started: "depth", "two_view" or "sfm" (see :meth:`_initialize`).
         self.init_method = ""
         #: Poses of a structure-from-motion model by VO frame number, and its median scene depth, for
@@ -199,9 +201,19 @@ class PatchVO:
     def map_moved(self, frames: np.ndarray, scale: np.ndarray) -> None:
         """The graph's keyframes ``frames`` were moved and their depths scaled by ``scale``
         (:meth:`PatchGraph.apply_similarity`, a pose-graph optimisation): keep the VO's state consistent.  The
-        ground plane is dropped (it was fitted in the old world; the next walk fits it again)."""
+        ground plane moves with the keyframe it was fitted from (or is dropped when that frame is no keyframe
+        any more: the next walk fits it again)."""
         self.scale_depth_prior(frames, scale)
-        self.ground = None
+        if self.ground is None:
+            return
+        f, normal_cam, height = self._ground_seen_from
+        hit = np.flatnonzero(np.asarray(frames) == f)
+        if len(hit):
+            g = self.graph
+            self.ground = self.ground.moved_with(g.R[f], g.t[f], normal_cam, height, float(np.asarray(scale)[hit[0]]))
+            self._ground_seen_from = (f, *self.ground.in_camera(g.R[f], g.t[f]))
+        elif not self.graph.is_keyframe[f]:
+            self.ground = None
 
     def scale_depth_prior(self, frames: np.ndarray, scale: np.ndarray) -> None:
         """Keep the prior consistent with :meth:`PatchGraph.apply_similarity` (depths of frame i times s_i)."""
@@ -295,7 +307,8 @@ class PatchVO:
         if self.initialized:
             with self.timer.stage("pose"):
                 self._localize(f)
-                self._hold_centre(f)
+                if self._hold_centre(f) or (len(g.keyframes) > 1 and g.centre_held[g.keyframes[-2]]):
+                    self._start_on_ground(f)  # a turn in place, or the first frame after it
             self._attach_depth(f, depth, mask)
         # backward edges: the new frame's patches into the last keyframes, nearest first (chained)
         new = g.patch_ids([f])
@@ -767,6 +780,16 @@ class PatchVO:
         plane = fit_ground_plane(Xw, centre, g.R[f][1], seed=g.counter)
         if plane is not None:
             self.ground = plane
+            self._ground_seen_from = (f, *plane.in_camera(g.R[f], g.t[f]))
+
+    def _start_on_ground(self, f: int) -> None:
+        """The new patches of frame ``f`` (in a turn in place, or just after it) whose rays meet :attr:`ground`
+        start at its depth (the others at the recent median): they then agree with the ground gauge, which
+        fixes the scale from them, from their first BA."""
+        ids = self.graph.patch_ids([f])
+        target = self._ground_targets(ids)
+        has = np.isfinite(target)
+        self.graph.inv_depth[ids[has]] = target[has]
 
     def _ground_targets(self, patches: np.ndarray) -> np.ndarray:
         """Inverse depth at which each patch's ray (from its host) meets :attr:`ground`; NaN where it does not
