@@ -132,7 +132,7 @@ def test_depth_hold_keeps_the_scale_through_turns_in_place(render, tmp_path):
     place keep their centre and the low-parallax patches a common depth, so the scale survives the turns:
     every frame in one model and well under half the ATE of the free-depth VO (measured 3.9 % against
     10.2 % of the path).  The ground plane fitted before each turn carries the scale better than the common
-    depth alone (``depth_hold_ground``; measured 2.7 % against 3.9 %)."""
+    depth alone (``depth_hold_ground``; measured 2.15 % against 3.93 %)."""
     seq = render("rotation")
     ate = {}
     for name, hold, ground in (("on", "on", "on"), ("common depth", "on", "off"), ("off", "off", "on")):
