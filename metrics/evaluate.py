@@ -29,6 +29,8 @@ and AUC columns on ``auc_thresholds_deg``; lengths in ground-truth units, metres
 * ``outlier_frames``: their frame indices, ``;``-separated
 * ``n_rotation_jumps``: rotation jumps in the largest model
 * ``rotation_jump_frames``: their frame indices, ``;``-separated
+* ``travel_over_depth``: camera travel of the largest model over its scene depth (:mod:`metrics.robustness`;
+  None without 3D points); below ``robustness.LOW_TRAVEL`` a note says its breaks are jitter
 * ``unregistered_reasons``: frames not in the largest model per reason kind, ``kind=count`` ``;``-separated,
   kinds sorted (``in_other_model``, ``not_registered``, ``run_failed`` or the reconstructor's own kinds from
   ``details.unregistered_frames``; see :mod:`metrics.unregistered`), None when the largest model has every frame
@@ -152,6 +154,9 @@ class MetricsConfig:
             f"outlier when ||c_i - s_i|| > {c.outlier_factor:g} max(q_i, {c.break_floor:g} * mean step) and "
             "> 2x the farthest neighbour's distance from s_i (a frame thrown off the path and back, which the "
             "break ratio can miss; a break's neighbours disagree and do not count).",
+            "Camera travel / scene depth: the diagonal of the box around the largest model's camera centres over "
+            "the median distance of its 3D points from the median centre; below "
+            f"{robustness.LOW_TRAVEL:g} the camera is still or only turns, and its breaks measure jitter.",
             f"Rotation jumps: the same test on angles between consecutive orientations, floor {c.rot_floor_deg:g}°, "
             f"threshold {c.rot_tau:g}.",
             f"ATE: camera-centre error after {c.alignment} Umeyama alignment (evo's -a / -as); RMSE, mean, median, "
@@ -200,6 +205,7 @@ class ModelMetrics:
     rpe_rot_mean_deg: float | None = None
     scale_drift_pct: float | None = None
     path_length: float | None = None
+    travel_over_depth: float | None = None
 
 
 @dataclass(kw_only=True)
@@ -225,6 +231,7 @@ class RunMetrics:
     outlier_frames: list[int] = field(default_factory=list)
     n_rotation_jumps: int | None = None
     rotation_jump_frames: list[int] = field(default_factory=list)
+    travel_over_depth: float | None = None
     unregistered: dict[str, int] = field(default_factory=dict)  # reason kind -> frames outside the largest model
     unregistered_frames: list[dict[str, Any]] = field(default_factory=list)  # frame, kind, reason
     wall_s: float | None = None
@@ -278,6 +285,7 @@ class RunMetrics:
             "break_frames": join(self.break_frames), "n_breaks_all": self.n_breaks_all,
             "n_outliers": self.n_outliers, "outlier_frames": join(self.outlier_frames),
             "n_rotation_jumps": self.n_rotation_jumps, "rotation_jump_frames": join(self.rotation_jump_frames),
+            "travel_over_depth": self.travel_over_depth,
             "unregistered_reasons": counts_column(self.unregistered),
             "wall_s": self.wall_s, "cpu_s": self.cpu_s, "peak_rss_mb": self.peak_rss_mb,
         }
@@ -389,7 +397,8 @@ def evaluate_models(models: list, *, n_frames: int | None, gt: "Trajectory | Non
         mm = ModelMetrics(index=int(order[k]), n_registered=int(len(mp.frame_indices)), n_breaks=breaks.count,
                           break_frames=[int(f) for f in breaks.frames], n_rotation_jumps=rot.count,
                           rotation_jump_frames=[int(f) for f in rot.frames], n_outliers=outliers.count,
-                          outlier_frames=[int(f) for f in outliers.frames])
+                          outlier_frames=[int(f) for f in outliers.frames],
+                          travel_over_depth=robustness.travel_over_depth(mp.centers, getattr(mp, "points", None)))
         if has_gt:
             _, i_est, i_gt = np.intersect1d(mp.frame_indices, gt.frame_indices, return_indices=True)
             mm.n_gt_matched = int(len(i_est))
@@ -417,6 +426,10 @@ def evaluate_models(models: list, *, n_frames: int | None, gt: "Trajectory | Non
     m.n_outliers, m.outlier_frames = largest.n_outliers, largest.outlier_frames
     m.n_rotation_jumps, m.rotation_jump_frames = largest.n_rotation_jumps, largest.rotation_jump_frames
     m.n_breaks_all = int(sum(mm.n_breaks for mm in m.models))
+    m.travel_over_depth = largest.travel_over_depth
+    if m.travel_over_depth is not None and m.travel_over_depth < robustness.LOW_TRAVEL:
+        m.notes.append(f"largest model: camera travel {100 * m.travel_over_depth:.1f} % of the scene depth "
+                       "(a still or rotating camera): its breaks measure jitter, not a split path")
     m.est_path_length = float(np.linalg.norm(np.diff(models[0].centers, axis=0), axis=1).sum())
     if n_total:
         m.ate_rmse_all_models = float(np.sqrt(sse_total / n_total))

@@ -234,7 +234,7 @@ def read_models(run_dir: str | Path, sequence=None) -> list:
     frames are dropped); without one, the frame index of an image is its rank
     among all image names of the run, sorted.
     """
-    from wildbench.core.colmap_model import ModelPoses, camera_to_intrinsics, model_poses
+    from wildbench.core.colmap_model import ModelPoses, camera_to_intrinsics, model_poses, point_positions
     from wildbench.core.run import RunFolder
 
     folder = RunFolder(run_dir)
@@ -251,5 +251,6 @@ def read_models(run_dir: str | Path, sequence=None) -> list:
             frame_indices=np.array([r[0] for r in rows], dtype=np.int64),
             R=np.stack([p.rotation.matrix() for p in poses]) if poses else np.zeros((0, 3, 3)),
             t=np.stack([np.asarray(p.translation) for p in poses]) if poses else np.zeros((0, 3)),
-            intrinsics=[camera_to_intrinsics(c) for c in rec.cameras.values()], n_points=int(rec.num_points3D())))
+            intrinsics=[camera_to_intrinsics(c) for c in rec.cameras.values()], n_points=int(rec.num_points3D()),
+            points=point_positions(rec)))
     return out

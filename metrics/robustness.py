@@ -29,6 +29,10 @@ Definitions (also printed by :meth:`metrics.evaluate.MetricsConfig.describe`):
   outlier when ``||c_i - s_i|| > factor * max(q_i, floor * mean(d))`` (``factor = 10``, the break test's
   ``tau``) and its neighbours agree on the path: ``||c_i - s_i|| > 2 max_j ||c_j - s_i||``, which a break
   (neighbours on both sides of a jump) does not meet.  End frames are never outliers (a break covers them).
+* **Camera travel over scene depth** (beyond the paper): the diagonal of the box around a model's camera
+  centres over the median distance of its 3D points from the median centre.  Scale-free.  Far below 1 (a
+  still camera, a pan) the model has no path to speak of: its break test measures jitter, and a break there
+  says nothing of a split trajectory (:data:`LOW_TRAVEL`).
 * **Rotation jump**: the same test on the angles between consecutive
   orientations, ``theta_i = angle(R_{i+1} R_i^T)``, with an absolute floor
   ``rot_floor_deg`` (default 1°) instead of a relative one and threshold
@@ -48,6 +52,8 @@ from wildbench.core.geometry import camera_centers, rotation_angle
 
 #: Relative round-off floor of the break test (times the largest centre coordinate).
 NUMERIC_FLOOR = 1e-9
+#: Camera travel below this share of the scene depth: a still or rotating camera, whose breaks are jitter.
+LOW_TRAVEL = 0.05
 
 
 @dataclass(kw_only=True)
@@ -200,3 +206,15 @@ def largest_model(sizes: np.ndarray) -> int | None:
     if len(sizes) == 0 or sizes.max() <= 0:
         return None
     return int(np.argmax(sizes))
+
+
+def travel_over_depth(centers: np.ndarray, points: np.ndarray | None) -> float | None:
+    """Diagonal of the box around the camera ``centers`` (N, 3) over the median distance of ``points`` (M, 3)
+    from the median centre; None without cameras or points (a model with no 3D points)."""
+    if points is None or len(points) == 0 or len(centers) == 0:
+        return None
+    centre = np.median(centers, axis=0)
+    depth = float(np.median(np.linalg.norm(points - centre, axis=1)))
+    if depth <= 0:
+        return None
+    return float(np.linalg.norm(np.ptp(centers, axis=0)) / depth)

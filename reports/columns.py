@@ -44,6 +44,9 @@ ROBUSTNESS = (
     MetricSpec(column="n_breaks", label="# Breaks", better="lower"),
     # beyond the paper: single frames thrown off the path and back, which its break ratio can miss
     MetricSpec(column="n_outliers", label="# Outlier frames", better="lower"),
+    # beyond the paper: how far the camera moved for the scene it saw (near 0: still or turning only, so
+    # the breaks above measure jitter); it describes the video more than the method
+    MetricSpec(column="travel_over_depth", label="Travel / depth", better="higher", fmt="{:.3f}", ranked=False),
     MetricSpec(column="wall_s", label="Time (min)", better="lower", fmt="{:.2f}", scale=1 / 60,
                noise_tolerance=TIME_TOLERANCE),
 )

@@ -24,6 +24,8 @@ class ModelPoses:
     t: np.ndarray  # (N, 3)
     intrinsics: list[Intrinsics]  # cameras of the model (usually one)
     n_points: int = 0
+    #: (M, 3) world positions of the model's 3D points (every k-th when it has more than MAX_POINTS), or None.
+    points: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.frame_indices)
@@ -61,6 +63,19 @@ def build_reconstruction(intrinsics: Intrinsics, names: list[str], R: np.ndarray
     return rec
 
 
+#: Most 3D points :func:`point_positions` keeps (every k-th beyond): enough for a median scene depth.
+MAX_POINTS = 20_000
+
+
+def point_positions(rec, max_points: int = MAX_POINTS) -> np.ndarray:
+    """World positions (M, 3) of ``rec``'s 3D points, every k-th of them (in id order) beyond ``max_points``."""
+    ids = sorted(rec.points3D.keys())
+    step = max(1, -(-len(ids) // max_points))
+    if not ids:
+        return np.zeros((0, 3))
+    return np.array([rec.points3D[i].xyz for i in ids[::step]], dtype=np.float64).reshape(-1, 3)
+
+
 def model_poses(rec, sequence: Sequence) -> ModelPoses:
     """Registered frames of ``rec`` that belong to ``sequence``, sorted by frame index."""
     index_of = {image_name(sequence, i): i for i in range(len(sequence))}
@@ -74,10 +89,10 @@ def model_poses(rec, sequence: Sequence) -> ModelPoses:
     cameras = [camera_to_intrinsics(c) for c in rec.cameras.values()]
     if not rows:
         return ModelPoses(frame_indices=np.zeros(0, dtype=np.int64), R=np.zeros((0, 3, 3)), t=np.zeros((0, 3)),
-                          intrinsics=cameras, n_points=int(rec.num_points3D()))
+                          intrinsics=cameras, n_points=int(rec.num_points3D()), points=point_positions(rec))
     return ModelPoses(frame_indices=np.array([r[0] for r in rows], dtype=np.int64),
                       R=np.stack([r[1] for r in rows]), t=np.stack([r[2] for r in rows]),
-                      intrinsics=cameras, n_points=int(rec.num_points3D()))
+                      intrinsics=cameras, n_points=int(rec.num_points3D()), points=point_positions(rec))
 
 
 def read_reconstruction(path: str | Path):
