@@ -25,7 +25,7 @@ from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.frontend.base import CorrespondenceEstimator
 from reconstructors.wildslam.frontend.patches import sample_patches, select_patches
 from reconstructors.wildslam.graph import Edges, PatchGraph
-from reconstructors.wildslam.ground import GroundPlane, fit_ground_plane, ground_inv_depth
+from reconstructors.wildslam.hold import TurnHold
 from reconstructors.wildslam.lie import interpolate, relative, se3_exp, se3_log, so3_exp, so3_log
 from wildbench.core.geometry import camera_centers
 from wildbench.core.timing import Stopwatch
@@ -80,16 +80,8 @@ class PatchVO:
         #: Frame whose prior keeps its alpha (1) in every BA: it carries the scale of a model started from the
         #: depth prior (:meth:`_initialize_from_depth`); None for a two-view start.
         self._scale_frame: int | None = None
-        #: The scene's median inverse depth when the scale was last observed: low-parallax patches are held
-        #: at it (:meth:`_hold_depths`) and it fixes the scale while no baseline does (:meth:`_choose_gauge`).
-        self.common_inv: float | None = None
-        self.held = np.zeros(0, dtype=bool)  # patches of the last BA problem held at common_inv
-        self.low_parallax = np.zeros(0, dtype=bool)  # ... explained by rotation alone (depth_hold_px)
-        self.held_share = 0.0
-        #: The plane under the camera when the scale was last observed (``depth_hold_ground``), or None.
-        self.ground: GroundPlane | None = None
-        #: (frame, normal in its camera axes, its height) of the keyframe :attr:`ground` was fitted from.
-        self._ground_seen_from: tuple[int, np.ndarray, float] = (-1, np.zeros(3), 0.0)
+        #: The low-parallax hold through turns in place and pans (``depth_hold``; off with a depth prior).
+        self.hold = TurnHold(cfg, self.graph, self.stats)
         #: How the model started: "depth", "two_view" or "sfm" (see :meth:`_initialize`).
         self.init_method = ""
         #: Poses of a structure-from-motion model by VO frame number, and its median scene depth, for
@@ -120,6 +112,7 @@ class PatchVO:
         depths.  The BA adds ``mu * (P[d] - v) / v`` per patch with a prior ``v`` (``depth_weight`` = mu).
         """
         self._prior_enabled = True
+        self.hold.enabled = False  # the prior holds depths and scale
         mu = float(self.cfg.depth_weight)
 
         def prior(graph: PatchGraph, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -204,16 +197,7 @@ class PatchVO:
         ground plane moves with the keyframe it was fitted from (or is dropped when that frame is no keyframe
         any more: the next walk fits it again)."""
         self.scale_depth_prior(frames, scale)
-        if self.ground is None:
-            return
-        f, normal_cam, height = self._ground_seen_from
-        hit = np.flatnonzero(np.asarray(frames) == f)
-        if len(hit):
-            g = self.graph
-            self.ground = self.ground.moved_with(g.R[f], g.t[f], normal_cam, height, float(np.asarray(scale)[hit[0]]))
-            self._ground_seen_from = (f, *self.ground.in_camera(g.R[f], g.t[f]))
-        elif not self.graph.is_keyframe[f]:
-            self.ground = None
+        self.hold.map_moved(frames, scale)
 
     def scale_depth_prior(self, frames: np.ndarray, scale: np.ndarray) -> None:
         """Keep the prior consistent with :meth:`PatchGraph.apply_similarity` (depths of frame i times s_i)."""
@@ -307,8 +291,8 @@ class PatchVO:
         if self.initialized:
             with self.timer.stage("pose"):
                 self._localize(f)
-                if self._hold_centre(f) or (len(g.keyframes) > 1 and g.centre_held[g.keyframes[-2]]):
-                    self._start_on_ground(f)  # a turn in place, or the first frame after it
+                if self.hold.hold_centre(f) or self.hold.after_turn():
+                    self.hold.start_on_ground(f)  # a turn in place, or the first frame after it
             self._attach_depth(f, depth, mask)
         # backward edges: the new frame's patches into the last keyframes, nearest first (chained)
         new = g.patch_ids([f])
@@ -364,47 +348,6 @@ class PatchVO:
         g.keep_edges(keep)
         return True
 
-    def _hold_centre(self, f: int) -> bool:
-        """Rotation-dominant frame: when a rotation alone (the previous keyframe's centre kept) explains the
-        frame's tracked patches as well as its full pose does (median within ``depth_hold_px``, or at least 90%
-        as many edges within twice that), take the rotation and hold the centre in the BA: in a turn in place a
-        translation fitted to tracking noise would only drift.  Returns whether it did."""
-        cfg, g = self.cfg, self.graph
-        if not self._holding() or self.common_inv is None:
-            return False
-        C_prev = camera_centers(g.R[g.keyframes[-2]][None], g.t[g.keyframes[-2]][None])[0]
-        sel = np.flatnonzero((g.e_frame == f) & (g.e_weight > 0))
-        if len(sel) < cfg.min_tracked:
-            return False
-        p, target = g.e_patch[sel], g.e_target[sel]
-        world = np.einsum("nji,nj->ni", g.R[g.host(p)], g.bearing(p))  # directions, host rotation undone
-        world /= np.linalg.norm(world, axis=1, keepdims=True)
-        seen = np.c_[target, np.ones(len(sel))] @ np.linalg.inv(g.K).T
-        seen /= np.linalg.norm(seen, axis=1, keepdims=True)
-        uv, front = g.reproject(p, np.full(len(p), f))
-        err_pose = np.where(front, np.linalg.norm(uv - target, axis=1), np.inf)
-        use = np.ones(len(sel), dtype=bool)
-        for _ in range(4):  # rotation-only fit (Kabsch) on all edges, then on the half or more it explains
-            U, _, Vt = np.linalg.svd(seen[use].T @ world[use])
-            R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-            err = self._rotation_error(R, world, target)
-            use = err <= max(3.0 * cfg.depth_hold_px, np.median(err))
-        near = 2.0 * cfg.depth_hold_px
-        n_rot = int(np.sum(err < near))
-        if n_rot < 6 or (np.median(err) >= cfg.depth_hold_px and n_rot < 0.9 * np.sum(err_pose < near)):
-            return False
-        g.R[f], g.t[f] = R, -R @ C_prev
-        g.centre_held[f] = True
-        return True
-
-    def _rotation_error(self, R: np.ndarray, world: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """Pixel distance between ``target`` and the world directions ``world`` seen through rotation ``R``."""
-        K = self.graph.K
-        ray = world @ R.T
-        z = np.where(ray[:, 2] > 1e-9, ray[:, 2], np.nan)
-        uv = np.stack([K[0, 0] * ray[:, 0] / z + K[0, 2], K[1, 1] * ray[:, 1] / z + K[1, 2]], axis=1)
-        return np.nan_to_num(np.linalg.norm(uv - target, axis=1), nan=np.inf)
-
     def _recent_step(self) -> float:
         """Mean distance between the centres of the last (up to) 11 keyframes before the newest one."""
         g = self.graph
@@ -421,8 +364,7 @@ class PatchVO:
             return False
         g, mean_step = self.graph, self._recent_step()
         allowed = self.cfg.pnp_max_jump * mean_step
-        if self._holding() and self.common_inv is not None and g.centre_held[g.keyframes[-2]]:
-            allowed = max(allowed, 0.1 / self.common_inv)  # the walk after a turn in place: recent steps are 0
+        allowed = max(allowed, self.hold.jump_allowance())  # the walk after a turn in place: recent steps are 0
         if allowed <= 0.0:
             return False
         jump = float(np.linalg.norm(R.T @ t - g.R[f].T @ g.t[f]))
@@ -541,8 +483,8 @@ class PatchVO:
             g.R[k], g.t[k] = interpolate(*self.sfm_poses[int(a)], *self.sfm_poses[int(b)], (k - a) / (b - a))
         # the model's world becomes the VO's: the first kept frame (the BA's fixed pose) keeps its place
         g.inv_depth[g.patch_ids(kf)] = 1.0 / self.sfm_depth
-        if self._holding():  # the model's scene depth, from its multi-view points: the common depth to hold
-            self.common_inv = 1.0 / self.sfm_depth
+        if self.hold.enabled:  # the model's scene depth, from its multi-view points: the common depth to hold
+            self.hold.common_inv = 1.0 / self.sfm_depth
         self._optimize(8, poses=False, reject=False)
         return self._settle()
 
@@ -669,7 +611,7 @@ class PatchVO:
                           bearing=g.bearing(patches), inv_depth=g.inv_depth[patches].copy(),
                           edge_patch=p_idx, edge_frame=f_idx[len(patches):], target=g.e_target[use],
                           weight=g.e_weight[use], K=(g.K[0, 0], g.K[1, 1], g.K[0, 2], g.K[1, 2]), scale_anchor=anchor,
-                          rotation_only=g.centre_held[frames] if self._holding() and poses else None)
+                          rotation_only=g.centre_held[frames] if self.hold.enabled and poses else None)
         return pb, use, patches, frames
 
     def _optimize(self, iterations: int, poses: bool = True, reject: bool = True, upto: int | None = None) -> None:
@@ -687,18 +629,12 @@ class PatchVO:
                 prior = ba.DepthPrior(patch=has, value=np.asarray(values)[has], weight=np.asarray(weights)[has])
                 if self._scale_frame is not None and np.any(g.host(patches[has]) == self._scale_frame):
                     pb.scale_anchor = None  # the scale frame's prior (alpha fixed) holds the scale
-            prior = self._hold_depths(patches, prior)
-            by_depth = poses and self._choose_gauge(pb, patches)
+            prior = self.hold.depth_prior(patches, prior)
+            by_depth = poses and self.hold.choose_gauge(pb, patches)
             res = ba.solve(pb, ba.BAOptions(iterations=iterations, robust=cfg.robust_loss,
                                             robust_scale=cfg.robust_scale), prior)
-            free = ~self.held
-            if (self._holding() and poses and not by_depth
-                    and (free & ~self.low_parallax).sum() >= 0.5 * free.sum()):
-                # the scale is observed: the scene's depth now, for the next turn (the patches not held); not
-                # while most of them show no parallax (a pan: depths fitted to tracking noise say nothing)
-                seen = free if free.sum() >= cfg.min_tracked else np.ones(len(patches), dtype=bool)
-                self.common_inv = float(np.median(res.inv_depth[seen]))
-                self._fit_ground(patches, res.inv_depth, free & ~self.low_parallax)
+            if poses and not by_depth:  # the scale is observed: what the next turn in place will hold
+                self.hold.observe_scale(patches, res.inv_depth)
             g.R[frames[pb.free]], g.t[frames[pb.free]] = res.R[pb.free], res.t[pb.free]
             g.inv_depth[patches] = res.inv_depth
             if reject:
@@ -706,99 +642,6 @@ class PatchVO:
                 # edges made for this frame are judged after one more frame of optimisation
                 bad[use] = (res.residual > cfg.outlier_px) & (g.e_created[use] < g.counter)
                 g.keep_edges(~bad)
-
-    def _holding(self) -> bool:
-        """Whether the low-parallax hold and the depth gauge apply (never with a depth prior: it holds both)."""
-        return self.cfg.depth_hold == "on" and not self._prior_enabled
-
-    def _hold_depths(self, patches: np.ndarray, prior: "ba.DepthPrior | None") -> "ba.DepthPrior | None":
-        """Add the low-parallax hold to the BA's depth prior: patches of the problem (indices into
-        ``patches``) whose observations all lie within ``depth_hold_px`` of their infinite-depth position
-        are pulled to the common inverse depth (:attr:`common_inv`) with ``depth_hold_weight``."""
-        cfg, g = self.cfg, self.graph
-        self.held = np.zeros(len(patches), dtype=bool)
-        self.low_parallax = np.zeros(len(patches), dtype=bool)
-        self.held_share = 0.0
-        if not self._holding() or cfg.depth_hold_weight <= 0 or len(patches) == 0:
-            return prior
-        if self.common_inv is None:
-            self.common_inv = float(np.median(g.inv_depth[patches]))
-        self.low_parallax = g.rotation_parallax(patches) < cfg.depth_hold_px
-        # only patches born in a held frame (a turn in place): elsewhere a small parallax still carries depth
-        self.held = g.centre_held[g.host(patches)] & self.low_parallax
-        idx = np.flatnonzero(self.held)
-        self.held_share = len(idx) / len(patches)
-        if len(idx) == 0:
-            return prior
-        value = np.full(len(idx), self.common_inv)
-        on_ground = self._ground_targets(patches[idx])
-        has = np.isfinite(on_ground)
-        value[has] = on_ground[has]
-        weight = (cfg.depth_hold_weight / value) ** 2
-        if prior is None:
-            return ba.DepthPrior(patch=idx, value=value, weight=weight)
-        return ba.DepthPrior(patch=np.concatenate([prior.patch, idx]), value=np.concatenate([prior.value, value]),
-                             weight=np.concatenate([prior.weight, weight]))
-
-    def _choose_gauge(self, pb: ba.BAProblem, patches: np.ndarray) -> bool:
-        """Fix the scale by the common depth when neither the scale anchor nor the fixed poses have a
-        baseline of at least ``depth_hold_baseline`` times the common depth (their cameras share one centre,
-        as after a turn in place: the scale is free); by the ground plane's depths instead when at least
-        ``min_tracked`` of the problem's patches look at it.  Returns whether it did."""
-        if not self._holding() or self.common_inv is None or pb.free.all() or not pb.free.any():
-            return False
-        tol = self.cfg.depth_hold_baseline / self.common_inv
-        C = camera_centers(pb.R, pb.t)
-        if pb.scale_anchor is not None:
-            a, b = pb.scale_anchor
-            if np.linalg.norm(C[b] - C[a]) > tol:
-                return False
-        else:
-            fixed = C[~pb.free]
-            if np.max(np.linalg.norm(fixed - fixed.mean(axis=0), axis=1)) > tol:
-                return False
-        pb.scale_anchor = None
-        pb.gauge_inv_depth = self.common_inv
-        targets = self._ground_targets(patches)
-        if np.isfinite(targets).sum() >= self.cfg.min_tracked:
-            pb.gauge_targets = targets
-            self.stats.ground_gauges += 1
-        return True
-
-    def _fit_ground(self, patches: np.ndarray, inv_depth: np.ndarray, use: np.ndarray) -> None:
-        """Refit :attr:`ground` to the world points of ``patches[use]`` (inverse depths ``inv_depth``) below
-        the newest keyframe; a failed fit keeps the last plane."""
-        if self.cfg.depth_hold_ground != "on" or use.sum() < 3:
-            return
-        g = self.graph
-        p, d = patches[use], inv_depth[use]
-        h = g.host(p)
-        Xc = g.bearing(p) / d[:, None]
-        Xw = np.einsum("nji,nj->ni", g.R[h], Xc - g.t[h])
-        f = g.keyframes[-1]
-        centre = camera_centers(g.R[f][None], g.t[f][None])[0]
-        plane = fit_ground_plane(Xw, centre, g.R[f][1], seed=g.counter)
-        if plane is not None:
-            self.ground = plane
-            self._ground_seen_from = (f, *plane.in_camera(g.R[f], g.t[f]))
-
-    def _start_on_ground(self, f: int) -> None:
-        """The new patches of frame ``f`` (in a turn in place, or just after it) whose rays meet :attr:`ground`
-        start at its depth (the others at the recent median): they then agree with the ground gauge, which
-        fixes the scale from them, from their first BA."""
-        ids = self.graph.patch_ids([f])
-        target = self._ground_targets(ids)
-        has = np.isfinite(target)
-        self.graph.inv_depth[ids[has]] = target[has]
-
-    def _ground_targets(self, patches: np.ndarray) -> np.ndarray:
-        """Inverse depth at which each patch's ray (from its host) meets :attr:`ground`; NaN where it does not
-        (or with no plane, or ``depth_hold_ground=off``)."""
-        if self.ground is None or self.cfg.depth_hold_ground != "on" or len(patches) == 0:
-            return np.full(len(patches), np.nan)
-        g = self.graph
-        h = g.host(patches)
-        return ground_inv_depth(self.ground, g.R[h], g.t[h], g.bearing(patches), self.cfg.depth_hold_ground_deg)
 
     def _residuals(self) -> np.ndarray:
         g = self.graph
