@@ -1,0 +1,69 @@
+"""Cost and focal accuracy of the self-calibration (``calib=images``) against its settings.
+
+Run with ``.venv/bin/python -m pytest tests/benchmarks/bench_calib.py --benchmark-enable -s -n 0``.  For each
+sequence (``WILDBENCH_BENCH_CALIB_SEQUENCES``: sequence specs or folders, ``;``-separated; default the
+300-frame 512x288 rotation, forward and crowd, rendered into the dataset cache when missing) and each
+variant of :class:`~reconstructors.calib.init.CalibConfig` (``WILDBENCH_BENCH_CALIB_VARIANTS``: ``;``-separated,
+each ``default`` or ``key=value,key=value``), it prints the answer's mapper, its focal error against the
+sequence's camera, the frames registered and the CPU seconds per stage.  The people masks are the classical
+ones, as in a ``mask=classical`` run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+
+import pytest
+
+DEFAULT_SEQUENCES = ";".join(f"synth:{p}?frames=300&size=512x288&seed=0" for p in ("rotation", "forward", "crowd"))
+DEFAULT_VARIANTS = "default;n_init=35;cross_check=false"
+
+
+def _variant(text: str) -> dict:
+    """``key=value,...`` (or ``default``) as CalibConfig keyword arguments of the right types."""
+    from reconstructors.calib.init import CalibConfig
+
+    if text.strip() == "default":
+        return {}
+    types = {f.name: type(getattr(CalibConfig(), f.name)) for f in dataclasses.fields(CalibConfig)}
+    out = {}
+    for item in text.split(","):
+        key, value = (part.strip() for part in item.split("=", 1))
+        out[key] = value.lower() in ("1", "true", "on") if types[key] is bool else types[key](value)
+    return out
+
+
+@pytest.mark.benchmark(group="calib")
+def test_bench_calibration_settings(benchmark, tmp_path):
+    from reconstructors.calib.init import CalibConfig, initialise_intrinsics
+    from reconstructors.priors.masks import ClassicalMasks
+    from wildbench.core.sequence import Sequence
+    from wildbench.data.datasets import resolve_sequence
+
+    specs = os.environ.get("WILDBENCH_BENCH_CALIB_SEQUENCES", DEFAULT_SEQUENCES).split(";")
+    variants = os.environ.get("WILDBENCH_BENCH_CALIB_VARIANTS", DEFAULT_VARIANTS).split(";")
+
+    def sweep() -> list[dict]:
+        rows = []
+        for spec in specs:
+            seq = Sequence.load(resolve_sequence(spec.strip()))
+            if seq.intrinsics is None:
+                pytest.skip(f"{spec}: the sequence has no camera to compare the focal with")
+            for k, variant in enumerate(variants):
+                start = time.process_time()
+                result = initialise_intrinsics(seq, tmp_path / f"{seq.name}-{k}", CalibConfig(**_variant(variant)),
+                                               mask_provider=ClassicalMasks(seq))
+                rows.append({"sequence": seq.name, "variant": variant, "path": result.path,
+                             "focal_error_pct": 100 * (result.intrinsics.focal / seq.intrinsics.focal - 1),
+                             "registered": f"{result.n_registered}/{len(result.frames)}",
+                             "cpu_s": time.process_time() - start,
+                             "stages": {s.name: round(s.cpu_s, 1) for s in result.stages}})
+        return rows
+
+    rows = benchmark.pedantic(sweep, rounds=1, iterations=1)
+    for r in rows:
+        print(f"\n{r['sequence']} [{r['variant']}]: {r['path']}, focal {r['focal_error_pct']:+.2f} %, registered "
+              f"{r['registered']}, {r['cpu_s']:.1f} CPU s {r['stages']}")
+    benchmark.extra_info["rows"] = rows
