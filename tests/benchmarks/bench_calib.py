@@ -4,8 +4,8 @@ Run with ``.venv/bin/python -m pytest tests/benchmarks/bench_calib.py --benchmar
 sequence (``WILDBENCH_BENCH_CALIB_SEQUENCES``: sequence specs or folders, ``;``-separated; default the
 300-frame 512x288 rotation, forward and crowd, rendered into the dataset cache when missing) and each
 variant of :class:`~reconstructors.calib.init.CalibConfig` (``WILDBENCH_BENCH_CALIB_VARIANTS``: ``;``-separated,
-each ``default`` or ``key=value,key=value``), it prints the answer's mapper, its focal error against the
-sequence's camera, the frames registered and the CPU seconds per stage.  The people masks are the classical
+each ``default`` or ``key=value,key=value``), it prints the answer's mapper, its focal (and its error against
+the sequence's camera, when the sequence has one), the frames registered and the CPU seconds per stage.  The people masks are the classical
 ones, as in a ``mask=classical`` run.
 """
 
@@ -49,14 +49,14 @@ def test_bench_calibration_settings(benchmark, tmp_path):
         rows = []
         for spec in specs:
             seq = Sequence.load(resolve_sequence(spec.strip()))
-            if seq.intrinsics is None:
-                pytest.skip(f"{spec}: the sequence has no camera to compare the focal with")
             for k, variant in enumerate(variants):
                 start = time.process_time()
                 result = initialise_intrinsics(seq, tmp_path / f"{seq.name}-{k}", CalibConfig(**_variant(variant)),
                                                mask_provider=ClassicalMasks(seq))
+                truth = seq.intrinsics.focal if seq.intrinsics is not None else None
                 rows.append({"sequence": seq.name, "variant": variant, "path": result.path,
-                             "focal_error_pct": 100 * (result.intrinsics.focal / seq.intrinsics.focal - 1),
+                             "focal_px": result.intrinsics.focal,
+                             "focal_error_pct": 100 * (result.intrinsics.focal / truth - 1) if truth else None,
                              "registered": f"{result.n_registered}/{len(result.frames)}",
                              "cpu_s": time.process_time() - start,
                              "stages": {s.name: round(s.cpu_s, 1) for s in result.stages}})
@@ -64,6 +64,7 @@ def test_bench_calibration_settings(benchmark, tmp_path):
 
     rows = benchmark.pedantic(sweep, rounds=1, iterations=1)
     for r in rows:
-        print(f"\n{r['sequence']} [{r['variant']}]: {r['path']}, focal {r['focal_error_pct']:+.2f} %, registered "
+        error = f" ({r['focal_error_pct']:+.2f} %)" if r["focal_error_pct"] is not None else ""
+        print(f"\n{r['sequence']} [{r['variant']}]: {r['path']}, focal {r['focal_px']:.1f} px{error}, registered "
               f"{r['registered']}, {r['cpu_s']:.1f} CPU s {r['stages']}")
     benchmark.extra_info["rows"] = rows
