@@ -21,6 +21,7 @@ search, the first nearest).  Every problem raises :class:`wildbench.core.errors.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -240,7 +241,7 @@ def read_models(run_dir: str | Path, sequence=None) -> list:
     folder = RunFolder(run_dir)
     recs = folder.reconstructions()
     if sequence is not None:
-        return [model_poses(rec, sequence) for rec in recs]
+        return [dataclasses.replace(model_poses(rec, sequence), points=point_positions(rec)) for rec in recs]
     names = sorted({img.name for rec in recs for img in rec.images.values() if img.has_pose})
     rank = {name: k for k, name in enumerate(names)}
     out = []

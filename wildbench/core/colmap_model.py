@@ -24,7 +24,8 @@ class ModelPoses:
     t: np.ndarray  # (N, 3)
     intrinsics: list[Intrinsics]  # cameras of the model (usually one)
     n_points: int = 0
-    #: (M, 3) world positions of the model's 3D points (every k-th when it has more than MAX_POINTS), or None.
+    #: (M, 3) world positions of the model's 3D points (every k-th beyond MAX_POINTS), or None when not read
+    #: (:func:`model_poses` reads poses only; the metrics' reader adds the points).
     points: np.ndarray | None = None
 
     def __len__(self) -> int:
@@ -89,10 +90,10 @@ def model_poses(rec, sequence: Sequence) -> ModelPoses:
     cameras = [camera_to_intrinsics(c) for c in rec.cameras.values()]
     if not rows:
         return ModelPoses(frame_indices=np.zeros(0, dtype=np.int64), R=np.zeros((0, 3, 3)), t=np.zeros((0, 3)),
-                          intrinsics=cameras, n_points=int(rec.num_points3D()), points=point_positions(rec))
+                          intrinsics=cameras, n_points=int(rec.num_points3D()))
     return ModelPoses(frame_indices=np.array([r[0] for r in rows], dtype=np.int64),
                       R=np.stack([r[1] for r in rows]), t=np.stack([r[2] for r in rows]),
-                      intrinsics=cameras, n_points=int(rec.num_points3D()), points=point_positions(rec))
+                      intrinsics=cameras, n_points=int(rec.num_points3D()))
 
 
 def read_reconstruction(path: str | Path):
