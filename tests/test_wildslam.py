@@ -122,7 +122,7 @@ def test_windows_and_graph_invariants(tiny_long):
         assert set(g.host(g.e_patch).tolist()) <= live and set(g.e_frame.tolist()) <= live
         assert (g.host(g.e_patch) != g.e_frame).all() and (g.e_weight > 0).all()
         assert set(g.images) <= live  # images of retired frames are freed
-        pb, *_ = vo._problem()
+        pb, *_ = vo.window.problem()
         assert pb.free.sum() <= cfg.optimization_window and not pb.free.all()
         assert g.keyframes[0] == 0 and np.allclose(g.R[0], np.eye(3)) and np.allclose(g.t[0], 0)
     frames, R, t = vo.poses()
@@ -212,8 +212,8 @@ def test_depth_prior_hook_and_similarity_update(tiny_sequence_dir):
     assert vo.initialized
     g = vo.graph
     target = g.patch_ids([g.keyframes[-1]])[:5]
-    vo.depth_prior = lambda graph, ids: (np.full(len(ids), 0.123), np.where(np.isin(ids, target), 1e6, 0.0))
-    vo._optimize(3, reject=False)
+    vo.window.depth_prior = lambda graph, ids: (np.full(len(ids), 0.123), np.where(np.isin(ids, target), 1e6, 0.0))
+    vo.window.optimize(3, reject=False)
     np.testing.assert_allclose(g.inv_depth[target], 0.123, rtol=1e-3)
     f = g.keyframes[-1]
     before = g.inv_depth[g.patch_ids([f])].copy()

@@ -126,19 +126,19 @@ def test_depth_prior_initialises_and_pulls_patch_depths(tiny_sequence_dir):
     cfg = WildSlamConfig(depth_weight=0.0)
     vo = PatchVO(cfg, seq.intrinsics.K(), seq.width, seq.height, len(seq), make_estimator("klt", cfg))
     vo.enable_depth_prior()
-    assert vo.depth_prior is None  # mu = 0: initialisation only
+    assert vo.window.depth_prior is None  # mu = 0: initialisation only
     f = 0
     while not vo.initialized:
         vo.step(f, seq.read_image(f, gray=True), None, seq.read_depth(f))
         f += 1
-    assert vo.depth_alpha  # frames kept before initialisation were aligned after it
+    assert vo.depth_state.alpha  # frames kept before initialisation were aligned after it
     D = seq.read_depth(f)
     vo.step(f, seq.read_image(f, gray=True), None, D)
     ids = vo.graph.patch_ids([f])
-    has = vo.prior_has[ids]
-    assert has.mean() > 0.9 and f in vo.depth_alpha
-    z = 1.0 / vo.prior_inv[ids[has]]
-    np.testing.assert_allclose(z, vo.depth_alpha[f] * sample_depth(D, vo.graph.centre[ids[has]], pixel_centre=0.0),
+    has = vo.depth_state.has[ids]
+    assert has.mean() > 0.9 and f in vo.depth_state.alpha
+    z = 1.0 / vo.depth_state.inv[ids[has]]
+    np.testing.assert_allclose(z, vo.depth_state.alpha[f] * sample_depth(D, vo.graph.centre[ids[has]], pixel_centre=0.0),
                                rtol=1e-9)
 
 
@@ -182,7 +182,7 @@ def test_loop_pgo_with_a_consistent_edge_changes_nothing(tiny_sequence_dir):
 
     vo = _vo_over(Sequence.load(tiny_sequence_dir))
     g = vo.graph
-    closer = LoopCloser(vo)
+    closer = LoopCloser(vo.cfg, vo.graph, vo.map_moved)
     q, m = g.keyframes[-1], g.keyframes[0]
     poses = Sim3.from_se3(g.R[[q, m]], g.t[[q, m]])
     closer.edges.append((q, m, relative(poses, np.array([0]), np.array([1]))))
@@ -210,7 +210,7 @@ def test_loop_pgo_scale_update_is_consistent(tiny_sequence_dir):
     poses = Sim3.from_se3(g.R[[q, m]], g.t[[q, m]])
     D = relative(poses, np.array([0]), np.array([1]))
     D = Sim3(s=D.s * 1.5, R=D.R, t=D.t * 1.5)  # the match side looks 1.5x bigger
-    closer = LoopCloser(vo)
+    closer = LoopCloser(vo.cfg, vo.graph, vo.map_moved)
     closer.edges.append((q, m, D))
     ok = g.e_weight > 0
     uv0, _ = g.reproject(g.e_patch[ok], g.e_frame[ok])
@@ -274,7 +274,7 @@ def test_loop_candidate_is_verified_and_recorded(tiny_sequence_dir, with_depth):
     vo = PatchVO(cfg, seq.intrinsics.K(), seq.width, seq.height, len(seq), make_estimator("klt", cfg))
     if with_depth:
         vo.enable_depth_prior()
-    closer = LoopCloser(vo)
+    closer = LoopCloser(vo.cfg, vo.graph, vo.map_moved)
     for f in range(len(seq)):
         image, depth = seq.read_image(f, gray=True), seq.read_depth(f) if with_depth else None
         if vo.step(f, image, None, depth):

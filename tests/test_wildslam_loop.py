@@ -93,7 +93,7 @@ def test_forced_candidate_between_neighbours_is_no_revisit(tiny_sequence_dir):
     cfg = WildSlamConfig(loop_vocab_frames=5)
     vo = PatchVO(cfg, seq.intrinsics.K(), seq.width, seq.height, len(seq), make_estimator("klt", cfg))
     vo.enable_depth_prior()
-    closer = LoopCloser(vo)
+    closer = LoopCloser(vo.cfg, vo.graph, vo.map_moved)
     for f in range(len(seq)):
         image, depth = seq.read_image(f, gray=True), seq.read_depth(f)
         if vo.step(f, image, None, depth):
@@ -109,8 +109,6 @@ def test_forced_candidate_between_neighbours_is_no_revisit(tiny_sequence_dir):
 
 def test_a_rotation_dominant_frame_cannot_measure_a_loop_scale():
     """A frame whose centre the VO held (a turn in place) has patch depths no parallax ever observed."""
-    from types import SimpleNamespace
-
     from reconstructors.loop.detect import LoopCandidate
     from reconstructors.wildslam.graph import PatchGraph
     from reconstructors.wildslam.loops import LoopCloser
@@ -118,7 +116,8 @@ def test_a_rotation_dominant_frame_cannot_measure_a_loop_scale():
     g = PatchGraph(n_frames=12, n_patches=4, patch_size=3, appearance_size=7, K=np.eye(3), width=64, height=48)
     g.centre_held[7] = True
     g.is_keyframe[[3, 7]] = True
-    closer = LoopCloser(SimpleNamespace(cfg=WildSlamConfig(depth_hold="on"), graph=g, initialized=True), seed=0)
+    g.poses_valid = True
+    closer = LoopCloser(WildSlamConfig(depth_hold="on"), g, lambda frames, scale: None, seed=0)
     closer._stored = {3: None, 7: None}  # never read: the pair is refused before verification
     closer._close(LoopCandidate(query_frame=7, match_frame=3, score=0.5, support=((7, 3),)))
     assert closer.accepted == [] and "rotation-dominant" in closer.rejected[-1]["reason"]

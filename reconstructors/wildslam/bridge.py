@@ -250,7 +250,7 @@ def bridge(tracks: list[Track], run_backward: Callable[[np.ndarray, SfmStart | N
             j += 1
             continue
         back = max(backs, key=lambda tr: len(np.intersect1d(tr.frames, cur.frames)))
-        started = back.parts[0][0].vo.init_method
+        started = back.parts[0][0].vo.start.method
         from_later = known is not None and started == "sfm"
         rec["start"] = "the later model's poses" if from_later else started
         S_cb, sim = shared_similarity(cur, back, options,

@@ -29,7 +29,7 @@ from reconstructors.wildslam.ground import GroundPlane, fit_ground_plane, ground
 from wildbench.core.geometry import camera_centers
 
 if TYPE_CHECKING:
-    from reconstructors.wildslam.vo import VOStats
+    from reconstructors.wildslam.vo_stats import VOStats
 
 
 class TurnHold:

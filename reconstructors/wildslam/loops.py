@@ -39,7 +39,7 @@ depths were never observed, so they cannot measure a scale.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import cv2
 import numpy as np
@@ -50,6 +50,8 @@ from reconstructors.loop.sim3 import Sim3
 from reconstructors.loop.verify import Features, VerifyConfig, keypoint_depth_lookup, relative_sim3, upsampling
 from reconstructors.priors.scale import align_scale_pairs, sample_depth
 from reconstructors.retrieval import make_descriptor
+from reconstructors.wildslam.config import WildSlamConfig
+from reconstructors.wildslam.graph import PatchGraph
 
 
 @dataclass(frozen=True)
@@ -77,11 +79,15 @@ class _StoredKeyframe:
 
 
 class LoopCloser:
-    """Place recognition and Sim(3) loop closure for one :class:`~reconstructors.wildslam.vo.PatchVO`."""
+    """Place recognition and Sim(3) loop closure over one model's patch graph.
 
-    def __init__(self, vo: Any, seed: int = 0):
-        cfg = vo.cfg
-        self.vo, self.cfg, self.seed = vo, cfg, seed
+    ``map_moved(keyframes, depth_scale)`` is told after a pose-graph optimisation moved (and scaled) the
+    graph's keyframes, so that the state kept beside the graph (the depth prior, the ground plane) follows.
+    """
+
+    def __init__(self, cfg: WildSlamConfig, graph: PatchGraph, map_moved: Callable[[np.ndarray, np.ndarray], None],
+                 seed: int = 0):
+        self.cfg, self.graph, self.map_moved, self.seed = cfg, graph, map_moved, seed
         self.detector = LoopDetector(LoopDetectorConfig(skip=cfg.loop_skip, min_score=cfg.loop_min_score,
                                                         suppress=cfg.loop_suppress))
         self.sift = cv2.SIFT_create(nfeatures=cfg.loop_features)  # place recognition on small frames only
@@ -101,19 +107,19 @@ class LoopCloser:
     # -- per frame ------------------------------------------------------------
     def after_step(self, f: int, image: np.ndarray, depth: np.ndarray | None) -> None:
         """Call after frame ``f`` entered the VO's graph (initialised or not)."""
-        g = self.vo.graph
+        g = self.graph
         self._pending[f] = (image, None if depth is None else depth.astype(np.float16))
         for k in [k for k in self._pending if not g.is_keyframe[k]]:  # culled: never described
             self._pending.pop(k)
-        if not self.vo.initialized:
+        if not self.graph.poses_valid:
             return
         self._describe_new(g.keyframes[:max(len(g.keyframes) - self.cfg.keyframe_index - 1, 0)])
 
     def finish(self) -> None:
         """The model ends: describe (and query with) its keyframes still open to culling, which
         :meth:`after_step` holds back while a later frame could remove them."""
-        if self.vo.initialized:
-            self._describe_new(self.vo.graph.keyframes)
+        if self.graph.poses_valid:
+            self._describe_new(self.graph.keyframes)
 
     def _describe_new(self, keyframes: list[int]) -> None:
         """Describe the keyframes among ``keyframes`` newer than the last described one, in order."""
@@ -124,7 +130,7 @@ class LoopCloser:
 
     def _describe(self, k: int) -> None:
         gray, depth = self._pending.pop(k)
-        self._stored[k] = _StoredKeyframe.of(gray, depth, self.vo.graph.centre[self.vo.graph.patch_ids([k])],
+        self._stored[k] = _StoredKeyframe.of(gray, depth, self.graph.centre[self.graph.patch_ids([k])],
                                              self.verify_config)
         des = self._place_descriptors(gray, self._stored[k].features)
         if self.fitted:
@@ -160,7 +166,7 @@ class LoopCloser:
         Returns ``(dense, source, patches)``: the lookup matches are lifted with (the scaled depth prior, or
         the patch interpolation when there is no prior), its name, and the patch interpolation itself.
         """
-        g = self.vo.graph
+        g = self.graph
         ids = g.patch_ids([f])
         patches = g.depth_lookup(f)
 
@@ -172,7 +178,7 @@ class LoopCloser:
         return patches, "patches", patches
 
     def _close(self, c: LoopCandidate) -> None:
-        g = self.vo.graph
+        g = self.graph
         q, m = c.query_frame, c.match_frame
         record: dict[str, Any] = {"query": q, "match": m, "score": round(c.score, 4), "support": list(c.support)}
         if q not in self._stored or m not in self._stored or not (g.is_keyframe[q] and g.is_keyframe[m]):
@@ -227,7 +233,7 @@ class LoopCloser:
         Both in the match's camera units: the query centre the edge predicts (in ``m``'s camera frame) against
         the one the VO's poses give, and the length of the keyframe path between them.
         """
-        g = self.vo.graph
+        g = self.graph
         kf = [k for k in sorted(g.keyframes) if m <= k <= q]
         C = -np.einsum("nji,nj->ni", g.R[kf], g.t[kf])
         in_m = C @ g.R[m].T + g.t[m]
@@ -236,7 +242,7 @@ class LoopCloser:
         return float(np.linalg.norm(in_m[-1] - predicted)), travelled
 
     def _verify(self, q: int, m: int):
-        g = self.vo.graph
+        g = self.graph
         look_q, src_q, patch_q = self._lookup(q)
         look_m, src_m, patch_m = self._lookup(m)
         if self.cfg.loop_lift == "patches":
@@ -254,7 +260,7 @@ class LoopCloser:
 
     def _nearest_neighbour(self, q: int, m: int, q_from_m: Sim3) -> int | None:
         """The described keyframe within ``loop_retarget`` frames of ``m`` nearest to query ``q``, if not ``m``."""
-        g, w = self.vo.graph, self.cfg.loop_retarget
+        g, w = self.graph, self.cfg.loop_retarget
         if w <= 0:
             return None
         cands = [k for k in self.detector.frames if abs(k - m) <= w and k in self._stored and g.is_keyframe[k]
@@ -268,7 +274,7 @@ class LoopCloser:
         return None if best == m else best
 
     def _optimize(self) -> None:
-        g = self.vo.graph
+        g = self.graph
         kf = np.asarray(sorted(g.keyframes))
         index = {int(k): i for i, k in enumerate(kf)}
         edges = [(index[q], index[m], S) for q, m, S in self.edges if q in index and m in index]
@@ -300,7 +306,7 @@ class LoopCloser:
                 scale_of[int(f)] = s
                 g.rel_t[f] = g.rel_t[f] * s
         g.apply_similarity(kf, R, t, depth_scale)
-        self.vo.map_moved(kf, depth_scale)
+        self.map_moved(kf, depth_scale)
         self.pgo.append({"keyframes": len(kf), "loop_edges": len(edges), "initial_cost": res.initial_cost,
                          "final_cost": res.final_cost, "iterations": res.iterations, "converged": res.converged,
                          "scale_range": [float(depth_scale.min()), float(depth_scale.max())]})
@@ -314,7 +320,7 @@ class LoopCloser:
     # -- what other models' checks read -----------------------------------------
     def described(self) -> list[int]:
         """The described keyframes (VO frame numbers) that are still keyframes, in order."""
-        return [k for k in sorted(self._stored) if self.vo.graph.is_keyframe[k]]
+        return [k for k in sorted(self._stored) if self.graph.is_keyframe[k]]
 
     def features(self, k: int) -> Features:
         """The verification features kept of described keyframe ``k``."""

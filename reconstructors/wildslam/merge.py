@@ -88,7 +88,7 @@ def _verify(a: Track, m: _Keyframe, b: Track, q: _Keyframe, seed: int) -> tuple[
     look_q = _scaled(q.closer.depth_lookup(q.key), q.scale)
     look_m = _scaled(m.closer.depth_lookup(m.key), m.scale)
     fq, fm = q.closer.features(q.key), m.closer.features(m.key)
-    ver = relative_sim3(fq, fm, look_q, look_m, q.closer.vo.graph.K, q.closer.verify_config, seed=seed)
+    ver = relative_sim3(fq, fm, look_q, look_m, q.closer.graph.K, q.closer.verify_config, seed=seed)
     rec = {"query": q.frame, "match": m.frame, "matches": ver.n_matches, "inliers": ver.n_inliers,
            "reason": ver.reason}
     if not ver.accepted or ver.a_from_b is None:

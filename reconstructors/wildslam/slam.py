@@ -154,13 +154,13 @@ class WildSlamReconstructor(Reconstructor):
                         make_estimator(cfg.estimator, cfg), timer)
             if known is not None:
                 position = {int(f): i for i, f in enumerate(order)}
-                v.sfm_poses = {position[int(f)]: (R, t) for f, R, t in zip(known.frames, known.R, known.t)
+                v.start.sfm_poses = {position[int(f)]: (R, t) for f, R, t in zip(known.frames, known.R, known.t)
                                if int(f) in position}
-                v.sfm_depth = known.median_depth
+                v.start.sfm_depth = known.median_depth
             if depth_source is not None:
                 v.enable_depth_prior()
             if loops and cfg.loop == "on":
-                v.loops = LoopCloser(v, seed)
+                v.loops = LoopCloser(cfg, v.graph, v.map_moved, seed)
             return v
 
         def offered(v: PatchVO, i: int, fi: FrameInput) -> None:
@@ -271,8 +271,8 @@ class WildSlamReconstructor(Reconstructor):
             "depth_prior": {
                 "used": depth_source is not None, "weight": cfg.depth_weight if depth_source is not None else 0.0,
                 "residual": "mu * (P[d] - v) / v on inverse depth, v = 1 / (alpha_i * D_ik)",
-                "frames_aligned": per_track(lambda v: len(v.depth_alpha)),
-                "patches_with_prior": per_track(lambda v: int(v.prior_has.sum())),
+                "frames_aligned": per_track(lambda v: len(v.depth_state.alpha)),
+                "patches_with_prior": per_track(lambda v: int(v.depth_state.has.sum())),
                 "frames_without_depth": sorted(frames_without_depth)},
             "loops": {"enabled": cfg.loop == "on",
                       "accepted": sum(len(v.loops.accepted) for v in vos if v.loops is not None),
@@ -292,7 +292,7 @@ class WildSlamReconstructor(Reconstructor):
         """How a model started (``details.init``): method, start frame, and how the frames before it came in."""
         first = forward_parts[0].vo if forward_parts else None
         earlier = sorted(f for f in track.backward_frames if f < track.start)
-        return {"method": first.init_method if first is not None else "", "note": first.stats.init_error if first else "",
+        return {"method": first.start.method if first is not None else "", "note": first.stats.init_error if first else "",
                 "start_frame": int(track.start), "first_frame": int(track.frames[0]),
                 "earlier_frames": {"registered": len(earlier),
                                    "by": "backward tracking from the start" if earlier else "none before the start"},
