@@ -245,7 +245,7 @@ def test_linked_parts_split_where_few_points_are_shared():
     """The full BA's gauge groups: frames 0-1 and 2-3 share 25 points each, 1-2 only 5."""
     import pycolmap
 
-    from reconstructors.refine.refine import _linked_parts
+    from reconstructors.refine.gauge_ba import linked_parts
 
     rec = pycolmap.Reconstruction()
     rec.add_camera_with_trivial_rig(pycolmap.Camera(model="SIMPLE_PINHOLE", width=100, height=100,
@@ -266,9 +266,9 @@ def test_linked_parts_split_where_few_points_are_shared():
     link(2, 3, 25, 0)
     link(1, 2, 5, 25)
     order = {f"{i}.png": i for i in range(4)}
-    assert [[im.name for im in part] for part in _linked_parts(rec, 20, order)] == [["0.png", "1.png"],
+    assert [[im.name for im in part] for part in linked_parts(rec, 20, order)] == [["0.png", "1.png"],
                                                                                    ["2.png", "3.png"]]
-    assert len(_linked_parts(rec, 5, order)) == 1
+    assert len(linked_parts(rec, 5, order)) == 1
 
 
 def test_a_frame_with_a_bad_slam_pose_is_re_posed_not_lost(room, tmp_path):
@@ -317,7 +317,7 @@ def test_slam_path_refuses_a_pose_that_jumps_off_a_smooth_path():
     import pycolmap
     from scipy.spatial.transform import Rotation
 
-    from reconstructors.refine.refine import SlamPath
+    from reconstructors.refine.weak import SlamPath
 
     n = 9
     yaw = np.radians(5.0 * np.arange(n))
