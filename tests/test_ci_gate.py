@@ -1,6 +1,6 @@
 """The project's own CI regression gate: a small synthetic compare against the stored baseline.
 
-A planted regression must fail the gate (tests/test_reports.py); this test fails when a change makes any
+A planted regression must fail the gate (tests/reports/test_reports.py); this test fails when a change makes any
 built-in reconstructor register fewer frames, produce more models or breaks, a worse ATE beyond 10 %, or
 run more than 4x slower than the baseline in ``tests/gate/baseline.json`` on the suite
 ``tests/gate/ci_suite.toml`` (see that file for how to rewrite the baseline after an intended change).

@@ -4,7 +4,7 @@ Run with ``.venv/bin/python -m pytest tests/benchmarks/bench_priors.py --benchma
 downloaded: the models are randomly initialised, with the architectures of the presets (Depth Anything V2
 Small: DINOv2 ViT-S/14 and the DPT head, its image processor at 518; SegFormer-B0 with 19 Cityscapes
 classes, its processor at 512x512) and of the tests' tiny stand-ins.  Random weights cost the same time as
-trained ones.  Eight street frames (``tests/test_priors_masks.street_frame``) at 512x288; per model it
+trained ones.  Eight street frames (``tests/helpers/street.street_frame``) at 512x288; per model it
 prints the CPU seconds per frame of the first pass (the model runs and its output is stored) and of a
 second provider over the same frames (every frame read from the cache), and the speed-up.
 """
@@ -23,7 +23,7 @@ SIZE = (512, 288)
 
 @pytest.fixture(scope="module")
 def street_512(tmp_path_factory):
-    from tests.test_priors_masks import make_street_sequence
+    from tests.helpers.street import make_street_sequence
 
     return make_street_sequence(tmp_path_factory.mktemp("street") / "street", frames=FRAMES, width=SIZE[0],
                                 height=SIZE[1])
@@ -60,13 +60,13 @@ def _segformer_b0(folder: Path) -> Path:
 
 
 def _tiny_depth(folder: Path) -> Path:
-    from tests.hub_mirror import save_tiny_depth_anything
+    from tests.helpers.hub_mirror import save_tiny_depth_anything
 
     return save_tiny_depth_anything(folder, "metric")
 
 
 def _tiny_mask(folder: Path) -> Path:
-    from tests.hub_mirror import save_tiny_segformer
+    from tests.helpers.hub_mirror import save_tiny_segformer
 
     return save_tiny_segformer(folder, keep_all=False)
 

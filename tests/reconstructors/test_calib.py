@@ -65,7 +65,7 @@ def test_focal_within_3_percent_on_synthetic_presets(request, preset, tmp_path):
     there is 4-16 % too long depending on the seed, incremental mapping's within 1.3 %; the cross-check keeps
     the camera that explains the frames both registered best."""
     from reconstructors.priors import make_mask_provider
-    from tests.test_priors_masks import SYNTH_CONFIG, synth_or_skip
+    from tests.helpers.synth import SYNTH_CONFIG, synth_or_skip
 
     # the tour: 24 s at 2 fps, as its 600-frame scan would see on the full video (plaza, then the street)
     config = {"frames": 48, "fps": 2.0} if preset == "tour" else {}

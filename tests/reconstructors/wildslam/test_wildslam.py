@@ -8,7 +8,6 @@ import cv2
 import numpy as np
 import pytest
 
-from metrics.align import umeyama
 from reconstructors.base import ReconstructionFailed
 from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.frontend import ESTIMATORS
@@ -18,22 +17,10 @@ from reconstructors.wildslam.slam import WildSlamReconstructor
 from reconstructors.wildslam.vo import PatchVO
 from wildbench.app.execute import execute
 from wildbench.core.colmap_model import model_poses
-from wildbench.core.geometry import camera_centers
 from wildbench.core.progress import null_progress
 from wildbench.core.sequence import Intrinsics, Sequence, SequenceWriter
 from wildbench.data.tiny import make_tiny_sequence
-
-
-def _ate_pct(rec, seq: Sequence) -> tuple[float, int]:
-    """Sim(3)-aligned ATE RMSE in % of the ground-truth path length, and the number of registered frames."""
-    poses = model_poses(rec, seq)
-    gt = seq.groundtruth()
-    C_gt = camera_centers(gt.R, gt.t)
-    est = poses.centers
-    ref = C_gt[poses.frame_indices]
-    err = np.linalg.norm(umeyama(est, ref, with_scale=True).apply_points(est) - ref, axis=1)
-    path = np.linalg.norm(np.diff(C_gt, axis=0), axis=1).sum()
-    return 100.0 * float(np.sqrt(np.mean(err**2))) / path, len(poses)
+from tests.helpers.accuracy import ate_pct
 
 
 def _run(seq: Sequence, tmp_path, **cfg):
@@ -51,7 +38,7 @@ def test_tiny_one_model_all_frames_low_ate(tiny_sequence_dir, tmp_path):
     seq = Sequence.load(tiny_sequence_dir)
     out = _run(seq, tmp_path)
     assert len(out.reconstructions) == 1 and out.details["breaks"] == []
-    ate, n = _ate_pct(out.reconstructions[0], seq)
+    ate, n = ate_pct(out.reconstructions[0], seq)
     assert n == len(seq)
     assert ate < 2.0, f"ATE {ate:.2f}% of path length"
     names = {s.name for s in out.stages}
@@ -67,7 +54,7 @@ def test_tiny_long_via_execute(tiny_long, tmp_path):
     import pycolmap
 
     rec = pycolmap.Reconstruction(str(tmp_path / "run" / "models" / "0"))
-    ate, n = _ate_pct(rec, tiny_long)
+    ate, n = ate_pct(rec, tiny_long)
     assert n == len(tiny_long) and ate < 2.0, f"ATE {ate:.2f}%"
 
 
@@ -102,7 +89,7 @@ def test_estimator_is_pluggable_without_touching_the_backend(tiny_sequence_dir, 
         out = _run(seq, tmp_path, estimator="test-groundtruth")
     finally:
         del ESTIMATORS["test-groundtruth"]
-    ate, n = _ate_pct(out.reconstructions[0], seq)
+    ate, n = ate_pct(out.reconstructions[0], seq)
     assert n == len(seq) and ate < 0.3, f"exact correspondences give ATE {ate:.3f}%"
     assert out.details["estimator"] == "test-groundtruth"
 

@@ -1,13 +1,12 @@
 """The shipped suites (suites/*.toml) parse and every method config is valid."""
 
-from pathlib import Path
-
 import pytest
 
+from tests.conftest import REPO
 from wildbench.app import registry
 from wildbench.app.runner.suite import load_suite
 
-SUITES = sorted((Path(__file__).resolve().parents[1] / "suites").glob("*.toml"))
+SUITES = sorted((REPO / "suites").glob("*.toml"))
 MODEL_KEYS = ("depth_model", "mask_model")
 
 
@@ -22,7 +21,7 @@ def test_suite_configs_are_valid(path, tmp_path, monkeypatch):
     hub = {v: parse_model_spec(v) for entry in suite.methods for k, v in entry.config.items() if k in MODEL_KEYS}
     hub = {v: spec for v, spec in hub.items() if spec.source == "hub"}
     if hub:
-        from tests.hub_mirror import mirror_model, offline_hub, save_tiny_depth_anything, save_tiny_segformer
+        from tests.helpers.hub_mirror import mirror_model, offline_hub, save_tiny_depth_anything, save_tiny_segformer
 
         cache = offline_hub(monkeypatch, tmp_path / "hub")
         for entry in suite.methods:
@@ -43,7 +42,7 @@ def test_suite_configs_are_valid(path, tmp_path, monkeypatch):
 def test_the_paper_suite_runs_wildslam_with_pinned_learned_priors():
     from reconstructors.priors.models import MODEL_PRESETS, parse_model_spec
 
-    suite = load_suite(Path(__file__).resolve().parents[1] / "suites" / "paper.toml")
+    suite = load_suite(REPO / "suites" / "paper.toml")
     (entry,) = suite.methods
     assert entry.method == "wildslam" and entry.config["depth"] == "learned" and entry.config["mask"] == "learned"
     for key, task in (("depth_model", "depth"), ("mask_model", "mask")):
@@ -51,5 +50,5 @@ def test_the_paper_suite_runs_wildslam_with_pinned_learned_priors():
         preset = MODEL_PRESETS[spec.repo_id]
         assert preset.task == task and spec.revision == preset.revision
     assert "metric" in MODEL_PRESETS[parse_model_spec(entry.config["depth_model"]).repo_id].predicts
-    real = load_suite(Path(__file__).resolve().parents[1] / "suites" / "real_clips.toml")
+    real = load_suite(REPO / "suites" / "real_clips.toml")
     assert suite.sequences == real.sequences

@@ -15,7 +15,7 @@ import pytest
 from reconstructors.priors import make_depth_provider, make_mask_provider
 from reconstructors.priors.masks import dilate_masked
 from tests.conftest import run_cli
-from tests.hub_mirror import COMMIT, mirror_model, offline_hub, save_tiny_depth_anything, save_tiny_segformer
+from tests.helpers.hub_mirror import COMMIT, mirror_model, offline_hub, save_tiny_depth_anything, save_tiny_segformer
 from wildbench.core.sequence import Sequence
 
 FRAMES = (0, 5, 11, 23)

@@ -21,7 +21,7 @@ from reconstructors.priors.models import (
     resolve_model,
 )
 from tests.conftest import run_cli
-from tests.hub_mirror import COMMIT, mirror_model, offline_hub, save_tiny_depth_anything, save_tiny_segformer
+from tests.helpers.hub_mirror import COMMIT, mirror_model, offline_hub, save_tiny_depth_anything, save_tiny_segformer
 from wildbench.core.errors import ConfigError
 from wildbench.core.sequence import Sequence
 

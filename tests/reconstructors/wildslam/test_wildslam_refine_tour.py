@@ -30,7 +30,7 @@ from wildbench.core.sequence import Sequence
 
 FRAMES, SIZE = 100, (256, 144)
 FOCAL_FACTOR = 1.08
-#: Small but real refinement settings for the 2-core CI (as tests/test_refine.py).
+#: Small but real refinement settings for the 2-core CI (as tests/reconstructors/refine/test_refine.py).
 FAST = dict(overlap=10, max_num_features=1024, threads=2)
 
 

@@ -5,22 +5,14 @@ from __future__ import annotations
 
 import json
 import shutil
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
-from reconstructors.base import ReconstructorConfig
-from reconstructors.priors import ORACLE_LEARNED_LIKE, PriorSettings, is_synthetic, resolve_priors
+from reconstructors.priors import ORACLE_LEARNED_LIKE, is_synthetic, resolve_priors
 from wildbench.core.errors import ConfigError, InputError
 from wildbench.core.sequence import Sequence
-
-
-@dataclass(kw_only=True)
-class DemoConfig(ReconstructorConfig, PriorSettings):
-    """A reconstructor config that mixes the prior switches in."""
-
-    window: int = 10
+from tests.helpers.priors import DemoConfig, as_real_import
 
 
 def test_config_keys_parse_from_set_strings():
@@ -34,17 +26,6 @@ def test_config_keys_parse_from_set_strings():
         DemoConfig.from_overrides({"mask": "magic"})
     with pytest.raises(ConfigError, match="calib"):
         DemoConfig.from_overrides({"calib": "guess"})
-
-
-def _as_real_import(folder, depth: bool | None = None):
-    """Make a copy of the tiny room look like a real import (no generator in sequence.json); ``depth``
-    sets whether sequence.json declares a depth/ folder."""
-    data = json.loads((folder / "sequence.json").read_text())
-    data["extra"] = {}
-    if depth is not None:
-        data["ground_truth"]["depth"] = depth
-    (folder / "sequence.json").write_text(json.dumps(data))
-    return Sequence.load(folder)
 
 
 def test_synthetic_defaults_are_what_a_real_video_has(tiny_sequence_dir):
@@ -104,7 +85,7 @@ def test_oracle_depth_is_explicit_and_labelled_simulated(tiny_sequence_dir):
 
 
 def test_real_defaults_are_classical_masks_and_no_depth(tiny_copy):
-    seq = _as_real_import(tiny_copy)
+    seq = as_real_import(tiny_copy)
     assert not is_synthetic(seq)
     priors = resolve_priors(seq, DemoConfig())
     assert priors.mask.name == "classical" and priors.depth is None and priors.record["input"] == "monocular"
@@ -119,7 +100,7 @@ def test_sensor_depth_folder_is_used_only_when_asked_and_labelled_rgbd(tiny_copy
     """A real import with a sensor ``depth/`` (as 7-Scenes and TUM imports write): ``auto`` ignores it,
     ``depth=file`` reads it and the run is labelled RGB-D."""
     shutil.rmtree(tiny_copy / "depth")
-    seq = _as_real_import(tiny_copy, depth=False)
+    seq = as_real_import(tiny_copy, depth=False)
     with pytest.raises(InputError, match="depth/"):
         resolve_priors(seq, DemoConfig(depth="file"))
     (tiny_copy / "depth").mkdir()
@@ -129,7 +110,7 @@ def test_sensor_depth_folder_is_used_only_when_asked_and_labelled_rgbd(tiny_copy
         d[:, :4] = np.nan  # no reading at the border, as a sensor has
         np.save(tiny_copy / "depth" / f"{frame.stem}.npy", d)
         sensor[i] = d
-    seq = _as_real_import(tiny_copy, depth=True)
+    seq = as_real_import(tiny_copy, depth=True)
     assert seq.has("depth") and not is_synthetic(seq)
     auto = resolve_priors(seq, DemoConfig())
     assert auto.depth is None and auto.record["input"] == "monocular" and auto.record["depth"] == {"depth": "off"}
@@ -142,7 +123,7 @@ def test_sensor_depth_folder_is_used_only_when_asked_and_labelled_rgbd(tiny_copy
 
 @pytest.mark.slow
 def test_synthetic_world_defaults_use_classical_masks(request):
-    from tests.test_priors_masks import synth_or_skip
+    from tests.helpers.synth import synth_or_skip
 
     seq = synth_or_skip(request, "crowd")
     assert seq.has("semantics") and seq.has("depth")

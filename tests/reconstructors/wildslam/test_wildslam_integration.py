@@ -24,7 +24,7 @@ def _run(seq: Sequence, tmp_path, **cfg):
 
 
 def _ate_pct(rec, seq: Sequence) -> float:
-    from tests.test_wildslam import _ate_pct as ate
+    from tests.helpers.accuracy import ate_pct as ate
 
     return ate(rec, seq)[0]
 

@@ -185,7 +185,7 @@ def test_fetch_without_yt_dlp_says_how_to_give_the_file(monkeypatch):
 
 
 def test_fetch_from_file_uses_the_manifest_settings(tmp_path, monkeypatch):
-    from tests.test_ingest import make_video, source_index
+    from tests.helpers.video import make_video, source_index
     from wildbench.data.ingest.fetch import fetch
 
     folder = tmp_path / "manifest"
@@ -303,7 +303,7 @@ def _track(path, noise_m: float = 0.0):
 def test_fetch_attaches_the_entrys_local_gps_track_as_ingest_gps_does(tmp_path, monkeypatch):
     import numpy as np
 
-    from tests.test_ingest import make_video
+    from tests.helpers.video import make_video
     from wildbench.core.sequence import Sequence
     from wildbench.data.ingest.fetch import fetch
 
@@ -337,7 +337,7 @@ def test_fetch_attaches_the_entrys_local_gps_track_as_ingest_gps_does(tmp_path, 
 
 
 def test_a_missing_or_broken_entry_track_stops_fetch_before_any_frame(tmp_path, monkeypatch):
-    from tests.test_ingest import make_video
+    from tests.helpers.video import make_video
 
     video = make_video(tmp_path / "lund.mp4", n=120, size=(96, 54))
     _manifest_with_gps(tmp_path, monkeypatch, 'source = "missing.gpx"\n')
@@ -363,7 +363,7 @@ def test_a_gps_url_is_downloaded_into_the_cache_once(tmp_path, monkeypatch):
     import http.server
     import threading
 
-    from tests.test_ingest import make_video
+    from tests.helpers.video import make_video
     from wildbench.data.ingest.fetch import fetch, gps_dir
 
     served = tmp_path / "served"

@@ -12,7 +12,7 @@ import pytest
 from reconstructors.priors import make_depth_provider, resolve_priors
 from reconstructors.priors.depth import DEPTH_SOURCE_FILE
 from reconstructors.priors.external import import_depth
-from tests.test_priors_settings import DemoConfig, _as_real_import
+from tests.helpers.priors import DemoConfig, as_real_import
 from wildbench.core.errors import InputError
 from wildbench.core.sequence import Sequence
 
@@ -21,7 +21,7 @@ from wildbench.core.sequence import Sequence
 def real(tiny_copy) -> Sequence:
     """The tiny room as a real import without a depth/ folder."""
     shutil.rmtree(tiny_copy / "depth")
-    return _as_real_import(tiny_copy, depth=False)
+    return as_real_import(tiny_copy, depth=False)
 
 
 def _predictions(seq: Sequence, folder, *, size=None, name="{stem}.npy", inverse=False):

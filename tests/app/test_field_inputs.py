@@ -209,7 +209,7 @@ def test_ingest_bad_intrinsics_exit_2_with_one_line(tmp_path, value, message):
 
 
 def test_portrait_source_gets_a_portrait_default_size(tmp_path):
-    from tests.test_ingest import make_video
+    from tests.helpers.video import make_video
     from wildbench.data.ingest.core import IngestConfig, ingest
 
     video = make_video(tmp_path / "tall.mp4", n=6, size=(48, 64))
