@@ -266,6 +266,22 @@ def _seed(seed: int) -> int:
     return int(seed) % (2**31 - 1)
 
 
+def seeded_incremental_options(threads: int, seed: int, min_num_matches: int):
+    """``pycolmap.IncrementalPipelineOptions`` with the run's seed in every random choice, ``threads`` threads,
+    pairs of at least ``min_num_matches`` matches, on the CPU and without colours."""
+    import pycolmap
+
+    options = pycolmap.IncrementalPipelineOptions()
+    options.num_threads = threads
+    options.random_seed = _seed(seed)
+    options.mapper.random_seed = _seed(seed)
+    options.triangulation.random_seed = _seed(seed)
+    options.min_num_matches = min_num_matches
+    options.ba_use_gpu = False
+    options.extract_colors = False
+    return options
+
+
 def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progress: Progress,
             log: ColmapLog, *, image_names: list[str] | None = None,
             keep_mask: "Callable[[int], np.ndarray | None] | None" = None) -> tuple[Path, dict[str, Any]]:

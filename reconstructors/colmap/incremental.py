@@ -47,8 +47,8 @@ from typing import Any, Literal
 import cv2  # noqa: F401  - load before pycolmap (see reconstructors.colmap.common)
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput
-from reconstructors.colmap.common import (ColmapLog, SfmConfig, _help, _seed, log_reason_lines,
-                                          models_summary, plain, Prepared, SfmReconstructor)
+from reconstructors.colmap.common import (ColmapLog, SfmConfig, _help, log_reason_lines, models_summary, plain,
+                                          Prepared, SfmReconstructor, seeded_incremental_options)
 from wildbench.core.progress import Progress
 from wildbench.core.timing import Stopwatch
 
@@ -76,23 +76,14 @@ class ColmapConfig(SfmConfig):
 
 def incremental_options(cfg: ColmapConfig, seed: int, fixed_intrinsics: bool):
     """``pycolmap.IncrementalPipelineOptions`` for ``cfg``, and the profile's changes ``{option: {default, value}}``."""
-    import pycolmap
-
-    options = pycolmap.IncrementalPipelineOptions()
+    options = seeded_incremental_options(cfg.threads, seed, cfg.min_num_inliers)
     changes: dict[str, dict[str, Any]] = {}
     if cfg.profile == "fast":
         for key, (value, why) in FAST_PROFILE.items():
             changes[key] = {"default": plain(getattr(options, key)), "value": value, "why": why}
             setattr(options, key, value)
-    options.num_threads = cfg.threads
     options.mapper.num_threads = cfg.threads
-    options.random_seed = _seed(seed)
-    options.mapper.random_seed = _seed(seed)
-    options.triangulation.random_seed = _seed(seed)
     options.min_model_size = cfg.min_model_size
-    options.min_num_matches = cfg.min_num_inliers
-    options.ba_use_gpu = False
-    options.extract_colors = False
     if fixed_intrinsics:  # field notes: both BA and absolute-pose refinement must keep the camera fixed
         options.ba_refine_focal_length = False
         options.ba_refine_principal_point = False

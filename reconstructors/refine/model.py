@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from reconstructors.colmap.common import _seed
+from reconstructors.colmap.common import seeded_incremental_options
 from reconstructors.refine.config import RefineConfig
 from wildbench.core.colmap_model import camera_to_intrinsics
 from wildbench.core.sequence import Intrinsics
@@ -64,17 +64,9 @@ def ba_options(cfg: RefineConfig):
 
 
 def triangulation_options(cfg: RefineConfig, seed: int):
-    import pycolmap
-
-    options = pycolmap.IncrementalPipelineOptions()
-    options.num_threads = cfg.threads
-    options.random_seed = _seed(seed)
-    options.mapper.random_seed = _seed(seed)
-    options.triangulation.random_seed = _seed(seed)
-    options.min_num_matches = cfg.min_num_inliers
+    """The re-triangulation's options: the camera refined as ``refine_focal`` says, never the principal point."""
+    options = seeded_incremental_options(cfg.threads, seed, cfg.min_num_inliers)
     options.ba_refine_focal_length = cfg.refine_focal
     options.ba_refine_principal_point = False
     options.ba_refine_extra_params = cfg.refine_distortion
-    options.ba_use_gpu = False
-    options.extract_colors = False
     return options
