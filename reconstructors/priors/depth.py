@@ -322,14 +322,10 @@ class LearnedDepth(DepthProvider):
 
     def cache_fields(self) -> dict[str, Any]:
         """What the stored prediction depends on (the cache key, :mod:`.cache`)."""
-        import torch
-        import transformers
+        from reconstructors.priors.models import prediction_key
 
-        return {"stored": "predicted_depth at the model's resolution, float32", "model": self.source.key,
-                "model_id": self.source.spec.repo_id or str(self.model_path), "commit": self.source.commit,
-                "input_size": None if self.processor is not None else self.input_size,
-                "processor": type(self.processor).__name__ if self.processor is not None else None,
-                "device": str(self.device), "transformers": transformers.__version__, "torch": torch.__version__}
+        return prediction_key("predicted_depth at the model's resolution, float32", self.source, self.model_path,
+                              self.processor, self.input_size, self.device)
 
     def infer(self, image: np.ndarray) -> np.ndarray:
         """The model's raw output at its own resolution (h, w) float32 (what the cache stores)."""

@@ -596,14 +596,10 @@ class LearnedMasks(MaskProvider):
 
     def cache_fields(self) -> dict[str, Any]:
         """What the stored labels depend on (the cache key, :mod:`.cache`)."""
-        import torch
-        import transformers
+        from reconstructors.priors.models import prediction_key
 
-        return {"stored": "model class id per pixel at image resolution", "model": self.source.key,
-                "model_id": self.source.spec.repo_id or str(self.model_path), "commit": self.source.commit,
-                "input_size": None if self.processor is not None else self.input_size,
-                "processor": type(self.processor).__name__ if self.processor is not None else None,
-                "device": str(self.device), "transformers": transformers.__version__, "torch": torch.__version__}
+        return prediction_key("model class id per pixel at image resolution", self.source, self.model_path,
+                              self.processor, self.input_size, self.device)
 
     @staticmethod
     def _is_universal(folder: Path) -> bool:

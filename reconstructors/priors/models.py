@@ -332,6 +332,19 @@ def resolve_model(value: str | Path, key: str = "model", *, download: bool = Tru
     return ResolvedModel(spec=spec, path=path, commit=path.name, files=file_hashes(path), downloaded=downloaded)
 
 
+def prediction_key(stored: str, source: ResolvedModel, model_path: Path, processor: Any, input_size: Any,
+                   device: Any) -> dict[str, Any]:
+    """What a learned model's stored predictions depend on (the prediction cache's key): what is ``stored``,
+    the model and its files, its pre-processing and the libraries that run it."""
+    import torch
+    import transformers
+
+    return {"stored": stored, "model": source.key, "model_id": source.spec.repo_id or str(model_path),
+            "commit": source.commit, "input_size": None if processor is not None else input_size,
+            "processor": type(processor).__name__ if processor is not None else None,
+            "device": str(device), "transformers": transformers.__version__, "torch": torch.__version__}
+
+
 # -- pull and verify -------------------------------------------------------------
 def record_path(repo_id: str, commit: str, cache: Path | None = None) -> Path:
     """Where ``wildbench models pull`` records the hashes of a snapshot."""
