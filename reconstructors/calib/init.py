@@ -90,6 +90,11 @@ class CalibConfig:
     max_num_features: int = field(default=2048, metadata={
         "help": "SIFT features per image (exhaustive matching cost grows with its square)"})
     max_image_size: int = field(default=1024, metadata={"help": "SIFT works on images at most this large"})
+    matching: Literal["exhaustive", "sequential"] = field(default="exhaustive", metadata={
+        "help": "which pairs of selected frames are matched: all of them (exhaustive), or each with the next "
+                "`overlap` ones and, beyond, the 2^k-th ones (sequential, the order of the video; exhaustive when the "
+                "image names do not sort as the frames do)"})
+    overlap: int = field(default=10, metadata={"help": "matching=sequential: the next frames each frame is matched with"})
     max_H_inlier_ratio: float = field(default=0.95, metadata={
         "help": "two-view geometry: a pair is planar above this H inlier ratio (COLMAP default 0.8)"})
     mappers: tuple[str, ...] = field(default=("glomap", "incremental"), metadata={
@@ -127,6 +132,10 @@ class CalibConfig:
             raise ValueError("degenerate_retries and min_points_per_frame must be >= 0")
         if self.sharpness_window < 0:
             raise ValueError(f"sharpness_window must be >= 0, got {self.sharpness_window}")
+        if self.matching not in ("exhaustive", "sequential"):
+            raise ValueError(f"matching must be exhaustive or sequential, got {self.matching!r}")
+        if self.overlap < 1:
+            raise ValueError(f"overlap must be >= 1, got {self.overlap}")
         if self.flow not in ("dis", "farneback"):
             raise ValueError(f"flow must be dis or farneback, got {self.flow!r}")
         unknown = set(self.mappers) - {"glomap", "incremental"}
@@ -268,7 +277,7 @@ def _fov_deg(focal: float, width: int, height: int) -> float:
 
 def _build_database(sequence: Sequence, frames: list[int], work: Path, config: CalibConfig, seed: int,
                     mask_provider: Any | None) -> tuple[Path, Path]:
-    """SIFT + exhaustive matching of ``frames`` into ``work/database.db``; returns (database, image folder)."""
+    """SIFT + matching (``matching``) of ``frames`` into ``work/database.db``; returns (database, image folder)."""
     import cv2
     import pycolmap
 
@@ -294,8 +303,13 @@ def _build_database(sequence: Sequence, frames: list[int], work: Path, config: C
     matching = pycolmap.FeatureMatchingOptions(num_threads=config.num_threads)
     verification = pycolmap.TwoViewGeometryOptions(max_H_inlier_ratio=config.max_H_inlier_ratio)
     verification.ransac.random_seed = seed
-    pycolmap.match_exhaustive(database, matching_options=matching, verification_options=verification,
-                              device=pycolmap.Device.cpu)
+    if config.matching == "sequential" and names == sorted(names):  # COLMAP pairs frames in the names' order
+        pairing = pycolmap.SequentialPairingOptions(overlap=config.overlap, quadratic_overlap=True)
+        pycolmap.match_sequential(database, matching_options=matching, pairing_options=pairing,
+                                  verification_options=verification, device=pycolmap.Device.cpu)
+    else:
+        pycolmap.match_exhaustive(database, matching_options=matching, verification_options=verification,
+                                  device=pycolmap.Device.cpu)
     return database, image_root
 
 

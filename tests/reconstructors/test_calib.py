@@ -173,6 +173,29 @@ def test_fov_prior_and_config_validation():
         CalibConfig(mappers=("glomap", "magic"))
     with pytest.raises(ValueError, match="n_init"):
         CalibConfig(n_init=1)
+    with pytest.raises(ValueError, match="matching"):
+        CalibConfig(matching="vocab_tree")
+    with pytest.raises(ValueError, match="overlap"):
+        CalibConfig(matching="sequential", overlap=0)
+
+
+@pytest.mark.slow
+def test_sequential_matching_pairs_each_frame_with_its_next_ones_and_still_calibrates(room, tmp_path):
+    """``matching=sequential`` matches only each selected frame's next ``overlap`` frames (and the 2^k-th
+    beyond); the answer keeps its focal."""
+    import pycolmap
+
+    def pairs(workdir) -> int:
+        with pycolmap.Database.open(workdir / "calib" / "database.db") as db:
+            return int(db.num_matched_image_pairs())
+
+    exhaustive = initialise_intrinsics(room, tmp_path / "all", CalibConfig(n_init=30, mappers=("glomap",)), seed=0)
+    sequential = initialise_intrinsics(room, tmp_path / "seq", CalibConfig(n_init=30, mappers=("glomap",),
+                                                                           matching="sequential", overlap=3), seed=0)
+    assert sequential.frames == exhaustive.frames
+    assert sequential.path == "glomap", sequential.reason
+    assert _focal_error(sequential, room.intrinsics.focal) < MAX_FOCAL_ERROR
+    assert pairs(tmp_path / "seq") < 0.6 * pairs(tmp_path / "all")
 
 
 def _fake_image(name: str) -> types.SimpleNamespace:
