@@ -83,7 +83,8 @@ class PriorSettings:
     mask_folder: str = field(default="", metadata=_h("mask=file: folder of PNGs (default: the sequence's masks/)"))
     mask_model: str = field(default="", metadata=_h(
         "mask=learned: a local transformers segmentation model folder, or a Hugging Face hub id org/name[@revision] "
-        "(SegFormer, Mask2Former; known presets and their pinned revisions: wildbench models list)"))
+        "(SegFormer, Mask2Former; known presets and their pinned revisions: wildbench models list); also "
+        "mask.model=", aliases=("mask.model",)))
     depth: Literal["auto", "off", "oracle", "file", "learned"] = field(default="auto", metadata=_h(
         "depth prior: auto (= off, on every sequence: what a real video would have), off, oracle (ground truth "
         "corrupted like a learned model; recorded as input simulated-depth), file (the sequence's depth/, e.g. "
@@ -99,7 +100,7 @@ class PriorSettings:
     depth_model: str = field(default="", metadata=_h(
         "depth=learned: a local Depth Anything model folder, or a Hugging Face hub id org/name[@revision] (known "
         "presets and their pinned revisions: wildbench models list; offline, a model must be in the hub cache: "
-        "wildbench models pull ID)"))
+        "wildbench models pull ID); also depth.model=", aliases=("depth.model",)))
     prior_cache: str = field(default="on", metadata=_h(
         "learned depth and masks: keep each frame's prediction for later runs and seeds: on (<wildbench cache>/"
         "priors/<sequence>/, the cache being $WILDBENCH_CACHE or ~/.cache/wildbench), off, or a folder"))

@@ -20,9 +20,10 @@ from wildbench.core.errors import ConfigError, InputError
 T = TypeVar("T")
 
 
-def help_text(text: str) -> dict[str, str]:
-    """Field metadata with a config key's help: ``field(default=..., metadata=help_text("..."))``."""
-    return {"help": text}
+def help_text(text: str, aliases: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Field metadata with a config key's help: ``field(default=..., metadata=help_text("..."))``; ``aliases``
+    are other keys that set the same field (e.g. a dotted spelling)."""
+    return {"help": text, "aliases": tuple(aliases)} if aliases else {"help": text}
 
 
 def section(name: str, text: str, set_by: Mapping[str, str] | None = None) -> dict[str, Any]:
@@ -166,11 +167,25 @@ def coerce(value: Any, annotation: Any, key: str) -> Any:
     return value
 
 
+def _resolve_aliases(cls: type, overrides: dict[str, Any], prefix: str) -> dict[str, Any]:
+    """``overrides`` with every alias of a field of ``cls`` (:func:`help_text`) replaced by the field's name; a
+    field set under two names raises ConfigError."""
+    aliases = {a: f.name for f in dataclasses.fields(cls) for a in f.metadata.get("aliases", ())}
+    out: dict[str, Any] = {}
+    given_as: dict[str, str] = {}
+    for key, value in overrides.items():
+        name = aliases.get(key, key)
+        if name in out:
+            raise ConfigError(f"{prefix}{given_as[name]} and {prefix}{key} set the same key: give one of them")
+        out[name], given_as[name] = value, key
+    return out
+
+
 def from_overrides(cls: type[T], overrides: Mapping[str, Any] | None, *, what: str, _prefix: str = "") -> T:
     """An instance of dataclass ``cls`` from ``key=value`` overrides (strings or TOML values), the other fields
     at their defaults; dotted keys set the nested sections (module doc).  An unknown key or a bad value
     raises ConfigError naming it (``what`` names the config in the messages)."""
-    overrides = _flatten(overrides or {})
+    overrides = _resolve_aliases(cls, _flatten(overrides or {}), _prefix)
     hints = typing.get_type_hints(cls)
     nested = sections(cls)
     plain = {f.name for f in dataclasses.fields(cls)} - {f.name for f in nested.values()}

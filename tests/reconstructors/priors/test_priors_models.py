@@ -149,10 +149,11 @@ def test_an_unreachable_hub_is_detected_by_a_failed_call(hub, monkeypatch):
         check_model("org/typo", "depth_model")
 
 
-def test_cli_run_offline_exits_2_before_any_work(hub, tmp_path):
+@pytest.mark.parametrize("key", ["depth_model", "depth.model"])
+def test_cli_run_offline_exits_2_before_any_work(hub, tmp_path, key):
     out = tmp_path / "run"
     result = run_cli("run", "wildslam", "tiny", "--out", str(out), "--set", "depth=learned",
-                     "--set", f"depth_model={DA_SMALL}")
+                     "--set", f"{key}={DA_SMALL}")
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: depth_model=") and result.stdout == ""

@@ -28,6 +28,14 @@ def test_config_keys_parse_from_set_strings():
         DemoConfig.from_overrides({"calib": "guess"})
 
 
+
+def test_the_models_also_take_their_dotted_keys():
+    config = DemoConfig.from_overrides({"depth.model": "org/depth", "mask.model": "/models/seg"})
+    assert (config.depth_model, config.mask_model) == ("org/depth", "/models/seg")
+    with pytest.raises(ConfigError, match="depth_model and depth.model set the same key"):
+        DemoConfig.from_overrides({"depth_model": "org/a", "depth.model": "org/b"})
+
+
 def test_synthetic_defaults_are_what_a_real_video_has(tiny_sequence_dir):
     seq = Sequence.load(tiny_sequence_dir)
     assert is_synthetic(seq) and seq.has("depth")
