@@ -296,7 +296,7 @@ class LearnedDepth(DepthProvider):
                  input_size: int = 518, min_disparity: float = 0.01, reference_focal: float | None = None,
                  device: str = "cpu", cache: "str | Path | PredictionCache | None" = None, **kw: Any):
         super().__init__(sequence, **kw)
-        from reconstructors.priors.masks import load_local_model
+        from reconstructors.priors.inference import load_local_model
         from reconstructors.priors.models import resolve_model
 
         self.source = resolve_model(model, "depth_model")
@@ -331,7 +331,7 @@ class LearnedDepth(DepthProvider):
         """The model's raw output at its own resolution (h, w) float32 (what the cache stores)."""
         import torch
 
-        from reconstructors.priors.masks import preprocess
+        from reconstructors.priors.inference import preprocess
 
         x = preprocess(image, self.processor, self.input_size, 14).to(self.device)
         with torch.inference_mode():

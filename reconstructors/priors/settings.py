@@ -47,7 +47,8 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from reconstructors.priors.depth import ORACLE_LEARNED_LIKE, DepthProvider, make_depth_provider
-from reconstructors.priors.masks import MIN_PERSON_HEIGHT, MIN_PERSON_SHARE, MaskProvider, make_mask_provider
+from reconstructors.priors.classical_masks import MIN_PERSON_HEIGHT, MIN_PERSON_SHARE
+from reconstructors.priors.masks import MaskProvider, make_mask_provider
 from wildbench.core.config import help_text as _h
 from wildbench.core.errors import ConfigError
 from wildbench.core.sequence import Sequence

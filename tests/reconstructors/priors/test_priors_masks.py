@@ -208,7 +208,7 @@ def _pan_sequence(out: Path, shifts: list[int], width: int = 192, height: int = 
 def test_classical_people_detected_every_nth_frame_follow_the_image_between(tmp_path, monkeypatch):
     """With detect_every=3 a frame between detection frames masks the boxes of both, each moved by the
     image's shift since its detection frame; a detection frame across a cut lends it no boxes."""
-    import reconstructors.priors.masks as masks_module
+    import reconstructors.priors.classical_masks as masks_module
 
     pan = [0, 6, 12, 18, 24, 30, 36]
     seq = _pan_sequence(tmp_path / "pan", pan + [None])  # 8 frames: detection frames 0, 3, 6 and the last, 7

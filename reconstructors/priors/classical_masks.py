@@ -1,0 +1,278 @@
+"""``mask=classical``: offline on real video, no model: OpenCV's HOG people detector (pedestrians; riders are
+often found as people) plus a sky segmenter from colour, brightness, gradient and connection to the top border
+(:func:`segment_sky`).  It cannot find vehicles or animals."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from reconstructors.priors.mask_provider import MaskProvider
+from wildbench.core.errors import ConfigError
+from wildbench.core.sequence import Sequence
+
+
+def _enclosed_holes(region: np.ndarray, max_area: int) -> tuple[np.ndarray, np.ndarray]:
+    """Labels of the components of ~region that touch no border, and their areas (<= ``max_area``)."""
+    import cv2
+
+    _, holes, stats, _ = cv2.connectedComponentsWithStats((~region).astype(np.uint8), connectivity=4)
+    border = np.unique(np.concatenate([holes[0], holes[-1], holes[:, 0], holes[:, -1]]))
+    ids = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] <= max_area)
+    ids = np.setdiff1d(ids[ids > 0], border)
+    return holes, ids
+
+
+def segment_sky(image: np.ndarray, *, work_size: int = 256, min_brightness: float = 0.35,
+                max_texture: float = 0.035, max_saturation_grey: float = 0.18, min_brightness_grey: float = 0.55,
+                colour_tolerance: float = 0.08, min_area: float = 0.001, max_hole: float = 0.1,
+                min_top_run: float = 0.75, brighter_than: float = 0.9, min_width: float = 0.03,
+                texture_window: int = 3) -> np.ndarray:
+    """Boolean sky mask (True = sky) of an RGB uint8 image, without a model.
+
+    Works on the image resized to ``work_size`` on its longer side:
+
+    1. Seeds: bright (max channel >= ``min_brightness``), smooth (the mean of
+       the Sobel gradient magnitude of the blurred grey image <= ``max_texture``
+       per pixel; ``texture_window`` sets the window) and sky-coloured pixels:
+       blue-dominant (b >= r, b >= g - 0.04)
+       or a bright grey/white overcast sky (saturation <= ``max_saturation_grey``,
+       brightness >= ``min_brightness_grey``).  After a 3x3 opening, each
+       component of blue seeds and each of grey seeds (kept apart, so that a
+       pale facade cannot join a blue sky) that touches the top border and
+       covers ``min_area`` of the image is a sky candidate.
+    2. Growth, per candidate: a sky's colour varies smoothly with height, so a
+       colour model ``rgb(y) = a + b y`` is fitted to the candidate (refitted
+       once on its inliers); the region is every pixel within
+       ``colour_tolerance`` (RGB distance, 0-1 units) of the model and at least
+       ``min_brightness`` bright, connected to the inliers.  This recovers the
+       skyline that the texture test blurs and drops surfaces of a colour near
+       the sky's.
+    3. Holes and a check: enclosed holes up to ``max_hole`` of the image are
+       filled (clouds, birds, wires).  Sky lies above everything else, so in
+       each column the sky pixels form one run from the top border; a
+       candidate of which less than ``min_top_run`` of the pixels lie in their
+       column's run from the top is a surface with windows or other structure
+       (a pale facade), not sky, and is dropped; so is a candidate whose
+       median brightness is below the ``brighter_than`` quantile of the
+       brightness of the rest of the image (daylight sky outshines nearly all
+       else; pale walls do not), and one narrower on average than
+       ``min_width`` of the image width (a pale pole).
+
+    Known limit: indoors, a bright white wall or window touching the top
+    border can pass as an overcast sky; use ``sky=False`` there.
+    """
+    import cv2
+
+    H, W = image.shape[:2]
+    scale = min(1.0, work_size / max(H, W))
+    small = cv2.resize(image, (max(1, round(W * scale)), max(1, round(H * scale))), interpolation=cv2.INTER_AREA) \
+        if scale < 1.0 else image
+    rgb = small.astype(np.float32) / 255.0
+    h, w = rgb.shape[:2]
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    v = rgb.max(axis=2)
+    s = (v - rgb.min(axis=2)) / np.maximum(v, 1e-6)
+    gray = cv2.GaussianBlur(rgb.mean(axis=2), (0, 0), 1.0)
+    grad = np.hypot(cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)) / 8.0
+    texture = cv2.blur(grad, (texture_window, texture_window))
+    smooth = (v >= min_brightness) & (texture <= max_texture)
+    grey = (s <= max_saturation_grey) & (v >= min_brightness_grey)
+    blue = (b >= r) & (b >= g - 0.04) & ~grey
+    kernel = np.ones((3, 3), np.uint8)
+    seed_sets = []  # blue and grey seeds form separate components, so a pale facade cannot join a blue sky
+    for colour in (blue, grey):
+        candidate = cv2.morphologyEx((smooth & colour).astype(np.uint8), cv2.MORPH_OPEN, kernel)
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(candidate, connectivity=4)
+        top = np.unique(labels[0][labels[0] > 0])
+        seed_sets += [labels == t for t in top[stats[top, cv2.CC_STAT_AREA] >= min_area * labels.size]]
+    basis = np.stack([np.ones(h, np.float32), np.arange(h, dtype=np.float32) / h], axis=1)  # (h, 2)
+    bright = v >= min_brightness
+    sky = np.zeros((h, w), bool)
+    for seeds in seed_sets:
+        inliers = seeds
+        for _ in range(2):
+            coef, *_ = np.linalg.lstsq(basis[np.nonzero(inliers)[0]], rgb[inliers], rcond=None)  # (2, 3)
+            residual = np.linalg.norm(rgb - (basis @ coef)[:, None, :], axis=2)
+            fitting = seeds & (residual <= colour_tolerance)
+            if fitting.sum() < 0.2 * seeds.sum():
+                break
+            inliers = fitting
+        close = ((residual <= colour_tolerance) & bright).astype(np.uint8)
+        _, grown, _, _ = cv2.connectedComponentsWithStats(close, connectivity=4)
+        ids = np.unique(grown[inliers & (close > 0)])
+        region = np.isin(grown, ids[ids > 0])
+        if not region.any():
+            continue
+        holes, hole_ids = _enclosed_holes(region, int(max_hole * h * w))
+        region |= np.isin(holes, hole_ids)
+        top_run = np.cumprod(region, axis=0, dtype=np.uint8).sum()
+        if top_run < min_top_run * region.sum():
+            continue  # structure inside: a facade, not sky
+        if region.all() or np.median(v[region]) < np.quantile(v[~region], brighter_than):
+            continue  # daylight sky is brighter than nearly everything else
+        if region.sum() < min_width * w * region.any(axis=1).sum():
+            continue  # thinner than min_width on average: a pole or a wall edge
+        sky |= region
+    if scale < 1.0:
+        sky = cv2.resize(sky.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR) >= 0.5
+    return sky
+
+
+#: The smallest person (pixels tall) the classical people masks look for: HOG's cost grows steeply below it
+#: (the frame is upsampled so that such a person fills the detector's 128-pixel window).
+MIN_PERSON_HEIGHT = 64
+#: ... and as a share of the frame's height: the people masks look for people at least this tall (or
+#: ``MIN_PERSON_HEIGHT`` pixels, whichever is larger), so HOG's cost is the same at every frame size.
+MIN_PERSON_SHARE = 1.0 / 3.0
+
+
+def detect_people(image: np.ndarray, *, hog: Any | None = None, min_height: int = MIN_PERSON_HEIGHT,
+                  min_weight: float = 0.3, win_stride: int = 8, max_side: int = 1280,
+                  scale_step: float = 1.05) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV HOG people detections of an RGB uint8 image: boxes (N, 4) as x0, y0, x1, y1 and weights (N,).
+
+    The detector's window is 64x128; the image is rescaled so that people
+    ``min_height`` pixels tall fill it, but never beyond ``max_side`` pixels on
+    its longer side (cost), so on large frames the smallest people found are
+    taller than ``min_height``.  Detections below ``min_weight`` are dropped; ``scale_step`` is the ratio
+    between the detector's pyramid levels.
+    """
+    import cv2
+
+    if hog is None:
+        hog = cv2.HOGDescriptor()
+        hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+    gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    scale = min(128.0 / min_height, max_side / max(gray.shape))
+    if abs(scale - 1.0) > 1e-3:
+        gray = cv2.resize(gray, None, fx=scale, fy=scale,
+                          interpolation=cv2.INTER_LINEAR if scale > 1 else cv2.INTER_AREA)
+    if gray.shape[0] < 128 or gray.shape[1] < 64:
+        return np.zeros((0, 4)), np.zeros(0)
+    rects, weights = hog.detectMultiScale(gray, winStride=(win_stride, win_stride), padding=(8, 8), scale=scale_step)
+    rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
+    weights = np.asarray(weights, dtype=np.float64).reshape(-1)
+    good = weights >= min_weight
+    boxes = rects[good] / scale
+    boxes[:, 2:] += boxes[:, :2]
+    return boxes, weights[good]
+
+
+def boxes_to_keep(boxes: np.ndarray, height: int, width: int, pad: float = 0.1) -> np.ndarray:
+    """Keep-mask with every box (x0, y0, x1, y1), grown by ``pad`` of its size, masked."""
+    keep = np.ones((height, width), bool)
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    dw, dh = pad * (b[:, 2] - b[:, 0]), pad * (b[:, 3] - b[:, 1])
+    x0 = np.clip(np.floor(b[:, 0] - dw), 0, width).astype(int)
+    x1 = np.clip(np.ceil(b[:, 2] + dw), 0, width).astype(int)
+    y0 = np.clip(np.floor(b[:, 1] - dh), 0, height).astype(int)
+    y1 = np.clip(np.ceil(b[:, 3] + dh), 0, height).astype(int)
+    for xa, xb, ya, yb in zip(x0, x1, y0, y1):  # one slice per box
+        keep[ya:yb, xa:xb] = False
+    return keep
+
+
+class ClassicalMasks(MaskProvider):
+    """``mask=classical``: HOG people boxes (``people``) and :func:`segment_sky` (``sky``), no model.
+
+    The people detector runs on every ``detect_every``-th frame (and the last one); a frame in between masks
+    the union of the boxes found on the detection frames before and after it, so a person walking between
+    them stays covered.  Each detection frame's boxes follow the image to the frame in between: shifted by
+    the global translation between the two images (phase correlation of small grey copies, the longer side
+    ``SHIFT_SIDE`` pixels), and dropped when the two views share too little for one (correlation peak below
+    ``MIN_SHIFT_RESPONSE``: a fast turn), so a camera turning between detections does not carry boxes onto
+    what has moved into their place.  Frames may be asked for in any order: the result of a frame depends
+    only on its index.  ``detect_every=1`` detects on every frame.
+    """
+
+    #: longer side (pixels) of the grey copies the boxes' shift is measured on
+    SHIFT_SIDE = 160
+    #: phase-correlation peak below which two frames are taken to share too little for one shift
+    MIN_SHIFT_RESPONSE = 0.2
+
+    name = "classical"
+
+    def __init__(self, sequence: Sequence, *, people: bool = True, sky: bool = True,
+                 min_person_height: int = MIN_PERSON_HEIGHT, min_person_share: float = MIN_PERSON_SHARE,
+                 min_weight: float = 0.3, box_pad: float = 0.1, detect_every: int = 1, **kw: Any):
+        super().__init__(sequence, **kw)
+        import cv2
+
+        if int(detect_every) < 1:
+            raise ConfigError(f"mask detect_every must be >= 1, got {detect_every}")
+        self.people, self.sky = bool(people), bool(sky)
+        if not 0.0 <= float(min_person_share) < 1.0:
+            raise ConfigError(f"mask min_person_share must be in [0, 1), got {min_person_share}")
+        self.min_person_share = float(min_person_share)
+        #: the smallest person looked for, in pixels: the larger of the two limits at this sequence's height
+        self.min_person_height = max(int(min_person_height), int(round(self.min_person_share * sequence.height)))
+        self.min_weight, self.box_pad = float(min_weight), box_pad
+        self.detect_every = int(detect_every)
+        self._hog = cv2.HOGDescriptor()
+        self._hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+        self._boxes: dict[int, np.ndarray] = {}  # detection frame -> boxes
+        self._small: dict[int, np.ndarray] = {}  # detection frame -> its small grey copy (SHIFT_SIDE)
+
+    def detection_frames(self, index: int) -> tuple[int, ...]:
+        """The frames whose people boxes frame ``index`` masks: itself, or the detection frames around it."""
+        k, last = self.detect_every, len(self.sequence) - 1
+        if k == 1 or index % k == 0 or index == last:
+            return (index,)
+        before = index - index % k
+        return (before, min(before + k, last))
+
+    def people_boxes(self, frame: int, image: np.ndarray | None = None) -> np.ndarray:
+        """HOG boxes (N, 4) of detection frame ``frame``, computed once per run (a few floats a frame)."""
+        if frame not in self._boxes:
+            boxes, _ = detect_people(self._image(frame, image), hog=self._hog, min_height=self.min_person_height,
+                                     min_weight=self.min_weight)
+            self._boxes[frame] = boxes
+        return self._boxes[frame]
+
+    def _small_gray(self, image: np.ndarray) -> tuple[np.ndarray, float]:
+        """A float32 grey copy of ``image`` with its longer side ``SHIFT_SIDE`` pixels, and its scale."""
+        import cv2
+
+        scale = self.SHIFT_SIDE / max(image.shape[:2])
+        gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+        return cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA).astype(np.float32), scale
+
+    def moved_boxes(self, frame: int, index: int, image: np.ndarray) -> np.ndarray:
+        """The people boxes of detection frame ``frame`` moved into frame ``index`` (RGB ``image``) by the global
+        shift between the two images; none when the views share too little for a shift (see the class doc)."""
+        import cv2
+
+        boxes = self.people_boxes(frame)
+        if frame == index or len(boxes) == 0:
+            return boxes
+        if frame not in self._small:
+            self._small[frame] = self._small_gray(self._image(frame, None))[0]
+        here, scale = self._small_gray(image)
+        window = cv2.createHanningWindow(here.shape[::-1], cv2.CV_32F)
+        (dx, dy), response = cv2.phaseCorrelate(self._small[frame], here, window)
+        if response < self.MIN_SHIFT_RESPONSE:
+            return np.zeros((0, 4))
+        return boxes + np.array([dx, dy, dx, dy]) / scale
+
+    def _keep(self, index: int, image: np.ndarray | None) -> np.ndarray:
+        image = self._image(index, image)
+        H, W = image.shape[:2]
+        keep = np.ones((H, W), bool)
+        if self.people:
+            if index in self.detection_frames(index):
+                self.people_boxes(index, image)  # detected on the image at hand, not read again
+            boxes = np.concatenate([self.moved_boxes(f, index, image) for f in self.detection_frames(index)])
+            if len(boxes):
+                keep &= boxes_to_keep(boxes, H, W, self.box_pad)
+        if self.sky:
+            keep &= ~segment_sky(image)
+        return keep
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "people": self.people, "sky": self.sky,
+                "min_person_height": self.min_person_height, "min_person_share": self.min_person_share,
+                "min_weight": self.min_weight, "box_pad": self.box_pad,
+                "detect_every": self.detect_every,
+                "boxes_between_detections": "shifted by phase correlation" if self.detect_every > 1 else None}
