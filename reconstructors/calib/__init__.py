@@ -1,16 +1,16 @@
-"""Intrinsics initialisation (paper Sec. III-A): frame selection, GLOMAP, fallbacks."""
+"""Intrinsics initialisation (paper Sec. III-A): frame selection (:mod:`.select`), GLOMAP and the incremental
+mapper with their check and fallbacks (:mod:`.init`), settings (:mod:`.config`)."""
 
+from reconstructors.calib.config import CalibConfig
 from reconstructors.calib.init import (
-    CalibConfig,
     CalibResult,
     SfmStart,
     fov_prior_intrinsics,
     initialise_intrinsics,
     parse_intrinsics,
     resolve_intrinsics,
-    select_init_frames,
-    sharpness,
 )
+from reconstructors.calib.select import select_init_frames, sharpness
 
 __all__ = ["CalibConfig", "CalibResult", "fov_prior_intrinsics", "initialise_intrinsics", "parse_intrinsics",
            "resolve_intrinsics", "SfmStart",

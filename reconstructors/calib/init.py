@@ -3,7 +3,7 @@
 The camera of an in-the-wild video is unknown.  Following the paper, a short
 stretch at the start of the video is used to estimate it:
 
-1. **Frame selection** (:func:`select_init_frames`).  Frames are scanned in
+1. **Frame selection** (:func:`~reconstructors.calib.select.select_init_frames`).  Frames are scanned in
    order from the start (at most ``max_scan`` of them).  A frame is a
    candidate when it is sharp: its variance of the Laplacian (on a grey image
    resized to ``analysis_size`` on the longer side) is at least
@@ -59,6 +59,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from reconstructors.calib.config import CalibConfig
+from reconstructors.calib.select import select_init_frames
 from wildbench.core.colmap_model import camera_to_intrinsics, image_name
 from wildbench.core.errors import ConfigError
 from wildbench.core.logs import collapsed_stderr
@@ -67,82 +69,6 @@ from wildbench.core.sequence import Intrinsics, Sequence
 from wildbench.core.timing import StageTiming, Stopwatch
 
 CalibPath = Literal["given", "sequence", "glomap", "incremental", "fov_prior"]
-
-
-@dataclass(kw_only=True)
-class CalibConfig:
-    """Settings of the intrinsics initialisation (defaults follow the paper's code where it has one)."""
-
-    n_init: int = field(default=50, metadata={"help": "frames used for the initialisation (paper code: 50)"})
-    max_scan: int = field(default=600, metadata={"help": "frames scanned from the start to find them"})
-    analysis_size: int = field(default=256, metadata={"help": "longer image side for flow and sharpness"})
-    flow: Literal["dis", "farneback"] = field(default="dis", metadata={"help": "optical flow for parallax"})
-    min_flow: float = field(default=0.03, metadata={
-        "help": "median flow from the previous selected frame, as a fraction of the longer image side"})
-    sharpness_ratio: float = field(default=0.5, metadata={
-        "help": "a frame is sharp when its variance of Laplacian >= this times the median over its "
-                "sharpness_window neighbours"})
-    sharpness_window: int = field(default=31, metadata={
-        "help": "frames (centred) over which the median sharpness is taken; 0 = all scanned frames"})
-    camera_model: Literal["SIMPLE_PINHOLE", "SIMPLE_RADIAL"] = field(default="SIMPLE_PINHOLE", metadata={
-        "help": "shared camera model estimated (principal point fixed at the centre); the paper assumes a pinhole "
-                "without distortion, SIMPLE_RADIAL adds one distortion term for real lenses"})
-    max_num_features: int = field(default=2048, metadata={
-        "help": "SIFT features per image (exhaustive matching cost grows with its square)"})
-    max_image_size: int = field(default=1024, metadata={"help": "SIFT works on images at most this large"})
-    matching: Literal["exhaustive", "sequential"] = field(default="exhaustive", metadata={
-        "help": "which pairs of selected frames are matched: all of them (exhaustive), or each with the next "
-                "`overlap` ones and, beyond, the 2^k-th ones (sequential, the order of the video; exhaustive when the "
-                "image names do not sort as the frames do)"})
-    overlap: int = field(default=10, metadata={"help": "matching=sequential: the next frames each frame is matched with"})
-    max_H_inlier_ratio: float = field(default=0.95, metadata={
-        "help": "two-view geometry: a pair is planar above this H inlier ratio (COLMAP default 0.8)"})
-    mappers: tuple[str, ...] = field(default=("glomap", "incremental"), metadata={
-        "help": "mappers tried in order before the field-of-view prior"})
-    min_registered: int = field(default=8, metadata={"help": "a model must register at least this many frames"})
-    min_registered_ratio: float = field(default=0.3, metadata={
-        "help": "... and at least this fraction of the selected frames"})
-    good_registered_ratio: float = field(default=0.8, metadata={
-        "help": "cross_check: answers registering fewer than this fraction of the most frames any answer "
-                "registered are out of the choice; without cross_check: an accepted answer registering fewer than "
-                "this fraction of the selected frames lets the next mapper try too, the answer registering more "
-                "frames wins, between equals the one with the lower mean reprojection error"})
-    cross_check: bool = field(default=True, metadata={
-        "help": "run every mapper and keep the camera that explains the frames all answers registered best: "
-                "re-triangulated from the same matches, bundle-adjusted, lowest mean reprojection error (default "
-                "true)"})
-    min_points_per_frame: float = field(default=5.0, metadata={
-        "help": "a model with fewer 3D points than this times its registered frames is degenerate (a global "
-                "positioning that collapsed onto a few points) and is refused"})
-    degenerate_retries: int = field(default=2, metadata={
-        "help": "a mapper whose model is degenerate runs again with the next seeds, at most this many times "
-                "(its answer depends on the seed; any other failure is not retried)"})
-    min_fov_deg: float = field(default=10.0, metadata={"help": "reject estimates with a narrower field of view"})
-    max_fov_deg: float = field(default=150.0, metadata={"help": "reject estimates with a wider field of view"})
-    fov_prior_deg: float = field(default=65.0, metadata={"help": "fallback field of view on the longer side"})
-    view_graph_calibration: bool = field(default=True, metadata={
-        "help": "estimate focal priors from fundamental matrices (pycolmap.calibrate_view_graph) before GLOMAP"})
-    num_threads: int = field(default=1, metadata={"help": (
-        "threads for SIFT, matching and mapping (default 1: multi-threaded COLMAP/GLOMAP is not deterministic)")})
-
-    def __post_init__(self) -> None:
-        if self.n_init < 2:
-            raise ValueError(f"n_init must be >= 2, got {self.n_init}")
-        if self.degenerate_retries < 0 or self.min_points_per_frame < 0:
-            raise ValueError("degenerate_retries and min_points_per_frame must be >= 0")
-        if self.sharpness_window < 0:
-            raise ValueError(f"sharpness_window must be >= 0, got {self.sharpness_window}")
-        if self.matching not in ("exhaustive", "sequential"):
-            raise ValueError(f"matching must be exhaustive or sequential, got {self.matching!r}")
-        if self.overlap < 1:
-            raise ValueError(f"overlap must be >= 1, got {self.overlap}")
-        if self.flow not in ("dis", "farneback"):
-            raise ValueError(f"flow must be dis or farneback, got {self.flow!r}")
-        unknown = set(self.mappers) - {"glomap", "incremental"}
-        if unknown:
-            raise ValueError(f"unknown mapper(s) {sorted(unknown)}; known: glomap, incremental")
-        if not 0.0 < self.fov_prior_deg < 180.0:
-            raise ValueError(f"fov_prior_deg must be in (0, 180), got {self.fov_prior_deg}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -192,76 +118,6 @@ class CalibResult:
                 "focal": self.intrinsics.focal, "frames": list(self.frames), "n_registered": self.n_registered,
                 "attempts": list(self.attempts), "selection": dict(self.selection),
                 "stages": [asdict(s) for s in self.stages], "wall_s": self.wall_s}
-
-
-def sharpness(gray: np.ndarray) -> float:
-    """Variance of the Laplacian of a grey image (higher = sharper)."""
-    import cv2
-
-    return float(cv2.Laplacian(gray, cv2.CV_32F).var())
-
-
-def _median_flow(a: np.ndarray, b: np.ndarray, method: str) -> float:
-    """Median optical-flow magnitude (pixels) from grey image ``a`` to ``b``."""
-    import cv2
-
-    if method == "dis":
-        dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
-        flow = dis.calc(a, b, None)
-    else:
-        flow = cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 3, 15, 3, 5, 1.2, 0)
-    return float(np.median(np.linalg.norm(flow, axis=2)))
-
-
-def _analysis_image(sequence: Sequence, index: int, size: int) -> np.ndarray:
-    import cv2
-
-    gray = sequence.read_image(index, gray=True)
-    scale = size / max(gray.shape)
-    if scale < 1.0:
-        gray = cv2.resize(gray, (max(1, round(gray.shape[1] * scale)), max(1, round(gray.shape[0] * scale))),
-                          interpolation=cv2.INTER_AREA)
-    return gray
-
-
-def select_init_frames(sequence: Sequence, config: CalibConfig,
-                       progress: Progress = null_progress) -> tuple[list[int], dict[str, Any]]:
-    """Frames for the initialisation: sharp, and with enough flow to the previous one (see module doc).
-
-    Returns the selected frame indices (the first sharp frame, then each frame
-    whose median flow from the last selected one reaches ``min_flow``) and
-    statistics of the scan.
-    """
-    n_scan = min(len(sequence), config.max_scan)
-    images = [_analysis_image(sequence, i, config.analysis_size) for i in range(n_scan)]
-    sharp = np.array([sharpness(g) for g in images])
-    if 0 < config.sharpness_window < n_scan:
-        from scipy.ndimage import median_filter
-
-        local = median_filter(sharp, size=config.sharpness_window, mode="nearest")
-    else:
-        local = np.full_like(sharp, np.median(sharp))
-    threshold = config.sharpness_ratio * local
-    is_sharp = sharp >= threshold
-    min_flow_px = config.min_flow * max(images[0].shape)
-    selected: list[int] = []
-    flows: list[float] = []
-    for i in np.flatnonzero(is_sharp):
-        if not selected:
-            selected.append(int(i))
-            continue
-        flow = _median_flow(images[selected[-1]], images[i], config.flow)
-        if flow >= min_flow_px:
-            selected.append(int(i))
-            flows.append(flow / max(images[0].shape))
-            progress("calib.select", len(selected), config.n_init)
-            if len(selected) >= config.n_init:
-                break
-    stats = {"n_scanned": n_scan, "n_blurry": int(np.sum(~is_sharp)),
-             "sharpness_threshold": float(np.median(threshold)), "sharpness_window": config.sharpness_window,
-             "min_flow_px": min_flow_px, "analysis_size": config.analysis_size, "flow": config.flow,
-             "median_selected_flow": float(np.median(flows)) if flows else 0.0, "n_selected": len(selected)}
-    return selected, stats
 
 
 def fov_prior_intrinsics(width: int, height: int, fov_deg: float, model: str = "SIMPLE_PINHOLE") -> Intrinsics:

@@ -3,7 +3,7 @@
 Run with ``.venv/bin/python -m pytest tests/benchmarks/bench_calib.py --benchmark-enable -s -n 0``.  For each
 sequence (``WILDBENCH_BENCH_CALIB_SEQUENCES``: sequence specs or folders, ``;``-separated; default the
 300-frame 512x288 rotation, forward and crowd, rendered into the dataset cache when missing) and each
-variant of :class:`~reconstructors.calib.init.CalibConfig` (``WILDBENCH_BENCH_CALIB_VARIANTS``: ``;``-separated,
+variant of :class:`~reconstructors.calib.config.CalibConfig` (``WILDBENCH_BENCH_CALIB_VARIANTS``: ``;``-separated,
 each ``default`` or ``key=value,key=value``), it prints the answer's mapper, its focal (and its error against
 the sequence's camera, when the sequence has one), the frames registered and the CPU seconds per stage.  The people masks are the classical
 ones, as in a ``mask=classical`` run.
@@ -23,7 +23,7 @@ DEFAULT_VARIANTS = "default;n_init=35;cross_check=false"
 
 def _variant(text: str) -> dict:
     """``key=value,...`` (or ``default``) as CalibConfig keyword arguments of the right types."""
-    from reconstructors.calib.init import CalibConfig
+    from reconstructors.calib.config import CalibConfig
 
     if text.strip() == "default":
         return {}
@@ -37,7 +37,7 @@ def _variant(text: str) -> dict:
 
 @pytest.mark.benchmark(group="calib")
 def test_bench_calibration_settings(benchmark, tmp_path):
-    from reconstructors.calib.init import CalibConfig, initialise_intrinsics
+    from reconstructors.calib import CalibConfig, initialise_intrinsics
     from reconstructors.priors.masks import ClassicalMasks
     from wildbench.core.sequence import Sequence
     from wildbench.data.datasets import resolve_sequence

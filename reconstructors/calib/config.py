@@ -1,0 +1,82 @@
+"""The self-calibration's settings (:class:`CalibConfig`); wildslam's ``calib.*`` keys."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+
+@dataclass(kw_only=True)
+class CalibConfig:
+    """Settings of the intrinsics initialisation (defaults follow the paper's code where it has one)."""
+
+    n_init: int = field(default=50, metadata={"help": "frames used for the initialisation (paper code: 50)"})
+    max_scan: int = field(default=600, metadata={"help": "frames scanned from the start to find them"})
+    analysis_size: int = field(default=256, metadata={"help": "longer image side for flow and sharpness"})
+    flow: Literal["dis", "farneback"] = field(default="dis", metadata={"help": "optical flow for parallax"})
+    min_flow: float = field(default=0.03, metadata={
+        "help": "median flow from the previous selected frame, as a fraction of the longer image side"})
+    sharpness_ratio: float = field(default=0.5, metadata={
+        "help": "a frame is sharp when its variance of Laplacian >= this times the median over its "
+                "sharpness_window neighbours"})
+    sharpness_window: int = field(default=31, metadata={
+        "help": "frames (centred) over which the median sharpness is taken; 0 = all scanned frames"})
+    camera_model: Literal["SIMPLE_PINHOLE", "SIMPLE_RADIAL"] = field(default="SIMPLE_PINHOLE", metadata={
+        "help": "shared camera model estimated (principal point fixed at the centre); the paper assumes a pinhole "
+                "without distortion, SIMPLE_RADIAL adds one distortion term for real lenses"})
+    max_num_features: int = field(default=2048, metadata={
+        "help": "SIFT features per image (exhaustive matching cost grows with its square)"})
+    max_image_size: int = field(default=1024, metadata={"help": "SIFT works on images at most this large"})
+    matching: Literal["exhaustive", "sequential"] = field(default="exhaustive", metadata={
+        "help": "which pairs of selected frames are matched: all of them (exhaustive), or each with the next "
+                "`overlap` ones and, beyond, the 2^k-th ones (sequential, the order of the video; exhaustive when the "
+                "image names do not sort as the frames do)"})
+    overlap: int = field(default=10, metadata={"help": "matching=sequential: the next frames each frame is matched with"})
+    max_H_inlier_ratio: float = field(default=0.95, metadata={
+        "help": "two-view geometry: a pair is planar above this H inlier ratio (COLMAP default 0.8)"})
+    mappers: tuple[str, ...] = field(default=("glomap", "incremental"), metadata={
+        "help": "mappers tried in order before the field-of-view prior"})
+    min_registered: int = field(default=8, metadata={"help": "a model must register at least this many frames"})
+    min_registered_ratio: float = field(default=0.3, metadata={
+        "help": "... and at least this fraction of the selected frames"})
+    good_registered_ratio: float = field(default=0.8, metadata={
+        "help": "cross_check: answers registering fewer than this fraction of the most frames any answer "
+                "registered are out of the choice; without cross_check: an accepted answer registering fewer than "
+                "this fraction of the selected frames lets the next mapper try too, the answer registering more "
+                "frames wins, between equals the one with the lower mean reprojection error"})
+    cross_check: bool = field(default=True, metadata={
+        "help": "run every mapper and keep the camera that explains the frames all answers registered best: "
+                "re-triangulated from the same matches, bundle-adjusted, lowest mean reprojection error (default "
+                "true)"})
+    min_points_per_frame: float = field(default=5.0, metadata={
+        "help": "a model with fewer 3D points than this times its registered frames is degenerate (a global "
+                "positioning that collapsed onto a few points) and is refused"})
+    degenerate_retries: int = field(default=2, metadata={
+        "help": "a mapper whose model is degenerate runs again with the next seeds, at most this many times "
+                "(its answer depends on the seed; any other failure is not retried)"})
+    min_fov_deg: float = field(default=10.0, metadata={"help": "reject estimates with a narrower field of view"})
+    max_fov_deg: float = field(default=150.0, metadata={"help": "reject estimates with a wider field of view"})
+    fov_prior_deg: float = field(default=65.0, metadata={"help": "fallback field of view on the longer side"})
+    view_graph_calibration: bool = field(default=True, metadata={
+        "help": "estimate focal priors from fundamental matrices (pycolmap.calibrate_view_graph) before GLOMAP"})
+    num_threads: int = field(default=1, metadata={"help": (
+        "threads for SIFT, matching and mapping (default 1: multi-threaded COLMAP/GLOMAP is not deterministic)")})
+
+    def __post_init__(self) -> None:
+        if self.n_init < 2:
+            raise ValueError(f"n_init must be >= 2, got {self.n_init}")
+        if self.degenerate_retries < 0 or self.min_points_per_frame < 0:
+            raise ValueError("degenerate_retries and min_points_per_frame must be >= 0")
+        if self.sharpness_window < 0:
+            raise ValueError(f"sharpness_window must be >= 0, got {self.sharpness_window}")
+        if self.matching not in ("exhaustive", "sequential"):
+            raise ValueError(f"matching must be exhaustive or sequential, got {self.matching!r}")
+        if self.overlap < 1:
+            raise ValueError(f"overlap must be >= 1, got {self.overlap}")
+        if self.flow not in ("dis", "farneback"):
+            raise ValueError(f"flow must be dis or farneback, got {self.flow!r}")
+        unknown = set(self.mappers) - {"glomap", "incremental"}
+        if unknown:
+            raise ValueError(f"unknown mapper(s) {sorted(unknown)}; known: glomap, incremental")
+        if not 0.0 < self.fov_prior_deg < 180.0:
+            raise ValueError(f"fov_prior_deg must be in (0, 180), got {self.fov_prior_deg}")
