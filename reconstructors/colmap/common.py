@@ -43,23 +43,20 @@ output repeatable; ``details.deterministic`` records which case a run is.
 
 from __future__ import annotations
 
-import contextlib
 from abc import abstractmethod
-import os
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Literal
+from typing import Any, Callable, Iterable, Literal
 
 import cv2  # noqa: F401  - must be loaded before pycolmap: the other order crashes cv2's PNG writer
 import numpy as np
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor, ReconstructorConfig
+from reconstructors.colmap.log import ColmapLog
+from reconstructors.colmap.pairs import loop_candidate_pairs, sequential_pairs
 from reconstructors.priors.settings import is_synthetic
-from reconstructors.retrieval import make_descriptor, top_k_pairs
 from wildbench.core.colmap_model import image_name
 from wildbench.core.config import help_text as _help
-from wildbench.core.logs import collapse_repeats
 from wildbench.core.progress import Progress
 from wildbench.core.sequence import Intrinsics, Sequence
 from wildbench.core.timing import Stopwatch
@@ -67,8 +64,6 @@ from wildbench.core.timing import Stopwatch
 CameraModel = Literal["SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV"]
 #: COLMAP's focal prior when nothing is known: ``default_focal_length_factor`` times max(W, H).
 FOCAL_PRIOR_FACTOR = 1.2
-#: Lines of the captured COLMAP log kept in the run folder.
-LOG_TAIL_LINES = 400
 
 
 def reads_mask_folder(use_masks: bool | str, sequence: Sequence) -> bool:
@@ -147,66 +142,6 @@ def pycolmap_version() -> str:
     import pycolmap
 
     return str(pycolmap.__version__)
-
-
-# -- log capture -------------------------------------------------------------
-
-class ColmapLog:
-    """Collects what COLMAP writes to stderr (glog), stage by stage."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        self.path.write_text("")
-
-    @contextlib.contextmanager
-    def capture(self, stage: str) -> Iterator[None]:
-        """Redirect file descriptor 2 into the log while pycolmap runs."""
-        import sys
-
-        sys.stderr.flush()
-        with open(self.path, "ab") as log:
-            log.write(f"==== {stage}\n".encode())
-            log.flush()
-            saved = os.dup(2)
-            try:
-                os.dup2(log.fileno(), 2)
-                yield
-            finally:
-                os.dup2(saved, 2)
-                os.close(saved)
-
-    def text(self, since_stage: str | None = None) -> str:
-        text = self.path.read_text(errors="replace")
-        if since_stage is not None:
-            marker = f"==== {since_stage}\n"
-            if marker in text:
-                text = text[text.rindex(marker):]
-        return text
-
-    def tail(self, lines: int = LOG_TAIL_LINES) -> str:
-        """The last ``lines`` lines, repeated lines collapsed into one with a count."""
-        return "\n".join(collapse_repeats(self.text()).splitlines()[-lines:])
-
-
-#: Informational COLMAP log messages that say why mapping stopped or failed.
-REASON_MARKERS = ("No good initial", "Discarding", "failed", "Failed", "Cannot", "not enough", "Not enough")
-
-
-def log_reason_lines(text: str, limit: int = 6) -> list[str]:
-    """Why COLMAP gave up, from a glog excerpt: warning/error lines and the informational lines
-    with a :data:`REASON_MARKERS` phrase, message part only, de-duplicated, the last ``limit``."""
-    out: list[str] = []
-    for line in text.splitlines():
-        if not (line[:1] in ("I", "W", "E", "F") and line[1:2].isdigit() and "]" in line):
-            continue
-        message = line.split("]", 1)[1].strip().lstrip("=> ").strip()
-        if not message:
-            continue
-        if line[0] != "I" or any(marker in message for marker in REASON_MARKERS):
-            if message in out:
-                out.remove(message)
-            out.append(message)
-    return out[-limit:]
 
 
 # -- camera ------------------------------------------------------------------
@@ -364,54 +299,6 @@ def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progre
         "reader_options": plain(reader.todict()),
     })
     return database, details
-
-
-def sequential_pairs(n: int, overlap: int, quadratic: bool = False) -> set[tuple[int, int]]:
-    """COLMAP's sequential pairs over ``n`` frames (``i < j``)."""
-    pairs: set[tuple[int, int]] = set()
-    for i in range(n):
-        for d in range(1, overlap + 1):
-            if i + d < n:
-                pairs.add((i, i + d))
-        if quadratic:
-            for k in range(overlap):
-                j = i + 2 ** k
-                if j >= n:
-                    break
-                pairs.add((i, j))
-    return pairs
-
-
-def read_descriptors(database: Path, image_ids: list[int]) -> list[np.ndarray]:
-    """Per-image SIFT descriptors (float32 (N, 128)) from the database, in ``image_ids`` order."""
-    import pycolmap
-
-    out = []
-    with pycolmap.Database.open(database) as db:
-        for image_id in image_ids:
-            if not db.exists_descriptors(image_id):
-                out.append(np.zeros((0, 128), np.float32))
-                continue
-            d = db.read_descriptors(image_id)
-            data = np.asarray(getattr(d, "data", d), dtype=np.float32)  # uint8 RootSIFT, scaled
-            out.append(data.reshape(len(data), -1))
-    return out
-
-
-def loop_candidate_pairs(database: Path, image_ids: list[int], cfg: SfmConfig, seed: int,
-                         exclude_within: int) -> tuple[list[tuple[int, int, float]], dict[str, Any]]:
-    """Retrieval loop candidates (indices into ``image_ids``) and what the retrieval did."""
-    t0 = time.perf_counter()
-    descriptors = read_descriptors(database, image_ids)
-    # COLMAP stores descriptors L1_ROOT-normalised (RootSIFT), so an L2 normalisation suffices
-    descriptor = make_descriptor(cfg.retrieval, cfg.vocabulary_size, input_norm="l2")
-    if sum(len(d) for d in descriptors) < cfg.vocabulary_size:
-        return [], {"descriptor": descriptor.info(), "skipped": "too few local descriptors for a vocabulary"}
-    descriptor.fit(descriptors, seed=seed)
-    global_descriptors = descriptor.describe_all(descriptors)
-    pairs = top_k_pairs(global_descriptors, cfg.loop_candidates, exclude_within=exclude_within)
-    return pairs, {"descriptor": descriptor.info(), "k": cfg.loop_candidates, "exclude_within": exclude_within,
-                   "seconds": time.perf_counter() - t0}
 
 
 def match(database: Path, names: list[str], image_ids: list[int], cfg: SfmConfig, seed: int, progress: Progress,

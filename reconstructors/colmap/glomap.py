@@ -24,8 +24,8 @@ from typing import Any
 import cv2  # noqa: F401  - load before pycolmap (see reconstructors.colmap.common)
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput
-from reconstructors.colmap.common import (ColmapLog, SfmConfig, _seed, log_reason_lines,
-                                          models_summary, plain, Prepared, SfmReconstructor)
+from reconstructors.colmap.common import SfmConfig, _seed, models_summary, plain, Prepared, SfmReconstructor
+from reconstructors.colmap.log import ColmapLog, log_reason_lines
 from wildbench.core.progress import Progress
 from wildbench.core.timing import Stopwatch
 

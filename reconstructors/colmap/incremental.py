@@ -47,8 +47,9 @@ from typing import Any, Literal
 import cv2  # noqa: F401  - load before pycolmap (see reconstructors.colmap.common)
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput
-from reconstructors.colmap.common import (ColmapLog, SfmConfig, _help, log_reason_lines, models_summary, plain,
-                                          Prepared, SfmReconstructor, seeded_incremental_options)
+from reconstructors.colmap.common import (SfmConfig, _help, models_summary, plain, Prepared, SfmReconstructor,
+                                          seeded_incremental_options)
+from reconstructors.colmap.log import ColmapLog, log_reason_lines
 from wildbench.core.progress import Progress
 from wildbench.core.timing import Stopwatch
 

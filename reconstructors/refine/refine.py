@@ -56,7 +56,8 @@ import cv2  # noqa: F401  - load before pycolmap (see reconstructors.colmap.comm
 import numpy as np
 
 from reconstructors.base import ReconstructionFailed
-from reconstructors.colmap.common import ColmapLog, _seed, extract, match, pycolmap_version, verified_pairs
+from reconstructors.colmap.common import _seed, extract, match, pycolmap_version, verified_pairs
+from reconstructors.colmap.log import ColmapLog
 from reconstructors.refine.config import PAIR_SELECTIONS, PAIR_VERIFICATIONS, REFINE_MODES, RefineConfig, RefineMode
 from reconstructors.refine.gauge_ba import anchor_to, bundle_adjust, median_step
 from reconstructors.refine.model import (camera_dict, observations, registered, restore_model, triangulation_options,

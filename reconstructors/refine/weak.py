@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from reconstructors.colmap.common import ColmapLog
+from reconstructors.colmap.log import ColmapLog
 from reconstructors.refine.config import RefineConfig
 from reconstructors.refine.model import registered, triangulation_options
 from reconstructors.refine.result import LostFrame

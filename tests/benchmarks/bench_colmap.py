@@ -20,7 +20,8 @@ import time
 import cv2  # noqa: F401  - before pycolmap
 import pytest
 
-from reconstructors.colmap.common import ColmapLog, common_details, prepare
+from reconstructors.colmap.common import common_details, prepare
+from reconstructors.colmap.log import ColmapLog
 from reconstructors.colmap.glomap import GlomapConfig, GlomapReconstructor
 from reconstructors.colmap.incremental import ColmapConfig, ColmapReconstructor
 from wildbench.core.progress import null_progress

@@ -9,8 +9,9 @@ import cv2  # noqa: F401  - before pycolmap: the other order crashes cv2's PNG w
 import numpy as np
 import pytest
 
-from reconstructors.colmap.common import (ColmapLog, SfmConfig, camera_params, extract, log_reason_lines,
-                                          prepared_from_database, reads_mask_folder, sequential_pairs)
+from reconstructors.colmap.common import SfmConfig, camera_params, extract, prepared_from_database, reads_mask_folder
+from reconstructors.colmap.log import ColmapLog, log_reason_lines
+from reconstructors.colmap.pairs import sequential_pairs
 from reconstructors.colmap.incremental import FAST_PROFILE, ColmapConfig, incremental_options
 from reconstructors.colmap import incremental as incremental_module
 from wildbench.app import registry

@@ -11,7 +11,7 @@ import pytest
 
 from metrics.accuracy import ate
 from reconstructors.base import ReconstructionFailed
-from reconstructors.colmap.common import sequential_pairs
+from reconstructors.colmap.pairs import sequential_pairs
 from reconstructors.oracle import OracleConfig, OracleReconstructor
 from reconstructors.refine import RefineConfig, refine_reconstruction
 from wildbench.core.colmap_model import build_reconstruction, image_name, model_poses
