@@ -7,5 +7,6 @@ Modules (import them directly; this package imports nothing heavy):
 * :mod:`metrics.accuracy` — ATE, RPE, scale drift, focal error, completeness, penalised ATE, pose AUC.
 * :mod:`metrics.unregistered` — a reason kind per frame outside the largest model, counted per kind.
 * :mod:`metrics.io` — readers/writers (TUM, KITTI, EuRoC, COLMAP) and timestamp association.
-* :mod:`metrics.evaluate` — :func:`~metrics.evaluate.evaluate_run` and the flat column names.
+* :mod:`metrics.evaluate` — :func:`~metrics.evaluate.evaluate_run` and the flat column names; the records it
+  fills (:class:`~metrics.records.RunMetrics`) and its settings in :mod:`metrics.records`.
 """
