@@ -17,7 +17,7 @@ from wildbench.core.colmap_model import camera_to_intrinsics, read_reconstructio
 from wildbench.core.errors import InputError
 from wildbench.core.progress import Progress, null_progress
 from wildbench.core.sequence import CAMERA_MODELS, Sequence
-from wildbench.data.ingest.core import natural_key
+from wildbench.data.ingest.config import natural_key
 from wildbench.data.ingest.readers.common import Item, ReaderConfig, image_size, select, write_frames
 
 DEFAULT_FPS = 10.0

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from wildbench.core.errors import InputError
-from wildbench.data.ingest.core import natural_key
+from wildbench.data.ingest.config import natural_key
 from wildbench.data.ingest.readers.common import (Item, ReaderConfig, c2w_matrices_to_w2c, floats, image_size, read_list,
                                              select, write_frames)
 from wildbench.core.progress import Progress, null_progress

@@ -26,7 +26,7 @@ from wildbench.core.errors import InputError
 from wildbench.core.geometry import check_rotations, opengl_c2w_to_w2c
 from wildbench.core.progress import Progress, null_progress
 from wildbench.core.sequence import Intrinsics, Sequence
-from wildbench.data.ingest.core import IMAGE_SUFFIXES, natural_key
+from wildbench.data.ingest.config import IMAGE_SUFFIXES, natural_key
 from wildbench.data.ingest.readers.common import Item, ReaderConfig, image_size, orthonormalize, select, write_frames
 
 DEFAULT_FPS = 10.0

@@ -15,7 +15,7 @@ import numpy as np
 
 from wildbench.core.errors import InputError
 from wildbench.core.geometry import ned_c2w_to_w2c
-from wildbench.data.ingest.core import natural_key
+from wildbench.data.ingest.config import natural_key
 from wildbench.data.ingest.readers.common import (Item, ReaderConfig, floats, image_size, read_numbered_list, select,
                                              write_frames)
 from wildbench.core.progress import Progress, null_progress
