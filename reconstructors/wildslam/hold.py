@@ -18,24 +18,20 @@ prior, which holds depths and scale by itself (:attr:`TurnHold.enabled`).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from reconstructors.wildslam.backend import ba
 from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.graph import PatchGraph
 from reconstructors.wildslam.ground import GroundPlane, fit_ground_plane, ground_inv_depth
+from reconstructors.wildslam.vo_stats import VOStats
 from wildbench.core.geometry import camera_centers
-
-if TYPE_CHECKING:
-    from reconstructors.wildslam.vo_stats import VOStats
 
 
 class TurnHold:
     """The hold's state for one model: the common inverse depth, the ground plane, the last BA's held patches."""
 
-    def __init__(self, cfg: WildSlamConfig, graph: PatchGraph, stats: "VOStats"):
+    def __init__(self, cfg: WildSlamConfig, graph: PatchGraph, stats: VOStats):
         self.cfg, self.graph, self.stats = cfg, graph, stats
         #: Whether the hold applies (``depth_hold=on`` and no depth prior).
         self.enabled = cfg.depth_hold == "on"
