@@ -60,7 +60,11 @@ class CalibConfig:
     view_graph_calibration: bool = field(default=True, metadata={
         "help": "estimate focal priors from fundamental matrices (pycolmap.calibrate_view_graph) before GLOMAP"})
     num_threads: int = field(default=1, metadata={"help": (
-        "threads for SIFT, matching and mapping (default 1: multi-threaded COLMAP/GLOMAP is not deterministic)")})
+        "threads for the mappers (default 1: multi-threaded COLMAP/GLOMAP is not deterministic), and for SIFT and "
+        "matching when more than feature_threads")})
+    feature_threads: int = field(default=2, metadata={"help": (
+        "threads for SIFT extraction and matching (default 2); the database is the same for any count, because "
+        "the frames are imported in the order of their names before extraction")})
 
     def __post_init__(self) -> None:
         if self.n_init < 2:
@@ -71,6 +75,9 @@ class CalibConfig:
             raise ValueError(f"sharpness_window must be >= 0, got {self.sharpness_window}")
         if self.matching not in ("exhaustive", "sequential"):
             raise ValueError(f"matching must be exhaustive or sequential, got {self.matching!r}")
+        if self.num_threads < 1 or self.feature_threads < 1:
+            raise ValueError(f"num_threads and feature_threads must be >= 1, got {self.num_threads}, "
+                             f"{self.feature_threads}")
         if self.overlap < 1:
             raise ValueError(f"overlap must be >= 1, got {self.overlap}")
         if self.flow not in ("dis", "farneback"):

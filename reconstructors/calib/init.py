@@ -61,7 +61,7 @@ import numpy as np
 
 from reconstructors.calib.config import CalibConfig
 from reconstructors.calib.select import select_init_frames
-from wildbench.core.colmap_model import camera_to_intrinsics, image_name
+from wildbench.core.colmap_model import camera_to_intrinsics, image_name, import_in_name_order
 from wildbench.core.errors import ConfigError
 from wildbench.core.logs import collapsed_stderr
 from wildbench.core.progress import Progress, null_progress
@@ -151,12 +151,13 @@ def _build_database(sequence: Sequence, frames: list[int], work: Path, config: C
             target.parent.mkdir(parents=True, exist_ok=True)
             cv2.imwrite(str(target), keep.astype(np.uint8) * 255)
         reader.mask_path = str(mask_dir)
-    extraction = pycolmap.FeatureExtractionOptions(num_threads=config.num_threads,
-                                                   max_image_size=config.max_image_size)
+    threads = max(config.num_threads, config.feature_threads)
+    import_in_name_order(database, image_root, names, reader)  # the same database for any thread count
+    extraction = pycolmap.FeatureExtractionOptions(num_threads=threads, max_image_size=config.max_image_size)
     extraction.sift.max_num_features = config.max_num_features
     pycolmap.extract_features(database, image_root, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
                               reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
-    matching = pycolmap.FeatureMatchingOptions(num_threads=config.num_threads)
+    matching = pycolmap.FeatureMatchingOptions(num_threads=threads)
     verification = pycolmap.TwoViewGeometryOptions(max_H_inlier_ratio=config.max_H_inlier_ratio)
     verification.ransac.random_seed = seed
     if config.matching == "sequential" and names == sorted(names):  # COLMAP pairs frames in the names' order

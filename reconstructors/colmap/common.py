@@ -55,7 +55,7 @@ from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reco
 from reconstructors.colmap.log import ColmapLog
 from reconstructors.colmap.pairs import loop_candidate_pairs, sequential_pairs
 from reconstructors.priors.settings import is_synthetic
-from wildbench.core.colmap_model import image_name
+from wildbench.core.colmap_model import image_name, import_in_name_order
 from wildbench.core.config import help_text as _help
 from wildbench.core.progress import Progress
 from wildbench.core.sequence import Intrinsics, Sequence
@@ -269,6 +269,7 @@ def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progre
     extraction.sift.max_num_features = cfg.max_num_features
     extraction.sift.first_octave = cfg.first_octave
     chunk = max(10, min(100, len(names) // 10 or 1))
+    import_in_name_order(database, image_root, names, reader)  # the same database for any thread count
     progress("extract", 0, len(names))
     for start in range(0, len(names), chunk):
         if start > 0:

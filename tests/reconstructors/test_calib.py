@@ -355,3 +355,21 @@ def test_blur_is_judged_against_the_neighbouring_frames(room, tmp_path):
     assert local[0] == 0 and sum(i < 20 for i in local) >= 8
     with pytest.raises(ValueError, match="sharpness_window"):
         CalibConfig(sharpness_window=-1)
+
+
+@pytest.mark.slow
+def test_the_database_and_the_focal_do_not_depend_on_the_feature_threads(room, tmp_path):
+    """SIFT and matching on two threads write the database one thread writes (the same image ids, keypoints,
+    matches and verified pairs), so the self-calibration's answer is the same."""
+    from tests.helpers.colmap_db import database_by_name
+
+    results, databases = [], []
+    for threads in (1, 2):
+        config = CalibConfig(n_init=12, mappers=("glomap",), feature_threads=threads, cross_check=False)
+        results.append(initialise_intrinsics(room, tmp_path / f"t{threads}", config, seed=0))
+        databases.append(database_by_name(tmp_path / f"t{threads}" / "calib" / "database.db"))
+    assert len(databases[0]) > 12 * 3 and any(key[0] == "matches" for key in databases[0])
+    assert databases[0] == databases[1]
+    assert results[0].intrinsics == results[1].intrinsics and results[0].frames == results[1].frames
+    with pytest.raises(ValueError, match="feature_threads"):
+        CalibConfig(feature_threads=0)

@@ -43,6 +43,17 @@ def image_name(sequence: Sequence, index: int) -> str:
     return str(Path(sequence.frames[index].image).relative_to("images"))
 
 
+def import_in_name_order(database: str | Path, image_root: str | Path, names: list[str], reader_options) -> None:
+    """Add ``names`` to ``database`` (created if absent) with image ids in that order and one shared camera,
+    before any extraction: COLMAP's extractor numbers new images in the order its threads finish them, so a
+    multi-threaded extraction then writes the same database as a single-threaded one."""
+    import pycolmap
+
+    pycolmap.Database.open(str(database)).close()
+    pycolmap.import_images(str(database), str(image_root), camera_mode=pycolmap.CameraMode.SINGLE,
+                           image_names=list(names), options=reader_options)
+
+
 def camera_to_intrinsics(camera) -> Intrinsics:
     return Intrinsics(model=camera.model.name, width=int(camera.width), height=int(camera.height),
                       params=tuple(float(p) for p in camera.params))
