@@ -50,7 +50,7 @@ def test_bench_calibration_settings(benchmark, tmp_path):
         for spec in specs:
             seq = Sequence.load(resolve_sequence(spec.strip()))
             for k, variant in enumerate(variants):
-                start = time.process_time()
+                start, wall = time.process_time(), time.perf_counter()
                 result = initialise_intrinsics(seq, tmp_path / f"{seq.name}-{k}", CalibConfig(**_variant(variant)),
                                                mask_provider=ClassicalMasks(seq))
                 truth = seq.intrinsics.focal if seq.intrinsics is not None else None
@@ -58,13 +58,14 @@ def test_bench_calibration_settings(benchmark, tmp_path):
                              "focal_px": result.intrinsics.focal,
                              "focal_error_pct": 100 * (result.intrinsics.focal / truth - 1) if truth else None,
                              "registered": f"{result.n_registered}/{len(result.frames)}",
-                             "cpu_s": time.process_time() - start,
-                             "stages": {s.name: round(s.cpu_s, 1) for s in result.stages}})
+                             "cpu_s": time.process_time() - start, "wall_s": time.perf_counter() - wall,
+                             "stages": {s.name: (round(s.wall_s, 1), round(s.cpu_s, 1)) for s in result.stages}})
         return rows
 
     rows = benchmark.pedantic(sweep, rounds=1, iterations=1)
     for r in rows:
         error = f" ({r['focal_error_pct']:+.2f} %)" if r["focal_error_pct"] is not None else ""
         print(f"\n{r['sequence']} [{r['variant']}]: {r['path']}, focal {r['focal_px']:.1f} px{error}, registered "
-              f"{r['registered']}, {r['cpu_s']:.1f} CPU s {r['stages']}")
+              f"{r['registered']}, {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} CPU s, stages (wall s, CPU s) "
+              f"{r['stages']}")
     benchmark.extra_info["rows"] = rows
