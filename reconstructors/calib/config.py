@@ -27,6 +27,12 @@ class CalibConfig:
     max_num_features: int = field(default=2048, metadata={
         "help": "SIFT features per image (exhaustive matching cost grows with its square)"})
     max_image_size: int = field(default=1024, metadata={"help": "SIFT works on images at most this large"})
+    first_octave: int = field(default=0, metadata={"help": (
+        "SIFT's first octave: 0 (default) starts at the image's own size, -1 (COLMAP's default) doubles it first "
+        "(about 3x the keypoints, and the exhaustive matching far dearer); see double_below")})
+    double_below: int = field(default=360, metadata={"help": (
+        "frames whose shorter side (as extracted) is below this many pixels are doubled first whatever "
+        "first_octave says (default 360: 288-row frames are doubled, 368 rows and more are not; 0 = never)")})
     matching: Literal["exhaustive", "sequential"] = field(default="exhaustive", metadata={
         "help": "which pairs of selected frames are matched: all of them (exhaustive), or each with the next "
                 "`overlap` ones and, beyond, the 2^k-th ones (sequential, the order of the video; exhaustive when the "
@@ -78,6 +84,9 @@ class CalibConfig:
         if self.num_threads < 1 or self.feature_threads < 1:
             raise ValueError(f"num_threads and feature_threads must be >= 1, got {self.num_threads}, "
                              f"{self.feature_threads}")
+        if self.first_octave < -1 or self.double_below < 0:
+            raise ValueError(f"first_octave must be >= -1 and double_below >= 0, got {self.first_octave}, "
+                             f"{self.double_below}")
         if self.overlap < 1:
             raise ValueError(f"overlap must be >= 1, got {self.overlap}")
         if self.flow not in ("dis", "farneback"):

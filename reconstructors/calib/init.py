@@ -61,6 +61,7 @@ import numpy as np
 
 from reconstructors.calib.config import CalibConfig
 from reconstructors.calib.select import select_init_frames
+from reconstructors.colmap.common import sift_first_octave
 from wildbench.core.colmap_model import camera_to_intrinsics, image_name, import_in_name_order
 from wildbench.core.errors import ConfigError
 from wildbench.core.logs import collapsed_stderr
@@ -155,6 +156,8 @@ def _build_database(sequence: Sequence, frames: list[int], work: Path, config: C
     import_in_name_order(database, image_root, names, reader)  # the same database for any thread count
     extraction = pycolmap.FeatureExtractionOptions(num_threads=threads, max_image_size=config.max_image_size)
     extraction.sift.max_num_features = config.max_num_features
+    extraction.sift.first_octave = sift_first_octave(sequence.width, sequence.height, config.first_octave,
+                                                     config.double_below, config.max_image_size)
     pycolmap.extract_features(database, image_root, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
                               reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
     matching = pycolmap.FeatureMatchingOptions(num_threads=threads)

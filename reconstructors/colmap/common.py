@@ -192,6 +192,15 @@ class Prepared:
     details: dict[str, Any]
 
 
+def sift_first_octave(width: int, height: int, first_octave: int, double_below: int,
+                      max_image_size: int = 0) -> int:
+    """SIFT's first octave for frames of ``width`` x ``height``: ``first_octave``, but -1 (the image doubled)
+    when the shorter side as extracted (after ``max_image_size``, 0 = none) is below ``double_below``."""
+    longest = max(width, height)
+    scale = min(1.0, max_image_size / longest) if max_image_size > 0 else 1.0
+    return -1 if min(width, height) * scale < double_below else first_octave
+
+
 def _threads(cfg: SfmConfig) -> int:
     return cfg.threads
 

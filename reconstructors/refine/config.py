@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from reconstructors.base import ReconstructorConfig
-from reconstructors.colmap.common import SfmConfig
+from reconstructors.colmap.common import SfmConfig, sift_first_octave
 from wildbench.core.config import help_text as _help
 
 RefineMode = Literal["off", "triangulate", "ba"]
@@ -151,9 +151,7 @@ class RefineConfig(ReconstructorConfig):
 
     def octave_for(self, width: int, height: int) -> int:
         """The SIFT first octave for frames of ``width`` x ``height`` (``first_octave``, ``double_below``)."""
-        longest = max(width, height)
-        scale = min(1.0, self.max_image_size / longest) if self.max_image_size > 0 else 1.0
-        return -1 if min(width, height) * scale < self.double_below else self.first_octave
+        return sift_first_octave(width, height, self.first_octave, self.double_below, self.max_image_size)
 
     def sfm_config(self, camera_model: str, size: tuple[int, int] | None = None) -> SfmConfig:
         """The shared extraction/matching options for a camera of ``camera_model`` on frames of ``size``

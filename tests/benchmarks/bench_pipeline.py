@@ -4,7 +4,8 @@ Run with::
 
     .venv/bin/python -m pytest tests/benchmarks/bench_pipeline.py --benchmark-enable -s
 
-Cases: the synthetic ``forward`` preset at 300 frames 512x288 (rendered once, cached in the synthetic cache)
+Cases: the synthetic ``forward`` preset at 300 frames 512x288 (``forward300``; ``forwardN`` for N frames, e.g.
+``forward250,forward1000`` for time and memory against length; rendered once, cached in the synthetic cache)
 and the shared 7-Scenes clip (``../shared/data/real/7scenes_redkitchen_0000_0299``, imported without its
 sensor depth; skipped when the shared folder is missing).  Methods, each as its own ``wildbench run`` process
 (so the peak RSS and CPU seconds are its own, read with ``os.wait4``), in the real-video condition:
@@ -16,6 +17,7 @@ and ``colmap`` (self-calibrated, no masks).  ``WILDBENCH_BENCH_METHODS=wildslam,
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -33,11 +35,24 @@ METHODS: dict[str, list[str]] = {
     "colmap": ["colmap", *BASELINE],
 }
 CASES = ["forward300", "7scenes"]
+#: ``forwardN``: the forward preset at N frames.
+FORWARD = re.compile(r"forward(\d+)")
 
 
 def _selected(variable: str, every: list[str]) -> list[str]:
     chosen = os.environ.get(variable)
     return every if not chosen else [c for c in every if c in chosen.split(",")]
+
+
+def _cases() -> list[str]:
+    chosen = os.environ.get("WILDBENCH_BENCH_CASES")
+    if not chosen:
+        return CASES
+    cases = [c.strip() for c in chosen.split(",") if c.strip()]
+    unknown = [c for c in cases if c != "7scenes" and not FORWARD.fullmatch(c)]
+    if unknown:
+        raise ValueError(f"WILDBENCH_BENCH_CASES: unknown case(s) {unknown}; known: forwardN (N frames), 7scenes")
+    return cases
 
 
 def _run_method(name: str, sequence: Path, out: Path) -> dict:
@@ -66,11 +81,13 @@ def _run_method(name: str, sequence: Path, out: Path) -> dict:
 
 
 def _sequence(case: str, tmp: Path) -> Path:
-    if case == "forward300":
+    forward = FORWARD.fullmatch(case)
+    if forward:
         from wildbench.data.synth.generate import RenderConfig, render_cached
 
         try:
-            return render_cached(RenderConfig(preset="forward", frames=300, width=512, height=288, seed=0))
+            return render_cached(RenderConfig(preset="forward", frames=int(forward.group(1)), width=512, height=288,
+                                              seed=0))
         except (ImportError, RuntimeError) as exc:
             pytest.skip(f"cannot render the synthetic world: {exc}")
     shared = Path(os.environ.get("WILDBENCH_SHARED", REPO.parent / "shared")) / "data" / "real"
@@ -104,7 +121,7 @@ def _table(case: str, rows: list[dict]) -> str:
 
 @pytest.mark.benchmark(group="pipeline")
 @pytest.mark.timeout(7200)
-@pytest.mark.parametrize("case", _selected("WILDBENCH_BENCH_CASES", CASES))
+@pytest.mark.parametrize("case", _cases())
 def test_bench_pipeline_against_baselines(benchmark, tmp_path, case):
     sequence = _sequence(case, tmp_path)
     methods = _selected("WILDBENCH_BENCH_METHODS", list(METHODS))

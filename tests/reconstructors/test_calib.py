@@ -373,3 +373,23 @@ def test_the_database_and_the_focal_do_not_depend_on_the_feature_threads(room, t
     assert results[0].intrinsics == results[1].intrinsics and results[0].frames == results[1].frames
     with pytest.raises(ValueError, match="feature_threads"):
         CalibConfig(feature_threads=0)
+    # SIFT from the frame's own size (first octave 0) finds fewer keypoints than from the doubled frame
+    config = CalibConfig(n_init=12, mappers=("glomap",), cross_check=False, first_octave=0, double_below=0)
+    initialise_intrinsics(room, tmp_path / "own", config, seed=0)
+    own = database_by_name(tmp_path / "own" / "calib" / "database.db")
+    keypoints = lambda db: sum(rows for (table, *_), (rows, _) in  # noqa: E731
+                               ((k, v) for k, v in db.items() if k[0] == "keypoints"))
+    assert 0 < keypoints(own) < 0.7 * keypoints(databases[0])
+
+
+def test_sift_first_octave_follows_the_frame_size_as_extracted():
+    from reconstructors.colmap.common import sift_first_octave
+
+    assert sift_first_octave(512, 288, 0, 360) == -1  # small frames are doubled
+    assert sift_first_octave(640, 480, 0, 360) == 0
+    assert sift_first_octave(1920, 1080, 0, 360, max_image_size=1024) == 0  # 1024x576 as extracted
+    assert sift_first_octave(1920, 1080, 0, 360, max_image_size=512) == -1  # 512x288
+    assert sift_first_octave(640, 480, -1, 0) == -1
+    for bad in ({"first_octave": -2}, {"double_below": -1}):
+        with pytest.raises(ValueError, match="first_octave"):
+            CalibConfig(**bad)
