@@ -83,13 +83,15 @@ def _run_method(name: str, sequence: Path, out: Path) -> dict:
 def _sequence(case: str, tmp: Path) -> Path:
     forward = FORWARD.fullmatch(case)
     if forward:
-        from wildbench.data.synth.generate import RenderConfig, render_cached
-
-        try:
-            return render_cached(RenderConfig(preset="forward", frames=int(forward.group(1)), width=512, height=288,
-                                              seed=0))
-        except (ImportError, RuntimeError) as exc:
-            pytest.skip(f"cannot render the synthetic world: {exc}")
+        # rendered in a child process: a child's peak RSS (ru_maxrss) starts from its parent's at the fork, so
+        # the methods' figures would include a renderer grown in this process
+        render = ("import sys; from wildbench.data.synth.generate import RenderConfig, render_cached; "
+                  f"print(render_cached(RenderConfig(preset='forward', frames={int(forward.group(1))}, width=512, "
+                  "height=288, seed=0)))")
+        proc = subprocess.run([sys.executable, "-c", render], cwd=REPO, capture_output=True, text=True)
+        if proc.returncode != 0:
+            pytest.skip(f"cannot render the synthetic world: {proc.stderr.strip().splitlines()[-1:]}")
+        return Path(proc.stdout.strip().splitlines()[-1])
     shared = Path(os.environ.get("WILDBENCH_SHARED", REPO.parent / "shared")) / "data" / "real"
     clip = shared / "7scenes_redkitchen_0000_0299"
     if not clip.is_dir():
