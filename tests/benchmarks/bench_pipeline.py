@@ -85,7 +85,7 @@ def _sequence(case: str, tmp: Path) -> Path:
     if forward:
         # rendered in a child process: a child's peak RSS (ru_maxrss) starts from its parent's at the fork, so
         # the methods' figures would include a renderer grown in this process
-        render = ("import sys; from wildbench.data.synth.generate import RenderConfig, render_cached; "
+        render = ("from wildbench.data.synth.generate import RenderConfig, render_cached; "
                   f"print(render_cached(RenderConfig(preset='forward', frames={int(forward.group(1))}, width=512, "
                   "height=288, seed=0)))")
         proc = subprocess.run([sys.executable, "-c", render], cwd=REPO, capture_output=True, text=True)

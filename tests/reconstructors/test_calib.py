@@ -376,8 +376,7 @@ def test_the_database_and_the_focal_do_not_depend_on_the_feature_threads(room, t
     config = CalibConfig(n_init=12, mappers=("glomap",), cross_check=False, first_octave=0, double_below=0)
     initialise_intrinsics(room, tmp_path / "own", config, seed=0)
     own = database_by_name(tmp_path / "own" / "calib" / "database.db")
-    keypoints = lambda db: sum(rows for (table, *_), (rows, _) in  # noqa: E731
-                               ((k, v) for k, v in db.items() if k[0] == "keypoints"))
+    keypoints = lambda db: sum(value[0] for key, value in db.items() if key[0] == "keypoints")  # noqa: E731
     assert 0 < keypoints(own) < 0.7 * keypoints(databases[0])
 
 
