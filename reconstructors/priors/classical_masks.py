@@ -91,17 +91,20 @@ def segment_sky(image: np.ndarray, *, work_size: int = 256, min_brightness: floa
     bright = v >= min_brightness
     sky = np.zeros((h, w), bool)
     for seeds in seed_sets:
-        inliers = seeds
+        seed_rows, seed_cols = np.nonzero(seeds)
+        seed_rgb = rgb[seed_rows, seed_cols]
+        inliers = np.ones(len(seed_rows), bool)  # of the seeds; the model is fitted on the seeds alone
         for _ in range(2):
-            coef, *_ = np.linalg.lstsq(basis[np.nonzero(inliers)[0]], rgb[inliers], rcond=None)  # (2, 3)
-            residual = np.linalg.norm(rgb - (basis @ coef)[:, None, :], axis=2)
-            fitting = seeds & (residual <= colour_tolerance)
-            if fitting.sum() < 0.2 * seeds.sum():
+            coef, *_ = np.linalg.lstsq(basis[seed_rows[inliers]], seed_rgb[inliers], rcond=None)  # (2, 3)
+            fitting = np.linalg.norm(seed_rgb - (basis @ coef)[seed_rows], axis=1) <= colour_tolerance
+            if fitting.sum() < 0.2 * len(seed_rows):
                 break
             inliers = fitting
+        residual = np.linalg.norm(rgb - (basis @ coef)[:, None, :], axis=2)
         close = ((residual <= colour_tolerance) & bright).astype(np.uint8)
         _, grown, _, _ = cv2.connectedComponentsWithStats(close, connectivity=4)
-        ids = np.unique(grown[inliers & (close > 0)])
+        rows, cols = seed_rows[inliers], seed_cols[inliers]
+        ids = np.unique(grown[rows, cols][close[rows, cols] > 0])
         region = np.isin(grown, ids[ids > 0])
         if not region.any():
             continue
@@ -177,15 +180,26 @@ def boxes_to_keep(boxes: np.ndarray, height: int, width: int, pad: float = 0.1) 
 class ClassicalMasks(MaskProvider):
     """``mask=classical``: HOG people boxes (``people``) and :func:`segment_sky` (``sky``), no model.
 
-    The people detector runs on every ``detect_every``-th frame (and the last one); a frame in between masks
-    the union of the boxes found on the detection frames before and after it, so a person walking between
-    them stays covered.  Each detection frame's boxes follow the image to the frame in between: shifted by
-    the global translation between the two images (phase correlation of small grey copies, the longer side
-    ``SHIFT_SIDE`` pixels), and dropped when the two views share too little for one (correlation peak below
-    ``MIN_SHIFT_RESPONSE``: a fast turn), so a camera turning between detections does not carry boxes onto
-    what has moved into their place.  Frames may be asked for in any order: the result of a frame depends
-    only on its index.  ``detect_every=1`` detects on every frame.
+    The people detector runs on every ``detect_every``-th frame (and the last one).  What a frame in between
+    masks is ``between``'s choice:
+
+    - ``shift``: the union of the boxes found on the detection frames before and after it, so a person
+      walking between them stays covered.  Each detection frame's boxes follow the image to the frame in
+      between: shifted by the global translation between the two images (phase correlation of small grey
+      copies, the longer side ``SHIFT_SIDE`` pixels), and dropped when the two views share too little for one
+      (correlation peak below ``MIN_SHIFT_RESPONSE``: a fast turn), so a camera turning between detections
+      does not carry boxes onto what has moved into their place.
+    - ``detect``: the detection frames are probes.  A frame between two probes that found nobody masks
+      nobody; one next to a probe that found someone is detected itself, as with ``detect_every=1``.  On a
+      video with few people the detector runs on about one frame in ``detect_every``, on a crowded one on
+      nearly every frame, and a frame's boxes are always its own.
+
+    Frames may be asked for in any order: the result of a frame depends only on its index.  ``detect_every=1``
+    detects on every frame.
     """
+
+    #: what a frame between detection frames masks (see the class doc)
+    BETWEEN = ("shift", "detect")
 
     #: longer side (pixels) of the grey copies the boxes' shift is measured on
     SHIFT_SIDE = 160
@@ -196,7 +210,8 @@ class ClassicalMasks(MaskProvider):
 
     def __init__(self, sequence: Sequence, *, people: bool = True, sky: bool = True,
                  min_person_height: int = MIN_PERSON_HEIGHT, min_person_share: float = MIN_PERSON_SHARE,
-                 min_weight: float = 0.3, box_pad: float = 0.1, detect_every: int = 1, **kw: Any):
+                 min_weight: float = 0.3, box_pad: float = 0.1, detect_every: int = 1, between: str = "shift",
+                 **kw: Any):
         super().__init__(sequence, **kw)
         import cv2
 
@@ -210,18 +225,25 @@ class ClassicalMasks(MaskProvider):
         self.min_person_height = max(int(min_person_height), int(round(self.min_person_share * sequence.height)))
         self.min_weight, self.box_pad = float(min_weight), box_pad
         self.detect_every = int(detect_every)
+        if between not in self.BETWEEN:
+            raise ConfigError(f"mask between must be one of {', '.join(self.BETWEEN)}, got {between!r}")
+        self.between = between
         self._hog = cv2.HOGDescriptor()
         self._hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
         self._boxes: dict[int, np.ndarray] = {}  # detection frame -> boxes
         self._small: dict[int, np.ndarray] = {}  # detection frame -> its small grey copy (SHIFT_SIDE)
 
     def detection_frames(self, index: int) -> tuple[int, ...]:
-        """The frames whose people boxes frame ``index`` masks: itself, or the detection frames around it."""
+        """The frames whose people boxes frame ``index`` masks: itself, the detection frames around it
+        (``between=shift``), or none (``between=detect`` between two detection frames that found nobody)."""
         k, last = self.detect_every, len(self.sequence) - 1
         if k == 1 or index % k == 0 or index == last:
             return (index,)
         before = index - index % k
-        return (before, min(before + k, last))
+        around = (before, min(before + k, last))
+        if self.between == "shift":
+            return around
+        return (index,) if any(len(self.people_boxes(f)) for f in around) else ()
 
     def people_boxes(self, frame: int, image: np.ndarray | None = None) -> np.ndarray:
         """HOG boxes (N, 4) of detection frame ``frame``, computed once per run (a few floats a frame)."""
@@ -263,7 +285,8 @@ class ClassicalMasks(MaskProvider):
         if self.people:
             if index in self.detection_frames(index):
                 self.people_boxes(index, image)  # detected on the image at hand, not read again
-            boxes = np.concatenate([self.moved_boxes(f, index, image) for f in self.detection_frames(index)])
+            boxes = np.concatenate([np.zeros((0, 4))] + [self.moved_boxes(f, index, image)
+                                                         for f in self.detection_frames(index)])
             if len(boxes):
                 keep &= boxes_to_keep(boxes, H, W, self.box_pad)
         if self.sky:
@@ -274,5 +297,7 @@ class ClassicalMasks(MaskProvider):
         return {**super().describe(), "people": self.people, "sky": self.sky,
                 "min_person_height": self.min_person_height, "min_person_share": self.min_person_share,
                 "min_weight": self.min_weight, "box_pad": self.box_pad,
-                "detect_every": self.detect_every,
-                "boxes_between_detections": "shifted by phase correlation" if self.detect_every > 1 else None}
+                "detect_every": self.detect_every, "between": self.between if self.detect_every > 1 else None,
+                "boxes_between_detections": None if self.detect_every == 1 else
+                ("shifted by phase correlation" if self.between == "shift"
+                 else "its own detection when a detection frame around it found someone, else none")}

@@ -73,7 +73,11 @@ class PriorSettings:
     mask_dilate: int = field(default=0, metadata=_h("grow masked areas by this many pixels"))
     mask_detect_every: int = field(default=1, metadata=_h(
         "mask=classical: run the people detector on every n-th frame; a frame between masks the union of the "
-        "boxes of the detection frames around it (default 1 = every frame)"))
+        "boxes of the detection frames around it (default 1 = every frame); see mask_between"))
+    mask_between: Literal["shift", "detect"] = field(default="shift", metadata=_h(
+        "mask=classical with mask_detect_every > 1, a frame between detection frames: shift (the union of their "
+        "boxes, moved by the global image shift) or detect (the detection frames are probes: the frame is "
+        "detected itself when a probe around it found someone, else masks nobody)"))
     mask_min_height: int = field(default=MIN_PERSON_HEIGHT, metadata=_h(
         "mask=classical: the smallest person (pixels tall, at the sequence's size) the people detector looks for; "
         "smaller people cost more (the frame is upsampled so they fill the detector's 128-pixel window)"))
@@ -164,6 +168,7 @@ def resolve_priors(sequence: Sequence, settings: PriorSettings, *, seed: int = 0
         mask_options["classes"] = settings.mask_classes
     if mask == "classical":
         mask_options["detect_every"] = settings.mask_detect_every
+        mask_options["between"] = settings.mask_between
         mask_options["min_person_height"] = settings.mask_min_height
         mask_options["min_person_share"] = settings.mask_min_height_share
     if mask == "file" and settings.mask_folder:

@@ -243,6 +243,35 @@ def test_classical_people_detected_every_nth_frame_follow_the_image_between(tmp_
         make_mask_provider("classical", seq, detect_every=0)
 
 
+def test_classical_people_probes_detect_a_frame_next_to_someone_and_skip_the_empty_stretches(tmp_path, monkeypatch):
+    """between=detect: every 3rd frame is a probe; a frame between two probes that found nobody is not
+    detected and masks nobody, a frame next to a probe that found someone is detected and masks its own boxes."""
+    import reconstructors.priors.classical_masks as masks_module
+
+    seq = _pan_sequence(tmp_path / "pan", [0, 2, 4, 6, 8, 10, 12, 14, 16, 18])  # probes 0, 3, 6, 9 (the last)
+    person = np.array([[100.0, 30.0, 124.0, 110.0]])
+    present = {5, 6, 7}  # the frames the stand-in detector finds the person on
+    detected: list[int] = []
+
+    def fake_detect(image, **_):  # tells the frames apart by the pan: frame i starts 2 i pixels right
+        frame = next(i for i in range(len(seq)) if np.array_equal(image, seq.read_image(i)))
+        detected.append(frame)
+        return (person.copy(), np.ones(1)) if frame in present else (np.zeros((0, 4)), np.zeros(0))
+
+    monkeypatch.setattr(masks_module, "detect_people", fake_detect)
+    masks = make_mask_provider("classical", seq, sky=False, detect_every=3, between="detect")
+    keeps = [masks.keep_mask(i) for i in range(len(seq))]
+    assert sorted(detected) == [0, 3, 4, 5, 6, 7, 8, 9]  # 1 and 2 lie between two empty probes
+    assert [masks.detection_frames(i) for i in range(len(seq))] == \
+        [(0,), (), (), (3,), (4,), (5,), (6,), (7,), (8,), (9,)]
+    x0, y0, x1, y1 = person[0].astype(int)
+    for i, keep in enumerate(keeps):
+        assert keep[y0 + 2:y1 - 2, x0 + 2:x1 - 2].any() != (i in present), i
+    assert masks.describe()["between"] == "detect"
+    with pytest.raises(ConfigError, match="between"):
+        make_mask_provider("classical", seq, detect_every=3, between="nearest")
+
+
 def test_boxes_to_keep_and_patch_sampling():
     keep = boxes_to_keep(np.array([[10, 20, 30, 60]]), 80, 100, pad=0.0)
     assert not keep[20:60, 10:30].any() and keep.sum() == 80 * 100 - 40 * 20
