@@ -68,6 +68,10 @@ class CalibConfig:
     num_threads: int = field(default=1, metadata={"help": (
         "threads for the mappers (default 1: multi-threaded COLMAP/GLOMAP is not deterministic), and for SIFT and "
         "matching when more than feature_threads")})
+    mappers_side_by_side: bool = field(default=True, metadata={"help": (
+        "with cross_check, run each mapper on its own thread as soon as the mapper before it has left the "
+        "database as the next one reads it (GLOMAP: after its view-graph calibration), each on its own copy: "
+        "the same models as one after the other, sooner")})
     feature_threads: int = field(default=2, metadata={"help": (
         "threads for SIFT extraction and matching (default 2); the database is the same for any count, because "
         "the frames are imported in the order of their names before extraction")})

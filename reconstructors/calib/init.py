@@ -25,7 +25,14 @@ stretch at the start of the video is used to estimate it:
    the focal length.
 3. **Incremental mapping** (``pycolmap.incremental_mapping``) on the same
    database when GLOMAP fails or registers too few frames, and by default
-   (``cross_check``) always, as a check of GLOMAP's camera.
+   (``cross_check``) always, as a check of GLOMAP's camera.  With
+   ``cross_check`` and ``mappers_side_by_side`` the mappers run on threads of
+   their own (each single-threaded, the GIL released): the incremental mapper
+   starts on a copy of the database as soon as GLOMAP's view-graph
+   calibration has rewritten it, which is the database it would have read
+   after GLOMAP, so the models are the same (when GLOMAP runs again for a
+   degenerate model, the incremental mapper has the first calibration's
+   database).
 4. **Choice between answers** (``cross_check``): the answers registering at
    least ``good_registered_ratio`` of the most frames any answer registered
    are scored on common ground: each is cut to the frames all of them
@@ -52,10 +59,11 @@ from __future__ import annotations
 
 import math
 import shutil
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Callable, Iterator, Literal
 
 import numpy as np
 
@@ -173,7 +181,10 @@ def _build_database(sequence: Sequence, frames: list[int], work: Path, config: C
     return database, image_root
 
 
-def _run_mapper(mapper: str, database: Path, image_root: Path, out: Path, config: CalibConfig, seed: int) -> dict:
+def _run_mapper(mapper: str, database: Path, image_root: Path, out: Path, config: CalibConfig, seed: int,
+                database_ready: Callable[[], None] = lambda: None) -> dict:
+    """One mapper's models (pycolmap's dict); ``database_ready`` is called once the database holds what the
+    mappers after this one read (GLOMAP rewrites it by its view-graph calibration first)."""
     import pycolmap
 
     shutil.rmtree(out, ignore_errors=True)
@@ -183,20 +194,25 @@ def _run_mapper(mapper: str, database: Path, image_root: Path, out: Path, config
             calib = pycolmap.ViewGraphCalibrationOptions(random_seed=seed)
             if not pycolmap.calibrate_view_graph(database, calib):
                 raise RuntimeError("view-graph calibration failed")
+        database_ready()
         options = pycolmap.GlobalPipelineOptions(num_threads=config.num_threads, random_seed=seed)
         options.mapper.num_threads = config.num_threads
         options.mapper.random_seed = seed
         return pycolmap.global_mapping(database, image_root, out, options)
+    database_ready()  # the incremental mapper does not write to the database
     options = pycolmap.IncrementalPipelineOptions(num_threads=config.num_threads, random_seed=seed)
     options.min_model_size = config.min_registered
     return pycolmap.incremental_mapping(database, image_root, out, options)
 
 
 def _attempt_mapper(mapper: str, sequence: Sequence, frames: list[int], database: Path, image_root: Path,
-                    work: Path, config: CalibConfig, seed: int, need: int,
-                    watch: Stopwatch) -> tuple[dict[str, Any], Intrinsics | None, Any]:
+                    work: Path, config: CalibConfig, seed: int, need: int, watch: Stopwatch,
+                    database_ready: Callable[[], None] = lambda: None
+                    ) -> tuple[dict[str, Any], Intrinsics | None, Any]:
     """Run one mapper, again with the next seeds while its model is degenerate (``degenerate_retries``);
-    returns (the attempt's record, its camera, its largest model); ``ok`` says if accepted."""
+    returns (the attempt's record, its camera, its largest model); ``ok`` says if accepted.
+    ``database_ready`` (see :func:`_run_mapper`) is called once, at the latest when the attempt ends."""
+    database_ready = _once(database_ready)
     refused: list[dict[str, Any]] = []
     pristine = work / f"{database.name}.before-{mapper}"
     keep = config.degenerate_retries > 0 and database.is_file()
@@ -205,8 +221,11 @@ def _attempt_mapper(mapper: str, sequence: Sequence, frames: list[int], database
     for retry in range(config.degenerate_retries + 1):
         if retry and keep:
             shutil.copyfile(pristine, database)
-        attempt, camera, best = _run_attempt(mapper, sequence, frames, database, image_root, work, config,
-                                             seed + retry, need, watch)
+        try:
+            attempt, camera, best = _run_attempt(mapper, sequence, frames, database, image_root, work, config,
+                                                 seed + retry, need, watch, database_ready)
+        finally:
+            database_ready()  # also when the mapper failed before it got there
         if not attempt.get("degenerate") or retry == config.degenerate_retries:
             break
         refused.append({k: attempt[k] for k in ("seed", "reason", "focal", "n_points", "n_registered")})
@@ -216,15 +235,60 @@ def _attempt_mapper(mapper: str, sequence: Sequence, frames: list[int], database
     return attempt, camera, best
 
 
+def _once(action: Callable[[], None]) -> Callable[[], None]:
+    """``action`` run on the first call only."""
+    done: list[bool] = []
+
+    def call() -> None:
+        if not done:
+            done.append(True)
+            action()
+    return call
+
+
+def _run_mappers_side_by_side(sequence: Sequence, frames: list[int], database: Path, image_root: Path,
+                              work: Path, config: CalibConfig, seed: int,
+                              need: int) -> list[tuple[dict[str, Any], Intrinsics | None, Any]]:
+    """Every mapper of ``config.mappers`` on a thread of its own, as :func:`_attempt_mapper` would run them one
+    after the other: the first on ``database``, each later one on a copy of the database made when the
+    mapper before it calls its ``database_ready`` (the copy holds what it would have read).  The caller times
+    the whole as one stage (each attempt's record keeps its own wall time)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    mappers = list(config.mappers)
+    databases = [database] + [work / f"{database.stem}.{m}{database.suffix}" for m in mappers[1:]]
+    ready = [threading.Event() for _ in mappers]
+
+    def run(k: int) -> tuple[dict[str, Any], Intrinsics | None, Any]:
+        if k:
+            ready[k - 1].wait()
+
+        def hand_on() -> None:
+            if k + 1 < len(mappers) and databases[k].is_file():
+                shutil.copyfile(databases[k], databases[k + 1])
+            ready[k].set()
+        try:
+            return _attempt_mapper(mappers[k], sequence, frames, databases[k], image_root, work, config, seed,
+                                   need, Stopwatch(), hand_on)
+        finally:
+            ready[k].set()  # never leave the next mapper waiting
+
+    with ThreadPoolExecutor(max_workers=len(mappers)) as pool:
+        answers = [f.result() for f in [pool.submit(run, k) for k in range(len(mappers))]]
+    for later in databases[1:]:
+        later.unlink(missing_ok=True)
+    return answers
+
+
 def _run_attempt(mapper: str, sequence: Sequence, frames: list[int], database: Path, image_root: Path,
-                 work: Path, config: CalibConfig, seed: int, need: int,
-                 watch: Stopwatch) -> tuple[dict[str, Any], Intrinsics | None, Any]:
+                 work: Path, config: CalibConfig, seed: int, need: int, watch: Stopwatch,
+                 database_ready: Callable[[], None] = lambda: None) -> tuple[dict[str, Any], Intrinsics | None, Any]:
     """One run of one mapper with one seed and its verdict (``ok``; ``degenerate`` for too few points)."""
     m0 = time.perf_counter()
     attempt: dict[str, Any] = {"mapper": mapper, "ok": False, "seed": seed}
     try:
         with watch.stage(f"calib.{mapper}"):
-            models = _run_mapper(mapper, database, image_root, work / mapper, config, seed)
+            models = _run_mapper(mapper, database, image_root, work / mapper, config, seed, database_ready)
     except Exception as exc:  # pycolmap raises plain RuntimeErrors
         models = {}
         attempt["reason"] = f"{mapper} raised: {exc}"
@@ -361,9 +425,15 @@ def _initialise_intrinsics(sequence: Sequence, work: Path, config: CalibConfig, 
             need = max(config.min_registered, math.ceil(config.min_registered_ratio * len(frames)))
             good = math.ceil(config.good_registered_ratio * len(frames))
             accepted: list[tuple[dict[str, Any], Intrinsics, Any]] = []
+            side_by_side = config.cross_check and config.mappers_side_by_side and len(config.mappers) > 1
+            answers: Iterator[tuple[dict[str, Any], Intrinsics | None, Any]] = iter([])
+            if side_by_side:
+                with watch.stage("calib.mapping"):  # both mappers at once: one stage, the process's CPU
+                    answers = iter(_run_mappers_side_by_side(sequence, frames, database, image_root, work, config,
+                                                             seed, need))
             for mapper in config.mappers:
-                attempt, camera, model = _attempt_mapper(mapper, sequence, frames, database, image_root, work,
-                                                         config, seed, need, watch)
+                attempt, camera, model = next(answers) if side_by_side else _attempt_mapper(
+                    mapper, sequence, frames, database, image_root, work, config, seed, need, watch)
                 attempts.append(attempt)
                 if not attempt["ok"]:
                     reasons.append(attempt["reason"])

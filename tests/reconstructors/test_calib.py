@@ -317,7 +317,7 @@ def test_a_degenerate_model_is_refused_and_the_mapper_runs_again_with_the_next_s
     by_seed = {0: fake_model(400.0, 6), 1: fake_model(150.0, 30 * len(frames))}
     seeds: list[int] = []
 
-    def fake_mapper(mapper, database, image_root, out, cfg, seed):
+    def fake_mapper(mapper, database, image_root, out, cfg, seed, database_ready=lambda: None):
         seeds.append(seed)
         return {0: by_seed.get(seed, by_seed[0])}
 
@@ -378,6 +378,27 @@ def test_the_database_and_the_focal_do_not_depend_on_the_feature_threads(room, t
     own = database_by_name(tmp_path / "own" / "calib" / "database.db")
     keypoints = lambda db: sum(value[0] for key, value in db.items() if key[0] == "keypoints")  # noqa: E731
     assert 0 < keypoints(own) < 0.7 * keypoints(databases[0])
+
+
+def test_the_mappers_side_by_side_give_the_models_they_give_one_after_the_other(room, tmp_path):
+    """GLOMAP and the incremental mapper on threads of their own, the incremental one on a copy of the
+    database as GLOMAP's view-graph calibration left it: the same attempts, camera and start poses."""
+    results = []
+    for side_by_side in (False, True):
+        config = CalibConfig(n_init=14, mappers_side_by_side=side_by_side)
+        results.append(initialise_intrinsics(room, tmp_path / f"s{side_by_side}", config, seed=0))
+    one_after, side = results
+    keys = ("mapper", "ok", "seed", "n_registered", "focal", "registered", "n_points", "reprojection_error_px")
+    assert [{k: a.get(k) for k in keys} for a in one_after.attempts] == \
+        [{k: a.get(k) for k in keys} for a in side.attempts]
+    assert [a["mapper"] for a in side.attempts] == ["glomap", "incremental"]
+    assert all("reprojection_error_px" in a["cross_check"] for a in side.attempts)
+    assert side.intrinsics == one_after.intrinsics and side.path == one_after.path
+    assert np.array_equal(side.start.R, one_after.start.R) and np.array_equal(side.start.t, one_after.start.t)
+    names = {s.name for s in side.stages}
+    assert "calib.mapping" in names and not names & {"calib.glomap", "calib.incremental"}
+    assert {"calib.glomap", "calib.incremental"} <= {s.name for s in one_after.stages}
+    assert sorted(p.name for p in (tmp_path / "sTrue" / "calib").glob("*.db")) == ["database.db"]
 
 
 def test_sift_first_octave_follows_the_frame_size_as_extracted():
