@@ -73,6 +73,9 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     klt_window: int = field(default=15, metadata=_h(
         "LK window side in pixels (default 15)"))
     klt_levels: int = field(default=3, metadata=_h("LK pyramid levels above the base (default 3)"))
+    klt_check_levels: int = field(default=-1, metadata=_h(
+        "pyramid levels of the backward LK call of the forward-backward check, which starts where the track "
+        "began (default -1: klt_levels)"))
     klt_fb_max: float = field(default=1.0, metadata=_h("reject tracks with forward-backward error above this (px, default 1.0)"))
     klt_fb_sigma: float = field(default=0.5, metadata=_h("weight exp(-(fb/sigma)^2) of the forward-backward error (px, default 0.5)"))
     klt_ncc_min: float = field(default=0.5, metadata=_h(

@@ -33,6 +33,7 @@ from reconstructors.wildslam.graph import Edges, PatchGraph
 class KLTOptions:
     window: int = 15
     levels: int = 3
+    check_levels: int | None = None  # pyramid levels of the backward check (None: ``levels``)
     iterations: int = 30
     fb_max: float = 1.0
     fb_sigma: float = 0.5
@@ -50,11 +51,12 @@ class KLTEstimator:
         self.o = options or KLTOptions()
         self.calls = 0  # OpenCV LK calls made (two per frame pair)
 
-    def _lk(self, a: np.ndarray, b: np.ndarray, pts: np.ndarray, init: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _lk(self, a: np.ndarray, b: np.ndarray, pts: np.ndarray, init: np.ndarray, levels: int
+            ) -> tuple[np.ndarray, np.ndarray]:
         o = self.o
         nxt, status, _ = cv2.calcOpticalFlowPyrLK(
             a, b, pts.astype(np.float32).reshape(-1, 1, 2), init.astype(np.float32).reshape(-1, 1, 2).copy(),
-            winSize=(o.window, o.window), maxLevel=o.levels, flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+            winSize=(o.window, o.window), maxLevel=levels, flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
             criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, o.iterations, 0.01))
         self.calls += 1
         return nxt.reshape(-1, 2).astype(np.float64), status.reshape(-1).astype(bool)
@@ -62,8 +64,8 @@ class KLTEstimator:
     def _track(self, a: np.ndarray, b: np.ndarray, pts: np.ndarray, seed: np.ndarray, inside
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Forward LK from ``seed``, backward check; returns positions, fb errors, accepted."""
-        fwd, ok_f = self._lk(a, b, pts, seed)
-        back, ok_b = self._lk(b, a, fwd, pts)
+        fwd, ok_f = self._lk(a, b, pts, seed, self.o.levels)
+        back, ok_b = self._lk(b, a, fwd, pts, self.o.levels if self.o.check_levels is None else self.o.check_levels)
         fb = np.linalg.norm(back - pts, axis=1)
         return fwd, fb, ok_f & ok_b & (fb < self.o.fb_max) & inside(fwd, self.o.border)
 
@@ -141,7 +143,9 @@ class KLTEstimator:
 
 
 def _factory(config: Any) -> KLTEstimator:
-    return KLTEstimator(KLTOptions(window=config.klt_window, levels=config.klt_levels, fb_max=config.klt_fb_max,
+    return KLTEstimator(KLTOptions(window=config.klt_window, levels=config.klt_levels,
+                                   check_levels=None if config.klt_check_levels < 0 else config.klt_check_levels,
+                                   fb_max=config.klt_fb_max,
                                    fb_sigma=config.klt_fb_sigma, ncc_min=config.klt_ncc_min,
                                    retry_below=config.klt_retry_below, refine_from_host=config.klt_refine_from_host))
 
