@@ -38,7 +38,7 @@ from typing import Literal
 import numpy as np
 import scipy.linalg
 
-from reconstructors.wildslam.lie import hat, left_update, relative
+from reconstructors.wildslam.lie import left_update, relative
 
 
 @dataclass(kw_only=True)
@@ -149,16 +149,16 @@ class _Linearisation:
         JR[:, 1] = b1[:, None] * R_jh[:, 1] + b2[:, None] * R_jh[:, 2]
         # target pose: dP = -[P]x w + d v ; host pose: dP = R_jh [X]x w - d R_jh v ; depth: dP = t_jh
         # (row r times [P]x equals the cross product r x P)
-        Jj = np.zeros((n, 2, 6))
+        J = np.zeros((n, 2, 12))  # [host | target] per residual row: the pair blocks of normal_equations
+        Jh, Jj = J[:, :, :6], J[:, :, 6:]
         Jj[:, 0, :3] = -np.cross(np.stack([a0, np.zeros(n), a2], axis=1), P)
         Jj[:, 1, :3] = -np.cross(np.stack([np.zeros(n), b1, b2], axis=1), P)
         Jj[:, 0, 3], Jj[:, 0, 5] = a0 * dp, a2 * dp
         Jj[:, 1, 4], Jj[:, 1, 5] = b1 * dp, b2 * dp
-        Jh = np.empty((n, 2, 6))
         Jh[:, 0, :3] = np.cross(JR[:, 0], X)
         Jh[:, 1, :3] = np.cross(JR[:, 1], X)
         Jh[:, :, 3:] = -JR * dp[:, None, None]
-        self.Jj, self.Jh = Jj, Jh
+        self.J, self.Jj, self.Jh = J, Jj, Jh
         self.Jd = np.stack([a0 * t_jh[:, 0] + a2 * t_jh[:, 2], b1 * t_jh[:, 1] + b2 * t_jh[:, 2]], axis=1)
 
 
@@ -199,7 +199,7 @@ def normal_equations(pb: BAProblem, lin: _Linearisation, d: np.ndarray, opts: BA
         key = (h * n_frames + j)[order]
         starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
         ends = np.r_[starts[1:], len(order)]
-        A = np.concatenate([lin.Jh, lin.Jj], axis=2)
+        A = lin.J
         presorted = bool(np.all(order[1:] > order[:-1]))  # solve() sorts the edges once
         if not presorted:
             A = A[order]
