@@ -219,13 +219,11 @@ def normal_equations(pb: BAProblem, lin: _Linearisation, d: np.ndarray, opts: BA
             if ph >= 0 and pj >= 0:
                 H4[ph, pj] += B[:6, 6:]
                 H4[pj, ph] += B[6:, :6]
-        gh = -(lin.Jh[:, 0] * Wr[:, :1] + lin.Jh[:, 1] * Wr[:, 1:])
-        gj = -(lin.Jj[:, 0] * Wr[:, :1] + lin.Jj[:, 1] * Wr[:, 1:])
+        g_pair = -(lin.J[:, 0] * Wr[:, :1] + lin.J[:, 1] * Wr[:, 1:])  # (E, 12): host | target
         wJd = w[:, None] * lin.Jd
-        ch = lin.Jh[:, 0] * wJd[:, :1] + lin.Jh[:, 1] * wJd[:, 1:]
-        cj = lin.Jj[:, 0] * wJd[:, :1] + lin.Jj[:, 1] * wJd[:, 1:]
+        c_pair = lin.J[:, 0] * wJd[:, :1] + lin.J[:, 1] * wJd[:, 1:]
         cols = np.arange(6)
-        for v, g, c in ((vh, gh, ch), (vj, gj, cj)):
+        for v, g, c in ((vh, g_pair[:, :6], c_pair[:, :6]), (vj, g_pair[:, 6:], c_pair[:, 6:])):
             sel = v >= 0
             idx = (v[sel, None] * 6 + cols[None]).ravel()
             gp += np.bincount(idx, g[sel].ravel(), minlength=6 * m).reshape(m, 6)
