@@ -63,7 +63,7 @@ import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, Literal
+from typing import Any, Callable, Literal
 
 import numpy as np
 
@@ -211,8 +211,7 @@ def _attempt_mapper(mapper: str, sequence: Sequence, frames: list[int], database
                     ) -> tuple[dict[str, Any], Intrinsics | None, Any]:
     """Run one mapper, again with the next seeds while its model is degenerate (``degenerate_retries``);
     returns (the attempt's record, its camera, its largest model); ``ok`` says if accepted.
-    ``database_ready`` (see :func:`_run_mapper`) is called once, at the latest when the attempt ends."""
-    database_ready = _once(database_ready)
+    ``database_ready``: see :func:`_run_mapper`."""
     refused: list[dict[str, Any]] = []
     pristine = work / f"{database.name}.before-{mapper}"
     keep = config.degenerate_retries > 0 and database.is_file()
@@ -221,11 +220,8 @@ def _attempt_mapper(mapper: str, sequence: Sequence, frames: list[int], database
     for retry in range(config.degenerate_retries + 1):
         if retry and keep:
             shutil.copyfile(pristine, database)
-        try:
-            attempt, camera, best = _run_attempt(mapper, sequence, frames, database, image_root, work, config,
-                                                 seed + retry, need, watch, database_ready)
-        finally:
-            database_ready()  # also when the mapper failed before it got there
+        attempt, camera, best = _run_attempt(mapper, sequence, frames, database, image_root, work, config,
+                                             seed + retry, need, watch, database_ready)
         if not attempt.get("degenerate") or retry == config.degenerate_retries:
             break
         refused.append({k: attempt[k] for k in ("seed", "reason", "focal", "n_points", "n_registered")})
@@ -263,15 +259,18 @@ def _run_mappers_side_by_side(sequence: Sequence, frames: list[int], database: P
         if k:
             ready[k - 1].wait()
 
-        def hand_on() -> None:
-            if k + 1 < len(mappers) and databases[k].is_file():
-                shutil.copyfile(databases[k], databases[k + 1])
-            ready[k].set()
+        def copy_for_the_next() -> None:
+            try:
+                if k + 1 < len(mappers) and databases[k].is_file():
+                    shutil.copyfile(databases[k], databases[k + 1])
+            finally:
+                ready[k].set()  # never leave the next mapper waiting
+        hand_on = _once(copy_for_the_next)  # a retry does not hand on again
         try:
             return _attempt_mapper(mappers[k], sequence, frames, databases[k], image_root, work, config, seed,
                                    need, Stopwatch(), hand_on)
         finally:
-            ready[k].set()  # never leave the next mapper waiting
+            hand_on()  # also when the mapper failed before its database was ready
 
     with ThreadPoolExecutor(max_workers=len(mappers)) as pool:
         answers = [f.result() for f in [pool.submit(run, k) for k in range(len(mappers))]]
@@ -426,13 +425,13 @@ def _initialise_intrinsics(sequence: Sequence, work: Path, config: CalibConfig, 
             good = math.ceil(config.good_registered_ratio * len(frames))
             accepted: list[tuple[dict[str, Any], Intrinsics, Any]] = []
             side_by_side = config.cross_check and config.mappers_side_by_side and len(config.mappers) > 1
-            answers: Iterator[tuple[dict[str, Any], Intrinsics | None, Any]] = iter([])
+            answers: list[tuple[dict[str, Any], Intrinsics | None, Any]] = []
             if side_by_side:
                 with watch.stage("calib.mapping"):  # both mappers at once: one stage, the process's CPU
-                    answers = iter(_run_mappers_side_by_side(sequence, frames, database, image_root, work, config,
-                                                             seed, need))
-            for mapper in config.mappers:
-                attempt, camera, model = next(answers) if side_by_side else _attempt_mapper(
+                    answers = _run_mappers_side_by_side(sequence, frames, database, image_root, work, config, seed,
+                                                        need)
+            for k, mapper in enumerate(config.mappers):
+                attempt, camera, model = answers[k] if side_by_side else _attempt_mapper(
                     mapper, sequence, frames, database, image_root, work, config, seed, need, watch)
                 attempts.append(attempt)
                 if not attempt["ok"]:

@@ -33,7 +33,7 @@ from reconstructors.wildslam.graph import Edges, PatchGraph
 class KLTOptions:
     window: int = 15
     levels: int = 3
-    check_levels: int | None = None  # pyramid levels of the backward check (None: ``levels``)
+    check_levels: int = -1  # pyramid levels of the backward check (-1: ``levels``)
     iterations: int = 30
     fb_max: float = 1.0
     fb_sigma: float = 0.5
@@ -65,7 +65,7 @@ class KLTEstimator:
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Forward LK from ``seed``, backward check; returns positions, fb errors, accepted."""
         fwd, ok_f = self._lk(a, b, pts, seed, self.o.levels)
-        back, ok_b = self._lk(b, a, fwd, pts, self.o.levels if self.o.check_levels is None else self.o.check_levels)
+        back, ok_b = self._lk(b, a, fwd, pts, self.o.check_levels if self.o.check_levels >= 0 else self.o.levels)
         fb = np.linalg.norm(back - pts, axis=1)
         return fwd, fb, ok_f & ok_b & (fb < self.o.fb_max) & inside(fwd, self.o.border)
 
@@ -144,8 +144,7 @@ class KLTEstimator:
 
 def _factory(config: Any) -> KLTEstimator:
     return KLTEstimator(KLTOptions(window=config.klt_window, levels=config.klt_levels,
-                                   check_levels=None if config.klt_check_levels < 0 else config.klt_check_levels,
-                                   fb_max=config.klt_fb_max,
+                                   check_levels=config.klt_check_levels, fb_max=config.klt_fb_max,
                                    fb_sigma=config.klt_fb_sigma, ncc_min=config.klt_ncc_min,
                                    retry_below=config.klt_retry_below, refine_from_host=config.klt_refine_from_host))
 
