@@ -66,15 +66,18 @@ class CalibConfig:
     view_graph_calibration: bool = field(default=True, metadata={
         "help": "estimate focal priors from fundamental matrices (pycolmap.calibrate_view_graph) before GLOMAP"})
     num_threads: int = field(default=1, metadata={"help": (
-        "threads for the mappers (default 1: multi-threaded COLMAP/GLOMAP is not deterministic), and for SIFT and "
-        "matching when more than feature_threads")})
+        "threads for the mappers (default 1: multi-threaded COLMAP/GLOMAP is not deterministic), and for SIFT "
+        "when more than feature_threads")})
     mappers_side_by_side: bool = field(default=True, metadata={"help": (
         "with cross_check, run each mapper on its own thread as soon as the mapper before it has left the "
         "database as the next one reads it (GLOMAP: after its view-graph calibration), each on its own copy: "
         "the same models as one after the other, sooner")})
     feature_threads: int = field(default=2, metadata={"help": (
-        "threads for SIFT extraction and matching (default 2); the database is the same for any count, because "
-        "the frames are imported in the order of their names before extraction")})
+        "threads for SIFT extraction (default 2); the keypoints are the same for any count, because the frames "
+        "are imported in the order of their names before extraction")})
+    match_threads: int = field(default=1, metadata={"help": (
+        "threads for matching (default 1: COLMAP's matcher on more threads does not always write the same "
+        "matches; its geometric verification runs beside it either way)")})
 
     def __post_init__(self) -> None:
         if self.n_init < 2:
@@ -85,9 +88,9 @@ class CalibConfig:
             raise ValueError(f"sharpness_window must be >= 0, got {self.sharpness_window}")
         if self.matching not in ("exhaustive", "sequential"):
             raise ValueError(f"matching must be exhaustive or sequential, got {self.matching!r}")
-        if self.num_threads < 1 or self.feature_threads < 1:
-            raise ValueError(f"num_threads and feature_threads must be >= 1, got {self.num_threads}, "
-                             f"{self.feature_threads}")
+        if min(self.num_threads, self.feature_threads, self.match_threads) < 1:
+            raise ValueError(f"num_threads, feature_threads and match_threads must be >= 1, got "
+                             f"{self.num_threads}, {self.feature_threads}, {self.match_threads}")
         if self.first_octave < -1 or self.double_below < 0:
             raise ValueError(f"first_octave must be >= -1 and double_below >= 0, got {self.first_octave}, "
                              f"{self.double_below}")

@@ -168,7 +168,7 @@ def _build_database(sequence: Sequence, frames: list[int], work: Path, config: C
                                                      config.double_below, config.max_image_size)
     pycolmap.extract_features(database, image_root, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
                               reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
-    matching = pycolmap.FeatureMatchingOptions(num_threads=threads)
+    matching = pycolmap.FeatureMatchingOptions(num_threads=config.match_threads)
     verification = pycolmap.TwoViewGeometryOptions(max_H_inlier_ratio=config.max_H_inlier_ratio)
     verification.ransac.random_seed = seed
     if config.matching == "sequential" and names == sorted(names):  # COLMAP pairs frames in the names' order

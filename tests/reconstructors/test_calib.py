@@ -358,8 +358,8 @@ def test_blur_is_judged_against_the_neighbouring_frames(room, tmp_path):
 
 @pytest.mark.slow
 def test_the_database_and_the_focal_do_not_depend_on_the_feature_threads(room, tmp_path):
-    """SIFT and matching on two threads write the database one thread writes (the same image ids, keypoints,
-    matches and verified pairs), so the self-calibration's answer is the same."""
+    """SIFT on two threads writes the database one thread writes (the same image ids, keypoints, and so,
+    matched on one thread, the same matches and verified pairs), so the self-calibration's answer is the same."""
     from tests.helpers.colmap_db import database_by_name
 
     results, databases = [], []
@@ -372,6 +372,8 @@ def test_the_database_and_the_focal_do_not_depend_on_the_feature_threads(room, t
     assert results[0].intrinsics == results[1].intrinsics and results[0].frames == results[1].frames
     with pytest.raises(ValueError, match="feature_threads"):
         CalibConfig(feature_threads=0)
+    with pytest.raises(ValueError, match="match_threads"):
+        CalibConfig(match_threads=0)
     # SIFT from the frame's own size (first octave 0) finds fewer keypoints than from the doubled frame
     config = CalibConfig(n_init=12, mappers=("glomap",), cross_check=False, first_octave=0, double_below=0)
     initialise_intrinsics(room, tmp_path / "own", config, seed=0)
