@@ -81,6 +81,9 @@ class SfmConfig(ReconstructorConfig):
         "longest image side for SIFT extraction, 0 = the sequence's size (the paper ran the baselines at 2K)"))
     threads: int = field(default=-1, metadata=_help(
         "threads for every stage, -1 = all cores; 1 makes the run deterministic (multi-threaded COLMAP is not)"))
+    match_threads: int = field(default=0, metadata=_help(
+        "threads for matching, 0 = as threads; 1 makes the matches repeatable (COLMAP's matcher on more threads "
+        "does not always write the same ones; its geometric verification runs beside it either way)"))
     camera_model: CameraModel = field(default="SIMPLE_RADIAL", metadata=_help(
         "COLMAP camera model of the one camera shared by all frames"))
     known_intrinsics: bool = field(default=True, metadata=_help(
@@ -111,6 +114,8 @@ class SfmConfig(ReconstructorConfig):
             raise ValueError(f"max_image_size={self.max_image_size} must be >= 0")
         if self.threads == 0 or self.threads < -1:
             raise ValueError(f"threads={self.threads} must be -1 (all cores) or positive")
+        if self.match_threads < -1:
+            raise ValueError(f"match_threads={self.match_threads} must be -1 (all cores), 0 (as threads) or positive")
         if self.overlap < 1:
             raise ValueError(f"overlap={self.overlap} must be positive")
         if self.loop_candidates < 0:
@@ -203,6 +208,16 @@ def sift_first_octave(width: int, height: int, first_octave: int, double_below: 
 
 def _threads(cfg: SfmConfig) -> int:
     return cfg.threads
+
+
+def matching_options(cfg: SfmConfig) -> Any:
+    """pycolmap's matching options for ``cfg``: CPU, on ``match_threads`` threads (0: ``threads``)."""
+    import pycolmap
+
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = cfg.match_threads or _threads(cfg)
+    matching.use_gpu = False
+    return matching
 
 
 def _seed(seed: int) -> int:
@@ -338,9 +353,7 @@ def match(database: Path, names: list[str], image_ids: list[int], cfg: SfmConfig
     loop_pairs = sorted({(i, j) for i, j, _ in loop} - sequential)
     extra = sorted({(min(i, j), max(i, j)) for i, j in extra_pairs if i != j} - sequential - set(loop_pairs))
     pairs = sorted(sequential) + loop_pairs + extra
-    matching = pycolmap.FeatureMatchingOptions()
-    matching.num_threads = _threads(cfg)
-    matching.use_gpu = False
+    matching = matching_options(cfg)
     verification = pycolmap.TwoViewGeometryOptions()
     verification.max_H_inlier_ratio = cfg.max_H_inlier_ratio
     verification.min_num_inliers = cfg.min_num_inliers

@@ -64,6 +64,9 @@ class RefineConfig(ReconstructorConfig):
         "longest image side for SIFT extraction, 0 = the sequence's size"))
     threads: int = field(default=-1, metadata=_help(
         "threads for every stage, -1 = all cores; 1 makes the refinement repeatable for a given seed"))
+    match_threads: int = field(default=1, metadata=_help(
+        "threads for matching (default 1: COLMAP's matcher on more threads does not always write the same "
+        "matches), -1 = all cores"))
     use_masks: bool = field(default=True, metadata=_help("ignore features outside the sequence's masks/ if present"))
     verify: PairVerification = field(default="auto", metadata=_help(
         "how matched pairs are verified: poses: each match must agree with the SLAM poses to within "
@@ -126,6 +129,8 @@ class RefineConfig(ReconstructorConfig):
             raise ValueError(f"min_observations={self.min_observations} must be >= 0")
         if self.threads == 0 or self.threads < -1:
             raise ValueError(f"threads={self.threads} must be -1 (all cores) or positive")
+        if self.match_threads == 0 or self.match_threads < -1:
+            raise ValueError(f"match_threads={self.match_threads} must be -1 (all cores) or positive")
         if self.max_num_features < 1 or self.ba_max_iterations < 1 or self.ba_rounds < 1 or self.match_chunk < 1:
             raise ValueError("max_num_features, ba_max_iterations, ba_rounds and match_chunk must be positive")
         if self.max_image_size < 0 or self.min_num_inliers < 1:
@@ -156,7 +161,7 @@ class RefineConfig(ReconstructorConfig):
     def sfm_config(self, camera_model: str, size: tuple[int, int] | None = None) -> SfmConfig:
         """The shared extraction/matching options for a camera of ``camera_model`` on frames of ``size``
         (width, height; ``first_octave`` as given when None), no retrieval."""
-        return SfmConfig(max_image_size=self.max_image_size, threads=self.threads,
+        return SfmConfig(max_image_size=self.max_image_size, threads=self.threads, match_threads=self.match_threads,
                          camera_model=camera_model,  # type: ignore[arg-type]
                          known_intrinsics=False, use_masks=self.use_masks, max_num_features=self.max_num_features,
                          first_octave=self.first_octave if size is None else self.octave_for(*size),

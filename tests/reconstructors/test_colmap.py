@@ -9,7 +9,8 @@ import cv2  # noqa: F401  - before pycolmap: the other order crashes cv2's PNG w
 import numpy as np
 import pytest
 
-from reconstructors.colmap.common import SfmConfig, camera_params, extract, prepared_from_database, reads_mask_folder
+from reconstructors.colmap.common import (SfmConfig, camera_params, extract, matching_options, prepared_from_database,
+                                          reads_mask_folder)
 from reconstructors.colmap.log import ColmapLog, log_reason_lines
 from reconstructors.colmap.pairs import sequential_pairs
 from reconstructors.colmap.incremental import FAST_PROFILE, ColmapConfig, incremental_options
@@ -161,6 +162,20 @@ def test_threads_and_seed_reach_the_mapper_and_intrinsics_can_be_fixed():
     assert not opts.ba_refine_focal_length and not opts.mapper.abs_pose_refine_focal_length
     free, _ = incremental_options(ColmapConfig(), -1, fixed_intrinsics=False)
     assert free.ba_refine_focal_length and free.random_seed >= 0  # negative seeds mean 'random' to COLMAP
+
+
+def test_matching_threads_follow_threads_unless_given():
+    """The baselines match on ``threads``; the refinement on one thread (repeatable matches)."""
+    from reconstructors.refine.config import RefineConfig
+
+    assert matching_options(SfmConfig(threads=2)).num_threads == 2
+    assert matching_options(SfmConfig(threads=2, match_threads=1)).num_threads == 1
+    assert matching_options(RefineConfig().sfm_config("SIMPLE_RADIAL")).num_threads == 1
+    assert matching_options(RefineConfig(match_threads=-1).sfm_config("SIMPLE_RADIAL")).num_threads == -1
+    with pytest.raises(ValueError, match="match_threads"):
+        SfmConfig(match_threads=-2)
+    with pytest.raises(ValueError, match="match_threads"):
+        RefineConfig(match_threads=0)
 
 
 def test_camera_params_conversion():
