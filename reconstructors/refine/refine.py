@@ -40,9 +40,10 @@ observations is re-posed, kept as unverified, or lost with its reason
 ``mode="off"`` validates the input and returns a copy of it unchanged.
 
 Seeds and determinism: the run's seed goes into COLMAP's global PRNG, the
-RANSAC of the two-view verification and the triangulator; with
-``threads=1`` every stage runs single-threaded and repeats exactly, with more
-threads COLMAP's matching is not deterministic between identical runs.
+RANSAC of the two-view verification and the triangulator.  Matching runs on
+``match_threads`` threads (default 1: COLMAP's matcher on more threads does
+not always write the same matches); with ``threads=1`` every other stage runs
+single-threaded too and the whole refinement repeats exactly.
 """
 
 from __future__ import annotations
