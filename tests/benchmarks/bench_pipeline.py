@@ -12,10 +12,13 @@ sensor depth; skipped when the shared folder is missing).  Methods, each as its 
 ``wildslam-trajectory`` (``refine=off``, loops on), ``wildslam`` (default, with post-refinement), ``glomap``
 and ``colmap`` (self-calibrated, no masks).  ``WILDBENCH_BENCH_METHODS=wildslam,glomap`` picks a subset and
 ``WILDBENCH_BENCH_CASES=forward300`` the cases; the machine should be otherwise idle for the wall figures.
+Under each method the CPU seconds of its run's stages (``result.json``) are printed, grouped by the part
+before the first ``/`` (e.g. every ``calib/...`` stage as ``calib``), largest first.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import subprocess
@@ -77,7 +80,19 @@ def _run_method(name: str, sequence: Path, out: Path) -> dict:
             "fps_cpu": round(frames / cpu, 2) if frames else 0.0,
             "registered": metrics["n_registered"], "models": metrics["n_models"], "breaks": metrics["n_breaks"],
             "ate_pct_path": (round(float(metrics["ate_rmse_pct_path"]), 3)
-                             if metrics.get("ate_rmse_pct_path") is not None else None)}
+                             if metrics.get("ate_rmse_pct_path") is not None else None),
+            "stage_cpu_s": _stage_cpu(out)}
+
+
+def _stage_cpu(out: Path) -> dict[str, float]:
+    """CPU seconds of the run's stages, grouped by the name's part before the first ``/``, largest first."""
+    result = out / "result.json"
+    stages = json.loads(result.read_text()).get("stages", []) if result.is_file() else []
+    groups: dict[str, float] = {}
+    for stage in stages:
+        key = str(stage["name"]).split("/")[0]
+        groups[key] = groups.get(key, 0.0) + float(stage.get("cpu_s") or 0.0)
+    return {k: round(v, 1) for k, v in sorted(groups.items(), key=lambda kv: -kv[1])}
 
 
 def _sequence(case: str, tmp: Path) -> Path:
@@ -113,6 +128,9 @@ def _table(case: str, rows: list[dict]) -> str:
         lines.append(f"  {r['method']} | {r['wall_s']} | {r['cpu_s']} | {r['peak_rss_mb']} | {r['fps_wall']} | "
                      f"{r['fps_cpu']} | {r['registered']}/{r['frames']} | {r['models']} | {r['breaks']} | "
                      f"{r['ate_pct_path']}")
+        if r.get("stage_cpu_s"):
+            parts = [f"{k} {v}" for k, v in r["stage_cpu_s"].items() if v >= 0.1]
+            lines.append("      stages (CPU s): " + ", ".join(parts))
     for mine in ("wildslam-trajectory", "wildslam"):
         for base in ("glomap", "colmap"):
             if mine in by and base in by and by[mine]["cpu_s"] > 0:
