@@ -206,3 +206,44 @@ def test_bench_mask_detect_every_speedup(benchmark, base_room, tmp_path):
     benchmark.extra_info.update({"wall_every1_s": w1, "wall_every3_s": w3, "speedup": w1 / w3})
     print(f"\nwildslam 200 frames 512x288, threads=2: mask_detect_every=1 {w1:.1f} s (read {r1:.1f} CPU s, {n1} "
           f"frames), 3: {w3:.1f} s (read {r3:.1f} CPU s, {n3} frames), speedup {w1 / w3:.2f}x")
+
+
+@pytest.mark.benchmark(group="wildslam")
+@pytest.mark.timeout(3600)
+def test_bench_vo_cost_of_frames_culled_later(benchmark, request):
+    """The VO's stage CPU per frame (forward 300 frames 512x288, the sequence's intrinsics, classical masks, no
+    loop closure), summed over the frames that stay keyframes and over those dropped or culled later: the
+    ceiling of what a VO that only tracked the frames it culls could save."""
+    from reconstructors.priors.classical_masks import ClassicalMasks
+    from reconstructors.wildslam.blas import single_threaded_blas
+    from reconstructors.wildslam.config import WildSlamConfig
+    from reconstructors.wildslam.frontend import make_estimator
+    from reconstructors.wildslam.vo import PatchVO
+    from wildbench.core.sequence import Sequence
+
+    seq = Sequence.load(request.getfixturevalue("synth_sequence")("forward", frames=300, size=SIZE))
+    cfg = WildSlamConfig()
+    masks = ClassicalMasks(seq)
+
+    def run() -> tuple[PatchVO, list[dict[str, float]]]:
+        vo = PatchVO(cfg, seq.intrinsics.K(), seq.width, seq.height, len(seq), make_estimator(cfg.estimator, cfg))
+        per_frame = []
+        for f in range(len(seq)):
+            image, keep = seq.read_image(f, gray=True), masks.keep_mask(f)
+            before = {s.name: s.cpu_s for s in vo.timer.stages}
+            vo.step(f, image, keep)
+            per_frame.append({s.name: s.cpu_s - before.get(s.name, 0.0) for s in vo.timer.stages})
+        vo.finish()
+        return vo, per_frame
+
+    with single_threaded_blas():  # as the reconstructor runs the VO
+        vo, per_frame = benchmark.pedantic(run, rounds=1, iterations=1)
+    info: dict[str, dict[str, float]] = {}
+    for kept in (True, False):
+        frames = [f for f in range(len(seq)) if bool(vo.graph.is_keyframe[f]) == kept]
+        stages = {name for f in frames for name in per_frame[f]}
+        sums = {name: round(sum(per_frame[f].get(name, 0.0) for f in frames), 1) for name in sorted(stages)}
+        info["kept" if kept else "culled"] = {"frames": len(frames), **sums}
+    benchmark.extra_info.update(info)
+    print("\nVO stage CPU s by what became of the frame:", json.dumps(info))
+    assert info["kept"]["frames"] + info["culled"]["frames"] == len(seq)
