@@ -42,41 +42,80 @@ def _analysis_image(sequence: Sequence, index: int, size: int) -> np.ndarray:
     return gray
 
 
+class _SharpnessScan:
+    """The scanned frames' sharpness, read in order and only as far as asked, and each frame's threshold:
+    ``sharpness_ratio`` times the median over its ``sharpness_window`` neighbours (the window clipped to the
+    scan by repeating its first and last frame), or over the whole scan when the window is 0 or covers it."""
+
+    def __init__(self, sequence: Sequence, config: CalibConfig, n_scan: int) -> None:
+        self.sequence, self.config, self.n_scan = sequence, config, n_scan
+        self.local = 0 < config.sharpness_window < n_scan
+        self.half = config.sharpness_window // 2
+        self.images: dict[int, np.ndarray] = {}
+        self.sharp: list[float] = []
+
+    def _read_to(self, last: int) -> None:
+        while len(self.sharp) <= min(last, self.n_scan - 1):
+            i = len(self.sharp)
+            self.images[i] = _analysis_image(self.sequence, i, self.config.analysis_size)
+            self.sharp.append(sharpness(self.images[i]))
+
+    def threshold(self, i: int) -> float:
+        if not self.local:
+            self._read_to(self.n_scan - 1)
+            return self.config.sharpness_ratio * float(np.median(self.sharp))
+        self._read_to(i + self.half)
+        window = np.clip(np.arange(i - self.half, i + self.half + 1), 0, self.n_scan - 1)
+        return self.config.sharpness_ratio * float(np.median(np.asarray(self.sharp)[window]))
+
+    def image(self, i: int) -> np.ndarray:
+        self._read_to(i)
+        return self.images[i]
+
+    def forget_before(self, i: int) -> None:
+        """Drop the analysis images of the frames before ``i`` (their sharpness stays)."""
+        for k in [k for k in self.images if k < i]:
+            del self.images[k]
+
+
 def select_init_frames(sequence: Sequence, config: CalibConfig,
                        progress: Progress = null_progress) -> tuple[list[int], dict[str, Any]]:
     """Frames for the initialisation: sharp, and with enough flow to the previous one (see module doc).
 
-    Returns the selected frame indices (the first sharp frame, then each frame
-    whose median flow from the last selected one reaches ``min_flow``) and
-    statistics of the scan.
+    Returns the selected frame indices (the first sharp frame, then each frame whose median flow from the
+    last selected one reaches ``min_flow``) and statistics of the scan.  Frames are read in order and only
+    as far as the selection needs (with a local sharpness window, ``sharpness_window // 2`` frames past the
+    last one examined).
     """
     n_scan = min(len(sequence), config.max_scan)
-    images = [_analysis_image(sequence, i, config.analysis_size) for i in range(n_scan)]
-    sharp = np.array([sharpness(g) for g in images])
-    if 0 < config.sharpness_window < n_scan:
-        from scipy.ndimage import median_filter
-
-        local = median_filter(sharp, size=config.sharpness_window, mode="nearest")
-    else:
-        local = np.full_like(sharp, np.median(sharp))
-    threshold = config.sharpness_ratio * local
-    is_sharp = sharp >= threshold
-    min_flow_px = config.min_flow * max(images[0].shape)
+    scan = _SharpnessScan(sequence, config, n_scan)
     selected: list[int] = []
     flows: list[float] = []
-    for i in np.flatnonzero(is_sharp):
-        if not selected:
-            selected.append(int(i))
+    thresholds: list[float] = []
+    n_blurry = 0
+    min_flow_px = 0.0
+    for i in range(n_scan):
+        threshold = scan.threshold(i)
+        thresholds.append(threshold)
+        if scan.sharp[i] < threshold:
+            n_blurry += 1
             continue
-        flow = _median_flow(images[selected[-1]], images[i], config.flow)
+        longer_side = max(scan.image(i).shape)
+        if not selected:
+            min_flow_px = config.min_flow * longer_side
+            selected.append(i)
+            continue
+        flow = _median_flow(scan.image(selected[-1]), scan.image(i), config.flow)
         if flow >= min_flow_px:
-            selected.append(int(i))
-            flows.append(flow / max(images[0].shape))
+            scan.forget_before(i)
+            selected.append(i)
+            flows.append(flow / longer_side)
             progress("calib.select", len(selected), config.n_init)
             if len(selected) >= config.n_init:
                 break
-    stats = {"n_scanned": n_scan, "n_blurry": int(np.sum(~is_sharp)),
-             "sharpness_threshold": float(np.median(threshold)), "sharpness_window": config.sharpness_window,
-             "min_flow_px": min_flow_px, "analysis_size": config.analysis_size, "flow": config.flow,
+    stats = {"n_scanned": len(scan.sharp), "n_examined": len(thresholds), "n_blurry": n_blurry,
+             "sharpness_threshold": float(np.median(thresholds)) if thresholds else 0.0,
+             "sharpness_window": config.sharpness_window, "min_flow_px": min_flow_px,
+             "analysis_size": config.analysis_size, "flow": config.flow,
              "median_selected_flow": float(np.median(flows)) if flows else 0.0, "n_selected": len(selected)}
     return selected, stats

@@ -114,6 +114,28 @@ def test_frame_selection_needs_parallax_and_sharpness(room, tmp_path):
     assert sharpness(gray) > 2 * sharpness(seq.read_image(5, gray=True))
 
 
+def test_frame_selection_reads_only_as_far_as_it_needs(room, monkeypatch):
+    """Selection stops reading once it has ``n_init`` frames: past the last frame it examined it reads only
+    the sharpness window's half; the frames are those a longer selection starts with."""
+    longer, _ = select_init_frames(room, CalibConfig(n_init=50, sharpness_window=9))
+    read: list[int] = []
+    original = Sequence.read_image
+
+    def counting(self, index, *args, **kwargs):
+        read.append(index)
+        return original(self, index, *args, **kwargs)
+
+    monkeypatch.setattr(Sequence, "read_image", counting)
+    config = CalibConfig(n_init=4, sharpness_window=9)
+    frames, stats = select_init_frames(room, config)
+    assert len(longer) > 4 and frames == longer[:4]
+    assert read == list(range(stats["n_scanned"]))  # in order, each frame once
+    assert stats["n_examined"] == frames[-1] + 1
+    assert stats["n_scanned"] == stats["n_examined"] + config.sharpness_window // 2 < len(room)
+    read.clear()
+    select_init_frames(room, CalibConfig(n_init=4, sharpness_window=0))  # a median over the whole scan
+    assert read == list(range(len(room)))
+
 def test_static_camera_falls_back_to_the_fov_prior(room, tmp_path):
     """No parallax at all (one frame repeated): no mapper runs, the documented prior is used."""
     import json as _json
