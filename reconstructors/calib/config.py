@@ -11,6 +11,9 @@ class CalibConfig:
     """Settings of the intrinsics initialisation (defaults follow the paper's code where it has one)."""
 
     n_init: int = field(default=50, metadata={"help": "frames used for the initialisation (paper code: 50)"})
+    max_frames: int = field(default=35, metadata={"help": (
+        "frames matched and mapped at most: when the selection found more, this many evenly spread over them "
+        "(the same stretch of video; the exhaustive matching's pairs grow with the square of the frames)")})
     max_scan: int = field(default=600, metadata={"help": "frames scanned from the start to find them"})
     analysis_size: int = field(default=256, metadata={"help": "longer image side for flow and sharpness"})
     flow: Literal["dis", "farneback"] = field(default="dis", metadata={"help": "optical flow for parallax"})
@@ -80,6 +83,8 @@ class CalibConfig:
         "matches; its geometric verification runs beside it either way)")})
 
     def __post_init__(self) -> None:
+        if self.max_frames < 2:
+            raise ValueError(f"max_frames must be >= 2, got {self.max_frames}")
         if self.n_init < 2:
             raise ValueError(f"n_init must be >= 2, got {self.n_init}")
         if self.degenerate_retries < 0 or self.min_points_per_frame < 0:

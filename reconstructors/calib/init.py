@@ -12,7 +12,9 @@ stretch at the start of the video is used to estimate it:
    candidate is selected when the median optical-flow magnitude (OpenCV DIS,
    or Farnebäck) from the previously selected frame is at least
    ``min_flow`` (a fraction of the analysis image's longer side); the paper
-   uses RAFT for this.  Selection stops at ``n_init`` frames (paper code: 50).
+   uses RAFT for this.  Selection stops at ``n_init`` frames (paper code: 50);
+   when it found more than ``max_frames``, that many evenly spread over them
+   are used.
 2. **GLOMAP** (``pycolmap.global_mapping``) on the selected frames, SIFT with
    exhaustive matching, one shared ``SIMPLE_PINHOLE`` camera (the paper's
    pinhole without distortion; ``SIMPLE_RADIAL`` on request) with the

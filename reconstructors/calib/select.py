@@ -113,7 +113,11 @@ def select_init_frames(sequence: Sequence, config: CalibConfig,
             progress("calib.select", len(selected), config.n_init)
             if len(selected) >= config.n_init:
                 break
-    stats = {"n_scanned": len(scan.sharp), "n_examined": len(thresholds), "n_blurry": n_blurry,
+    n_found = len(selected)
+    if n_found > config.max_frames:  # the same stretch of video, fewer frames: evenly over the selection
+        keep = np.round(np.linspace(0, n_found - 1, config.max_frames)).astype(int)
+        selected = [selected[k] for k in keep]
+    stats = {"n_scanned": len(scan.sharp), "n_examined": len(thresholds), "n_blurry": n_blurry, "n_found": n_found,
              "sharpness_threshold": float(np.median(thresholds)) if thresholds else 0.0,
              "sharpness_window": config.sharpness_window, "min_flow_px": min_flow_px,
              "analysis_size": config.analysis_size, "flow": config.flow,

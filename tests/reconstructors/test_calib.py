@@ -117,7 +117,7 @@ def test_frame_selection_needs_parallax_and_sharpness(room, tmp_path):
 def test_frame_selection_reads_only_as_far_as_it_needs(room, monkeypatch):
     """Selection stops reading once it has ``n_init`` frames: past the last frame it examined it reads only
     the sharpness window's half; the frames are those a longer selection starts with."""
-    longer, _ = select_init_frames(room, CalibConfig(n_init=50, sharpness_window=9))
+    longer, _ = select_init_frames(room, CalibConfig(n_init=50, max_frames=50, sharpness_window=9))
     read: list[int] = []
     original = Sequence.read_image
 
@@ -135,6 +135,17 @@ def test_frame_selection_reads_only_as_far_as_it_needs(room, monkeypatch):
     read.clear()
     select_init_frames(room, CalibConfig(n_init=4, sharpness_window=0))  # a median over the whole scan
     assert read == list(range(len(room)))
+
+
+def test_max_frames_keeps_the_selections_stretch_with_fewer_frames(room):
+    every, stats = select_init_frames(room, CalibConfig(n_init=50, max_frames=50))
+    thinned, thinned_stats = select_init_frames(room, CalibConfig(n_init=50, max_frames=5))
+    assert len(every) > 5 and len(thinned) == 5 and set(thinned) <= set(every)
+    assert thinned[0] == every[0] and thinned[-1] == every[-1]  # the same stretch of the video
+    assert thinned_stats["n_found"] == stats["n_found"] == len(every)
+    assert select_init_frames(room, CalibConfig(n_init=50, max_frames=len(every)))[0] == every
+    with pytest.raises(ValueError, match="max_frames"):
+        CalibConfig(max_frames=1)
 
 def test_static_camera_falls_back_to_the_fov_prior(room, tmp_path):
     """No parallax at all (one frame repeated): no mapper runs, the documented prior is used."""
