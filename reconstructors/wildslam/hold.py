@@ -166,19 +166,26 @@ class TurnHold:
             self.stats.ground_gauges += 1
         return True
 
-    def observe_scale(self, patches: np.ndarray, inv_depth: np.ndarray) -> None:
+    def observe_scale(self, patches: np.ndarray, inv_depth: np.ndarray, R: np.ndarray, t: np.ndarray) -> None:
         """After a BA whose scale a baseline fixed: the scene's depth now, for the next turn, from the patches
         not held; and the ground plane refitted to those that show parallax.  Not while most of them show no
-        parallax (a pan: depths fitted to tracking noise say nothing).  ``inv_depth`` are the BA's depths;
-        the plane is placed with the graph's poses from before the BA's update (docs/results.md, "The ground
-        plane carries the scale through a turn in place")."""
+        parallax (a pan: depths fitted to tracking noise say nothing), nor when the BA's cameras (``R``,
+        ``t``) are too close together for that depth to show ``depth_hold_px`` of parallax (the widest
+        baseline over the depth, in pixels): such a depth is not observed.  ``inv_depth`` are the BA's
+        depths; the plane is placed with the graph's poses from before the BA's update (docs/results.md,
+        "The ground plane carries the scale through a turn in place")."""
         if not self.enabled:
             return
         free = ~self.held
         if (free & ~self.low_parallax).sum() < 0.5 * free.sum():
             return
         seen = free if free.sum() >= self.cfg.min_tracked else np.ones(len(patches), dtype=bool)
-        self.common_inv = float(np.median(inv_depth[seen]))
+        common_inv = float(np.median(inv_depth[seen]))
+        C = camera_centers(R, t)
+        baseline = float(np.max(np.linalg.norm(C[:, None, :] - C[None, :, :], axis=2)))
+        if self.graph.K[0, 0] * baseline * common_inv < self.cfg.depth_hold_px:
+            return
+        self.common_inv = common_inv
         self._fit_ground(patches, inv_depth, free & ~self.low_parallax)
 
     def _fit_ground(self, patches: np.ndarray, inv_depth: np.ndarray, use: np.ndarray) -> None:

@@ -81,7 +81,7 @@ class WindowBA:
             res = ba.solve(pb, ba.BAOptions(iterations=iterations, robust=cfg.robust_loss,
                                             robust_scale=cfg.robust_scale), prior)
             if poses and not by_depth:  # the scale is observed: what the next turn in place will hold
-                self.hold.observe_scale(patches, res.inv_depth)
+                self.hold.observe_scale(patches, res.inv_depth, res.R, res.t)
             g.R[frames[pb.free]], g.t[frames[pb.free]] = res.R[pb.free], res.t[pb.free]
             g.inv_depth[patches] = res.inv_depth
             if reject:
