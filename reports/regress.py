@@ -102,8 +102,47 @@ def baseline_from_runs(runs: pd.DataFrame, metrics: tuple[GateMetric, ...] = DEF
             "metrics": [m.column for m in metrics], "entries": entries}
 
 
-def write_baseline(path: Path, runs: pd.DataFrame) -> None:
-    atomic_write_json(Path(path), baseline_from_runs(runs))
+def write_baseline(path: Path, runs: pd.DataFrame, *, merge: bool = False) -> None:
+    """Write the baseline of ``runs``; with ``merge``, each value the worse of it and the existing file's
+    (:func:`merge_worse`)."""
+    document = baseline_from_runs(runs)
+    if merge and Path(path).exists():
+        document = merge_worse(read_baseline(path), document)
+    atomic_write_json(Path(path), document)
+
+
+def merge_worse(old: dict, new: dict, metrics: tuple[GateMetric, ...] = DEFAULT_GATE) -> dict:
+    """A baseline whose every value is the worse of ``old``'s and ``new``'s for the same sequence, method and
+    seed (a status that is not ``ok`` is worse than ``ok``): one baseline for machines whose floating point
+    differs, which each then meet.  Entries or seeds in only one of them are taken as they are."""
+    entries = {key: dict(entry) for key, entry in old["entries"].items()}
+    for key, entry in new["entries"].items():
+        if key not in entries:
+            entries[key] = dict(entry)
+            continue
+        merged = entries[key]
+        at = {seed: k for k, seed in enumerate(merged["seeds"])}
+        for k, seed in enumerate(entry["seeds"]):
+            if seed not in at:
+                at[seed] = len(merged["seeds"])
+                merged["seeds"] = [*merged["seeds"], seed]
+                merged["status"] = [*merged["status"], entry["status"][k]]
+                for m in metrics:
+                    if m.column in merged:
+                        merged[m.column] = [*merged[m.column], (entry.get(m.column) or [None] * (k + 1))[k]]
+                continue
+            j = at[seed]
+            if entry["status"][k] != "ok":
+                merged["status"] = [*merged["status"][:j], entry["status"][k], *merged["status"][j + 1:]]
+            for m in metrics:
+                ours, theirs = merged.get(m.column), entry.get(m.column)
+                if ours is None or theirs is None or theirs[k] is None:
+                    continue
+                a, b = ours[j], theirs[k]
+                worse = b if a is None else (min(a, b) if m.better == "higher" else max(a, b))
+                merged[m.column] = [*ours[:j], worse, *ours[j + 1:]]
+    return {"format": FORMAT, "created": new["created"], "merged_from": [old.get("created"), new["created"]],
+            "metrics": new["metrics"], "entries": entries}
 
 
 def read_baseline(path: Path) -> dict:

@@ -11,7 +11,7 @@ import pytest
 
 from reports.columns import ROBUSTNESS
 from reports.latex import document, robustness_table
-from reports.regress import baseline_from_runs, compare_to_baseline, gate_metrics, verdict_for
+from reports.regress import baseline_from_runs, compare_to_baseline, gate_metrics, merge_worse, verdict_for
 from reports.tables import build_tables, dense_ranks, markdown_table
 from tests.conftest import run_cli
 
@@ -233,6 +233,35 @@ def test_regress_ignores_floating_point_noise_in_an_exact_ate():
     real["ate_rmse"] = 0.05
     assert {f.verdict for f in compare_to_baseline(real, baseline_from_runs(base)) if f.metric == "ate_rmse"} \
         == {"worse"}
+
+
+def test_a_merged_baseline_holds_the_worse_of_two_machines_values(tmp_path):
+    """``regress --update --merge``: the same runs recorded on two machines whose floating point differs give
+    one baseline that both meet; a real regression still fails it."""
+    first, second = _runs(seeds=(0, 1)), _runs(seeds=(0, 1))
+    second.loc[(second.sequence == "s1") & (second.method == "A"), "ate_rmse"] *= 1.3
+    first.loc[(first.sequence == "s2") & (first.method == "C"), "n_registered"] -= 1
+    base_dir, other_dir = tmp_path / "first", tmp_path / "second"
+    base_dir.mkdir(), other_dir.mkdir()
+    first.to_csv(base_dir / "results.csv", index=False)
+    second.to_csv(other_dir / "results.csv", index=False)
+    baseline = tmp_path / "b.json"
+    assert run_cli("regress", str(base_dir), "--baseline", str(baseline), "--update").returncode == 0
+    assert run_cli("regress", str(other_dir), "--baseline", str(baseline)).returncode == 1  # differs
+    proc = run_cli("regress", str(other_dir), "--baseline", str(baseline), "--update", "--merge")
+    assert proc.returncode == 0 and "merged into" in proc.stdout, proc.stdout + proc.stderr
+    for folder in (base_dir, other_dir):
+        proc = run_cli("regress", str(folder), "--baseline", str(baseline))
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+    merged = merge_worse(baseline_from_runs(first), baseline_from_runs(second))
+    entry = merged["entries"]["s1|A"]
+    assert entry["ate_rmse"] == baseline_from_runs(second)["entries"]["s1|A"]["ate_rmse"]
+    assert merged["entries"]["s2|C"]["n_registered"] == baseline_from_runs(first)["entries"]["s2|C"]["n_registered"]
+    worse = second.copy()
+    worse.loc[(worse.sequence == "s1") & (worse.method == "A"), "n_breaks"] += 1
+    assert [(f.sequence, f.method) for f in compare_to_baseline(worse, merged)
+            if f.metric == "n_breaks" and f.verdict == "worse"] == [("s1", "A")]
+    assert run_cli("regress", str(base_dir), "--baseline", str(baseline), "--merge").returncode == 2
 
 
 def test_bootstrap_verdicts():

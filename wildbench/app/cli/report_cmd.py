@@ -43,19 +43,25 @@ def report_command(compare_dir: Path, formats: str, out: Path | None, no_plots: 
 @click.option("--tolerance", "tolerances", multiple=True, metavar="METRIC=VALUE",
               help="tolerance override, e.g. n_breaks=1 or ate_rmse=0.2 (relative); repeatable")
 @click.option("--update", is_flag=True, help="write (or rewrite) the baseline from DIR instead of checking")
+@click.option("--merge", is_flag=True, help=(
+    "with --update: keep each value the worse of the existing baseline's and DIR's (one baseline for machines "
+    "whose floating point differs)"))
 @click.option("--all", "show_all", is_flag=True, help="also list unchanged metrics")
 def regress_command(compare_dir: Path, baseline: Path, tolerances: tuple[str, ...], update: bool,
-                    show_all: bool) -> None:
+                    merge: bool, show_all: bool) -> None:
     """Fail (exit 1) when a method got worse than the stored baseline beyond tolerance."""
     from wildbench.core.config import parse_set_options
     from reports.load import load_compare
     from reports.regress import compare_to_baseline, format_findings, gate_metrics, read_baseline, write_baseline
     from wildbench.core.errors import ConfigError
 
+    if merge and not update:
+        raise ConfigError("--merge goes with --update")
     results = load_compare(compare_dir)
     if update:
-        write_baseline(baseline, results.runs)
-        click.echo(f"wrote baseline {baseline} ({results.runs.groupby(['sequence', 'method']).ngroups} entries)")
+        how = "merged into" if merge and baseline.exists() else "wrote"
+        write_baseline(baseline, results.runs, merge=merge)
+        click.echo(f"{how} baseline {baseline} ({results.runs.groupby(['sequence', 'method']).ngroups} entries)")
         return
     try:
         overrides = {k: float(v) for k, v in parse_set_options(list(tolerances)).items()}
