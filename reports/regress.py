@@ -114,35 +114,40 @@ def write_baseline(path: Path, runs: pd.DataFrame, *, merge: bool = False) -> No
 def merge_worse(old: dict, new: dict, metrics: tuple[GateMetric, ...] = DEFAULT_GATE) -> dict:
     """A baseline whose every value is the worse of ``old``'s and ``new``'s for the same sequence, method and
     seed (a status that is not ``ok`` is worse than ``ok``): one baseline for machines whose floating point
-    differs, which each then meet.  Entries or seeds in only one of them are taken as they are."""
-    entries = {key: dict(entry) for key, entry in old["entries"].items()}
+    differs, which each then meet.  Entries or seeds in only one of them are taken as they are; a merged
+    entry keeps the old entry's metrics."""
+    better = {m.column: m.better for m in metrics}
+    entries = dict(old["entries"])
     for key, entry in new["entries"].items():
         if key not in entries:
-            entries[key] = dict(entry)
+            entries[key] = entry
             continue
-        merged = entries[key]
-        at = {seed: k for k, seed in enumerate(merged["seeds"])}
-        for k, seed in enumerate(entry["seeds"]):
-            if seed not in at:
-                at[seed] = len(merged["seeds"])
-                merged["seeds"] = [*merged["seeds"], seed]
-                merged["status"] = [*merged["status"], entry["status"][k]]
-                for m in metrics:
-                    if m.column in merged:
-                        merged[m.column] = [*merged[m.column], (entry.get(m.column) or [None] * (k + 1))[k]]
+        columns = [c for c in better if c in entries[key]]
+        rows = _rows(entries[key], columns)
+        for seed, (status, values) in _rows(entry, columns).items():
+            if seed not in rows:
+                rows[seed] = (status, values)
                 continue
-            j = at[seed]
-            if entry["status"][k] != "ok":
-                merged["status"] = [*merged["status"][:j], entry["status"][k], *merged["status"][j + 1:]]
-            for m in metrics:
-                ours, theirs = merged.get(m.column), entry.get(m.column)
-                if ours is None or theirs is None or theirs[k] is None:
-                    continue
-                a, b = ours[j], theirs[k]
-                worse = b if a is None else (min(a, b) if m.better == "higher" else max(a, b))
-                merged[m.column] = [*ours[:j], worse, *ours[j + 1:]]
+            old_status, old_values = rows[seed]
+            rows[seed] = (old_status if status == "ok" else status,
+                          {c: _worse(better[c], old_values[c], values[c]) for c in columns})
+        seeds = list(rows)
+        entries[key] = {"seeds": seeds, "status": [rows[s][0] for s in seeds],
+                        **{c: [rows[s][1][c] for s in seeds] for c in columns}}
     return {"format": FORMAT, "created": new["created"], "merged_from": [old.get("created"), new["created"]],
             "metrics": new["metrics"], "entries": entries}
+
+
+def _rows(entry: dict, columns: list[str]) -> dict[int, tuple[str, dict[str, float | None]]]:
+    """A baseline entry as seed -> (status, {column: value}) (None where the entry lacks the column)."""
+    return {seed: (entry["status"][k], {c: (entry.get(c) or [None] * len(entry["seeds"]))[k] for c in columns})
+            for k, seed in enumerate(entry["seeds"])}
+
+
+def _worse(better: str, a: float | None, b: float | None) -> float | None:
+    if a is None or b is None:
+        return a if b is None else b
+    return min(a, b) if better == "higher" else max(a, b)
 
 
 def read_baseline(path: Path) -> dict:

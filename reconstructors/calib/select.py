@@ -53,6 +53,7 @@ class _SharpnessScan:
         self.half = config.sharpness_window // 2
         self.images: dict[int, np.ndarray] = {}
         self.sharp: list[float] = []
+        self._scan_median: float | None = None  # without a local window: the whole scan's, computed once
 
     def _read_to(self, last: int) -> None:
         while len(self.sharp) <= min(last, self.n_scan - 1):
@@ -62,8 +63,10 @@ class _SharpnessScan:
 
     def threshold(self, i: int) -> float:
         if not self.local:
-            self._read_to(self.n_scan - 1)
-            return self.config.sharpness_ratio * float(np.median(self.sharp))
+            if self._scan_median is None:
+                self._read_to(self.n_scan - 1)
+                self._scan_median = float(np.median(self.sharp))
+            return self.config.sharpness_ratio * self._scan_median
         self._read_to(i + self.half)
         window = np.clip(np.arange(i - self.half, i + self.half + 1), 0, self.n_scan - 1)
         return self.config.sharpness_ratio * float(np.median(np.asarray(self.sharp)[window]))

@@ -147,6 +147,7 @@ def test_max_frames_keeps_the_selections_stretch_with_fewer_frames(room):
     with pytest.raises(ValueError, match="max_frames"):
         CalibConfig(max_frames=1)
 
+
 def test_static_camera_falls_back_to_the_fov_prior(room, tmp_path):
     """No parallax at all (one frame repeated): no mapper runs, the documented prior is used."""
     import json as _json
