@@ -241,13 +241,26 @@ def seeded_incremental_options(threads: int, seed: int, min_num_matches: int):
     return options
 
 
+@dataclass(frozen=True)
+class LighterSift:
+    """SIFT settings for some of the frames that differ from the rest's (e.g. smaller and fewer features)."""
+
+    names: frozenset[str]
+    max_image_size: int
+    max_num_features: int
+    first_octave: int
+
+
 def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progress: Progress,
             log: ColmapLog, *, image_names: list[str] | None = None,
-            keep_mask: "Callable[[int], np.ndarray | None] | None" = None) -> tuple[Path, dict[str, Any]]:
+            keep_mask: "Callable[[int], np.ndarray | None] | None" = None,
+            lighter: LighterSift | None = None) -> tuple[Path, dict[str, Any]]:
     """SIFT extraction into a new database; returns it and the extraction details.
 
     ``image_names`` restricts extraction to those frames (COLMAP image names); default every frame.
-    ``keep_mask(frame)`` (a keep-mask, True = usable, or None for no mask) replaces the sequence's masks/."""
+    ``keep_mask(frame)`` (a keep-mask, True = usable, or None for no mask) replaces the sequence's masks/.
+    ``lighter``: the frames among them extracted with its settings instead of ``cfg``'s (keypoints are in
+    the frame's own pixels either way); ``details.lighter`` has their count and keypoints."""
     import pycolmap
 
     database = workdir / "database.db"
@@ -292,20 +305,31 @@ def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progre
                                                                                       sequence.height)
     extraction.sift.max_num_features = cfg.max_num_features
     extraction.sift.first_octave = cfg.first_octave
+    groups = [([n for n in names if lighter is None or n not in lighter.names], extraction)]
+    if lighter is not None:
+        light = pycolmap.FeatureExtractionOptions(extraction.todict())
+        light.max_image_size = lighter.max_image_size
+        light.sift.max_num_features = lighter.max_num_features
+        light.sift.first_octave = lighter.first_octave
+        groups.append(([n for n in names if n in lighter.names], light))
     chunk = max(10, min(100, len(names) // 10 or 1))
     import_in_name_order(database, image_root, names, reader)  # the same database for any thread count
     progress("extract", 0, len(names))
-    for start in range(0, len(names), chunk):
-        if start > 0:
-            reader.existing_camera_id = 1  # every chunk joins the one camera created by the first
-        with log.capture("extract"):
-            pycolmap.extract_features(database, image_root, image_names=names[start:start + chunk],
-                                      camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
-                                      extraction_options=extraction, device=pycolmap.Device.cpu)
-        progress("extract", min(start + chunk, len(names)), len(names))
+    done = 0
+    for group, options in groups:
+        for start in range(0, len(group), chunk):
+            if done > 0:
+                reader.existing_camera_id = 1  # every chunk joins the one camera created by the first
+            with log.capture("extract"):
+                pycolmap.extract_features(database, image_root, image_names=group[start:start + chunk],
+                                          camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
+                                          extraction_options=options, device=pycolmap.Device.cpu)
+            done += len(group[start:start + chunk])
+            progress("extract", done, len(names))
     with pycolmap.Database.open(database) as db:
         cameras = db.read_all_cameras()
-        n_keypoints = [db.num_keypoints_for_image(im.image_id) for im in db.read_all_images()]
+        keypoints_of = {im.name: db.num_keypoints_for_image(im.image_id) for im in db.read_all_images()}
+        n_keypoints = [keypoints_of[n] for n in groups[0][0] if n in keypoints_of]
     if len(cameras) != 1:
         raise RuntimeError(f"expected one shared camera in the database, found {len(cameras)}")
     camera = cameras[0]
@@ -323,6 +347,14 @@ def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progre
         "extraction_options": plain(extraction.todict()),
         "reader_options": plain(reader.todict()),
     })
+    if lighter is not None:
+        light_keypoints = [keypoints_of[n] for n in groups[1][0] if n in keypoints_of]
+        details["lighter"] = {
+            "frames": len(groups[1][0]), "max_image_size": lighter.max_image_size,
+            "max_num_features": lighter.max_num_features, "first_octave": lighter.first_octave,
+            "keypoints_per_image": {"mean": float(np.mean(light_keypoints)) if light_keypoints else 0.0,
+                                    "min": int(min(light_keypoints, default=0)),
+                                    "max": int(max(light_keypoints, default=0))}}
     return database, details
 
 

@@ -16,6 +16,8 @@ PairSelection = Literal["sequential", "covisible"]
 PAIR_SELECTIONS = ("sequential", "covisible")
 PairVerification = Literal["auto", "poses", "ransac"]
 PAIR_VERIFICATIONS = ("auto", "poses", "ransac")
+FrameRoles = Literal["keyframes", "all"]
+FRAME_ROLES = ("keyframes", "all")
 
 
 @dataclass(kw_only=True)
@@ -30,6 +32,19 @@ class RefineConfig(ReconstructorConfig):
         "overlap, at gaps 1..pairs_near then growing by pairs_growth up to pairs_window frames "
         "(reconstructors/refine/pairs.py; sequential when the caller gives no scene depth); sequential: each "
         "frame with the next `overlap` frames"))
+    frames: FrameRoles = field(default="keyframes", metadata=_help(
+        "which frames the pair selection (pairs) runs over: keyframes (default): the SLAM's keyframes, extracted "
+        "as configured; every other frame is extracted smaller (others_scale, others_max_features), matched with "
+        "its others_pairs nearest keyframes only, and then triangulated and checked like the keyframes; all: "
+        "every frame (also what keyframes does when the caller names fewer than two keyframes)"))
+    others_scale: float = field(default=0.5, metadata=_help(
+        "frames=keyframes: the other frames' SIFT image size as a share of the keyframes' (after doubling, see "
+        "double_below)"))
+    others_max_features: int = field(default=2048, metadata=_help(
+        "frames=keyframes: SIFT features per other frame"))
+    others_pairs: int = field(default=2, metadata=_help(
+        "frames=keyframes: the keyframes each other frame is matched with, the nearest in frame order, taken "
+        "alternately before and after it"))
     overlap: int = field(default=20, metadata=_help(
         "sequential matching: each frame is matched with this many frames before and after it"))
     pairs_near: int = field(default=3, metadata=_help("covisible pairs: consecutive gaps always tried"))
@@ -115,6 +130,12 @@ class RefineConfig(ReconstructorConfig):
             raise ValueError(f"first_octave={self.first_octave} must be >= -1")
         if self.double_below < 0:
             raise ValueError(f"double_below={self.double_below} must be >= 0")
+        if self.frames not in FRAME_ROLES:
+            raise ValueError(f"frames={self.frames!r} must be one of {', '.join(FRAME_ROLES)}")
+        if not 0.0 < self.others_scale <= 2.0:
+            raise ValueError(f"others_scale={self.others_scale} must be in (0, 2]")
+        if self.others_max_features < 1 or self.others_pairs < 1:
+            raise ValueError("others_max_features and others_pairs must be positive")
         if self.pairs not in PAIR_SELECTIONS:
             raise ValueError(f"pairs={self.pairs!r} must be one of {', '.join(PAIR_SELECTIONS)}")
         if self.pairs_near < 1 or self.pairs_window < 1 or self.pairs_growth <= 1.0:
@@ -157,6 +178,18 @@ class RefineConfig(ReconstructorConfig):
     def octave_for(self, width: int, height: int) -> int:
         """The SIFT first octave for frames of ``width`` x ``height`` (``first_octave``, ``double_below``)."""
         return sift_first_octave(width, height, self.first_octave, self.double_below, self.max_image_size)
+
+    def others_sift(self, width: int, height: int) -> tuple[int, int]:
+        """SIFT's ``max_image_size`` and first octave for the frames that are not keyframes (``others_scale`` of
+        the keyframes' extracted size, doubled only when that is larger than the frame)."""
+        longest = max(width, height)
+        keyframe_side = min(self.max_image_size or longest, longest)
+        if self.octave_for(width, height) == -1:
+            keyframe_side *= 2
+        side = max(16, int(round(self.others_scale * keyframe_side)))
+        if side > longest:
+            return min(longest, int(round(side / 2))), -1
+        return side, 0
 
     def sfm_config(self, camera_model: str, size: tuple[int, int] | None = None) -> SfmConfig:
         """The shared extraction/matching options for a camera of ``camera_model`` on frames of ``size``

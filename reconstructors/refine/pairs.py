@@ -71,3 +71,27 @@ def covisible_pairs(R: np.ndarray, t: np.ndarray, K: np.ndarray, width: int, hei
         tried += len(i)
         pairs.update(zip(i[keep].tolist(), j[keep].tolist()))
     return pairs, {"tried": tried, "kept": len(pairs)}
+
+
+def keyframe_neighbour_pairs(is_key: np.ndarray, n: int) -> set[tuple[int, int]]:
+    """Pairs ``(i, j)``, ``i < j``, of positions in a frame-ordered list (``is_key``: which are keyframes): each
+    position that is not a keyframe with its ``n`` nearest keyframes, taken alternately before and after it
+    (the nearest before first), from one side only where the other has none left."""
+    is_key = np.asarray(is_key, dtype=bool)
+    keys = np.flatnonzero(is_key)
+    others = np.flatnonzero(~is_key)
+    if len(keys) == 0 or len(others) == 0 or n < 1:
+        return set()
+    after = np.searchsorted(keys, others)  # first keyframe after each other frame
+    k = np.arange(n)
+    # candidates in order of preference: before 0, after 0, before 1, after 1, ...
+    slots = np.empty((len(others), 2 * n), dtype=np.int64)
+    slots[:, 0::2] = after[:, None] - 1 - k[None, :]
+    slots[:, 1::2] = after[:, None] + k[None, :]
+    valid = (slots >= 0) & (slots < len(keys))
+    order = np.argsort(~valid, axis=1, kind="stable")  # valid candidates first, preference kept
+    chosen = np.take_along_axis(slots, order, axis=1)[:, :n]
+    usable = np.take_along_axis(valid, order, axis=1)[:, :n]
+    rows = np.repeat(others[:, None], n, axis=1)[usable]
+    partners = keys[chosen[usable]]
+    return set(zip(np.minimum(rows, partners).tolist(), np.maximum(rows, partners).tolist()))

@@ -5,9 +5,12 @@ Steps, each timed as a :class:`wildbench.core.timing.StageTiming`:
 1. ``extract``: SIFT on every registered frame of the model, through the
    baselines' shared extraction (:func:`reconstructors.colmap.common.extract`),
    into a new database in ``workdir``; the database camera has the model's
-   camera model.
-2. ``match``: the pairs the SLAM poses say overlap (``pairs``), plus the
-   SLAM's accepted loop pairs, matched by the shared matching
+   camera model.  With ``frames=keyframes`` (default) and the SLAM's keyframes
+   given, only the keyframes are extracted as configured; the other frames at
+   ``others_scale`` of that size with ``others_max_features``.
+2. ``match``: the pairs the SLAM poses say overlap (``pairs``, among the
+   keyframes), each other frame with its ``others_pairs`` nearest keyframes,
+   plus the SLAM's accepted loop pairs, matched by the shared matching
    (:func:`reconstructors.colmap.common.match`, ``extra_pairs``); no retrieval.
    Matches are verified by the SLAM poses (the epipolar distance,
    :mod:`reconstructors.refine.pose_verify`; ``verify``, by default when the
@@ -57,13 +60,14 @@ import cv2  # noqa: F401  - load before pycolmap (see reconstructors.colmap.comm
 import numpy as np
 
 from reconstructors.base import ReconstructionFailed
-from reconstructors.colmap.common import _seed, extract, match, pycolmap_version, verified_pairs
+from reconstructors.colmap.common import LighterSift, _seed, extract, match, pycolmap_version, verified_pairs
+from reconstructors.colmap.pairs import sequential_pairs
 from reconstructors.colmap.log import ColmapLog
 from reconstructors.refine.config import PAIR_SELECTIONS, PAIR_VERIFICATIONS, REFINE_MODES, RefineConfig, RefineMode
 from reconstructors.refine.gauge_ba import anchor_to, bundle_adjust, median_step
 from reconstructors.refine.model import (camera_dict, observations, registered, restore_model, triangulation_options,
                                          work_intrinsics)
-from reconstructors.refine.pairs import covisible_pairs, pair_gaps
+from reconstructors.refine.pairs import covisible_pairs, keyframe_neighbour_pairs, pair_gaps
 from reconstructors.refine.pose_verify import verify_pairs_with_poses
 from reconstructors.refine.result import LostFrame, RefineResult
 from reconstructors.refine.weak import SlamPath, deregister_weak, rescue_weak, unverifiable
@@ -78,14 +82,15 @@ __all__ = ["PAIR_SELECTIONS", "PAIR_VERIFICATIONS", "REFINE_MODES", "LostFrame",
 
 
 def _select_pairs(cfg: RefineConfig, kept: list[str], index_of: dict[str, int], poses: dict, camera,
-                  scene_depth: "dict[int, float] | None") -> tuple[set[tuple[int, int]] | None, dict[str, Any]]:
-    """The pairs to match (indices into ``kept``; None: the sequential window) and how they were chosen."""
+                  scene_depth: "dict[int, float] | None") -> tuple[set[tuple[int, int]], dict[str, Any]]:
+    """The pairs to match (indices into ``kept``, ``i < j``) and how they were chosen."""
     if cfg.pairs == "sequential":
-        return None, {"method": "sequential", "overlap": cfg.overlap}
+        return sequential_pairs(len(kept), cfg.overlap), {"method": "sequential", "overlap": cfg.overlap}
     depth = np.array([(scene_depth or {}).get(index_of[n], np.nan) for n in kept], dtype=np.float64)
     if not np.isfinite(depth).any() or np.nanmedian(depth) <= 0:
-        return None, {"method": "sequential", "overlap": cfg.overlap,
-                      "reason": "covisible pairs asked for, but no scene depth was given"}
+        return sequential_pairs(len(kept), cfg.overlap), {
+            "method": "sequential", "overlap": cfg.overlap,
+            "reason": "covisible pairs asked for, but no scene depth was given"}
     depth = np.where(np.isfinite(depth) & (depth > 0), depth, np.nanmedian(depth[depth > 0]))
     R = np.stack([poses[n].rotation.matrix() for n in kept])
     t = np.stack([np.asarray(poses[n].translation) for n in kept])
@@ -95,6 +100,23 @@ def _select_pairs(cfg: RefineConfig, kept: list[str], index_of: dict[str, int], 
                                     min_overlap=cfg.pairs_min_overlap)
     return pairs, {"method": "covisible", "gaps": pair_gaps(cfg.pairs_near, cfg.pairs_growth,
                                                              cfg.pairs_window).tolist(), **counts}
+
+
+def _frame_roles(cfg: RefineConfig, frames: list[int], keyframes: "Iterable[int] | None"
+                 ) -> tuple[np.ndarray, dict[str, Any]]:
+    """Which of ``frames`` are treated as keyframes (bool per frame) and the record of it (``frames``)."""
+    key = np.ones(len(frames), dtype=bool)
+    if cfg.frames == "all":
+        return key, {"mode": "all"}
+    if keyframes is None:
+        return key, {"mode": "all", "reason": "frames=keyframes asked for, but no keyframes were given"}
+    key = np.isin(np.asarray(frames), np.asarray(sorted({int(f) for f in keyframes}), dtype=np.int64))
+    if key.sum() < 2:
+        return np.ones(len(frames), dtype=bool), {
+            "mode": "all", "reason": f"frames=keyframes asked for, but only {int(key.sum())} of the model's frames "
+                                     f"are keyframes"}
+    return key, {"mode": "keyframes", "keyframes": int(key.sum()), "others": int((~key).sum()),
+                 "others_pairs": cfg.others_pairs}
 
 
 def _check_input(sequence: Sequence, rec, loop_pairs: Iterable[tuple[int, int]]
@@ -133,7 +155,8 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
                           loop_pairs: Iterable[tuple[int, int]] = (), config: RefineConfig | None = None,
                           seed: int = 0, progress: Progress = null_progress,
                           keep_mask: "Callable[[int], np.ndarray | None] | None" = None,
-                          scene_depth: "dict[int, float] | None" = None) -> RefineResult:
+                          scene_depth: "dict[int, float] | None" = None,
+                          keyframes: "Iterable[int] | None" = None) -> RefineResult:
     """Post-refine a SLAM model of ``sequence`` (see the module docs).
 
     ``reconstruction``: a ``pycolmap.Reconstruction`` with the SLAM poses and one camera shared by every
@@ -143,8 +166,10 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     are skipped and counted).  ``keep_mask(frame)``: keep-masks for feature extraction (the run's own masks,
     e.g. classical ones) instead of the sequence's masks/.  ``scene_depth``: frame index -> the scene's
     depth seen from that frame in the reconstruction's units (e.g. the SLAM's median patch depth), for the
-    ``covisible`` pair selection.  ``workdir``: scratch folder (``database.db``, ``refine.log``, ``sparse/``;
-    an old database there is replaced).  Bad input raises :class:`wildbench.core.errors.InputError`; a
+    ``covisible`` pair selection.  ``keyframes``: frame indices of the SLAM's keyframes (``frames=keyframes``:
+    the pair selection runs over those of them in the model, every other frame is extracted smaller and
+    matched with its nearest keyframes; None: every frame is treated as a keyframe).  ``workdir``: scratch
+    folder (``database.db``, ``refine.log``, ``sparse/``; an old database there is replaced).  Bad input raises :class:`wildbench.core.errors.InputError`; a
     refinement that cannot triangulate anything raises :class:`ReconstructionFailed`.
     """
     import pycolmap
@@ -182,9 +207,17 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     sfm = cfg.sfm_config(working.model, (sequence.width, sequence.height))
     details["first_octave"] = sfm.first_octave
 
+    is_key, details["frames"] = _frame_roles(cfg, frames, keyframes)
+    lighter = None
+    if not is_key.all():
+        side, octave = cfg.others_sift(sequence.width, sequence.height)
+        lighter = LighterSift(names=frozenset(n for n, k in zip(names, is_key) if not k), max_image_size=side,
+                              max_num_features=cfg.others_max_features, first_octave=octave)
     with timer.stage("extract"):
         database, extraction = extract(sequence, workdir, sfm, seed, progress, log, image_names=names,
-                                       keep_mask=keep_mask)
+                                       keep_mask=keep_mask, lighter=lighter)
+    if lighter is not None:
+        details["frames"]["others_extraction"] = extraction["lighter"]
     with pycolmap.Database.open(database) as db:
         id_of = {im.name: int(im.image_id) for im in db.read_all_images()}
         db_cameras = db.read_all_cameras()
@@ -204,7 +237,17 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     details["loop_pairs"] = {"given": len(pairs), "used": len(extra), "skipped_outside_model": len(pairs) - len(extra)}
     image_ids = [id_of[n] for n in kept]
     poses = {im.name: im.cam_from_world() for im in registered(reconstruction)}
-    base_pairs, details["pair_selection"] = _select_pairs(cfg, kept, index_of, poses, camera, scene_depth)
+    kept_is_key = np.array([lighter is None or n not in lighter.names for n in kept], dtype=bool)
+    if kept_is_key.sum() < 2:  # keyframes COLMAP could not read: the pairs run over every frame
+        kept_is_key[:] = True
+    key_positions = np.flatnonzero(kept_is_key)
+    key_pairs, details["pair_selection"] = _select_pairs(cfg, [kept[k] for k in key_positions], index_of, poses,
+                                                         camera, scene_depth)
+    base_pairs = {(int(key_positions[i]), int(key_positions[j])) for i, j in key_pairs}
+    if not kept_is_key.all():
+        neighbours = keyframe_neighbour_pairs(kept_is_key, cfg.others_pairs)
+        details["pair_selection"]["others_with_keyframes"] = len(neighbours)
+        base_pairs |= neighbours
     verifier = None
     if cfg.verify_by_poses:
         verifier = functools.partial(verify_pairs_with_poses, poses={id_of[n]: poses[n] for n in kept},

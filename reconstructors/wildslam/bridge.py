@@ -75,6 +75,11 @@ class Track:
                 depths.append(scale / np.maximum(g.inv_depth[ids], 1e-12))
         return float(np.median(np.concatenate(depths))) if depths else float("nan")
 
+    def keyframes(self) -> list[int]:
+        """The sequence frames of the track that were keyframes of one of its VO models (sorted)."""
+        frames = set(self.frames.tolist())
+        return sorted({int(model.order[k]) for model, _ in self.parts for k in model.vo.graph.keyframes} & frames)
+
     def frame_depths(self) -> dict[int, float]:
         """Scene depth seen from each frame of the track, in the track's units: the median depth of the frame's
         own patches, else of the patches of the nearest frame (in frame order) that has some; {} with none."""

@@ -232,7 +232,8 @@ class WildSlamReconstructor(Reconstructor):
                                                     cfg.refine_options, mode=cfg.refine, refine_focal=refine_focal,
                                                     use_masks=refine_masks),
                                                 seed=seed, progress=progress, keep_mask=masks,
-                                                scene_depth=tracks[k].frame_depths())
+                                                scene_depth=tracks[k].frame_depths(),
+                                                keyframes=tracks[k].keyframes())
                 except ReconstructionFailed as exc:
                     refine_records.append({"model": k, "refined": False, "reason": f"kept unrefined: {exc}"})
                     continue

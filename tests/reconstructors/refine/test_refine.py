@@ -338,3 +338,51 @@ def test_slam_path_refuses_a_pose_that_jumps_off_a_smooth_path():
     assert not path.keeps_to(6, own, pose(R[6], C[6] + np.array([0.3, 0.0, 0.0])))[0]
     assert path.keeps_to(6, pose(turned, C[6]), own)[0]  # a bad own pose may be corrected
     assert path.keeps_to(0, own, pose(R[0], C[0]))[0]  # an end frame: its one neighbour predicts it
+
+
+def test_keyframes_carry_the_pairs_and_the_other_frames_are_extracted_smaller(room, tmp_path):
+    """Every third frame a keyframe: the other frames get fewer keypoints (half the size, in the frame's own
+    pixels) and only their two nearest keyframes as partners, so fewer pairs are matched than with
+    ``frames=all``; the focal still comes back within 1 % of a 5 % error and no frame is lost."""
+    frames = list(range(FRAMES))
+    rec = gt_model(room, frames, 1.05)
+    keyframes = frames[::3]
+    cfg = RefineConfig(**FAST)
+    light = refine_reconstruction(room, rec, tmp_path / "kf", config=cfg, keyframes=keyframes)
+    every = refine_reconstruction(room, rec, tmp_path / "all", config=RefineConfig(**FAST, frames="all"),
+                                  keyframes=keyframes)
+    roles = light.details["frames"]
+    assert roles["mode"] == "keyframes" and roles["keyframes"] == len(keyframes)
+    assert roles["others"] == FRAMES - len(keyframes)
+    others = roles["others_extraction"]
+    assert others["frames"] == roles["others"] and others["max_image_size"] == cfg.others_sift(*SIZE)[0]
+    assert others["keypoints_per_image"]["mean"] < light.details["keypoints_per_image"]["mean"]
+    assert every.details["frames"] == {"mode": "all"}
+    key_pairs = len(sequential_pairs(len(keyframes), FAST["overlap"]))
+    assert light.details["pair_selection"]["others_with_keyframes"] == 2 * roles["others"]
+    assert light.details["pairs"]["sequential"] == key_pairs + 2 * roles["others"]
+    assert light.details["pairs"]["sequential"] < every.details["pairs"]["sequential"]
+    true_f = room.intrinsics.params[0]
+    for result in (light, every):
+        assert result.lost == [] and result.registered_after == FRAMES
+        assert abs(result.focal_after - true_f) / true_f < 0.01
+    # the other frames' keypoints are in their own pixels: they reach past the smaller extraction size
+    import pycolmap
+
+    with pycolmap.Database.open(tmp_path / "kf" / "database.db") as db:
+        image = next(im for im in db.read_all_images() if im.name == image_name(room, 1))
+        assert db.read_keypoints(image.image_id)[:, 0].max() > 0.75 * SIZE[0]
+
+
+def test_keyframes_fall_back_to_every_frame_with_a_reason(room, tmp_path):
+    """Fewer than two keyframes in the model, or none given: every frame is treated as a keyframe, and
+    ``details.frames`` says why."""
+    frames = list(range(10))
+    rec = gt_model(room, frames)
+    cfg = RefineConfig(**FAST)
+    one = refine_reconstruction(room, rec, tmp_path / "one", config=cfg, keyframes=[4, 25])
+    assert one.details["frames"]["mode"] == "all" and "only 1 of the model's frames" in one.details["frames"]["reason"]
+    none = refine_reconstruction(room, rec, tmp_path / "none", config=cfg)
+    assert none.details["frames"]["mode"] == "all" and "no keyframes" in none.details["frames"]["reason"]
+    assert one.details["pairs"]["sequential"] == none.details["pairs"]["sequential"] == len(
+        sequential_pairs(len(frames), FAST["overlap"]))

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from reconstructors.refine.pairs import covisible_pairs, pair_gaps
+from reconstructors.refine.config import RefineConfig
+from reconstructors.refine.pairs import covisible_pairs, keyframe_neighbour_pairs, pair_gaps
 
 W, H = 320, 240
 K = np.array([[250.0, 0, W / 2], [0, 250.0, H / 2], [0, 0, 1]])  # 65 deg across
@@ -54,3 +55,26 @@ def test_a_fast_sideways_move_stops_where_views_part():
     R, t = _poses(np.c_[1.5 * np.arange(n), np.zeros(n), np.zeros(n)], np.zeros(n))
     pairs, _ = covisible_pairs(R, t, K, W, H, np.full(n, 5.0), near=3, growth=1.5, window=20, min_overlap=0.3)
     assert {j - i for i, j in pairs} == {1, 2}
+
+
+def test_each_other_frame_meets_its_nearest_keyframes_alternately_before_and_after():
+    """Keyframes at 0, 3, 5: frame 1 and 2 meet 0 and 3, frame 4 meets 3 and 5, frames 6 and 7 (none after)
+    the two before them; keyframes are never paired here; three partners take the second one before first."""
+    is_key = np.array([1, 0, 0, 1, 0, 1, 0, 0], dtype=bool)
+    assert keyframe_neighbour_pairs(is_key, 2) == {(0, 1), (1, 3), (0, 2), (2, 3), (3, 4), (4, 5), (5, 6), (3, 6),
+                                                   (5, 7), (3, 7)}
+    three = keyframe_neighbour_pairs(is_key, 3)
+    assert {(0, 4), (3, 4), (4, 5)} <= three and (1, 5) in three
+    assert keyframe_neighbour_pairs(np.ones(4, dtype=bool), 2) == set()
+    assert keyframe_neighbour_pairs(np.zeros(4, dtype=bool), 2) == set()
+
+
+def test_the_other_frames_are_extracted_at_a_share_of_the_keyframes_size():
+    """Half the keyframes' extracted side: 512x288 frames (not doubled) at 256; 256x144 frames, which the
+    keyframes double, at their own 256; a larger share than the frame doubles it."""
+    cfg = RefineConfig()
+    assert cfg.others_sift(512, 288) == (256, 0)
+    assert cfg.others_sift(256, 144) == (256, 0)
+    assert cfg.others_sift(1920, 1080) == (960, 0)
+    assert RefineConfig(max_image_size=1024).others_sift(1920, 1080) == (512, 0)
+    assert RefineConfig(others_scale=0.75).others_sift(256, 144) == (192, -1)
