@@ -83,6 +83,10 @@ def test_refine_triangulate_is_recorded_and_keeps_frames(tiny_sequence_dir, tmp_
     assert r["refine_focal"] is False and model["focal_after"] == model["focal_before"] == seq.intrinsics.focal
     assert out.details["registered"] == sum(m["registered_after"] for m in r["models"])
     assert any(s.name.startswith("refine/") for s in out.stages)
+    # the pairs run over the VO's keyframes; the other frames only meet their nearest keyframes
+    roles = model["details"]["frames"]
+    assert roles["mode"] == "keyframes" and roles["keyframes"] == out.details["keyframes"][0]
+    assert roles["keyframes"] + roles["others"] == model["registered_before"]
     # refine_focal=on refines them anyway
     freed = _run(seq, tmp_path / "on", depth="off", refine="triangulate", refine_focal="on").details["refine"]
     assert freed["refine_focal"] is True
