@@ -65,6 +65,14 @@ class CalibConfig:
                 "(its answer depends on the seed; any other failure is not retried)"})
     min_fov_deg: float = field(default=10.0, metadata={"help": "reject estimates with a narrower field of view"})
     max_fov_deg: float = field(default=150.0, metadata={"help": "reject estimates with a wider field of view"})
+    rotation: bool = field(default=True, metadata={"help": (
+        "when every mapper fails, take the focal length that makes the verified pairs' homographies rotations "
+        "(a camera that turns rather than moves, which the mappers cannot triangulate), before the field-of-view "
+        "prior (reconstructors/calib/rotation.py)")})
+    rotation_min_pairs: int = field(default=3, metadata={"help": "rotation: verified pairs needed"})
+    rotation_min_inliers: int = field(default=15, metadata={"help": "rotation: inlier matches of a pair used"})
+    rotation_max_residual: float = field(default=0.01, metadata={"help": (
+        "rotation: largest RMS deviation of K^-1 H K's singular values from equal (det-normalised) accepted")})
     fov_prior_deg: float = field(default=65.0, metadata={"help": "fallback field of view on the longer side"})
     view_graph_calibration: bool = field(default=True, metadata={
         "help": "estimate focal priors from fundamental matrices (pycolmap.calibrate_view_graph) before GLOMAP"})
@@ -83,6 +91,8 @@ class CalibConfig:
         "matches; its geometric verification runs beside it either way)")})
 
     def __post_init__(self) -> None:
+        if self.rotation_min_pairs < 1 or self.rotation_min_inliers < 1 or not self.rotation_max_residual > 0:
+            raise ValueError("rotation_min_pairs and rotation_min_inliers must be positive, rotation_max_residual > 0")
         if self.max_frames < 2:
             raise ValueError(f"max_frames must be >= 2, got {self.max_frames}")
         if self.n_init < 2:

@@ -46,7 +46,10 @@ stretch at the start of the video is used to estimate it:
    registers fewer than ``good_registered_ratio`` of the selected frames, and
    the mappers' own errors decide.  ``docs/results.md`` has the measurements
    behind these choices.
-5. **Field-of-view prior** when both fail: ``f = (max(W, H) / 2) / tan(fov / 2)``
+5. **A turning camera** when both fail (``rotation``): the focal length that makes the verified pairs'
+   homographies rotations (:mod:`reconstructors.calib.rotation`); a pan the mappers cannot triangulate still
+   fixes it.  Refused when the homographies are not a turning camera's.
+6. **Field-of-view prior** when that fails too: ``f = (max(W, H) / 2) / tan(fov / 2)``
    with ``fov_prior_deg`` = 65° on the longer side, about a phone's main camera
    in landscape video (COLMAP's own default, 1.2 * max(W, H), is 45°).
 
@@ -70,6 +73,7 @@ from typing import Any, Callable, Literal
 import numpy as np
 
 from reconstructors.calib.config import CalibConfig
+from reconstructors.calib.rotation import rotation_calibration
 from reconstructors.calib.select import select_init_frames
 from reconstructors.colmap.common import sift_first_octave
 from wildbench.core.colmap_model import camera_to_intrinsics, image_name, import_in_name_order
@@ -79,7 +83,7 @@ from wildbench.core.progress import Progress, null_progress
 from wildbench.core.sequence import Intrinsics, Sequence
 from wildbench.core.timing import StageTiming, Stopwatch
 
-CalibPath = Literal["given", "sequence", "glomap", "incremental", "fov_prior"]
+CalibPath = Literal["given", "sequence", "glomap", "incremental", "rotation", "fov_prior"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -131,11 +135,15 @@ class CalibResult:
                 "stages": [asdict(s) for s in self.stages], "wall_s": self.wall_s}
 
 
+def focal_intrinsics(width: int, height: int, focal: float, model: str = "SIMPLE_PINHOLE") -> Intrinsics:
+    """A camera of focal length ``focal`` (pixels), principal point at the centre, no distortion."""
+    params = (float(focal), width / 2.0, height / 2.0) + ((0.0,) if model == "SIMPLE_RADIAL" else ())
+    return Intrinsics(model=model, width=width, height=height, params=params)
+
+
 def fov_prior_intrinsics(width: int, height: int, fov_deg: float, model: str = "SIMPLE_PINHOLE") -> Intrinsics:
     """The documented fallback: ``f = (max(W, H) / 2) / tan(fov / 2)``, principal point at the centre."""
-    f = 0.5 * max(width, height) / math.tan(math.radians(fov_deg) / 2.0)
-    params = (f, width / 2.0, height / 2.0) + ((0.0,) if model == "SIMPLE_RADIAL" else ())
-    return Intrinsics(model=model, width=width, height=height, params=params)
+    return focal_intrinsics(width, height, 0.5 * max(width, height) / math.tan(math.radians(fov_deg) / 2.0), model)
 
 
 def _fov_deg(focal: float, width: int, height: int) -> float:
@@ -412,6 +420,7 @@ def _initialise_intrinsics(sequence: Sequence, work: Path, config: CalibConfig, 
         frames, selection = select_init_frames(sequence, config, progress)
     attempts: list[dict[str, Any]] = []
     reasons: list[str] = []
+    database: Path | None = None
     if len(frames) < max(config.min_registered, 2):
         reasons.append(f"only {len(frames)} frames with enough parallax and sharpness "
                        f"(need {max(config.min_registered, 2)})")
@@ -461,6 +470,18 @@ def _initialise_intrinsics(sequence: Sequence, work: Path, config: CalibConfig, 
                                    n_registered=attempt["n_registered"], attempts=attempts, selection=selection,
                                    stages=watch.stages, wall_s=time.perf_counter() - t0,
                                    start=SfmStart.from_model(model, sequence))
+    if database is not None and config.rotation:
+        with watch.stage("calib.rotation"):
+            focal, record = rotation_calibration(
+                database, W, H, min_inliers=config.rotation_min_inliers, min_pairs=config.rotation_min_pairs,
+                max_residual=config.rotation_max_residual, min_fov_deg=config.min_fov_deg,
+                max_fov_deg=config.max_fov_deg)
+        attempts.append(record)
+        reasons.append(record["reason"])
+        if focal is not None:
+            return CalibResult(intrinsics=focal_intrinsics(W, H, focal, config.camera_model), path="rotation",
+                               reason="; ".join(reasons), frames=frames, attempts=attempts, selection=selection,
+                               stages=watch.stages, wall_s=time.perf_counter() - t0)
     prior = fov_prior_intrinsics(W, H, config.fov_prior_deg, config.camera_model)
     reasons.append(f"using the {config.fov_prior_deg:g}° field-of-view prior (f = {prior.focal:.1f} px)")
     return CalibResult(intrinsics=prior, path="fov_prior", reason="; ".join(reasons), frames=frames,

@@ -166,14 +166,33 @@ def test_static_camera_falls_back_to_the_fov_prior(room, tmp_path):
 
 
 def test_failed_mappers_are_recorded_before_the_prior(room, tmp_path):
-    """Mappers whose answer is implausible are reported one by one, then the prior is used."""
+    """Mappers whose answer is implausible are reported one by one, then the turning camera's focal length
+    (refused: a walk's homographies are not rotations), then the prior is used."""
     config = CalibConfig(n_init=10, max_num_features=500, min_fov_deg=170.0, max_fov_deg=179.0)
     result = initialise_intrinsics(room, tmp_path, config)
     assert result.path == "fov_prior"
-    assert [a["mapper"] for a in result.attempts] == ["glomap", "incremental"]
+    assert [a["mapper"] for a in result.attempts] == ["glomap", "incremental", "rotation"]
     assert all(not a["ok"] for a in result.attempts)
     assert "glomap" in result.reason and "incremental" in result.reason and "prior" in result.reason
     assert any("field of view" in a["reason"] for a in result.attempts)
+    assert "not those of a turning camera" in result.attempts[-1]["reason"]
+
+
+def test_a_camera_that_only_turns_is_calibrated_from_its_homographies(tmp_path):
+    """A pan in place in the room (no parallax): the mappers triangulate nothing and refuse their models; the
+    focal length that makes the pairs' homographies rotations is within 3 % of the truth."""
+    from wildbench.core.geometry import look_at_w2c
+    from wildbench.data.tiny import make_tiny_sequence
+
+    yaw = np.linspace(-0.6, 0.6, 30)
+    eye = np.tile([0.0, -2.0, 1.5], (len(yaw), 1))
+    target = eye + np.stack([np.sin(yaw), np.cos(yaw), -0.1 * np.ones_like(yaw)], axis=1)
+    pan = make_tiny_sequence(tmp_path / "pan", width=160, height=120, poses=look_at_w2c(eye, target, up=(0, 0, 1)))
+    result = initialise_intrinsics(pan, tmp_path / "work", CalibConfig())
+    assert result.path == "rotation", result.reason
+    assert [a["mapper"] for a in result.attempts][-1] == "rotation" and result.attempts[-1]["ok"]
+    assert abs(result.intrinsics.focal - pan.intrinsics.focal) / pan.intrinsics.focal < 0.03
+    assert result.start is None and any(s.name == "calib.rotation" for s in result.stages)
 
 
 def test_known_intrinsics_skip_the_initialisation(room, tmp_path):
