@@ -236,6 +236,8 @@ class WildSlamReconstructor(Reconstructor):
                                                 keyframes=tracks[k].keyframes())
                 except ReconstructionFailed as exc:
                     refine_records.append({"model": k, "refined": False, "reason": f"kept unrefined: {exc}"})
+                    for st in exc.stages:  # what the failed refinement cost is still the run's
+                        timer.add(f"refine/{st.name}", st.wall_s, st.cpu_s)
                     continue
                 reconstructions[k] = res.reconstruction
                 sizes[k] = int(res.registered_after)

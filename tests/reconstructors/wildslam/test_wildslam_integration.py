@@ -16,6 +16,7 @@ from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.slam import WildSlamReconstructor
 from wildbench.core.progress import null_progress
 from wildbench.core.sequence import Sequence
+from wildbench.core.timing import StageTiming
 
 
 def _run(seq: Sequence, tmp_path, **cfg):
@@ -98,7 +99,8 @@ def test_refine_failure_keeps_the_unrefined_model(tiny_sequence_dir, tmp_path, m
     import reconstructors.wildslam.slam as slam
 
     def fail(*args, **kwargs):
-        raise ReconstructionFailed("nothing could be triangulated")
+        raise ReconstructionFailed("nothing could be triangulated",
+                                   stages=[StageTiming(name="extract", wall_s=1.5, cpu_s=1.25)])
 
     monkeypatch.setattr(slam, "refine_reconstruction", fail)
     seq = Sequence.load(tiny_sequence_dir)
@@ -106,6 +108,9 @@ def test_refine_failure_keeps_the_unrefined_model(tiny_sequence_dir, tmp_path, m
     model = out.details["refine"]["models"][0]
     assert model["refined"] is False and "nothing could be triangulated" in model["reason"]
     assert out.details["registered"] == len(seq)
+    # what the failed refinement cost stays in the run's timings
+    (extract,) = [s for s in out.stages if s.name == "refine/extract"]
+    assert extract.cpu_s == 1.25 and extract.wall_s == 1.5
 
 
 def test_depth_prior_on_the_tiny_room(tiny_sequence_dir, tmp_path):
