@@ -73,6 +73,7 @@ from typing import Any, Callable, Literal
 import numpy as np
 
 from reconstructors.calib.config import CalibConfig
+from reconstructors.calib.fov import focal_for_fov, fov_deg
 from reconstructors.calib.rotation import rotation_calibration
 from reconstructors.calib.select import select_init_frames
 from reconstructors.colmap.common import sift_first_octave
@@ -143,11 +144,7 @@ def focal_intrinsics(width: int, height: int, focal: float, model: str = "SIMPLE
 
 def fov_prior_intrinsics(width: int, height: int, fov_deg: float, model: str = "SIMPLE_PINHOLE") -> Intrinsics:
     """The documented fallback: ``f = (max(W, H) / 2) / tan(fov / 2)``, principal point at the centre."""
-    return focal_intrinsics(width, height, 0.5 * max(width, height) / math.tan(math.radians(fov_deg) / 2.0), model)
-
-
-def _fov_deg(focal: float, width: int, height: int) -> float:
-    return math.degrees(2.0 * math.atan(0.5 * max(width, height) / focal))
+    return focal_intrinsics(width, height, focal_for_fov(fov_deg, width, height), model)
 
 
 def _build_database(sequence: Sequence, frames: list[int], work: Path, config: CalibConfig, seed: int,
@@ -310,7 +307,7 @@ def _run_attempt(mapper: str, sequence: Sequence, frames: list[int], database: P
     n_reg = int(best.num_reg_images())
     camera = camera_to_intrinsics(next(iter(best.cameras.values())))
     W, H = sequence.width, sequence.height
-    fov = _fov_deg(camera.focal, W, H)
+    fov = fov_deg(camera.focal, W, H)
     index_of = {image_name(sequence, i): i for i in frames}
     registered = sorted(index_of[im.name] for im in best.images.values() if im.has_pose and im.name in index_of)
     n_points = int(best.num_points3D())

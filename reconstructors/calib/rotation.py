@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from reconstructors.calib.fov import focal_for_fov, fov_deg
+
 
 @dataclass(frozen=True)
 class RotationFocal:
@@ -52,10 +54,7 @@ def focal_from_homographies(homographies: np.ndarray, weights: np.ndarray, width
                             min_fov_deg: float, max_fov_deg: float, samples: int = 400) -> RotationFocal:
     """The focal length (pixels) in the field-of-view range whose ``K^-1 H K`` are most rotation-like: a
     log-spaced search refined by a parabola through the best sample and its neighbours."""
-    longer = max(width, height)
-    f_lo = 0.5 * longer / np.tan(np.radians(max_fov_deg) / 2.0)
-    f_hi = 0.5 * longer / np.tan(np.radians(min_fov_deg) / 2.0)
-    grid = np.geomspace(f_lo, f_hi, samples)
+    grid = np.geomspace(focal_for_fov(max_fov_deg, width, height), focal_for_fov(min_fov_deg, width, height), samples)
     H = np.asarray(homographies, dtype=np.float64).reshape(-1, 3, 3)
     residual = rotation_residual(H, weights, grid, width, height)
     k = int(np.argmin(residual))
@@ -98,7 +97,7 @@ def rotation_calibration(database: Path, width: int, height: int, *, min_inliers
         record["reason"] = f"rotation: {len(H)} verified pairs with a homography (need {min_pairs})"
         return None, record
     fit = focal_from_homographies(H, counts, width, height, min_fov_deg=min_fov_deg, max_fov_deg=max_fov_deg)
-    fov = float(np.degrees(2.0 * np.arctan(0.5 * max(width, height) / fit.focal)))
+    fov = fov_deg(fit.focal, width, height)
     record.update(focal=fit.focal, fov_deg=fov, residual=fit.residual, residual_at_ends=list(fit.residual_at_ends))
     if fit.residual > max_residual:
         record["reason"] = (f"rotation: the homographies are not those of a turning camera (residual "

@@ -169,8 +169,9 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     ``covisible`` pair selection.  ``keyframes``: frame indices of the SLAM's keyframes (``frames=keyframes``:
     the pair selection runs over those of them in the model, every other frame is extracted smaller and
     matched with its nearest keyframes; None: every frame is treated as a keyframe).  ``workdir``: scratch
-    folder (``database.db``, ``refine.log``, ``sparse/``; an old database there is replaced).  Bad input raises :class:`wildbench.core.errors.InputError`; a
-    refinement that cannot triangulate anything raises :class:`ReconstructionFailed`.
+    folder (``database.db``, ``refine.log``, ``sparse/``; an old database there is replaced).  Bad input
+    raises :class:`wildbench.core.errors.InputError`; a refinement that cannot triangulate anything raises
+    :class:`ReconstructionFailed`.
     """
     import pycolmap
 

@@ -235,15 +235,17 @@ class WildSlamReconstructor(Reconstructor):
                                                 scene_depth=tracks[k].frame_depths(),
                                                 keyframes=tracks[k].keyframes())
                 except ReconstructionFailed as exc:
+                    res, spent = None, exc.stages  # what a failed refinement cost is still the run's
                     refine_records.append({"model": k, "refined": False, "reason": f"kept unrefined: {exc}"})
-                    for st in exc.stages:  # what the failed refinement cost is still the run's
-                        timer.add(f"refine/{st.name}", st.wall_s, st.cpu_s)
+                else:
+                    spent = res.stages
+                for st in spent:
+                    timer.add(f"refine/{st.name}", st.wall_s, st.cpu_s)
+                if res is None:
                     continue
                 reconstructions[k] = res.reconstruction
                 sizes[k] = int(res.registered_after)
                 refine_records.append({"model": k, "refined": True, **res.to_dict()})
-                for st in res.stages:
-                    timer.add(f"refine/{st.name}", st.wall_s, st.cpu_s)
                 for lost in res.lost:
                     outcomes[int(lost.frame_index)] = FrameOutcome(
                         kind="refine_lost", reason=f"lost in the post-refinement ({lost.stage}): {lost.reason}")
