@@ -134,20 +134,23 @@ def _session(pid: int) -> int | None:
 
 
 def kill_tree(pid: int) -> None:
-    """SIGKILL ``pid`` and every descendant (also those in their own sessions)."""
+    """SIGKILL ``pid`` and every descendant (also those in their own sessions).  The tree is stopped first
+    (SIGSTOP), so that no process in it sees another die and acts on it (a worker writing a "failed" run
+    folder for a child killed before it) between the kills."""
     import psutil
 
     for _ in range(2):  # a second pass catches children spawned while the first one ran
         try:
             root = psutil.Process(pid)
-            procs = root.children(recursive=True) + [root]
+            procs = [root] + root.children(recursive=True)
         except psutil.Error:
             procs = []
-        for proc in procs:
-            try:
-                proc.kill()
-            except psutil.Error:
-                pass
+        for action in ("suspend", "kill"):
+            for proc in procs:
+                try:
+                    getattr(proc, action)()
+                except psutil.Error:
+                    pass
         if not procs:
             return
 
