@@ -13,15 +13,15 @@ from wildbench.core.errors import ConfigError
 from wildbench.core.sequence import Sequence
 
 
-def _enclosed_holes(region: np.ndarray, max_area: int) -> tuple[np.ndarray, np.ndarray]:
-    """Labels of the components of ~region that touch no border, and their areas (<= ``max_area``)."""
+def _enclosed_holes(region: np.ndarray, max_area: int) -> np.ndarray:
+    """The pixels of the components of ~region that touch no border and cover at most ``max_area`` pixels."""
     import cv2
 
     _, holes, stats, _ = cv2.connectedComponentsWithStats((~region).astype(np.uint8), connectivity=4)
-    border = np.unique(np.concatenate([holes[0], holes[-1], holes[:, 0], holes[:, -1]]))
-    ids = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] <= max_area)
-    ids = np.setdiff1d(ids[ids > 0], border)
-    return holes, ids
+    fill = stats[:, cv2.CC_STAT_AREA] <= max_area
+    fill[0] = False
+    fill[holes[0]] = fill[holes[-1]] = fill[holes[:, 0]] = fill[holes[:, -1]] = False
+    return fill[holes]
 
 
 def segment_sky(image: np.ndarray, *, work_size: int = 256, min_brightness: float = 0.35,
@@ -72,8 +72,8 @@ def segment_sky(image: np.ndarray, *, work_size: int = 256, min_brightness: floa
     rgb = small.astype(np.float32) / 255.0
     h, w = rgb.shape[:2]
     r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
-    v = rgb.max(axis=2)
-    s = (v - rgb.min(axis=2)) / np.maximum(v, 1e-6)
+    v = np.maximum(np.maximum(r, g), b)  # per-channel maxima: rgb.max(axis=2) at a fraction of its cost
+    s = (v - np.minimum(np.minimum(r, g), b)) / np.maximum(v, 1e-6)
     gray = cv2.GaussianBlur(rgb.mean(axis=2), (0, 0), 1.0)
     grad = np.hypot(cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)) / 8.0
     texture = cv2.blur(grad, (texture_window, texture_window))
@@ -86,12 +86,14 @@ def segment_sky(image: np.ndarray, *, work_size: int = 256, min_brightness: floa
         candidate = cv2.morphologyEx((smooth & colour).astype(np.uint8), cv2.MORPH_OPEN, kernel)
         _, labels, stats, _ = cv2.connectedComponentsWithStats(candidate, connectivity=4)
         top = np.unique(labels[0][labels[0] > 0])
-        seed_sets += [labels == t for t in top[stats[top, cv2.CC_STAT_AREA] >= min_area * labels.size]]
+        for t in top[stats[top, cv2.CC_STAT_AREA] >= min_area * labels.size]:
+            x, y, bw, bh = stats[t, :4]  # the component's bounding box: its pixels, in row-major order
+            rows, cols = np.nonzero(labels[y:y + bh, x:x + bw] == t)
+            seed_sets.append((rows + y, cols + x))
     basis = np.stack([np.ones(h, np.float32), np.arange(h, dtype=np.float32) / h], axis=1)  # (h, 2)
     bright = v >= min_brightness
     sky = np.zeros((h, w), bool)
-    for seeds in seed_sets:
-        seed_rows, seed_cols = np.nonzero(seeds)
+    for seed_rows, seed_cols in seed_sets:
         seed_rgb = rgb[seed_rows, seed_cols]
         inliers = np.ones(len(seed_rows), bool)  # of the seeds; the model is fitted on the seeds alone
         for _ in range(2):
@@ -100,17 +102,20 @@ def segment_sky(image: np.ndarray, *, work_size: int = 256, min_brightness: floa
             if fitting.sum() < 0.2 * len(seed_rows):
                 break
             inliers = fitting
-        residual = np.linalg.norm(rgb - (basis @ coef)[:, None, :], axis=2)
+        squared = np.square(rgb - (basis @ coef)[:, None, :])
+        residual = np.sqrt(squared[..., 0] + squared[..., 1] + squared[..., 2])  # the RGB distance per pixel
         close = ((residual <= colour_tolerance) & bright).astype(np.uint8)
-        _, grown, _, _ = cv2.connectedComponentsWithStats(close, connectivity=4)
+        n_grown, grown = cv2.connectedComponents(close, connectivity=4)
         rows, cols = seed_rows[inliers], seed_cols[inliers]
-        ids = np.unique(grown[rows, cols][close[rows, cols] > 0])
-        region = np.isin(grown, ids[ids > 0])
+        chosen = np.zeros(n_grown, bool)  # the grown components that hold an inlier seed
+        chosen[grown[rows, cols][close[rows, cols] > 0]] = True
+        chosen[0] = False
+        region = chosen[grown]
         if not region.any():
             continue
-        holes, hole_ids = _enclosed_holes(region, int(max_hole * h * w))
-        region |= np.isin(holes, hole_ids)
-        top_run = np.cumprod(region, axis=0, dtype=np.uint8).sum()
+        region |= _enclosed_holes(region, int(max_hole * h * w))
+        column_run = np.where(region.all(axis=0), h, np.argmin(region, axis=0))  # sky rows from the top
+        top_run = int(column_run.sum())
         if top_run < min_top_run * region.sum():
             continue  # structure inside: a facade, not sky
         if region.all() or np.median(v[region]) < np.quantile(v[~region], brighter_than):

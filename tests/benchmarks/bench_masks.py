@@ -92,3 +92,31 @@ def test_bench_hog_settings_cost_and_recall(benchmark, synth_loaded):
         print(f"\nHOG from {height} px, stride {stride}, step {step}: {1000 * cpu:.0f} CPU ms per frame, pedestrian "
               f"pixels masked {recall:.3f}, other pixels masked {spill:.3f}")
     benchmark.extra_info.update({str(k): v for k, v in table.items()})
+
+
+@pytest.mark.benchmark(group="masks")
+def test_bench_sky_cost_and_recall(benchmark, synth_loaded):
+    """The colour sky segmenter on 40 frames of the synthetic forward walk (300 frames 512x288): CPU per frame,
+    the share of ground-truth sky pixels it masks and the share of all other pixels it masks."""
+    from reconstructors.priors.masks import segment_sky
+
+    seq = synth_loaded("forward", 300, (512, 288))
+    frames = range(0, len(seq), max(1, len(seq) // 40))
+    sky_label = next(int(k) for k, v in json.loads((seq.root / "sequence.json").read_text())["extra"]["labels"].items()
+                     if v == "sky")
+    images = [seq.read_image(i) for i in frames]
+    truth = [seq.read_semantics(i) == sky_label for i in frames]
+
+    def sweep() -> tuple[float, float, float]:
+        start, found, spill = time.process_time(), [], []
+        masks = [segment_sky(image) for image in images]
+        cpu = (time.process_time() - start) / len(images)
+        for masked, sky in zip(masks, truth):
+            if sky.sum() > 200:
+                found.append((masked & sky).sum() / sky.sum())
+            spill.append((masked & ~sky).sum() / (~sky).sum())
+        return cpu, float(np.mean(found)) if found else float("nan"), float(np.mean(spill))
+
+    cpu, recall, spill = benchmark.pedantic(sweep, rounds=1, iterations=1)
+    print(f"\nsky: {1000 * cpu:.1f} CPU ms per frame, sky pixels masked {recall:.3f}, other pixels masked {spill:.4f}")
+    benchmark.extra_info.update({"cpu_s_per_frame": cpu, "sky_masked": recall, "other_masked": spill})
