@@ -45,6 +45,10 @@ class CalibConfig:
         "help": "two-view geometry: a pair is planar above this H inlier ratio (COLMAP default 0.8)"})
     mappers: tuple[str, ...] = field(default=("glomap", "incremental"), metadata={
         "help": "mappers tried in order before the field-of-view prior"})
+    incremental_ba_global_ratio: float = field(default=1.1, metadata={"help": (
+        "the incremental mapper runs a global bundle adjustment each time its registered frames or points have "
+        "grown by this factor since the last one (COLMAP's ba_global_frames_ratio and ba_global_points_ratio, "
+        "default 1.1); larger: fewer global adjustments on the way, the last one unchanged")})
     min_registered: int = field(default=8, metadata={"help": "a model must register at least this many frames"})
     min_registered_ratio: float = field(default=0.3, metadata={
         "help": "... and at least this fraction of the selected frames"})
@@ -93,6 +97,8 @@ class CalibConfig:
     def __post_init__(self) -> None:
         if self.rotation_min_pairs < 1 or self.rotation_min_inliers < 1 or not self.rotation_max_residual > 0:
             raise ValueError("rotation_min_pairs and rotation_min_inliers must be positive, rotation_max_residual > 0")
+        if not self.incremental_ba_global_ratio > 1.0:
+            raise ValueError(f"incremental_ba_global_ratio must be > 1, got {self.incremental_ba_global_ratio}")
         if self.max_frames < 2:
             raise ValueError(f"max_frames must be >= 2, got {self.max_frames}")
         if self.n_init < 2:

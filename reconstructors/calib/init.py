@@ -209,6 +209,7 @@ def _run_mapper(mapper: str, database: Path, image_root: Path, out: Path, config
     database_ready()  # the incremental mapper does not write to the database
     options = pycolmap.IncrementalPipelineOptions(num_threads=config.num_threads, random_seed=seed)
     options.min_model_size = config.min_registered
+    options.ba_global_frames_ratio = options.ba_global_points_ratio = config.incremental_ba_global_ratio
     return pycolmap.incremental_mapping(database, image_root, out, options)
 
 

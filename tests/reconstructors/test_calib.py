@@ -229,6 +229,28 @@ def test_fov_prior_and_config_validation():
         CalibConfig(matching="vocab_tree")
     with pytest.raises(ValueError, match="overlap"):
         CalibConfig(matching="sequential", overlap=0)
+    with pytest.raises(ValueError, match="incremental_ba_global_ratio"):
+        CalibConfig(incremental_ba_global_ratio=1.0)
+
+
+@pytest.mark.slow
+def test_the_incremental_mappers_global_adjustments_follow_the_ratio(room, tmp_path, monkeypatch):
+    import pycolmap
+
+    seen = []
+    original = pycolmap.incremental_mapping
+
+    def spy(database, image_root, out, options):
+        seen.append((options.ba_global_frames_ratio, options.ba_global_points_ratio))
+        return original(database, image_root, out, options)
+
+    monkeypatch.setattr(pycolmap, "incremental_mapping", spy)
+    config = CalibConfig(n_init=30, incremental_ba_global_ratio=1.5)  # after GLOMAP's view-graph calibration
+    result = initialise_intrinsics(room, tmp_path, config, seed=0)
+    assert seen == [(1.5, 1.5)]
+    incremental = next(a for a in result.to_dict()["attempts"] if a["mapper"] == "incremental")
+    assert incremental["ok"], incremental["reason"]
+    assert abs(incremental["focal"] - room.intrinsics.focal) / room.intrinsics.focal < MAX_FOCAL_ERROR
 
 
 @pytest.mark.slow
