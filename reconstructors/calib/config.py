@@ -45,10 +45,10 @@ class CalibConfig:
         "help": "two-view geometry: a pair is planar above this H inlier ratio (COLMAP default 0.8)"})
     mappers: tuple[str, ...] = field(default=("glomap", "incremental"), metadata={
         "help": "mappers tried in order before the field-of-view prior"})
-    incremental_ba_global_ratio: float = field(default=1.1, metadata={"help": (
+    incremental_ba_global_ratio: float = field(default=1.5, metadata={"help": (
         "the incremental mapper runs a global bundle adjustment each time its registered frames or points have "
-        "grown by this factor since the last one (COLMAP's ba_global_frames_ratio and ba_global_points_ratio, "
-        "default 1.1); larger: fewer global adjustments on the way, the last one unchanged")})
+        "grown by this factor since the last one (COLMAP's ba_global_frames_ratio and ba_global_points_ratio; "
+        "default 1.5, COLMAP's own 1.1): fewer global adjustments on the way, the final one unchanged")})
     min_registered: int = field(default=8, metadata={"help": "a model must register at least this many frames"})
     min_registered_ratio: float = field(default=0.3, metadata={
         "help": "... and at least this fraction of the selected frames"})
