@@ -38,7 +38,8 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "Sec. III-A), sequence (sequence.json, required), images (always self-calibrate: the ablation)"))
     threads: int = field(default=2, metadata=_h(
         "threads of the VO passes: 1 = everything in line; 2 or more (default 2) = the next read_ahead frames are "
-        "read (decoded, masked, depth prior) on a second thread while the VO tracks; the results are the same"))
+        "read (decoded, masked, depth prior) on a second thread while the VO tracks, the same reads in the same "
+        "order as in line (threads=1 is the setting that repeats bit for bit)"))
     read_ahead: int = field(default=4, metadata=_h("frames read ahead of the VO when threads >= 2 (default 4)"))
     working_size: str = field(default="512x288", metadata=_h(
         "image size the VO works at: every frame is scaled (keeping its aspect ratio, never enlarged) to the "
