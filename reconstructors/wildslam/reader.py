@@ -4,8 +4,9 @@ Reading a frame (decode, the classical people and sky masks, the depth prior) do
 state, and its heavy parts (OpenCV's HOG, image decoding) release the GIL, so with ``threads >= 2`` a
 :class:`Prefetcher` reads the next frames of a pass while the VO tracks the current one.  Every read goes
 through its one worker thread, in the order asked for, so a mask provider is never called from two threads at
-once, and each frame's input is the one reading in line gives.  Its stages are timed with the worker thread's own CPU
-clock (``Stopwatch(time.thread_time)``); the time the VO spent waiting for a frame is the stage ``read_wait``.
+once, and each frame's input is the one reading in line gives.  Its stages are timed with the worker thread's
+own CPU clock (``Stopwatch(time.thread_time)``); the time the VO spent waiting for a frame is the stage
+``read_wait``.
 """
 
 from __future__ import annotations
