@@ -41,6 +41,10 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "read (decoded, masked, depth prior) on a second thread while the VO tracks, the same reads in the same "
         "order as in line (threads=1 is the setting that repeats bit for bit)"))
     read_ahead: int = field(default=4, metadata=_h("frames read ahead of the VO when threads >= 2 (default 4)"))
+    opencv_threads: int = field(default=1, metadata=_h(
+        "threads of OpenCV's own parallel loops (LK, HOG, SIFT) during the VO passes (default 1: the VO and the "
+        "reader thread already keep two cores busy); 0 = OpenCV's setting, one per core.  The poses are the "
+        "same for any value"))
     working_size: str = field(default="512x288", metadata=_h(
         "image size the VO works at: every frame is scaled (keeping its aspect ratio, never enlarged) to the "
         "pixel count of WIDTHxHEIGHT, so that its pixel thresholds mean the same whatever the input size "
@@ -317,6 +321,8 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
             raise ValueError("motion_damping must be in [0, 1]")
         if self.threads < 1 or self.read_ahead < 1:
             raise ValueError("threads and read_ahead must be >= 1")
+        if self.opencv_threads < 0:
+            raise ValueError("opencv_threads must be >= 0 (0 = OpenCV's own setting)")
         self.check_priors()
         from reconstructors.wildslam.frontend import ESTIMATORS
 

@@ -29,6 +29,7 @@ from reconstructors.wildslam.frontend import make_estimator
 from reconstructors.wildslam.bridge import BridgeOptions, Track, bridge
 from reconstructors.wildslam.loops import LoopCloser
 from reconstructors.wildslam.merge import MergeOptions, merge_tracks
+from reconstructors.wildslam.opencv_threads import opencv_threads
 from reconstructors.wildslam.reader import Prefetcher
 from wildbench.core.timing import Stopwatch
 from reconstructors.wildslam.relocalize import RelocalizeOptions, Relocalizer
@@ -177,28 +178,31 @@ class WildSlamReconstructor(Reconstructor):
         frame_input = prefetcher if prefetcher is not None else read
         passes = dict(prefetch=prefetcher.prefetch if prefetcher is not None else None, ahead=cfg.read_ahead,
                       relocalize=relocalizer, relocalize_frames=cfg.relocalize_frames)
-        try:
-            t0 = time.perf_counter()
-            forward = track_frames(np.arange(n), frame_input, lambda: new_vo(np.arange(n), loops=True), progress,
-                                   offered=offered, **passes)
-            vo_fps = round(n / max(time.perf_counter() - t0, 1e-9), 2)
-            tracks = [Track.of(m) for m in forward.models]
-            merges: list[dict] = []
-            backward_passes: list[dict] = []
-            outcomes = dict(forward.outcomes)
-            if cfg.backward == "on" and tracks:
-                def run_backward(order: np.ndarray, known: SfmStart | None) -> PassResult:
-                    with timer.stage("backward"):
-                        return track_frames(order, frame_input, lambda: new_vo(order, loops=False, known=known or start),
-                                            progress, stage="wildslam/backward", **passes)
+        # the passes' OpenCV loops on cfg.opencv_threads threads (reconstructors.wildslam.opencv_threads)
+        with opencv_threads(cfg.opencv_threads):
+            try:
+                t0 = time.perf_counter()
+                forward = track_frames(np.arange(n), frame_input, lambda: new_vo(np.arange(n), loops=True), progress,
+                                       offered=offered, **passes)
+                vo_fps = round(n / max(time.perf_counter() - t0, 1e-9), 2)
+                tracks = [Track.of(m) for m in forward.models]
+                merges: list[dict] = []
+                backward_passes: list[dict] = []
+                outcomes = dict(forward.outcomes)
+                if cfg.backward == "on" and tracks:
+                    def run_backward(order: np.ndarray, known: SfmStart | None) -> PassResult:
+                        with timer.stage("backward"):
+                            return track_frames(order, frame_input,
+                                                lambda: new_vo(order, loops=False, known=known or start),
+                                                progress, stage="wildslam/backward", **passes)
 
-                tracks, merges, backward_passes = bridge(tracks, run_backward,
-                                                         BridgeOptions(overlap=cfg.backward_overlap))
-        finally:
-            if prefetcher is not None:
-                prefetcher.close()
-                for st in reader_timer.stages:
-                    timer.add(st.name, st.wall_s, st.cpu_s)
+                    tracks, merges, backward_passes = bridge(tracks, run_backward,
+                                                             BridgeOptions(overlap=cfg.backward_overlap))
+            finally:
+                if prefetcher is not None:
+                    prefetcher.close()
+                    for st in reader_timer.stages:
+                        timer.add(st.name, st.wall_s, st.cpu_s)
         merge_attempts: list[dict] = []
         if cfg.merge == "on" and len(tracks) > 1:
             with timer.stage("merge"):
