@@ -78,6 +78,8 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     klt_window: int = field(default=15, metadata=_h(
         "LK window side in pixels (default 15)"))
     klt_levels: int = field(default=3, metadata=_h("LK pyramid levels above the base (default 3)"))
+    klt_iterations: int = field(default=30, metadata=_h(
+        "at most this many LK iterations per pyramid level, each call stopping earlier at 0.01 px (default 30)"))
     klt_check_levels: int = field(default=-1, metadata=_h(
         "pyramid levels of the backward LK call of the forward-backward check, which starts where the track "
         "began (default -1: klt_levels)"))
@@ -284,7 +286,8 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
 
     def __post_init__(self) -> None:
         for key in ("n_patches", "patch_lifetime", "removal_window", "optimization_window", "init_frames",
-                    "ba_iterations", "patch_size", "appearance_size", "klt_window"):
+                    "ba_iterations", "patch_size", "appearance_size", "klt_window",
+                    "klt_iterations"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key}={getattr(self, key)} must be >= 1")
         if not 0.0 <= self.init_keep_tracked < 1.0:

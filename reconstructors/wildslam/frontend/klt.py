@@ -144,6 +144,7 @@ class KLTEstimator:
 
 def _factory(config: Any) -> KLTEstimator:
     return KLTEstimator(KLTOptions(window=config.klt_window, levels=config.klt_levels,
+                                   iterations=config.klt_iterations,
                                    check_levels=config.klt_check_levels, fb_max=config.klt_fb_max,
                                    fb_sigma=config.klt_fb_sigma, ncc_min=config.klt_ncc_min,
                                    retry_below=config.klt_retry_below, refine_from_host=config.klt_refine_from_host))

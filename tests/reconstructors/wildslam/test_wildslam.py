@@ -187,6 +187,17 @@ def test_config_rejects_bad_values():
     assert all(help_ for _, help_ in WildSlamConfig.field_help().values())
 
 
+def test_the_lk_iteration_cap_reaches_the_estimator():
+    from reconstructors.wildslam.frontend import make_estimator
+    from wildbench.core.errors import ConfigError
+
+    cfg = WildSlamConfig.from_overrides({"klt_iterations": "12"})
+    assert make_estimator("klt", cfg).o.iterations == 12
+    assert make_estimator("klt", WildSlamConfig()).o.iterations == 30
+    with pytest.raises(ConfigError, match="klt_iterations"):
+        WildSlamConfig.from_overrides({"klt_iterations": "0"})
+
+
 def test_depth_prior_hook_and_similarity_update(tiny_sequence_dir):
     """Hooks for parts 2 and 3: a per-patch inverse-depth prior enters the BA; a Sim(3) update rescales depths."""
     from reconstructors.wildslam.frontend import make_estimator
