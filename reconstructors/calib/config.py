@@ -19,6 +19,9 @@ class CalibConfig:
     flow: Literal["dis", "farneback"] = field(default="dis", metadata={"help": "optical flow for parallax"})
     min_flow: float = field(default=0.03, metadata={
         "help": "median flow from the previous selected frame, as a fraction of the longer image side"})
+    min_flow_halvings: int = field(default=2, metadata={"help": (
+        "when the scan finds fewer frames than the mappers need (min_registered), scan again with min_flow "
+        "halved, at most this many times (a camera that barely moves: default 2, down to a quarter; 0 = never)")})
     sharpness_ratio: float = field(default=0.5, metadata={
         "help": "a frame is sharp when its variance of Laplacian >= this times the median over its "
                 "sharpness_window neighbours"})
@@ -105,6 +108,8 @@ class CalibConfig:
             raise ValueError(f"n_init must be >= 2, got {self.n_init}")
         if self.degenerate_retries < 0 or self.min_points_per_frame < 0:
             raise ValueError("degenerate_retries and min_points_per_frame must be >= 0")
+        if self.min_flow_halvings < 0:
+            raise ValueError(f"min_flow_halvings must be >= 0, got {self.min_flow_halvings}")
         if self.sharpness_window < 0:
             raise ValueError(f"sharpness_window must be >= 0, got {self.sharpness_window}")
         if self.matching not in ("exhaustive", "sequential"):

@@ -14,7 +14,9 @@ stretch at the start of the video is used to estimate it:
    ``min_flow`` (a fraction of the analysis image's longer side); the paper
    uses RAFT for this.  Selection stops at ``n_init`` frames (paper code: 50);
    when it found more than ``max_frames``, that many evenly spread over them
-   are used.
+   are used.  A camera that barely moves (fewer frames than ``min_registered``)
+   is scanned again with ``min_flow`` halved, at most ``min_flow_halvings``
+   times, so that its small motion calibrates it rather than the prior.
 2. **GLOMAP** (``pycolmap.global_mapping``) on the selected frames, SIFT with
    exhaustive matching, one shared ``SIMPLE_PINHOLE`` camera (the paper's
    pinhole without distortion; ``SIMPLE_RADIAL`` on request) with the
@@ -421,7 +423,8 @@ def _initialise_intrinsics(sequence: Sequence, work: Path, config: CalibConfig, 
     database: Path | None = None
     if len(frames) < max(config.min_registered, 2):
         reasons.append(f"only {len(frames)} frames with enough parallax and sharpness "
-                       f"(need {max(config.min_registered, 2)})")
+                       f"(need {max(config.min_registered, 2)}; flow at least {selection['min_flow']:g} of the "
+                       f"longer side)")
     else:
         try:
             with watch.stage("calib.features"):

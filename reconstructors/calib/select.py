@@ -88,8 +88,27 @@ def select_init_frames(sequence: Sequence, config: CalibConfig,
     Returns the selected frame indices (the first sharp frame, then each frame whose median flow from the
     last selected one reaches ``min_flow``) and statistics of the scan.  Frames are read in order and only
     as far as the selection needs (with a local sharpness window, ``sharpness_window // 2`` frames past the
-    last one examined).
+    last one examined).  A camera that barely moves gives fewer frames than the mappers need
+    (``min_registered``, or ``n_init`` when smaller): the scan is then repeated with ``min_flow`` halved, at most ``min_flow_halvings``
+    times, and the first scan that finds enough is used (the last one when none does).
     """
+    enough = min(max(config.min_registered, 2), config.n_init)
+    min_flow = config.min_flow
+    tried: list[dict[str, Any]] = []
+    for _ in range(config.min_flow_halvings + 1):
+        selected, stats = _select_at(sequence, config, min_flow, progress)
+        tried.append({"min_flow": min_flow, "n_found": stats["n_found"]})
+        if stats["n_found"] >= enough:
+            break
+        min_flow /= 2.0
+    stats["min_flow"] = tried[-1]["min_flow"]
+    stats["min_flow_scans"] = tried
+    return selected, stats
+
+
+def _select_at(sequence: Sequence, config: CalibConfig, min_flow: float,
+               progress: Progress) -> tuple[list[int], dict[str, Any]]:
+    """One scan of :func:`select_init_frames` with the flow threshold ``min_flow`` (a share of the longer side)."""
     n_scan = min(len(sequence), config.max_scan)
     scan = _SharpnessScan(sequence, config, n_scan)
     selected: list[int] = []
@@ -105,7 +124,7 @@ def select_init_frames(sequence: Sequence, config: CalibConfig,
             continue
         longer_side = max(scan.image(i).shape)
         if not selected:
-            min_flow_px = config.min_flow * longer_side
+            min_flow_px = min_flow * longer_side
             selected.append(i)
             continue
         flow = _median_flow(scan.image(selected[-1]), scan.image(i), config.flow)

@@ -114,6 +114,24 @@ def test_frame_selection_needs_parallax_and_sharpness(room, tmp_path):
     assert sharpness(gray) > 2 * sharpness(seq.read_image(5, gray=True))
 
 
+def test_a_camera_that_barely_moves_is_scanned_again_with_half_the_flow(room):
+    """Too few frames for the mappers at ``min_flow``: the scan is repeated with the threshold halved until
+    one finds ``min_registered`` frames (or ``min_flow_halvings`` runs out), and that scan's frames are used."""
+    frames, stats = select_init_frames(room, CalibConfig(n_init=50, min_flow=0.24))
+    scans = stats["min_flow_scans"]
+    assert [s["min_flow"] for s in scans] == [0.24, 0.12, 0.06]
+    assert [s["n_found"] >= 8 for s in scans] == [False, False, True]
+    assert stats["min_flow"] == 0.06 and len(frames) == scans[-1]["n_found"]
+    alone, _ = select_init_frames(room, CalibConfig(n_init=50, min_flow=0.06, min_flow_halvings=0))
+    assert frames == alone
+    once, once_stats = select_init_frames(room, CalibConfig(n_init=50, min_flow=0.24, min_flow_halvings=1))
+    assert once_stats["min_flow"] == 0.12 and len(once) < 8  # out of halvings: the last scan's frames
+    default, default_stats = select_init_frames(room, CalibConfig(n_init=50))
+    assert len(default_stats["min_flow_scans"]) == 1  # enough at the first threshold: no second scan
+    with pytest.raises(ValueError, match="min_flow_halvings"):
+        CalibConfig(min_flow_halvings=-1)
+
+
 def test_frame_selection_reads_only_as_far_as_it_needs(room, monkeypatch):
     """Selection stops reading once it has ``n_init`` frames: past the last frame it examined it reads only
     the sharpness window's half; the frames are those a longer selection starts with."""
