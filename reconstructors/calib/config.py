@@ -20,8 +20,9 @@ class CalibConfig:
     min_flow: float = field(default=0.03, metadata={
         "help": "median flow from the previous selected frame, as a fraction of the longer image side"})
     min_flow_halvings: int = field(default=2, metadata={"help": (
-        "when the scan finds fewer frames than the mappers need (min_registered), scan again with min_flow "
-        "halved, at most this many times (a camera that barely moves: default 2, down to a quarter; 0 = never)")})
+        "when the scan finds fewer frames than the mappers need (min_registered, or n_init when smaller), scan "
+        "again with min_flow halved, at most this many times (a camera that barely moves: default 2, down to a "
+        "quarter; 0 = never)")})
     sharpness_ratio: float = field(default=0.5, metadata={
         "help": "a frame is sharp when its variance of Laplacian >= this times the median over its "
                 "sharpness_window neighbours"})
@@ -96,6 +97,11 @@ class CalibConfig:
     match_threads: int = field(default=1, metadata={"help": (
         "threads for matching (default 1: COLMAP's matcher on more threads does not always write the same "
         "matches; its geometric verification runs beside it either way)")})
+
+    @property
+    def frames_to_map(self) -> int:
+        """The fewest selected frames the mappers are run on (``min_registered``, at least two)."""
+        return max(self.min_registered, 2)
 
     def __post_init__(self) -> None:
         if self.rotation_min_pairs < 1 or self.rotation_min_inliers < 1 or not self.rotation_max_residual > 0:

@@ -421,9 +421,9 @@ def _initialise_intrinsics(sequence: Sequence, work: Path, config: CalibConfig, 
     attempts: list[dict[str, Any]] = []
     reasons: list[str] = []
     database: Path | None = None
-    if len(frames) < max(config.min_registered, 2):
+    if len(frames) < config.frames_to_map:
         reasons.append(f"only {len(frames)} frames with enough parallax and sharpness "
-                       f"(need {max(config.min_registered, 2)}; flow at least {selection['min_flow']:g} of the "
+                       f"(need {config.frames_to_map}; flow at least {selection['min_flow']:g} of the "
                        f"longer side)")
     else:
         try:

@@ -89,10 +89,11 @@ def select_init_frames(sequence: Sequence, config: CalibConfig,
     last selected one reaches ``min_flow``) and statistics of the scan.  Frames are read in order and only
     as far as the selection needs (with a local sharpness window, ``sharpness_window // 2`` frames past the
     last one examined).  A camera that barely moves gives fewer frames than the mappers need
-    (``min_registered``, or ``n_init`` when smaller): the scan is then repeated with ``min_flow`` halved, at most ``min_flow_halvings``
-    times, and the first scan that finds enough is used (the last one when none does).
+    (``min_registered``, or ``n_init`` when smaller): the scan is then repeated with ``min_flow`` halved, at
+    most ``min_flow_halvings`` times, and the first scan that finds enough is used (the last one when none
+    does).
     """
-    enough = min(max(config.min_registered, 2), config.n_init)
+    enough = min(config.frames_to_map, config.n_init)
     min_flow = config.min_flow
     tried: list[dict[str, Any]] = []
     for _ in range(config.min_flow_halvings + 1):
