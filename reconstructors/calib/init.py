@@ -79,6 +79,7 @@ from reconstructors.calib.fov import focal_for_fov, fov_deg
 from reconstructors.calib.rotation import rotation_calibration
 from reconstructors.calib.select import select_init_frames
 from reconstructors.colmap.common import sift_first_octave
+from reconstructors.priors.errors import FrameUnusable
 from wildbench.core.colmap_model import camera_to_intrinsics, image_name, import_in_name_order
 from wildbench.core.errors import ConfigError
 from wildbench.core.logs import collapsed_stderr
@@ -164,7 +165,10 @@ def _build_database(sequence: Sequence, frames: list[int], work: Path, config: C
         mask_dir = work / "masks"
         shutil.rmtree(mask_dir, ignore_errors=True)
         for i, name in zip(frames, names):
-            keep = mask_provider.keep_mask(i)
+            try:
+                keep = mask_provider.keep_mask(i)
+            except FrameUnusable:  # nothing to take features from: the frame is mapped without any
+                keep = np.zeros((sequence.height, sequence.width), bool)
             target = mask_dir / f"{name}.png"
             target.parent.mkdir(parents=True, exist_ok=True)
             cv2.imwrite(str(target), keep.astype(np.uint8) * 255)

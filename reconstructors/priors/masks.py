@@ -31,7 +31,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from reconstructors.priors.errors import PriorFileError
+from reconstructors.priors.errors import FrameUnusable, PriorFileError
 from reconstructors.priors.classical_masks import (MIN_PERSON_HEIGHT, MIN_PERSON_SHARE, ClassicalMasks, boxes_to_keep,
                                                    detect_people, segment_sky)
 from reconstructors.priors.inference import load_local_model, preprocess
@@ -170,5 +170,13 @@ class MaskCache:
             return None
         if not cv2.imwrite(str(path), mask.astype(np.uint8) * 255):
             raise OSError(f"cannot write {path}")
+        return mask
+
+    def keep_mask(self, index: int, image: np.ndarray | None = None) -> np.ndarray:
+        """The cached mask with :meth:`MaskProvider.keep_mask`'s contract (``image`` is not needed: a mask
+        depends on its frame's index alone): raises :class:`FrameUnusable` for an unusable frame."""
+        mask = self(index)
+        if mask is None:
+            raise FrameUnusable(index, "its mask keeps too few pixels")
         return mask
 

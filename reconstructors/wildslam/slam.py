@@ -112,9 +112,10 @@ class WildSlamReconstructor(Reconstructor):
         if self.mask_provider is not None:
             masks = self.mask_provider
         elif cfg.use_masks and priors.mask.name != "off":
-            # computed once per frame: the backward passes and the refinement read the same masks again
+            # computed once per frame: the self-calibration's frames, the backward passes and the refinement
+            # read the same masks again
             masks, prior_masks = MaskCache(priors.mask.keep_mask_or_none, workdir / "mask_cache"), True
-        calib = self._calibrate(sequence, workdir, seed, progress, priors.mask if prior_masks else None)
+        calib = self._calibrate(sequence, workdir, seed, progress, masks if prior_masks else None)
         for st in calib.stages:
             timer.add(f"calib/{st.name}", st.wall_s, st.cpu_s)
         intr = calib.intrinsics

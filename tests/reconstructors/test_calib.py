@@ -55,6 +55,31 @@ def test_glomap_focal_within_3_percent_on_the_room(room, tmp_path):
     assert {s["name"] for s in record["stages"]} >= {"calib.select", "calib.features", "calib.glomap"}
 
 
+def test_a_frame_whose_mask_keeps_nothing_costs_only_its_own_features(room, tmp_path):
+    """A selected frame that its mask leaves unusable is mapped without features; the others calibrate."""
+    import cv2
+
+    from reconstructors.priors.errors import FrameUnusable
+    from wildbench.core.colmap_model import image_name
+
+    config = CalibConfig(n_init=30, mappers=("glomap",))
+    frames, _ = select_init_frames(room, config)
+    bad = frames[len(frames) // 2]
+
+    class OneUnusableFrame:
+        def keep_mask(self, index, image=None):
+            if index == bad:
+                raise FrameUnusable(index, "keeps no pixel")
+            return np.ones((room.height, room.width), bool)
+
+    result = initialise_intrinsics(room, tmp_path, config, seed=0, mask_provider=OneUnusableFrame())
+    assert result.path == "glomap", result.reason
+    assert _focal_error(result, room.intrinsics.focal) < MAX_FOCAL_ERROR
+    assert bad not in result.attempts[0]["registered"]
+    mask = cv2.imread(str(tmp_path / "calib" / "masks" / f"{image_name(room, bad)}.png"), cv2.IMREAD_GRAYSCALE)
+    assert mask is not None and not mask.any()
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("preset", ["forward", "tour", "crowd"])
 def test_focal_within_3_percent_on_synthetic_presets(request, preset, tmp_path):

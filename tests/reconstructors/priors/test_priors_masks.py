@@ -395,3 +395,8 @@ def test_mask_cache_computes_each_frame_once(tmp_path):
     for _ in range(2):
         assert np.array_equal(cache(0), keep) and cache(1) is None
     assert calls == [0, 1]
+    # a provider's contract for whoever asks for a mask that must exist (the self-calibration)
+    assert np.array_equal(cache.keep_mask(0), keep)
+    with pytest.raises(FrameUnusable):
+        cache.keep_mask(1)
+    assert calls == [0, 1]

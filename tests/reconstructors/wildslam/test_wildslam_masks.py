@@ -159,3 +159,5 @@ def test_calib_from_images_gets_a_mask_provider(crowd, tmp_path, monkeypatch):
     provider = seen["provider"]
     assert provider is not None and hasattr(provider, "keep_mask"), provider
     assert provider.keep_mask(0).shape == (crowd.height, crowd.width)
+    # it is the run's mask cache: the VO reads the self-calibration's frames' masks instead of computing them
+    assert (tmp_path / "mask_cache" / "000000.png").is_file()
