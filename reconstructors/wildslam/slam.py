@@ -302,7 +302,9 @@ class WildSlamReconstructor(Reconstructor):
         """How a model started (``details.init``): method, start frame, and how the frames before it came in."""
         first = forward_parts[0].vo if forward_parts else None
         earlier = sorted(f for f in track.backward_frames if f < track.start)
+        parallax = first.start.two_view_parallax_deg if first is not None else None
         return {"method": first.start.method if first is not None else "", "note": first.stats.init_error if first else "",
+                "two_view_parallax_deg": None if parallax is None else round(parallax, 3),
                 "start_frame": int(track.start), "first_frame": int(track.frames[0]),
                 "earlier_frames": {"registered": len(earlier),
                                    "by": "backward tracking from the start" if earlier else "none before the start"},

@@ -29,6 +29,8 @@ class ModelStart:
         #: ``init=sfm`` (:meth:`from_sfm`); empty when the run has none.
         self.sfm_poses: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.sfm_depth = 1.0
+        #: The median parallax (degrees) of the last two-view geometry tested; None before one was.
+        self.two_view_parallax_deg: float | None = None
 
     def attempt(self, f: int) -> bool:
         """Start the model from the kept frames (``f`` the newest), by the methods ``init`` names, in order:
@@ -180,6 +182,7 @@ class ModelStart:
         rb = X - C_b
         cosang = np.sum(ra * rb, axis=1) / (np.linalg.norm(ra, axis=1) * np.linalg.norm(rb, axis=1))
         parallax = float(np.degrees(np.median(np.arccos(np.clip(cosang, -1, 1)))))
+        self.two_view_parallax_deg = parallax
         if parallax < cfg.init_min_parallax_deg:
             return f"median parallax {parallax:.2f} deg < init_min_parallax_deg={cfg.init_min_parallax_deg} (rotation only?)"
         z = X[:, 2]

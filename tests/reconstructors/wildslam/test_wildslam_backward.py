@@ -10,6 +10,7 @@ import pytest
 from metrics.evaluate import evaluate_run
 from reconstructors.loop.sim3 import Sim3
 from reconstructors.wildslam.bridge import BridgeOptions, Track, shared_similarity, transform_poses
+from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.working import parse_working_size, working_frame
 from tests.conftest import run_cli
 from wildbench.core.errors import ConfigError
@@ -162,6 +163,7 @@ def test_the_self_calibration_model_starts_a_pan_that_two_view_cannot(pan_then_w
     (start,) = details["init"]
     # init=auto: the two-view start fails in the pan (no parallax), the model of the self-calibration does not
     assert start["method"] == "sfm" and start["start_frame"] == 0 and "two-view: median parallax" in start["note"]
+    assert start["two_view_parallax_deg"] < WildSlamConfig().init_min_parallax_deg  # the parallax it refused
     assert details["frames_per_model"] == [PAN + WALK]
     flat = evaluate_run(tmp_path / "sfm").to_flat()
     assert flat["n_breaks"] == 0 and flat["ate_rmse_pct_path"] < 3.0  # 2.3 % measured (single-threaded calibration)
