@@ -50,7 +50,8 @@ class ModelStart:
                 failures.append("depth: the run has no depth prior")
                 continue
             if method == "sfm" and not self.sfm_poses:
-                failures.append("sfm: the run has no structure-from-motion model (known intrinsics skip it)")
+                failures.append("sfm: the run has no structure-from-motion model (the camera was given, or the "
+                                "self-calibration made it from homographies or the field-of-view prior)")
                 continue
             with self.timer.stage("init"):
                 reason = starts[method]()
