@@ -87,6 +87,10 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     klt_fb_sigma: float = field(default=0.5, metadata=_h("weight exp(-(fb/sigma)^2) of the forward-backward error (px, default 0.5)"))
     klt_ncc_min: float = field(default=0.5, metadata=_h(
         "reject tracks whose appearance NCC with the host snippet is below this (default 0.5)"))
+    klt_max_gap: int = field(default=0, metadata=_h(
+        "a patch not measured in more than this many of the VO's frames since its last measured position (a "
+        "lost track) is not tracked into later frames again; edges backward in time are always tracked "
+        "(default 0 = no limit)"))
     klt_retry_below: float = field(default=0.0, metadata=_h(
         "after initialisation, retry a frame pair from the global image shift (phase correlation) when fewer "
         "than this fraction of its tracks survive (default 0 = off)"))
@@ -290,6 +294,8 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
                     "klt_iterations"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key}={getattr(self, key)} must be >= 1")
+        if self.klt_max_gap < 0:
+            raise ValueError(f"klt_max_gap={self.klt_max_gap} must be >= 0 (0: no limit)")
         if not 0.0 <= self.init_keep_tracked < 1.0:
             raise ValueError(f"init_keep_tracked={self.init_keep_tracked} must be in [0, 1)")
         if self.merge_candidates < 1 or self.merge_min_agreeing < 1:

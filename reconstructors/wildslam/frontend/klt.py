@@ -42,6 +42,7 @@ class KLTOptions:
     refine_from_host: bool = False
     refine_max: float = 1.5  # px
     retry_below: float = 0.0  # retry a frame pair from the image shift when fewer tracks than this survive
+    max_gap: int = 0  # graph frames a forward track may have missed since its last measurement (0: any)
 
 
 class KLTEstimator:
@@ -91,6 +92,14 @@ class KLTEstimator:
             good = st.reshape(-1).astype(bool) & (np.linalg.norm(nxt - targets[sel], axis=1) < o.refine_max)
             targets[sel[good]] = nxt[good]
 
+    def _lost(self, graph: PatchGraph, edges: Edges, ref_frame: np.ndarray) -> np.ndarray:
+        """Edges forward in time whose patch was not measured in more than ``max_gap`` of the graph's frames
+        between its last measured position (or its host) and the target: a track lost that long is not tried
+        again."""
+        kf = np.asarray(graph.keyframes)
+        missed = np.searchsorted(kf, edges.frame, side="left") - np.searchsorted(kf, ref_frame, side="right")
+        return (edges.frame > graph.host(edges.patch)) & (missed > self.o.max_gap)
+
     def _shift(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Global translation from image ``a`` to ``b`` by phase correlation at 1/4 resolution."""
         k = 4
@@ -112,7 +121,9 @@ class KLTEstimator:
         inside = lambda p, m: (p[:, 0] >= m) & (p[:, 0] <= w - 1 - m) & (p[:, 1] >= m) & (p[:, 1] <= h - 1 - m)
         seed = np.where((front & inside(pred, 0.0))[:, None], pred, ref_pos)
         pair = ref_frame * (len(graph.added) + 1) + edges.frame
-        for key in np.unique(pair):  # one LK call (plus its backward check) per frame pair
+        if self.o.max_gap > 0:  # a patch lost for more than max_gap frames is not tracked again
+            pair[self._lost(graph, edges, ref_frame)] = -1
+        for key in np.unique(pair[pair >= 0]):  # one LK call (plus its backward check) per frame pair
             sel = np.flatnonzero(pair == key)
             a, b = graph.images[int(ref_frame[sel[0]])], graph.images[int(edges.frame[sel[0]])]
             if not graph.poses_valid:  # before initialisation poses predict nothing: use the image shift
@@ -147,7 +158,8 @@ def _factory(config: Any) -> KLTEstimator:
                                    iterations=config.klt_iterations,
                                    check_levels=config.klt_check_levels, fb_max=config.klt_fb_max,
                                    fb_sigma=config.klt_fb_sigma, ncc_min=config.klt_ncc_min,
-                                   retry_below=config.klt_retry_below, refine_from_host=config.klt_refine_from_host))
+                                   retry_below=config.klt_retry_below, refine_from_host=config.klt_refine_from_host,
+                                   max_gap=config.klt_max_gap))
 
 
 ESTIMATORS["klt"] = _factory

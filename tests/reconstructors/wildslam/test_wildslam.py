@@ -11,7 +11,7 @@ import pytest
 from reconstructors.base import ReconstructionFailed
 from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.frontend import ESTIMATORS
-from reconstructors.wildslam.frontend.patches import select_patches
+from reconstructors.wildslam.frontend.patches import sample_patches, select_patches
 from reconstructors.wildslam.graph import Edges, PatchGraph
 from reconstructors.wildslam.slam import WildSlamReconstructor
 from reconstructors.wildslam.vo import PatchVO
@@ -289,3 +289,38 @@ def test_patch_grid_spreads_patches_to_weakly_textured_regions():
     keep[96:] = False
     masked = select_patches(image, 96, border=4, min_distance=8, min_texture=0.05, keep=keep, grid=(8, 3))
     assert len(masked) <= 96 and not np.any(masked[:, 1] >= 96 - 4)
+
+
+def test_a_track_lost_for_more_than_klt_max_gap_frames_is_not_tracked_again():
+    """``klt_max_gap``: a patch missed in more of the graph's frames than the gap since its last measured
+    position gets no new forward edge and costs no LK call; frames culled from the graph do not count."""
+    from reconstructors.wildslam.frontend import make_estimator
+
+    rng = np.random.default_rng(0)
+    W, H, N = 96, 72, 4
+    image = cv2.GaussianBlur((rng.random((H, W)) * 255).astype(np.uint8), (0, 0), 1.5)
+    graph = PatchGraph(n_frames=8, n_patches=N, patch_size=3, appearance_size=7, K=np.diag([80.0, 80.0, 1.0]),
+                       width=W, height=H)
+    centres = np.array([[30.0, 30.0], [60.0, 30.0], [30.0, 50.0], [60.0, 50.0]])
+    snippet = sample_patches(image, centres, 7)
+    for f in range(6):
+        graph.add_frame(f, np.eye(3), np.zeros(3), image, centres, 1.0, snippet)
+    graph.poses_valid = True
+    # patch 0 (host 0) was last measured in frame 1, patch 1 (host 0) in frame 4; both are asked into frame 5
+    graph.add_edges(Edges(patch=np.array([0, 1]), frame=np.array([1, 4])), centres[:2], np.ones(2))
+    asked = Edges(patch=np.array([0, 1]), frame=np.array([5, 5]))
+
+    def tracked(gap: int) -> tuple[np.ndarray, int]:
+        estimator = make_estimator("klt", WildSlamConfig(klt_max_gap=gap))
+        _, weights = estimator.estimate(graph, asked)
+        return weights > 0, estimator.calls
+
+    ok, calls = tracked(0)  # no limit: both tracked, one LK pair each (forward and back)
+    assert ok.all() and calls == 4
+    ok, calls = tracked(2)  # patch 0 missed frames 2, 3 and 4
+    assert ok.tolist() == [False, True] and calls == 2
+    assert tracked(3)[0].all()
+    graph.remove_keyframe(3)  # culled: patch 0 has missed frames 2 and 4 only
+    assert tracked(2)[0].all()
+    with pytest.raises(ValueError, match="klt_max_gap"):
+        WildSlamConfig(klt_max_gap=-1)
