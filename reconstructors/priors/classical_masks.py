@@ -134,6 +134,11 @@ MIN_PERSON_HEIGHT = 64
 #: ... and as a share of the frame's height: the people masks look for people at least this tall (or
 #: ``MIN_PERSON_HEIGHT`` pixels, whichever is larger), so HOG's cost is the same at every frame size.
 MIN_PERSON_SHARE = 1.0 / 3.0
+#: The people detector probes every this many frames; the frames next to a probe that found someone are
+#: detected too (``DETECT_BETWEEN``), so a frame's boxes are its own and frames far from anyone cost no HOG.
+DETECT_EVERY = 4
+#: ... and what a frame between detection frames masks (see :class:`ClassicalMasks`).
+DETECT_BETWEEN = "detect"
 
 
 def detect_people(image: np.ndarray, *, hog: Any | None = None, min_height: int = MIN_PERSON_HEIGHT,
@@ -200,7 +205,7 @@ class ClassicalMasks(MaskProvider):
       nearly every frame, and a frame's boxes are always its own.
 
     Frames may be asked for in any order: the result of a frame depends only on its index.  ``detect_every=1``
-    detects on every frame.
+    detects on every frame.  The defaults are probes on every 4th frame (``DETECT_EVERY``, ``DETECT_BETWEEN``).
     """
 
     #: what a frame between detection frames masks (see the class doc)
@@ -215,7 +220,8 @@ class ClassicalMasks(MaskProvider):
 
     def __init__(self, sequence: Sequence, *, people: bool = True, sky: bool = True,
                  min_person_height: int = MIN_PERSON_HEIGHT, min_person_share: float = MIN_PERSON_SHARE,
-                 min_weight: float = 0.3, box_pad: float = 0.1, detect_every: int = 1, between: str = "shift",
+                 min_weight: float = 0.3, box_pad: float = 0.1, detect_every: int = DETECT_EVERY,
+                 between: str = DETECT_BETWEEN,
                  **kw: Any):
         super().__init__(sequence, **kw)
         import cv2
@@ -257,6 +263,10 @@ class ClassicalMasks(MaskProvider):
                                      min_weight=self.min_weight)
             self._boxes[frame] = boxes
         return self._boxes[frame]
+
+    def people_frames(self) -> list[int]:
+        """The frames the people detector has run on so far, in index order."""
+        return sorted(self._boxes)
 
     def _small_gray(self, image: np.ndarray) -> tuple[np.ndarray, float]:
         """A float32 grey copy of ``image`` with its longer side ``SHIFT_SIDE`` pixels, and its scale."""

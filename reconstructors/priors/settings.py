@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from reconstructors.priors.depth import ORACLE_LEARNED_LIKE, DepthProvider, make_depth_provider
-from reconstructors.priors.classical_masks import MIN_PERSON_HEIGHT, MIN_PERSON_SHARE
+from reconstructors.priors.classical_masks import DETECT_BETWEEN, DETECT_EVERY, MIN_PERSON_HEIGHT, MIN_PERSON_SHARE
 from reconstructors.priors.masks import MaskProvider, make_mask_provider
 from wildbench.core.config import help_text as _h
 from wildbench.core.errors import ConfigError
@@ -71,13 +71,13 @@ class PriorSettings:
     mask_classes: str = field(default="", metadata=_h(
         "masked classes, comma-separated (default pedestrian,rider,vehicle,animal,sky)"))
     mask_dilate: int = field(default=0, metadata=_h("grow masked areas by this many pixels"))
-    mask_detect_every: int = field(default=1, metadata=_h(
-        "mask=classical: run the people detector on every n-th frame; a frame between masks the union of the "
-        "boxes of the detection frames around it (default 1 = every frame); see mask_between"))
-    mask_between: Literal["shift", "detect"] = field(default="shift", metadata=_h(
-        "mask=classical with mask_detect_every > 1, a frame between detection frames: shift (the union of their "
-        "boxes, moved by the global image shift) or detect (the detection frames are probes: the frame is "
-        "detected itself when a probe around it found someone, else masks nobody)"))
+    mask_detect_every: int = field(default=DETECT_EVERY, metadata=_h(
+        "mask=classical: run the people detector on every n-th frame; what a frame between masks is "
+        "mask_between's choice (default 4; 1 = every frame)"))
+    mask_between: Literal["shift", "detect"] = field(default=DETECT_BETWEEN, metadata=_h(
+        "mask=classical with mask_detect_every > 1, a frame between detection frames: detect (the detection "
+        "frames are probes: the frame is detected itself when a probe around it found someone, else masks "
+        "nobody; the default) or shift (the union of the probes' boxes, moved by the global image shift)"))
     mask_min_height: int = field(default=MIN_PERSON_HEIGHT, metadata=_h(
         "mask=classical: the smallest person (pixels tall, at the sequence's size) the people detector looks for; "
         "smaller people cost more (the frame is upsampled so they fill the detector's 128-pixel window)"))

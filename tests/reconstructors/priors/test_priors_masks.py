@@ -206,8 +206,8 @@ def _pan_sequence(out: Path, shifts: list[int], width: int = 192, height: int = 
 
 
 def test_classical_people_detected_every_nth_frame_follow_the_image_between(tmp_path, monkeypatch):
-    """With detect_every=3 a frame between detection frames masks the boxes of both, each moved by the
-    image's shift since its detection frame; a detection frame across a cut lends it no boxes."""
+    """With detect_every=3 and between=shift a frame between detection frames masks the boxes of both, each
+    moved by the image's shift since its detection frame; a detection frame across a cut lends it no boxes."""
     import reconstructors.priors.classical_masks as masks_module
 
     pan = [0, 6, 12, 18, 24, 30, 36]
@@ -224,7 +224,7 @@ def test_classical_people_detected_every_nth_frame_follow_the_image_between(tmp_
         return person - np.array([pan[frame], 0, pan[frame], 0]), np.ones(1)
 
     monkeypatch.setattr(masks_module, "detect_people", fake_detect)
-    masks = make_mask_provider("classical", seq, sky=False, detect_every=3)
+    masks = make_mask_provider("classical", seq, sky=False, detect_every=3, between="shift")
     assert [masks.detection_frames(i) for i in range(8)] == [(0,), (0, 3), (0, 3), (3,), (3, 6), (3, 6), (6,), (7,)]
     for f in (0, 3, 6, 7):  # detection order fixed for the stand-in detector
         masks.keep_mask(f)
@@ -262,6 +262,7 @@ def test_classical_people_probes_detect_a_frame_next_to_someone_and_skip_the_emp
     masks = make_mask_provider("classical", seq, sky=False, detect_every=3, between="detect")
     keeps = [masks.keep_mask(i) for i in range(len(seq))]
     assert sorted(detected) == [0, 3, 4, 5, 6, 7, 8, 9]  # 1 and 2 lie between two empty probes
+    assert masks.people_frames() == sorted(detected)
     assert [masks.detection_frames(i) for i in range(len(seq))] == \
         [(0,), (), (), (3,), (4,), (5,), (6,), (7,), (8,), (9,)]
     x0, y0, x1, y1 = person[0].astype(int)
