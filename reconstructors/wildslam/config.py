@@ -91,6 +91,10 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
         "a patch not measured in more than this many of the VO's frames since its last measured position (a "
         "lost track) is not tracked into later frames again; edges backward in time are always tracked "
         "(default 0 = no limit)"))
+    klt_lost_retry: Literal["every", "doubling"] = field(default="every", metadata=_h(
+        "how often a lost track (a patch not measured in the VO's last frames) is tracked again: into every "
+        "new frame (every), or 1, 2, 4, 8, ... frames after its last measured position (doubling); edges "
+        "backward in time are always tracked (default every)"))
     klt_retry_below: float = field(default=0.0, metadata=_h(
         "after initialisation, retry a frame pair from the global image shift (phase correlation) when fewer "
         "than this fraction of its tracks survive (default 0 = off)"))

@@ -43,6 +43,7 @@ class KLTOptions:
     refine_max: float = 1.5  # px
     retry_below: float = 0.0  # retry a frame pair from the image shift when fewer tracks than this survive
     max_gap: int = 0  # graph frames a forward track may have missed since its last measurement (0: any)
+    lost_retry: str = "every"  # a lost forward track is tracked into every new frame, or "doubling" (see _skipped)
 
 
 class KLTEstimator:
@@ -92,13 +93,20 @@ class KLTEstimator:
             good = st.reshape(-1).astype(bool) & (np.linalg.norm(nxt - targets[sel], axis=1) < o.refine_max)
             targets[sel[good]] = nxt[good]
 
-    def _lost(self, graph: PatchGraph, edges: Edges, ref_frame: np.ndarray) -> np.ndarray:
-        """Edges forward in time whose patch was not measured in more than ``max_gap`` of the graph's frames
-        between its last measured position (or its host) and the target: a track lost that long is not tried
-        again."""
+    def _skipped(self, graph: PatchGraph, edges: Edges, ref_frame: np.ndarray) -> np.ndarray:
+        """Forward edges not tracked: the patch was not measured in ``missed`` of the graph's frames between its
+        last measured position (or its host) and the target, and ``missed > max_gap`` (a track lost that long
+        is not tried again), or, with ``lost_retry="doubling"``, ``missed + 1`` is not a power of two (a lost
+        track is tried again 1, 2, 4, 8, ... frames after its last measurement).  Edges backward in time are
+        always tracked."""
         kf = np.asarray(graph.keyframes)
         missed = np.searchsorted(kf, edges.frame, side="left") - np.searchsorted(kf, ref_frame, side="right")
-        return (edges.frame > graph.host(edges.patch)) & (missed > self.o.max_gap)
+        skip = np.zeros(len(edges), bool)
+        if self.o.max_gap > 0:
+            skip |= missed > self.o.max_gap
+        if self.o.lost_retry == "doubling":
+            skip |= (missed & (missed + 1)) != 0
+        return (edges.frame > graph.host(edges.patch)) & skip
 
     def _shift(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Global translation from image ``a`` to ``b`` by phase correlation at 1/4 resolution."""
@@ -121,8 +129,8 @@ class KLTEstimator:
         inside = lambda p, m: (p[:, 0] >= m) & (p[:, 0] <= w - 1 - m) & (p[:, 1] >= m) & (p[:, 1] <= h - 1 - m)
         seed = np.where((front & inside(pred, 0.0))[:, None], pred, ref_pos)
         pair = ref_frame * (len(graph.added) + 1) + edges.frame
-        if self.o.max_gap > 0:  # a patch lost for more than max_gap frames is not tracked again
-            pair[self._lost(graph, edges, ref_frame)] = -1
+        if self.o.max_gap > 0 or self.o.lost_retry != "every":  # lost tracks tried less often, or not again
+            pair[self._skipped(graph, edges, ref_frame)] = -1
         for key in np.unique(pair[pair >= 0]):  # one LK call (plus its backward check) per frame pair
             sel = np.flatnonzero(pair == key)
             a, b = graph.images[int(ref_frame[sel[0]])], graph.images[int(edges.frame[sel[0]])]
@@ -159,7 +167,7 @@ def _factory(config: Any) -> KLTEstimator:
                                    check_levels=config.klt_check_levels, fb_max=config.klt_fb_max,
                                    fb_sigma=config.klt_fb_sigma, ncc_min=config.klt_ncc_min,
                                    retry_below=config.klt_retry_below, refine_from_host=config.klt_refine_from_host,
-                                   max_gap=config.klt_max_gap))
+                                   max_gap=config.klt_max_gap, lost_retry=config.klt_lost_retry))
 
 
 ESTIMATORS["klt"] = _factory

@@ -324,3 +324,35 @@ def test_a_track_lost_for_more_than_klt_max_gap_frames_is_not_tracked_again():
     assert tracked(2)[0].all()
     with pytest.raises(ValueError, match="klt_max_gap"):
         WildSlamConfig(klt_max_gap=-1)
+
+
+def test_a_lost_track_is_tried_again_after_doubling_gaps_with_klt_lost_retry_doubling():
+    """``klt_lost_retry=doubling``: a forward edge is tracked when its patch missed 0, 1, 3, 7, ... of the
+    graph's frames since its last measured position (1, 2, 4, 8, ... frames before the target), and never
+    costs an LK call otherwise; edges backward in time are always tracked."""
+    from reconstructors.wildslam.frontend import make_estimator
+
+    rng = np.random.default_rng(0)
+    W, H, N = 96, 72, 6
+    image = cv2.GaussianBlur((rng.random((H, W)) * 255).astype(np.uint8), (0, 0), 1.5)
+    graph = PatchGraph(n_frames=10, n_patches=N, patch_size=3, appearance_size=7, K=np.diag([80.0, 80.0, 1.0]),
+                       width=W, height=H)
+    centres = np.array([[20.0, 25.0], [45.0, 25.0], [70.0, 25.0], [20.0, 50.0], [45.0, 50.0], [70.0, 50.0]])
+    snippet = sample_patches(image, centres, 7)
+    for f in range(10):
+        graph.add_frame(f, np.eye(3), np.zeros(3), image, centres, 1.0, snippet)
+    graph.poses_valid = True
+    # patches 0-4 (host 0) were last measured in frames 8, 7, 6, 5 and 1, so into frame 9 they missed 0, 1,
+    # 2, 3 and 7 frames; patch 9 * N (host 9) is asked backward into frame 2
+    graph.add_edges(Edges(patch=np.arange(5), frame=np.array([8, 7, 6, 5, 1])), centres[:5], np.ones(5))
+    asked = Edges(patch=np.array([0, 1, 2, 3, 4, 9 * N]), frame=np.array([9, 9, 9, 9, 9, 2]))
+
+    def tracked(retry: str) -> tuple[list[bool], int]:
+        estimator = make_estimator("klt", WildSlamConfig(klt_lost_retry=retry))
+        _, weights = estimator.estimate(graph, asked)
+        return (weights > 0).tolist(), estimator.calls
+
+    assert tracked("every") == ([True] * 6, 2 * 6)  # one LK pair (forward and back) per frame pair
+    assert tracked("doubling") == ([True, True, False, True, True, True], 2 * 5)
+    graph.remove_keyframe(3)  # culled frames do not count: patch 4 has now missed 6 frames
+    assert tracked("doubling") == ([True, True, False, True, False, True], 2 * 4)
