@@ -205,7 +205,7 @@ class ClassicalMasks(MaskProvider):
       nearly every frame, and a frame's boxes are always its own.
 
     Frames may be asked for in any order: the result of a frame depends only on its index.  ``detect_every=1``
-    detects on every frame.  The defaults are probes on every 4th frame (``DETECT_EVERY``, ``DETECT_BETWEEN``).
+    detects on every frame.  The defaults are probes (``DETECT_EVERY``, ``DETECT_BETWEEN``).
     """
 
     #: what a frame between detection frames masks (see the class doc)
