@@ -40,11 +40,22 @@ class CalibConfig:
     double_below: int = field(default=360, metadata={"help": (
         "frames whose shorter side (as extracted) is below this many pixels are doubled first whatever "
         "first_octave says (default 360: 288-row frames are doubled, 368 rows and more are not; 0 = never)")})
-    matching: Literal["exhaustive", "sequential"] = field(default="exhaustive", metadata={
-        "help": "which pairs of selected frames are matched: all of them (exhaustive), or each with the next "
-                "`overlap` ones and, beyond, the 2^k-th ones (sequential, the order of the video; exhaustive when the "
-                "image names do not sort as the frames do)"})
-    overlap: int = field(default=10, metadata={"help": "matching=sequential: the next frames each frame is matched with"})
+    matching: Literal["exhaustive", "sequential", "screened"] = field(default="screened", metadata={
+        "help": "which pairs of selected frames are matched: every pair screened by a few features first, each "
+                "frame then matched with the `screen_partners` frames that share most with it and with the next "
+                "one (screened, default); all of them (exhaustive); or each with the next `overlap` ones and, "
+                "beyond, the 2^k-th ones (sequential, the order of the video; exhaustive when the image names do "
+                "not sort as the frames do)"})
+    overlap: int = field(default=10, metadata={
+        "help": "matching=sequential: the next frames each frame is matched with"})
+    screen_features: int = field(default=256, metadata={"help": (
+        "matching=screened: each frame's largest-scale SIFT features that screen every pair (mutual nearest "
+        "neighbours passing the ratio test)")})
+    screen_min_matches: int = field(default=8, metadata={"help": (
+        "matching=screened: screen matches a pair needs to be matched at all (below, the two frames are taken "
+        "not to overlap)")})
+    screen_partners: int = field(default=10, metadata={"help": (
+        "matching=screened: frames each frame is matched with, those with the most screen matches")})
     max_H_inlier_ratio: float = field(default=0.95, metadata={
         "help": "two-view geometry: a pair is planar above this H inlier ratio (COLMAP default 0.8)"})
     mappers: tuple[str, ...] = field(default=("glomap", "incremental"), metadata={
@@ -118,8 +129,11 @@ class CalibConfig:
             raise ValueError(f"min_flow_halvings must be >= 0, got {self.min_flow_halvings}")
         if self.sharpness_window < 0:
             raise ValueError(f"sharpness_window must be >= 0, got {self.sharpness_window}")
-        if self.matching not in ("exhaustive", "sequential"):
-            raise ValueError(f"matching must be exhaustive or sequential, got {self.matching!r}")
+        if self.matching not in ("exhaustive", "sequential", "screened"):
+            raise ValueError(f"matching must be exhaustive, sequential or screened, got {self.matching!r}")
+        if self.screen_features < 2 or self.screen_min_matches < 0 or self.screen_partners < 1:
+            raise ValueError(f"screen_features must be >= 2, screen_min_matches >= 0 and screen_partners >= 1, got "
+                             f"{self.screen_features}, {self.screen_min_matches}, {self.screen_partners}")
         if min(self.num_threads, self.feature_threads, self.match_threads) < 1:
             raise ValueError(f"num_threads, feature_threads and match_threads must be >= 1, got "
                              f"{self.num_threads}, {self.feature_threads}, {self.match_threads}")

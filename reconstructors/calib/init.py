@@ -17,8 +17,13 @@ stretch at the start of the video is used to estimate it:
    are used.  A camera that barely moves (fewer frames than ``min_registered``)
    is scanned again with ``min_flow`` halved, at most ``min_flow_halvings``
    times, so that its small motion calibrates it rather than the prior.
-2. **GLOMAP** (``pycolmap.global_mapping``) on the selected frames, SIFT with
-   exhaustive matching, one shared ``SIMPLE_PINHOLE`` camera (the paper's
+2. **GLOMAP** (``pycolmap.global_mapping``) on the selected frames, SIFT
+   matched on the pairs a screen of every pair chose (``matching=screened``:
+   each frame's ``screen_features`` largest-scale features matched against
+   every other frame's, then each frame fully matched with its
+   ``screen_partners`` best-screened frames and the next one; frames of a
+   turn that do not overlap are never matched, frames that all overlap are
+   not matched 35 ways), one shared ``SIMPLE_PINHOLE`` camera (the paper's
    pinhole without distortion; ``SIMPLE_RADIAL`` on request) with the
    principal point fixed at the image centre.  Focal priors come from the
    fundamental matrices (``pycolmap.calibrate_view_graph``, starting from
@@ -79,6 +84,7 @@ from reconstructors.calib.fov import focal_for_fov, fov_deg
 from reconstructors.calib.rotation import rotation_calibration
 from reconstructors.calib.select import select_init_frames
 from reconstructors.colmap.common import sift_first_octave
+from reconstructors.colmap.pairs import read_largest_features, screen_matches, screened_pairs, sequential_pairs
 from reconstructors.priors.errors import FrameUnusable
 from wildbench.core.colmap_model import camera_to_intrinsics, image_name, import_in_name_order
 from wildbench.core.errors import ConfigError
@@ -126,6 +132,7 @@ class CalibResult:
     n_registered: int = 0
     attempts: list[dict[str, Any]] = field(default_factory=list)  # one entry per mapper tried
     selection: dict[str, Any] = field(default_factory=dict)  # frame-selection statistics
+    matching: dict[str, Any] = field(default_factory=dict)  # which pairs of the frames were matched
     stages: list[StageTiming] = field(default_factory=list)
     wall_s: float = 0.0
     #: The chosen mapper's model as a start (:class:`SfmStart`), when a mapper's answer was used.
@@ -135,7 +142,7 @@ class CalibResult:
         """JSON-ready summary for ``result.json``."""
         return {"path": self.path, "reason": self.reason, "intrinsics": self.intrinsics.to_dict(),
                 "focal": self.intrinsics.focal, "frames": list(self.frames), "n_registered": self.n_registered,
-                "attempts": list(self.attempts), "selection": dict(self.selection),
+                "attempts": list(self.attempts), "selection": dict(self.selection), "matching": dict(self.matching),
                 "stages": [asdict(s) for s in self.stages], "wall_s": self.wall_s}
 
 
@@ -151,8 +158,9 @@ def fov_prior_intrinsics(width: int, height: int, fov_deg: float, model: str = "
 
 
 def _build_database(sequence: Sequence, frames: list[int], work: Path, config: CalibConfig, seed: int,
-                    mask_provider: Any | None) -> tuple[Path, Path]:
-    """SIFT + matching (``matching``) of ``frames`` into ``work/database.db``; returns (database, image folder)."""
+                    mask_provider: Any | None, record: dict[str, Any] | None = None) -> tuple[Path, Path]:
+    """SIFT + matching (``matching``) of ``frames`` into ``work/database.db``; returns (database, image folder).
+    ``record``, when given, receives which pairs were matched."""
     import cv2
     import pycolmap
 
@@ -182,16 +190,57 @@ def _build_database(sequence: Sequence, frames: list[int], work: Path, config: C
     pycolmap.extract_features(database, image_root, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
                               reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
     matching = pycolmap.FeatureMatchingOptions(num_threads=config.match_threads)
-    verification = pycolmap.TwoViewGeometryOptions(max_H_inlier_ratio=config.max_H_inlier_ratio)
-    verification.ransac.random_seed = seed
-    if config.matching == "sequential" and names == sorted(names):  # COLMAP pairs frames in the names' order
+    verification = _verification_options(config, seed)
+    n = len(names)
+    info: dict[str, Any] = {"method": config.matching, "pairs": n * (n - 1) // 2}
+    if config.matching == "screened":
+        pairs, info = _screened_pairs(database, names, config)
+        pairs_file = work / "pairs.txt"
+        pairs_file.write_text("".join(f"{names[i]} {names[j]}\n" for i, j in sorted(pairs)))
+        pairing = pycolmap.ImportedPairingOptions()
+        pairing.match_list_path = str(pairs_file)
+        pycolmap.match_image_pairs(database, matching_options=matching, pairing_options=pairing,
+                                   verification_options=verification, device=pycolmap.Device.cpu)
+    elif config.matching == "sequential" and names == sorted(names):  # COLMAP pairs frames in the names' order
         pairing = pycolmap.SequentialPairingOptions(overlap=config.overlap, quadratic_overlap=True)
         pycolmap.match_sequential(database, matching_options=matching, pairing_options=pairing,
                                   verification_options=verification, device=pycolmap.Device.cpu)
+        info["pairs"] = len(sequential_pairs(n, config.overlap, quadratic=True))
     else:
         pycolmap.match_exhaustive(database, matching_options=matching, verification_options=verification,
                                   device=pycolmap.Device.cpu)
+        info["method"] = "exhaustive"
+    if record is not None:
+        record.update(info)
     return database, image_root
+
+
+def _verification_options(config: CalibConfig, seed: int) -> Any:
+    """The two-view geometry options of the self-calibration's matching (COLMAP's, planar above
+    ``max_H_inlier_ratio``, seeded RANSAC)."""
+    import pycolmap
+
+    verification = pycolmap.TwoViewGeometryOptions(max_H_inlier_ratio=config.max_H_inlier_ratio)
+    verification.ransac.random_seed = seed
+    return verification
+
+
+def _screened_pairs(database: Path, names: list[str], config: CalibConfig) -> tuple[set[tuple[int, int]],
+                                                                                       dict[str, Any]]:
+    """The pairs (indices into ``names``) that ``matching=screened`` matches, and its record: every pair screened
+    by the frames' ``screen_features`` largest-scale features, each frame then matched with its
+    ``screen_partners`` best-screened frames and the next one."""
+    import pycolmap
+
+    with pycolmap.Database.open(database) as db:
+        ids = {image.name: image.image_id for image in db.read_all_images()}
+    counts = screen_matches(read_largest_features(database, [ids[name] for name in names], config.screen_features))
+    pairs = screened_pairs(counts, config.screen_min_matches, config.screen_partners)
+    n = len(names)
+    return pairs, {"method": "screened", "pairs": len(pairs), "of": n * (n - 1) // 2,
+                   "screened_overlapping": int(np.sum(np.triu(counts, 1) >= config.screen_min_matches)),
+                   "screen_features": config.screen_features, "screen_min_matches": config.screen_min_matches,
+                   "screen_partners": config.screen_partners}
 
 
 def _run_mapper(mapper: str, database: Path, image_root: Path, out: Path, config: CalibConfig, seed: int,
@@ -424,6 +473,7 @@ def _initialise_intrinsics(sequence: Sequence, work: Path, config: CalibConfig, 
         frames, selection = select_init_frames(sequence, config, progress)
     attempts: list[dict[str, Any]] = []
     reasons: list[str] = []
+    matching: dict[str, Any] = {}
     database: Path | None = None
     if len(frames) < config.frames_to_map:
         reasons.append(f"only {len(frames)} frames with enough parallax and sharpness "
@@ -432,7 +482,8 @@ def _initialise_intrinsics(sequence: Sequence, work: Path, config: CalibConfig, 
     else:
         try:
             with watch.stage("calib.features"):
-                database, image_root = _build_database(sequence, frames, work, config, seed, mask_provider)
+                database, image_root = _build_database(sequence, frames, work, config, seed, mask_provider,
+                                                       record=matching)
         except Exception as exc:  # pycolmap raises plain RuntimeErrors
             reasons.append(f"feature extraction/matching failed: {exc}")
             database = None
@@ -473,7 +524,7 @@ def _initialise_intrinsics(sequence: Sequence, work: Path, config: CalibConfig, 
                 model = next(m for a, _c, m in accepted if a is attempt)
                 return CalibResult(intrinsics=camera, path=attempt["mapper"], reason=why, frames=frames,
                                    n_registered=attempt["n_registered"], attempts=attempts, selection=selection,
-                                   stages=watch.stages, wall_s=time.perf_counter() - t0,
+                                   matching=matching, stages=watch.stages, wall_s=time.perf_counter() - t0,
                                    start=SfmStart.from_model(model, sequence))
     if database is not None and config.rotation:
         with watch.stage("calib.rotation"):
@@ -486,11 +537,12 @@ def _initialise_intrinsics(sequence: Sequence, work: Path, config: CalibConfig, 
         if focal is not None:
             return CalibResult(intrinsics=focal_intrinsics(W, H, focal, config.camera_model), path="rotation",
                                reason="; ".join(reasons), frames=frames, attempts=attempts, selection=selection,
-                               stages=watch.stages, wall_s=time.perf_counter() - t0)
+                               matching=matching, stages=watch.stages, wall_s=time.perf_counter() - t0)
     prior = fov_prior_intrinsics(W, H, config.fov_prior_deg, config.camera_model)
     reasons.append(f"using the {config.fov_prior_deg:g}° field-of-view prior (f = {prior.focal:.1f} px)")
     return CalibResult(intrinsics=prior, path="fov_prior", reason="; ".join(reasons), frames=frames,
-                       attempts=attempts, selection=selection, stages=watch.stages, wall_s=time.perf_counter() - t0)
+                       attempts=attempts, selection=selection, matching=matching, stages=watch.stages,
+                       wall_s=time.perf_counter() - t0)
 
 
 def parse_intrinsics(text: str, width: int, height: int) -> Intrinsics:

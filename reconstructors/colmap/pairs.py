@@ -60,3 +60,76 @@ def loop_candidate_pairs(database: Path, image_ids: list[int], cfg: SfmConfig, s
     pairs = top_k_pairs(global_descriptors, cfg.loop_candidates, exclude_within=exclude_within)
     return pairs, {"descriptor": descriptor.info(), "k": cfg.loop_candidates, "exclude_within": exclude_within,
                    "seconds": time.perf_counter() - t0}
+
+
+def read_largest_features(database: Path, image_ids: list[int], count: int) -> list[np.ndarray]:
+    """Per image, the descriptors (float32 (M, 128), L2-normalised, M <= ``count``) of its ``count``
+    largest-scale SIFT keypoints, from the database, in ``image_ids`` order (scale ties keep COLMAP's order)."""
+    import pycolmap
+
+    out = []
+    with pycolmap.Database.open(database) as db:
+        for image_id in image_ids:
+            if not db.exists_descriptors(image_id) or not db.exists_keypoints(image_id):
+                out.append(np.zeros((0, 128), np.float32))
+                continue
+            keypoints = np.asarray(db.read_keypoints(image_id), dtype=np.float64)
+            if len(keypoints) == 0:  # e.g. a frame its mask leaves unusable
+                out.append(np.zeros((0, 128), np.float32))
+                continue
+            d = db.read_descriptors(image_id)
+            data = np.asarray(getattr(d, "data", d), dtype=np.float32).reshape(len(keypoints), -1)
+            if keypoints.shape[1] >= 6:  # affine shape a11 a12 a21 a22: the scale is sqrt |det|
+                scale = np.sqrt(np.abs(keypoints[:, 2] * keypoints[:, 5] - keypoints[:, 3] * keypoints[:, 4]))
+            else:  # x, y, scale, orientation
+                scale = keypoints[:, 2]
+            top = np.argsort(-scale, kind="stable")[:count]
+            chosen = data[top]
+            out.append(chosen / np.maximum(np.linalg.norm(chosen, axis=1, keepdims=True), 1e-12))
+    return out
+
+
+def screen_matches(features: list[np.ndarray], max_ratio: float = 0.8) -> np.ndarray:
+    """Mutual nearest-neighbour matches passing Lowe's ratio test between every two images' (few, unit)
+    descriptors: a symmetric (n, n) count matrix, zero on the diagonal (a cheap overlap test of all pairs)."""
+    n = len(features)
+    m = max((len(f) for f in features), default=0)
+    counts = np.zeros((n, n))
+    if n < 2 or m < 2:
+        return counts
+    padded = np.zeros((n, m, 128), np.float32)
+    valid = np.zeros((n, m), bool)
+    for k, f in enumerate(features):
+        padded[k, :len(f)], valid[k, :len(f)] = f, True
+    flat = padded.reshape(n * m, 128)
+    padding = ~valid.all()
+    rows, columns = np.arange(m)[:, None], np.arange(n)[None, :]
+    for a in range(n):  # one image against all: (m, n, m) similarities, never the whole (nm)^2 matrix
+        sim = (padded[a] @ flat.T).reshape(m, n, m)
+        if padding:
+            sim[~valid[a]] = -2.0
+            sim[:, ~valid] = -2.0
+        best_in_b = np.argmax(sim, axis=2)                     # (m, n): a's feature -> its nearest in image b
+        best_in_a = np.argmax(sim, axis=0)                     # (n, m): b's feature -> its nearest in image a
+        first = np.take_along_axis(sim, best_in_b[:, :, None], axis=2)[:, :, 0]
+        np.put_along_axis(sim, best_in_b[:, :, None], -2.0, axis=2)
+        second = sim.max(axis=2)
+        d1, d2 = (np.sqrt(np.maximum(2.0 - 2.0 * s, 0.0)) for s in (first, second))
+        ratio_ok = (d1 < max_ratio * d2) & valid[a][:, None]
+        mutual = best_in_a[columns, best_in_b] == rows
+        counts[a] = (ratio_ok & mutual).sum(axis=0)
+    np.fill_diagonal(counts, 0.0)
+    return np.minimum(counts, counts.T)
+
+
+def screened_pairs(counts: np.ndarray, min_matches: float, partners: int) -> set[tuple[int, int]]:
+    """Pairs (``i < j``) to match from a screen's counts: each image with its ``partners`` best-screened
+    images among those with at least ``min_matches`` screen matches (ties to the nearer index), and always with
+    the next image, so the images stay one chain."""
+    n = len(counts)
+    pairs = {(i, i + 1) for i in range(n - 1)}
+    order = np.argsort(-counts, axis=1, kind="stable")
+    for i in range(n):
+        chosen = [int(j) for j in order[i] if j != i and counts[i, j] >= min_matches][:partners]
+        pairs.update((min(i, j), max(i, j)) for j in chosen)
+    return pairs

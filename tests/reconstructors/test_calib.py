@@ -272,6 +272,8 @@ def test_fov_prior_and_config_validation():
         CalibConfig(matching="vocab_tree")
     with pytest.raises(ValueError, match="overlap"):
         CalibConfig(matching="sequential", overlap=0)
+    with pytest.raises(ValueError, match="screen_partners"):
+        CalibConfig(matching="screened", screen_partners=0)
     with pytest.raises(ValueError, match="incremental_ba_global_ratio"):
         CalibConfig(incremental_ba_global_ratio=1.0)
 
@@ -306,13 +308,32 @@ def test_sequential_matching_pairs_each_frame_with_its_next_ones_and_still_calib
         with pycolmap.Database.open(workdir / "calib" / "database.db") as db:
             return int(db.num_matched_image_pairs())
 
-    exhaustive = initialise_intrinsics(room, tmp_path / "all", CalibConfig(n_init=30, mappers=("glomap",)), seed=0)
+    exhaustive = initialise_intrinsics(room, tmp_path / "all", CalibConfig(n_init=30, mappers=("glomap",),
+                                                                           matching="exhaustive"), seed=0)
     sequential = initialise_intrinsics(room, tmp_path / "seq", CalibConfig(n_init=30, mappers=("glomap",),
                                                                            matching="sequential", overlap=3), seed=0)
     assert sequential.frames == exhaustive.frames
     assert sequential.path == "glomap", sequential.reason
     assert _focal_error(sequential, room.intrinsics.focal) < MAX_FOCAL_ERROR
     assert pairs(tmp_path / "seq") < 0.6 * pairs(tmp_path / "all")
+
+
+@pytest.mark.slow
+def test_screened_matching_matches_fewer_pairs_and_still_calibrates(room, tmp_path):
+    """``matching=screened`` matches each selected frame with its best-screened partners and the next frame,
+    not every pair, records what it matched, and the answer keeps its focal."""
+    import pycolmap
+
+    config = CalibConfig(n_init=30, mappers=("glomap",), matching="screened", screen_partners=4)
+    screened = initialise_intrinsics(room, tmp_path / "scr", config, seed=0)
+    assert screened.path == "glomap", screened.reason
+    assert _focal_error(screened, room.intrinsics.focal) < MAX_FOCAL_ERROR
+    record = screened.to_dict()["matching"]
+    n = len(screened.frames)
+    assert record["method"] == "screened" and record["of"] == n * (n - 1) // 2
+    assert n - 1 <= record["pairs"] <= n * 4
+    with pycolmap.Database.open(tmp_path / "scr" / "calib" / "database.db") as db:
+        assert int(db.num_matched_image_pairs()) == record["pairs"]
 
 
 def _fake_image(name: str) -> types.SimpleNamespace:

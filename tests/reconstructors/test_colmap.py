@@ -12,7 +12,7 @@ import pytest
 from reconstructors.colmap.common import (SfmConfig, camera_params, extract, matching_options, prepared_from_database,
                                           reads_mask_folder)
 from reconstructors.colmap.log import ColmapLog, log_reason_lines
-from reconstructors.colmap.pairs import sequential_pairs
+from reconstructors.colmap.pairs import screen_matches, screened_pairs, sequential_pairs
 from reconstructors.colmap.incremental import FAST_PROFILE, ColmapConfig, incremental_options
 from reconstructors.colmap import incremental as incremental_module
 from wildbench.app import registry
@@ -197,6 +197,32 @@ def test_sequential_pairs_reach_overlap_frames_both_ways():
     assert len(pairs) == sum(min(20, 49 - i) for i in range(50))
     quadratic = sequential_pairs(50, 20, quadratic=True)
     assert pairs < quadratic and (0, 32) in quadratic
+
+
+def _unit(x: np.ndarray) -> np.ndarray:
+    return (x / np.linalg.norm(x, axis=1, keepdims=True)).astype(np.float32)
+
+
+def test_the_screen_counts_shared_features_and_not_unrelated_ones():
+    rng = np.random.default_rng(0)
+    scene = _unit(rng.random((120, 128)))
+    seen_twice = _unit(scene[:80] + 0.01 * rng.standard_normal((80, 128)))  # 80 of the features, a little noise
+    other_scene = _unit(rng.random((100, 128)))
+    counts = screen_matches([scene, seen_twice, other_scene, scene[:60]])
+    assert counts.shape == (4, 4) and np.all(np.diag(counts) == 0) and np.array_equal(counts, counts.T)
+    assert counts[0, 1] >= 75 and counts[0, 3] == 60 and counts[1, 3] >= 55
+    assert counts[0, 2] <= 5 and counts[1, 2] <= 5 and counts[2, 3] <= 5
+    assert screen_matches([scene]).shape == (1, 1) and screen_matches([scene, scene[:0]])[0, 1] == 0
+
+
+def test_screened_pairs_keep_the_chain_and_each_frames_best_partners():
+    counts = np.zeros((5, 5))
+    for i, j, c in [(0, 4, 50), (0, 2, 30), (0, 3, 5), (1, 3, 40), (2, 4, 9)]:
+        counts[i, j] = counts[j, i] = c
+    chain = {(0, 1), (1, 2), (2, 3), (3, 4)}
+    assert screened_pairs(counts, min_matches=8, partners=1) == chain | {(0, 4), (1, 3), (0, 2)}  # 2's best is 0
+    assert screened_pairs(counts, min_matches=8, partners=2) == chain | {(0, 4), (1, 3), (0, 2), (2, 4)}
+    assert (0, 3) not in screened_pairs(counts, min_matches=8, partners=4)
 
 
 def test_log_reason_lines():
