@@ -13,7 +13,7 @@ class CalibConfig:
     n_init: int = field(default=50, metadata={"help": "frames used for the initialisation (paper code: 50)"})
     max_frames: int = field(default=35, metadata={"help": (
         "frames matched and mapped at most: when the selection found more, this many evenly spread over them "
-        "(the same stretch of video; the exhaustive matching's pairs grow with the square of the frames)")})
+        "(the same stretch of video; the pair screen, and exhaustive matching, grow with the square of the frames)")})
     max_scan: int = field(default=600, metadata={"help": "frames scanned from the start to find them"})
     analysis_size: int = field(default=256, metadata={"help": "longer image side for flow and sharpness"})
     flow: Literal["dis", "farneback"] = field(default="dis", metadata={"help": "optical flow for parallax"})
@@ -32,11 +32,11 @@ class CalibConfig:
         "help": "shared camera model estimated (principal point fixed at the centre); the paper assumes a pinhole "
                 "without distortion, SIMPLE_RADIAL adds one distortion term for real lenses"})
     max_num_features: int = field(default=2048, metadata={
-        "help": "SIFT features per image (exhaustive matching cost grows with its square)"})
+        "help": "SIFT features per image (the matching's cost grows with it)"})
     max_image_size: int = field(default=1024, metadata={"help": "SIFT works on images at most this large"})
     first_octave: int = field(default=0, metadata={"help": (
         "SIFT's first octave: 0 (default) starts at the image's own size, -1 (COLMAP's default) doubles it first "
-        "(about 3x the keypoints, and the exhaustive matching far dearer); see double_below")})
+        "(about 3x the keypoints, and the matching far dearer); see double_below")})
     double_below: int = field(default=360, metadata={"help": (
         "frames whose shorter side (as extracted) is below this many pixels are doubled first whatever "
         "first_octave says (default 360: 288-row frames are doubled, 368 rows and more are not; 0 = never)")})
