@@ -82,12 +82,13 @@ def test_stop_kills_the_run_and_leaves_no_run_folder(tiny_sequence_dir, tmp_path
 def test_wall_time_limit_kills_a_hanging_run_and_its_programs(tiny_sequence_dir, tmp_path):
     import psutil
 
-    task = _task(tiny_sequence_dir, tmp_path, timeout=3.0, command="echo started; sleep 120 & sleep 120")
+    # an odd duration, so that no other program's `sleep` on the machine is taken for one of these
+    task = _task(tiny_sequence_dir, tmp_path, timeout=3.0, command="echo started; sleep 121.37 & sleep 121.37")
     outcome = run_isolated(task)
     assert outcome["status"] == "timeout" and outcome["wall_s"] < 20
     result = RunFolder(task.run_dir).result
     assert "exceeded the wall-time limit of 3 s" in result.error and "started" in result.error
-    assert not [p for p in psutil.process_iter(["cmdline"]) if p.info["cmdline"] == ["sleep", "120"]]
+    assert not [p for p in psutil.process_iter(["cmdline"]) if p.info["cmdline"] == ["sleep", "121.37"]]
 
 
 def test_a_crash_under_overwrite_replaces_the_older_run_folder(tiny_sequence_dir, tmp_path):
