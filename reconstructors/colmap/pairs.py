@@ -89,9 +89,21 @@ def read_largest_features(database: Path, image_ids: list[int], count: int) -> l
     return out
 
 
+def _nearest_passing(sim: np.ndarray, max_ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """For similarities (q, k, m) of q unit descriptors to the m of each of k images: each query's nearest
+    descriptor in each image (q, k), and whether it passes Lowe's ratio test there (q, k).  ``sim`` is overwritten."""
+    best = np.argmax(sim, axis=2)
+    first = np.take_along_axis(sim, best[:, :, None], axis=2)[:, :, 0]
+    np.put_along_axis(sim, best[:, :, None], -2.0, axis=2)
+    second = sim.max(axis=2)
+    d1, d2 = (np.sqrt(np.maximum(2.0 - 2.0 * s, 0.0)) for s in (first, second))
+    return best, d1 < max_ratio * d2
+
+
 def screen_matches(features: list[np.ndarray], max_ratio: float = 0.8) -> np.ndarray:
     """Mutual nearest-neighbour matches passing Lowe's ratio test between every two images' (few, unit)
-    descriptors: a symmetric (n, n) count matrix, zero on the diagonal (a cheap overlap test of all pairs)."""
+    descriptors, the smaller of the two directions' counts: a symmetric (n, n) count matrix, zero on the
+    diagonal (a cheap overlap test of all pairs)."""
     n = len(features)
     m = max((len(f) for f in features), default=0)
     counts = np.zeros((n, n))
@@ -101,25 +113,23 @@ def screen_matches(features: list[np.ndarray], max_ratio: float = 0.8) -> np.nda
     valid = np.zeros((n, m), bool)
     for k, f in enumerate(features):
         padded[k, :len(f)], valid[k, :len(f)] = f, True
-    flat = padded.reshape(n * m, 128)
     padding = ~valid.all()
-    rows, columns = np.arange(m)[:, None], np.arange(n)[None, :]
-    for a in range(n):  # one image against all: (m, n, m) similarities, never the whole (nm)^2 matrix
-        sim = (padded[a] @ flat.T).reshape(m, n, m)
+    for a in range(n - 1):  # one image against the later ones, (m, k, m) similarities: every pair once
+        later = padded[a + 1:]
+        k = len(later)
+        sim = (padded[a] @ later.reshape(k * m, 128).T).reshape(m, k, m)
         if padding:
             sim[~valid[a]] = -2.0
-            sim[:, ~valid] = -2.0
-        best_in_b = np.argmax(sim, axis=2)                     # (m, n): a's feature -> its nearest in image b
-        best_in_a = np.argmax(sim, axis=0)                     # (n, m): b's feature -> its nearest in image a
-        first = np.take_along_axis(sim, best_in_b[:, :, None], axis=2)[:, :, 0]
-        np.put_along_axis(sim, best_in_b[:, :, None], -2.0, axis=2)
-        second = sim.max(axis=2)
-        d1, d2 = (np.sqrt(np.maximum(2.0 - 2.0 * s, 0.0)) for s in (first, second))
-        ratio_ok = (d1 < max_ratio * d2) & valid[a][:, None]
-        mutual = best_in_a[columns, best_in_b] == rows
-        counts[a] = (ratio_ok & mutual).sum(axis=0)
-    np.fill_diagonal(counts, 0.0)
-    return np.minimum(counts, counts.T)
+            sim[:, ~valid[a + 1:]] = -2.0
+        in_b, ok_ab = _nearest_passing(sim.copy(), max_ratio)                      # a's features -> each b
+        in_a, ok_ba = _nearest_passing(sim.transpose(2, 1, 0).copy(), max_ratio)  # each b's features -> a
+        images = np.arange(k)[None, :]
+        mutual_ab = in_a[in_b, images] == np.arange(m)[:, None]
+        mutual_ba = in_b[in_a, images] == np.arange(m)[:, None]
+        from_a = (ok_ab & mutual_ab & valid[a][:, None]).sum(axis=0)
+        from_b = (ok_ba & mutual_ba & valid[a + 1:].T).sum(axis=0)
+        counts[a, a + 1:] = np.minimum(from_a, from_b)
+    return counts + counts.T
 
 
 def screened_pairs(counts: np.ndarray, min_matches: float, partners: int) -> set[tuple[int, int]]:
