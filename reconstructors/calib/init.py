@@ -83,7 +83,7 @@ from reconstructors.calib.config import CalibConfig
 from reconstructors.calib.fov import focal_for_fov, fov_deg
 from reconstructors.calib.rotation import rotation_calibration
 from reconstructors.calib.select import select_init_frames
-from reconstructors.colmap.common import sift_first_octave
+from reconstructors.colmap.common import match_listed_pairs, sift_first_octave
 from reconstructors.colmap.pairs import read_largest_features, screen_matches, screened_pairs, sequential_pairs
 from reconstructors.priors.errors import FrameUnusable
 from wildbench.core.colmap_model import camera_to_intrinsics, image_name, import_in_name_order
@@ -161,6 +161,17 @@ def _build_database(sequence: Sequence, frames: list[int], work: Path, config: C
                     mask_provider: Any | None, record: dict[str, Any] | None = None) -> tuple[Path, Path]:
     """SIFT + matching (``matching``) of ``frames`` into ``work/database.db``; returns (database, image folder).
     ``record``, when given, receives which pairs were matched."""
+    database, image_root, names = _extract_features(sequence, frames, work, config, mask_provider)
+    info = _match_frames(database, names, work, config, seed)
+    if record is not None:
+        record.update(info)
+    return database, image_root
+
+
+def _extract_features(sequence: Sequence, frames: list[int], work: Path, config: CalibConfig,
+                      mask_provider: Any | None) -> tuple[Path, Path, list[str]]:
+    """SIFT of ``frames`` (masked by ``mask_provider``) into a new ``work/database.db``; returns (database, image
+    folder, the frames' image names)."""
     import cv2
     import pycolmap
 
@@ -189,30 +200,28 @@ def _build_database(sequence: Sequence, frames: list[int], work: Path, config: C
                                                      config.double_below, config.max_image_size)
     pycolmap.extract_features(database, image_root, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
                               reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
+    return database, image_root, names
+
+
+def _match_frames(database: Path, names: list[str], work: Path, config: CalibConfig, seed: int) -> dict[str, Any]:
+    """Match (``matching``) and verify the extracted frames ``names`` in ``database``; returns which pairs."""
+    import pycolmap
+
     matching = pycolmap.FeatureMatchingOptions(num_threads=config.match_threads)
     verification = _verification_options(config, seed)
     n = len(names)
-    info: dict[str, Any] = {"method": config.matching, "pairs": n * (n - 1) // 2}
     if config.matching == "screened":
         pairs, info = _screened_pairs(database, names, config)
-        pairs_file = work / "pairs.txt"
-        pairs_file.write_text("".join(f"{names[i]} {names[j]}\n" for i, j in sorted(pairs)))
-        pairing = pycolmap.ImportedPairingOptions()
-        pairing.match_list_path = str(pairs_file)
-        pycolmap.match_image_pairs(database, matching_options=matching, pairing_options=pairing,
-                                   verification_options=verification, device=pycolmap.Device.cpu)
-    elif config.matching == "sequential" and names == sorted(names):  # COLMAP pairs frames in the names' order
+        match_listed_pairs(database, names, sorted(pairs), work / "pairs.txt", matching, verification)
+        return info
+    if config.matching == "sequential" and names == sorted(names):  # COLMAP pairs frames in the names' order
         pairing = pycolmap.SequentialPairingOptions(overlap=config.overlap, quadratic_overlap=True)
         pycolmap.match_sequential(database, matching_options=matching, pairing_options=pairing,
                                   verification_options=verification, device=pycolmap.Device.cpu)
-        info["pairs"] = len(sequential_pairs(n, config.overlap, quadratic=True))
-    else:
-        pycolmap.match_exhaustive(database, matching_options=matching, verification_options=verification,
-                                  device=pycolmap.Device.cpu)
-        info["method"] = "exhaustive"
-    if record is not None:
-        record.update(info)
-    return database, image_root
+        return {"method": "sequential", "pairs": len(sequential_pairs(n, config.overlap, quadratic=True))}
+    pycolmap.match_exhaustive(database, matching_options=matching, verification_options=verification,
+                              device=pycolmap.Device.cpu)
+    return {"method": "exhaustive", "pairs": n * (n - 1) // 2}
 
 
 def _verification_options(config: CalibConfig, seed: int) -> Any:

@@ -397,12 +397,8 @@ def match(database: Path, names: list[str], image_ids: list[int], cfg: SfmConfig
     pairs_file = workdir / "pairs.txt"
     for start in range(0, len(pairs), cfg.match_chunk):
         chunk = pairs[start:start + cfg.match_chunk]
-        pairs_file.write_text("".join(f"{names[i]} {names[j]}\n" for i, j in chunk))
-        pairing = pycolmap.ImportedPairingOptions()
-        pairing.match_list_path = str(pairs_file)
         with log.capture("match"):
-            pycolmap.match_image_pairs(database, matching_options=matching, pairing_options=pairing,
-                                       verification_options=verification, device=pycolmap.Device.cpu)
+            match_listed_pairs(database, names, chunk, pairs_file, matching, verification)
         progress("match", start + len(chunk), len(pairs))
     by_verifier = None
     if verifier is not None:
@@ -426,6 +422,18 @@ def match(database: Path, names: list[str], image_ids: list[int], cfg: SfmConfig
         "matching_options": plain(matching.todict()),
         "verification_options": plain(verification.todict()) if by_verifier is None else by_verifier,
     }
+
+
+def match_listed_pairs(database: Path, names: list[str], pairs: Iterable[tuple[int, int]], pairs_file: Path,
+                       matching: Any, verification: Any) -> None:
+    """Match (and verify) exactly ``pairs`` (indices into ``names``), listed in ``pairs_file`` for COLMAP."""
+    import pycolmap
+
+    pairs_file.write_text("".join(f"{names[i]} {names[j]}\n" for i, j in pairs))
+    pairing = pycolmap.ImportedPairingOptions()
+    pairing.match_list_path = str(pairs_file)
+    pycolmap.match_image_pairs(database, matching_options=matching, pairing_options=pairing,
+                               verification_options=verification, device=pycolmap.Device.cpu)
 
 
 def verified_pairs(database: Path, image_ids: list[int],
