@@ -11,10 +11,8 @@ A second call with the same OUT reuses the database.
 
 from __future__ import annotations
 
-import resource
 import shutil
 import sys
-import time
 from pathlib import Path
 
 from reconstructors.calib import CalibConfig
@@ -22,11 +20,7 @@ from reconstructors.calib import init as calib_init
 from reconstructors.calib.select import select_init_frames
 from reconstructors.priors.classical_masks import ClassicalMasks
 from wildbench.core.sequence import Sequence
-
-
-def cpu_seconds() -> float:
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    return usage.ru_utime + usage.ru_stime
+from wildbench.core.timing import Stopwatch
 
 
 def main(argv: list[str]) -> None:
@@ -50,9 +44,11 @@ def main(argv: list[str]) -> None:
     database = work / "database.db"
     for mapper in mappers:
         shutil.copyfile(built, database)
-        wall, cpu = time.perf_counter(), cpu_seconds()
-        models = calib_init._run_mapper(mapper, database, sequence.root / "images", work / f"out_{mapper}", config, 0)
-        wall, cpu = time.perf_counter() - wall, cpu_seconds() - cpu
+        watch = Stopwatch()
+        with watch.stage(mapper):
+            models = calib_init._run_mapper(mapper, database, sequence.root / "images", work / f"out_{mapper}",
+                                            config, 0)
+        wall, cpu = watch.stages[0].wall_s, watch.stages[0].cpu_s
         if not models:
             print(f"{mapper}: no model, {wall:.1f} s wall, {cpu:.1f} CPU s", flush=True)
             continue

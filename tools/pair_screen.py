@@ -4,7 +4,7 @@ Builds the self-calibration's database of the sequence in OUT (its frame selecti
 matches every pair once (``pycolmap.match_exhaustive``) and prints how well the screen's counts predict each
 pair's verified inliers.  Then, for each pair set named (``exhaustive`` or ``partnersK``: the screen's pairs with
 ``screen_partners=K``), it matches a fresh copy on those pairs and runs each mapper on it alone, printing the
-matching's CPU seconds and each mapper's focal, registered frames and, when the sequence has ground truth, the
+matching's CPU seconds (the screen included) and each mapper's focal, registered frames and, when the sequence has ground truth, the
 median camera-centre error after a similarity (as % of the ground truth's extent).
 
     .venv/bin/python tools/pair_screen.py SEQUENCE_FOLDER OUT [exhaustive,partners10,partners14]
@@ -15,7 +15,6 @@ A second call with the same OUT reuses the databases.
 from __future__ import annotations
 
 import dataclasses
-import resource
 import shutil
 import sys
 from pathlib import Path
@@ -26,15 +25,11 @@ import numpy as np
 from reconstructors.calib import CalibConfig
 from reconstructors.calib import init as calib_init
 from reconstructors.calib.select import select_init_frames
-from reconstructors.colmap.pairs import read_largest_features, screen_matches, screened_pairs
+from reconstructors.colmap.pairs import read_largest_features, screen_matches
 from reconstructors.priors.classical_masks import ClassicalMasks
 from wildbench.core.alignment import umeyama
 from wildbench.core.sequence import Sequence
-
-
-def cpu_seconds() -> float:
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    return usage.ru_utime + usage.ru_stime
+from wildbench.core.timing import Stopwatch
 
 
 def inlier_matrix(database: Path, ids: list[int]) -> np.ndarray:
@@ -81,15 +76,9 @@ def main(argv: list[str]) -> None:
     frames, _ = select_init_frames(sequence, base)
     extracted, exhaustive = work / "extracted.db", work / "exhaustive.db"
     if not exhaustive.is_file():
-        real = pycolmap.match_exhaustive
-        pycolmap.match_exhaustive = lambda *a, **k: None  # extraction only
-        try:
-            database, _ = calib_init._build_database(sequence, frames, work, base, 0, ClassicalMasks(sequence))
-        finally:
-            pycolmap.match_exhaustive = real
+        database, _, names = calib_init._extract_features(sequence, frames, work, base, ClassicalMasks(sequence))
         shutil.copyfile(database, extracted)
-        real(database, matching_options=pycolmap.FeatureMatchingOptions(num_threads=1),
-             verification_options=calib_init._verification_options(base, 0), device=pycolmap.Device.cpu)
+        calib_init._match_frames(database, names, work, base, 0)
         shutil.copyfile(database, exhaustive)
     with pycolmap.Database.open(extracted) as db:
         images = sorted(db.read_all_images(), key=lambda image: image.name)
@@ -109,22 +98,16 @@ def main(argv: list[str]) -> None:
         shutil.rmtree(out, ignore_errors=True)
         out.mkdir()
         database = out / "database.db"
-        cpu = cpu_seconds()
         if variant == "exhaustive":
             shutil.copyfile(exhaustive, database)
             n_pairs, cost = len(truth), "as above"
         else:
             config = dataclasses.replace(base, matching="screened", screen_partners=int(variant[len("partners"):]))
-            pairs = screened_pairs(counts, config.screen_min_matches, config.screen_partners)
             shutil.copyfile(extracted, database)
-            (out / "pairs.txt").write_text("".join(f"{names[i]} {names[j]}\n" for i, j in sorted(pairs)))
-            pairing = pycolmap.ImportedPairingOptions()
-            pairing.match_list_path = str(out / "pairs.txt")
-            pycolmap.match_image_pairs(database, matching_options=pycolmap.FeatureMatchingOptions(num_threads=1),
-                                       pairing_options=pairing,
-                                       verification_options=calib_init._verification_options(config, 0),
-                                       device=pycolmap.Device.cpu)
-            n_pairs, cost = len(pairs), f"{cpu_seconds() - cpu:.1f} CPU s"
+            watch = Stopwatch()
+            with watch.stage("match"):
+                n_pairs = calib_init._match_frames(database, names, out, config, 0)["pairs"]
+            cost = f"{watch.stages[0].cpu_s:.1f} CPU s"
         answers = []
         for mapper in ("glomap", "incremental"):
             copy = out / f"{mapper}.db"
