@@ -141,6 +141,47 @@ DETECT_EVERY = 4
 DETECT_BETWEEN = "detect"
 
 
+def _hog_gray(image: np.ndarray, min_height: int, max_side: int) -> tuple[np.ndarray, float]:
+    """The grey copy of an RGB image that HOG runs on, rescaled so that people ``min_height`` pixels tall fill the
+    detector's 128-pixel window (never beyond ``max_side`` pixels on its longer side), and that scale."""
+    import cv2
+
+    gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    scale = min(128.0 / min_height, max_side / max(gray.shape))
+    if abs(scale - 1.0) > 1e-3:
+        gray = cv2.resize(gray, None, fx=scale, fy=scale,
+                          interpolation=cv2.INTER_LINEAR if scale > 1 else cv2.INTER_AREA)
+    return gray, scale
+
+
+def _hog_rects(hog: Any, gray: np.ndarray, win_stride: int, scale_step: float) -> tuple[np.ndarray, np.ndarray]:
+    """``hog.detectMultiScale`` on ``gray``: rectangles (N, 4) as x, y, width, height in its pixels, weights (N,)."""
+    if gray.shape[0] < 128 or gray.shape[1] < 64:
+        return np.zeros((0, 4)), np.zeros(0)
+    rects, weights = hog.detectMultiScale(gray, winStride=(win_stride, win_stride), padding=(8, 8), scale=scale_step)
+    return np.asarray(rects, dtype=np.float64).reshape(-1, 4), np.asarray(weights, dtype=np.float64).reshape(-1)
+
+
+def _image_boxes(rects: np.ndarray, weights: np.ndarray, scale: float, min_weight: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The rectangles of weight ``min_weight`` or more as boxes x0, y0, x1, y1 in the image's pixels."""
+    good = weights >= min_weight
+    boxes = rects[good] / scale
+    boxes[:, 2:] += boxes[:, :2]
+    return boxes, weights[good]
+
+
+def _people_detector(hog: Any | None, levels: int = 64) -> Any:
+    """``hog``, or OpenCV's HOG people detector (its default window and blocks) with at most ``levels``
+    pyramid levels."""
+    import cv2
+
+    if hog is None:
+        hog = cv2.HOGDescriptor((64, 128), (16, 16), (8, 8), (8, 8), 9, 1, -1, 0, 0.2, True, levels, False)
+        hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+    return hog
+
+
 def detect_people(image: np.ndarray, *, hog: Any | None = None, min_height: int = MIN_PERSON_HEIGHT,
                   min_weight: float = 0.3, win_stride: int = 8, max_side: int = 1280,
                   scale_step: float = 1.05) -> tuple[np.ndarray, np.ndarray]:
@@ -152,25 +193,84 @@ def detect_people(image: np.ndarray, *, hog: Any | None = None, min_height: int 
     taller than ``min_height``.  Detections below ``min_weight`` are dropped; ``scale_step`` is the ratio
     between the detector's pyramid levels.
     """
+    gray, scale = _hog_gray(image, min_height, max_side)
+    return _image_boxes(*_hog_rects(_people_detector(hog), gray, win_stride, scale_step), scale, min_weight)
+
+
+def search_regions(near: np.ndarray, width: int, height: int, *, margin: float, shrink: float,
+                   scale_step: float) -> list[tuple[int, int, int, int, float]]:
+    """Where HOG looks for the people of boxes ``near`` (N, 4, in the HOG image's pixels, ``width`` x ``height``):
+    each box grown by ``margin`` of its height on every side, overlapping regions joined, each with the
+    factor its crop is shrunk by before the detector's pyramid starts (a power of ``scale_step``, so that people
+    down to 1/``shrink`` of its smallest box's height are still found): (x0, y0, x1, y1, factor) each."""
+    regions = []
+    for x0, y0, x1, y1 in np.asarray(near, dtype=np.float64).reshape(-1, 4):
+        grow = margin * (y1 - y0)
+        level = max(0, int(np.floor(np.log(max((y1 - y0) / (128.0 * shrink), 1.0)) / np.log(scale_step))))
+        regions.append([max(0.0, x0 - grow), max(0.0, y0 - grow), min(float(width), x1 + grow),
+                        min(float(height), y1 + grow), scale_step ** level])
+    joined = True
+    while joined:  # join overlapping regions until none overlap (a few boxes a frame)
+        joined = False
+        for i in range(len(regions)):
+            for j in range(i + 1, len(regions)):
+                a, b = regions[i], regions[j]
+                if a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]:
+                    regions[i] = [min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]), min(a[4], b[4])]
+                    del regions[j]
+                    joined = True
+                    break
+            if joined:
+                break
+    out = []
+    for x0, y0, x1, y1, f in regions:  # at least the detector's window at the region's first level
+        x0, x1 = _at_least(x0, x1, 64.0 * f, float(width))
+        y0, y1 = _at_least(y0, y1, 128.0 * f, float(height))
+        out.append((int(np.floor(x0)), int(np.floor(y0)), int(np.ceil(x1)), int(np.ceil(y1)), f))
+    return out
+
+
+def _at_least(lo: float, hi: float, size: float, limit: float) -> tuple[float, float]:
+    """The interval [lo, hi] grown about its centre to ``size`` (if shorter), kept inside [0, limit]."""
+    if hi - lo >= size:
+        return lo, hi
+    lo = min(max(0.0, 0.5 * (lo + hi - size)), max(0.0, limit - size))
+    return lo, min(limit, lo + size)
+
+
+def detect_people_near(image: np.ndarray, near: np.ndarray, *, hog: Any | None = None,
+                       min_height: int = MIN_PERSON_HEIGHT, min_weight: float = 0.3, margin: float = 0.5,
+                       shrink: float = 1.22, levels: int = 9, max_cost: float = 0.5, win_stride: int = 8,
+                       max_side: int = 1280, scale_step: float = 1.05) -> tuple[np.ndarray, np.ndarray]:
+    """HOG people detections of ``image`` (as :func:`detect_people`) looked for only around the boxes ``near``
+    (N, 4, in the image's pixels: a nearby frame's people): in each box grown by ``margin`` of its height on every
+    side, on ``levels`` pyramid levels from people 1/``shrink`` of the box's height up (9 levels of 1.05: about
+    1.5x).  When those regions would cost more than ``max_cost`` of the whole frame's detection (their pixels over
+    the squared shrink factor, against the frame's), the whole frame is detected instead; with no box near,
+    nothing is."""
     import cv2
 
-    if hog is None:
-        hog = cv2.HOGDescriptor()
-        hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
-    gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
-    scale = min(128.0 / min_height, max_side / max(gray.shape))
-    if abs(scale - 1.0) > 1e-3:
-        gray = cv2.resize(gray, None, fx=scale, fy=scale,
-                          interpolation=cv2.INTER_LINEAR if scale > 1 else cv2.INTER_AREA)
-    if gray.shape[0] < 128 or gray.shape[1] < 64:
+    near = np.asarray(near, dtype=np.float64).reshape(-1, 4)
+    if len(near) == 0:
         return np.zeros((0, 4)), np.zeros(0)
-    rects, weights = hog.detectMultiScale(gray, winStride=(win_stride, win_stride), padding=(8, 8), scale=scale_step)
-    rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
-    weights = np.asarray(weights, dtype=np.float64).reshape(-1)
-    good = weights >= min_weight
-    boxes = rects[good] / scale
-    boxes[:, 2:] += boxes[:, :2]
-    return boxes, weights[good]
+    gray, scale = _hog_gray(image, min_height, max_side)
+    h, w = gray.shape
+    regions = search_regions(near * scale, w, h, margin=margin, shrink=shrink, scale_step=scale_step)
+    cost = sum((x1 - x0) * (y1 - y0) / f ** 2 for x0, y0, x1, y1, f in regions)
+    if cost > max_cost * w * h:
+        return detect_people(image, hog=hog, min_height=min_height, min_weight=min_weight, win_stride=win_stride,
+                             max_side=max_side, scale_step=scale_step)
+    hog = _people_detector(None, levels)
+    found, found_weights = [np.zeros((0, 4))], [np.zeros(0)]
+    for x0, y0, x1, y1, f in regions:
+        crop = gray[y0:y1, x0:x1]
+        if f > 1.0:
+            crop = cv2.resize(crop, (max(1, round((x1 - x0) / f)), max(1, round((y1 - y0) / f))),
+                              interpolation=cv2.INTER_AREA)
+        rects, weights = _hog_rects(hog, crop, win_stride, scale_step)
+        found.append(rects * np.array([(x1 - x0) / crop.shape[1], (y1 - y0) / crop.shape[0]] * 2) + [x0, y0, 0, 0])
+        found_weights.append(weights)
+    return _image_boxes(np.concatenate(found), np.concatenate(found_weights), scale, min_weight)
 
 
 def boxes_to_keep(boxes: np.ndarray, height: int, width: int, pad: float = 0.1) -> np.ndarray:
@@ -203,13 +303,21 @@ class ClassicalMasks(MaskProvider):
       nobody; one next to a probe that found someone is detected itself, as with ``detect_every=1``.  On a
       video with few people the detector runs on about one frame in ``detect_every``, on a crowded one on
       nearly every frame, and a frame's boxes are always its own.
+    - ``near``: as ``detect``, but a frame between probes looks for people only around the boxes the probes
+      before and after it found (:func:`detect_people_near`); somebody whom neither probe found is left to
+      the next probe.  The boxes are still the frame's own.
 
     Frames may be asked for in any order: the result of a frame depends only on its index.  ``detect_every=1``
     detects on every frame.  The defaults are probes (``DETECT_EVERY``, ``DETECT_BETWEEN``).
     """
 
     #: what a frame between detection frames masks (see the class doc)
-    BETWEEN = ("shift", "detect")
+    BETWEEN = ("shift", "detect", "near")
+    #: ... in words, for ``describe``
+    BETWEEN_DESCRIPTIONS = {
+        "shift": "shifted by phase correlation",
+        "detect": "its own detection when a detection frame around it found someone, else none",
+        "near": "its own detection around the boxes the detection frames around it found, else none"}
 
     #: longer side (pixels) of the grey copies the boxes' shift is measured on
     SHIFT_SIDE = 160
@@ -247,20 +355,30 @@ class ClassicalMasks(MaskProvider):
     def detection_frames(self, index: int) -> tuple[int, ...]:
         """The frames whose people boxes frame ``index`` masks: itself, the detection frames around it
         (``between=shift``), or none (``between=detect`` between two detection frames that found nobody)."""
+        around = self.probes_around(index)
+        if around == (index,) or self.between == "shift":
+            return around
+        return (index,) if any(len(self.people_boxes(f)) for f in around) else ()
+
+    def probes_around(self, index: int) -> tuple[int, ...]:
+        """The probes (detection frames) before and after frame ``index``; itself when it is one."""
         k, last = self.detect_every, len(self.sequence) - 1
         if k == 1 or index % k == 0 or index == last:
             return (index,)
         before = index - index % k
-        around = (before, min(before + k, last))
-        if self.between == "shift":
-            return around
-        return (index,) if any(len(self.people_boxes(f)) for f in around) else ()
+        return (before, min(before + k, last))
 
     def people_boxes(self, frame: int, image: np.ndarray | None = None) -> np.ndarray:
         """HOG boxes (N, 4) of detection frame ``frame``, computed once per run (a few floats a frame)."""
         if frame not in self._boxes:
-            boxes, _ = detect_people(self._image(frame, image), hog=self._hog, min_height=self.min_person_height,
-                                     min_weight=self.min_weight)
+            probes = self.probes_around(frame)
+            if self.between == "near" and probes != (frame,):
+                near = np.concatenate([self.people_boxes(p) for p in probes])
+                boxes, _ = detect_people_near(self._image(frame, image), near, hog=self._hog,
+                                              min_height=self.min_person_height, min_weight=self.min_weight)
+            else:
+                boxes, _ = detect_people(self._image(frame, image), hog=self._hog,
+                                         min_height=self.min_person_height, min_weight=self.min_weight)
             self._boxes[frame] = boxes
         return self._boxes[frame]
 
@@ -314,5 +432,4 @@ class ClassicalMasks(MaskProvider):
                 "min_weight": self.min_weight, "box_pad": self.box_pad,
                 "detect_every": self.detect_every, "between": self.between if self.detect_every > 1 else None,
                 "boxes_between_detections": None if self.detect_every == 1 else
-                ("shifted by phase correlation" if self.between == "shift"
-                 else "its own detection when a detection frame around it found someone, else none")}
+                self.BETWEEN_DESCRIPTIONS[self.between]}

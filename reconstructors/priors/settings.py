@@ -74,10 +74,11 @@ class PriorSettings:
     mask_detect_every: int = field(default=DETECT_EVERY, metadata=_h(
         "mask=classical: run the people detector on every n-th frame; what a frame between masks is "
         "mask_between's choice (default 4; 1 = every frame)"))
-    mask_between: Literal["shift", "detect"] = field(default=DETECT_BETWEEN, metadata=_h(
+    mask_between: Literal["shift", "detect", "near"] = field(default=DETECT_BETWEEN, metadata=_h(
         "mask=classical with mask_detect_every > 1, a frame between detection frames: detect (the detection "
         "frames are probes: the frame is detected itself when a probe around it found someone, else masks "
-        "nobody; the default) or shift (the union of the probes' boxes, moved by the global image shift)"))
+        "nobody; the default), near (as detect, but the frame is searched only around the probes' boxes) or "
+        "shift (the union of the probes' boxes, moved by the global image shift)"))
     mask_min_height: int = field(default=MIN_PERSON_HEIGHT, metadata=_h(
         "mask=classical: the smallest person (pixels tall, at the sequence's size) the people detector looks for; "
         "smaller people cost more (the frame is upsampled so they fill the detector's 128-pixel window)"))

@@ -273,6 +273,88 @@ def test_classical_people_probes_detect_a_frame_next_to_someone_and_skip_the_emp
         make_mask_provider("classical", seq, detect_every=3, between="nearest")
 
 
+def _silhouettes(people: list[tuple[float, float, float]], height: int = 288, width: int = 512) -> np.ndarray:
+    """An RGB frame: a grey ramp with a dark standing figure (head, body, arms, legs) per (centre x, top, height),
+    which OpenCV's HOG people detector finds."""
+    import cv2
+
+    image = np.ascontiguousarray(np.broadcast_to(np.linspace(120, 220, width).astype(np.uint8)[None, :, None],
+                                                 (height, width, 3)))
+    for cx, top, tall in people:
+        u, c = tall / 8, (30, 30, 40)
+        cv2.ellipse(image, (int(cx), int(top + 0.6 * u)), (int(0.45 * u), int(0.6 * u)), 0, 0, 360, c, -1)
+        for x0, y0, x1, y1 in [(-0.9, 1.2, 0.9, 4.3), (-1.2, 1.3, -0.9, 4.0), (0.9, 1.3, 1.2, 4.0),
+                               (-0.8, 4.3, -0.1, 8.0), (0.1, 4.3, 0.8, 8.0)]:
+            cv2.rectangle(image, (int(cx + x0 * u), int(top + y0 * u)), (int(cx + x1 * u), int(top + y1 * u)), c, -1)
+    return image
+
+
+def test_people_near_a_box_are_found_where_they_moved_and_nobody_else(monkeypatch):
+    """detect_people_near looks only around the given boxes: a person who moved a little is found as the whole
+    frame's detector finds them, a person far from every box is not, no box finds nobody, and regions costing
+    more than the whole frame fall back to the whole frame's detection."""
+    import reconstructors.priors.classical_masks as masks_module
+    from reconstructors.priors.classical_masks import detect_people_near
+
+    before, _ = detect_people(_silhouettes([(100, 60, 150)]), min_height=96)
+    assert len(before) == 1
+    now = _silhouettes([(112, 64, 150), (400, 40, 200)])  # the first moved 12 px; a second one far away
+    whole, _ = detect_people(now, min_height=96)
+    assert len(whole) == 2
+    near, weights = detect_people_near(now, before, min_height=96)
+    assert len(near) == 1 and len(weights) == 1
+    box_mask = lambda box: ~boxes_to_keep(box, 288, 512, pad=0.0)
+    assert iou(box_mask(near[0]), box_mask(whole[np.argmin(whole[:, 0])])) > 0.8
+    assert len(detect_people_near(now, np.zeros((0, 4)), min_height=96)[0]) == 0
+    calls = []
+    monkeypatch.setattr(masks_module, "detect_people", lambda image, **kw: calls.append(kw) or (whole, np.ones(2)))
+    everywhere = np.array([[x, y, x + 48.0, y + 96.0] for x in range(0, 512, 40) for y in (0, 150)])  # small people
+    assert np.array_equal(detect_people_near(now, everywhere, min_height=96)[0], whole) and len(calls) == 1
+
+
+def test_search_regions_join_overlapping_boxes_and_hold_the_detector_window():
+    from reconstructors.priors.classical_masks import search_regions
+
+    boxes = np.array([[100.0, 100, 164, 228], [150, 110, 214, 238], [500, 10, 628, 266]])  # two overlap
+    regions = search_regions(boxes, 683, 384, margin=0.5, shrink=1.22, scale_step=1.05)
+    assert len(regions) == 2
+    (x0, y0, x1, y1, f), (_, _, _, _, g) = sorted(regions)
+    assert (x0, y0, x1, y1) == (36, 36, 278, 302) and f == 1.0  # 128-pixel people: no shrink
+    assert g == pytest.approx(1.05 ** 10)  # 256-pixel people: the largest power of 1.05 below 256 / 128 / 1.22
+    tiny = search_regions(np.array([[0.0, 0, 10, 10]]), 683, 384, margin=0.5, shrink=1.22, scale_step=1.05)
+    assert tiny[0][2] - tiny[0][0] >= 64 and tiny[0][3] - tiny[0][1] >= 128 and min(tiny[0][:2]) >= 0
+
+
+def test_classical_people_near_search_around_the_probes_boxes(tmp_path, monkeypatch):
+    """between=near: probes are detected on the whole frame, a frame next to a probe that found someone is
+    searched around the boxes of both probes around it, a frame between empty probes is not searched."""
+    import reconstructors.priors.classical_masks as masks_module
+
+    seq = _pan_sequence(tmp_path / "pan", [0, 2, 4, 6, 8, 10, 12, 14, 16, 18])  # probes 0, 3, 6, 9 (the last)
+    person = np.array([[100.0, 30.0, 124.0, 110.0]])
+    frame_of = lambda image: next(i for i in range(len(seq)) if np.array_equal(image, seq.read_image(i)))
+    whole, near = [], {}
+
+    def fake_detect(image, **_):
+        whole.append(frame_of(image))
+        return (person.copy(), np.ones(1)) if whole[-1] == 6 else (np.zeros((0, 4)), np.zeros(0))
+
+    def fake_near(image, boxes, **_):
+        near[frame_of(image)] = boxes
+        return person.copy() + 1, np.ones(1)
+
+    monkeypatch.setattr(masks_module, "detect_people", fake_detect)
+    monkeypatch.setattr(masks_module, "detect_people_near", fake_near)
+    masks = make_mask_provider("classical", seq, sky=False, detect_every=3, between="near")
+    keeps = [masks.keep_mask(i) for i in range(len(seq))]
+    assert sorted(whole) == [0, 3, 6, 9] and sorted(near) == [4, 5, 7, 8]
+    for frame, boxes in near.items():
+        assert np.array_equal(boxes, person)  # the union of both probes' boxes: only probe 6 found someone
+    assert [bool((~keep).any()) for keep in keeps] == [False, False, False, False, True, True, True, True, True,
+                                                        False]
+    assert "around the boxes" in masks.describe()["boxes_between_detections"]
+
+
 def test_boxes_to_keep_and_patch_sampling():
     keep = boxes_to_keep(np.array([[10, 20, 30, 60]]), 80, 100, pad=0.0)
     assert not keep[20:60, 10:30].any() and keep.sum() == 80 * 100 - 40 * 20
