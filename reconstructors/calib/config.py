@@ -81,7 +81,8 @@ class CalibConfig:
                 "positioning that collapsed onto a few points) and is refused"})
     degenerate_retries: int = field(default=2, metadata={
         "help": "a mapper whose model is degenerate runs again with the next seeds, at most this many times "
-                "(its answer depends on the seed; any other failure is not retried)"})
+                "(its answer depends on the seed; any other failure is not retried, nor is a degenerate model "
+                "of pairs whose homographies are a turning camera's, with rotation on: no seed triangulates those)"})
     min_fov_deg: float = field(default=10.0, metadata={"help": "reject estimates with a narrower field of view"})
     max_fov_deg: float = field(default=150.0, metadata={"help": "reject estimates with a wider field of view"})
     rotation: bool = field(default=True, metadata={"help": (

@@ -281,9 +281,10 @@ def _attempt_mapper(mapper: str, sequence: Sequence, frames: list[int], database
                     work: Path, config: CalibConfig, seed: int, need: int, watch: Stopwatch,
                     database_ready: Callable[[], None] = lambda: None
                     ) -> tuple[dict[str, Any], Intrinsics | None, Any]:
-    """Run one mapper, again with the next seeds while its model is degenerate (``degenerate_retries``);
-    returns (the attempt's record, its camera, its largest model); ``ok`` says if accepted.
-    ``database_ready``: see :func:`_run_mapper`."""
+    """Run one mapper, again with the next seeds while its model is degenerate (``degenerate_retries``), unless
+    the pairs it got are a turning camera's (:func:`_turning_focal`: no seed triangulates those); returns (the
+    attempt's record, its camera, its largest model); ``ok`` says if accepted.  ``database_ready``: see
+    :func:`_run_mapper`."""
     refused: list[dict[str, Any]] = []
     pristine = work / f"{database.name}.before-{mapper}"
     keep = config.degenerate_retries > 0 and database.is_file()
@@ -296,11 +297,25 @@ def _attempt_mapper(mapper: str, sequence: Sequence, frames: list[int], database
                                              seed + retry, need, watch, database_ready)
         if not attempt.get("degenerate") or retry == config.degenerate_retries:
             break
+        if config.rotation:
+            turning, record = _turning_focal(pristine if keep else database, sequence.width, sequence.height,
+                                             config)
+            if turning is not None:
+                attempt["retries_skipped"] = f"the pairs are a turning camera's ({record['reason']})"
+                break
         refused.append({k: attempt[k] for k in ("seed", "reason", "focal", "n_points", "n_registered")})
     pristine.unlink(missing_ok=True)
     if refused:
         attempt["degenerate_runs"] = refused
     return attempt, camera, best
+
+
+def _turning_focal(database: Path, width: int, height: int, config: CalibConfig) -> tuple[float | None, dict[str, Any]]:
+    """The focal length that makes the database's verified pairs' homographies rotations (a camera that only
+    turns), or None when they are not, with the record (:func:`rotation_calibration`)."""
+    return rotation_calibration(database, width, height, min_inliers=config.rotation_min_inliers,
+                                min_pairs=config.rotation_min_pairs, max_residual=config.rotation_max_residual,
+                                min_fov_deg=config.min_fov_deg, max_fov_deg=config.max_fov_deg)
 
 
 def _once(action: Callable[[], None]) -> Callable[[], None]:
@@ -537,10 +552,7 @@ def _initialise_intrinsics(sequence: Sequence, work: Path, config: CalibConfig, 
                                    start=SfmStart.from_model(model, sequence))
     if database is not None and config.rotation:
         with watch.stage("calib.rotation"):
-            focal, record = rotation_calibration(
-                database, W, H, min_inliers=config.rotation_min_inliers, min_pairs=config.rotation_min_pairs,
-                max_residual=config.rotation_max_residual, min_fov_deg=config.min_fov_deg,
-                max_fov_deg=config.max_fov_deg)
+            focal, record = _turning_focal(database, W, H, config)
         attempts.append(record)
         reasons.append(record["reason"])
         if focal is not None:

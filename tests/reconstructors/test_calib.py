@@ -222,8 +222,9 @@ def test_failed_mappers_are_recorded_before_the_prior(room, tmp_path):
 
 
 def test_a_camera_that_only_turns_is_calibrated_from_its_homographies(tmp_path):
-    """A pan in place in the room (no parallax): the mappers triangulate nothing and refuse their models; the
-    focal length that makes the pairs' homographies rotations is within 3 % of the truth."""
+    """A pan in place in the room (no parallax): the mappers triangulate nothing and refuse their models (a
+    degenerate one is not run again with other seeds); the focal length that makes the pairs' homographies
+    rotations is within 3 % of the truth."""
     from wildbench.core.geometry import look_at_w2c
     from wildbench.data.tiny import make_tiny_sequence
 
@@ -236,6 +237,8 @@ def test_a_camera_that_only_turns_is_calibrated_from_its_homographies(tmp_path):
     assert [a["mapper"] for a in result.attempts][-1] == "rotation" and result.attempts[-1]["ok"]
     assert abs(result.intrinsics.focal - pan.intrinsics.focal) / pan.intrinsics.focal < 0.03
     assert result.start is None and any(s.name == "calib.rotation" for s in result.stages)
+    degenerate = [a for a in result.attempts if a.get("degenerate")]  # run once: its pairs are a turn
+    assert degenerate and all("retries_skipped" in a and "degenerate_runs" not in a for a in degenerate)
 
 
 def test_known_intrinsics_skip_the_initialisation(room, tmp_path):
@@ -472,6 +475,13 @@ def test_a_degenerate_model_is_refused_and_the_mapper_runs_again_with_the_next_s
     seeds.clear()
     result = init.initialise_intrinsics(room, tmp_path, config, seed=0)
     assert seeds == [0, 1, 2] and result.path == "fov_prior" and "degenerate" in result.reason
+    # pairs whose homographies are a turning camera's: no retry (no seed triangulates them), the rotation's focal
+    monkeypatch.setattr(init, "_turning_focal", lambda *a: (500.0, {"mapper": "rotation", "ok": True,
+                                                                    "reason": "rotation: a turning camera"}))
+    seeds.clear()
+    result = init.initialise_intrinsics(room, tmp_path, config, seed=0)
+    assert seeds == [0] and result.path == "rotation" and result.intrinsics.focal == 500.0
+    assert "turning camera" in result.attempts[0]["retries_skipped"] and "degenerate_runs" not in result.attempts[0]
 
 
 def test_blur_is_judged_against_the_neighbouring_frames(room, tmp_path):
