@@ -36,6 +36,9 @@ class VerifyConfig:
     min_side: int = field(default=288, metadata={"help": (
         "frames whose shorter side is below this are upsampled (bilinear, by an integer factor) before SIFT "
         "(default 288)")})
+    first_octave: int = field(default=-1, metadata={"help": (
+        "SIFT's first octave: -1 (default, OpenCV's: the frame doubled first) or 0 (the frame's own size: halved "
+        "before OpenCV's SIFT doubles it, about a quarter of the cost)")})
     ratio: float = field(default=0.8, metadata={"help": "Lowe ratio test"})
     min_matches: int = field(default=30, metadata={"help": (
         "matches (and then matches with depth on both sides) needed to try (default 30)")})
@@ -47,6 +50,10 @@ class VerifyConfig:
         "depth ratio): noisy depths on both sides bias a 3D-3D fit, reprojection does not at small baselines")})
     max_reprojection: float = field(default=2.0, metadata={"help": (
         "reprojection inlier threshold, pixels of the frame (default 2)")})
+
+    def __post_init__(self) -> None:
+        if self.first_octave not in (-1, 0):
+            raise ValueError(f"first_octave must be -1 or 0, got {self.first_octave}")
 
 
 @dataclass(kw_only=True)
@@ -71,9 +78,13 @@ def sift_features(gray: np.ndarray, config: VerifyConfig) -> tuple[np.ndarray, n
 
     f = upsampling(gray.shape, config)
     img = cv2.resize(gray, None, fx=f, fy=f, interpolation=cv2.INTER_LINEAR) if f > 1 else gray
+    if config.first_octave == 0:  # OpenCV's SIFT doubles what it is given: give it half
+        img = cv2.resize(img, (max(1, round(img.shape[1] / 2)), max(1, round(img.shape[0] / 2))),
+                         interpolation=cv2.INTER_AREA)
     kp, des = cv2.SIFT_create(nfeatures=config.max_keypoints).detectAndCompute(img, None)
-    # pixel centres: upsampled x' + 0.5 = f (x + 0.5)
-    pts = (np.array([k.pt for k in kp], np.float64).reshape(-1, 2) + 0.5) / f - 0.5
+    # pixel centres: resized x' + 0.5 = s (x + 0.5), s the resized image's size over the frame's
+    scale = np.array([img.shape[1] / gray.shape[1], img.shape[0] / gray.shape[0]])
+    pts = (np.array([k.pt for k in kp], np.float64).reshape(-1, 2) + 0.5) / scale - 0.5
     return pts, des, np.array([k.response for k in kp], np.float64)
 
 

@@ -1,6 +1,7 @@
 """Place-recognition rule and geometric verification with relative Sim(3)."""
 
 import numpy as np
+import pytest
 
 from reconstructors.loop.detect import LoopDetector, LoopDetectorConfig
 from reconstructors.loop.verify import (
@@ -61,7 +62,9 @@ def test_skip_window_and_suppression():
     assert all(c.query_frame - c.match_frame >= 50 for c in accepted)
 
 
-def test_relative_sim3_recovers_pose_and_scale(tiny_sequence_dir):
+@pytest.mark.parametrize("first_octave", [-1, 0])
+def test_relative_sim3_recovers_pose_and_scale(tiny_sequence_dir, first_octave):
+    """Also with SIFT from the frame's own size (``first_octave=0``): its keypoints in the frame's pixels."""
     seq = Sequence.load(tiny_sequence_dir)
     gt = seq.groundtruth()
     a, b = 6, 10
@@ -69,7 +72,7 @@ def test_relative_sim3_recovers_pose_and_scale(tiny_sequence_dir):
     scale_b = 2.5  # frame B's depths live at another (drifted) scale
     result = relative_sim3(seq.read_image(a, gray=True), seq.read_image(b, gray=True),
                            dense_depth_lookup(seq.read_depth(a)), dense_depth_lookup(seq.read_depth(b) * scale_b),
-                           K, seed=0)
+                           K, config=VerifyConfig(first_octave=first_octave), seed=0)
     assert result.accepted, result.reason
     # truth: x_a = R_a R_b^T (x_b_true - t_b) + t_a with x_b_true = x_b / scale_b
     R_ab, t_ab = compose(gt.R[a], gt.t[a], *invert(gt.R[b], gt.t[b]))
@@ -77,6 +80,19 @@ def test_relative_sim3_recovers_pose_and_scale(tiny_sequence_dir):
     assert abs(S.s[0] * scale_b - 1.0) < 0.02
     np.testing.assert_allclose(S.R[0], R_ab[0], atol=0.02)
     np.testing.assert_allclose(S.t[0], t_ab[0], atol=0.05 * np.linalg.norm(t_ab[0]) + 0.01)
+
+
+def test_own_size_sift_keypoints_sit_where_the_doubled_ones_do(tiny_sequence_dir):
+    """The keypoints found at both first octaves lie at the same frame pixels (each point of the smaller set
+    within 0.5 px of one of the other's, for most of them), and own size finds fewer."""
+    gray = Sequence.load(tiny_sequence_dir).read_image(6, gray=True)
+    doubled, _, _ = sift_features(gray, VerifyConfig())
+    own, _, _ = sift_features(gray, VerifyConfig(first_octave=0))
+    assert 0 < len(own) < len(doubled)
+    nearest = np.min(np.linalg.norm(own[:, None] - doubled[None], axis=2), axis=1)
+    assert np.median(nearest) < 0.5
+    with pytest.raises(ValueError, match="first_octave"):
+        VerifyConfig(first_octave=1)
 
 
 def test_unrelated_frames_are_not_verified(tiny_sequence_dir):
