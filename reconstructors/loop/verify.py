@@ -36,9 +36,6 @@ class VerifyConfig:
     min_side: int = field(default=288, metadata={"help": (
         "frames whose shorter side is below this are upsampled (bilinear, by an integer factor) before SIFT "
         "(default 288)")})
-    first_octave: int = field(default=-1, metadata={"help": (
-        "SIFT's first octave: -1 (default, OpenCV's: the frame doubled first) or 0 (the frame's own size: halved "
-        "before OpenCV's SIFT doubles it, about a quarter of the cost)")})
     ratio: float = field(default=0.8, metadata={"help": "Lowe ratio test"})
     min_matches: int = field(default=30, metadata={"help": (
         "matches (and then matches with depth on both sides) needed to try (default 30)")})
@@ -50,10 +47,6 @@ class VerifyConfig:
         "depth ratio): noisy depths on both sides bias a 3D-3D fit, reprojection does not at small baselines")})
     max_reprojection: float = field(default=2.0, metadata={"help": (
         "reprojection inlier threshold, pixels of the frame (default 2)")})
-
-    def __post_init__(self) -> None:
-        if self.first_octave not in (-1, 0):
-            raise ValueError(f"first_octave must be -1 or 0, got {self.first_octave}")
 
 
 @dataclass(kw_only=True)
@@ -71,14 +64,18 @@ def upsampling(shape: tuple[int, ...], config: VerifyConfig) -> int:
     return max(1, int(np.ceil(config.min_side / max(min(shape[:2]), 1))))
 
 
-def sift_features(gray: np.ndarray, config: VerifyConfig) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+def sift_features(gray: np.ndarray, config: VerifyConfig, first_octave: int = -1
+                  ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """SIFT keypoints (pixel coordinates of ``gray``, (N, 2)), descriptors and detector responses (N,),
-    upsampled per ``min_side``."""
+    upsampled per ``min_side``; ``first_octave`` -1 (OpenCV's: that image doubled first) or 0 (at that size:
+    about a third of the cost, and fewer keypoints)."""
     import cv2
 
+    if first_octave not in (-1, 0):
+        raise ValueError(f"first_octave must be -1 or 0, got {first_octave}")
     f = upsampling(gray.shape, config)
     img = cv2.resize(gray, None, fx=f, fy=f, interpolation=cv2.INTER_LINEAR) if f > 1 else gray
-    if config.first_octave == 0:  # OpenCV's SIFT doubles what it is given: give it half
+    if first_octave == 0:  # OpenCV's SIFT doubles what it is given: give it half
         img = cv2.resize(img, (max(1, round(img.shape[1] / 2)), max(1, round(img.shape[0] / 2))),
                          interpolation=cv2.INTER_AREA)
     kp, des = cv2.SIFT_create(nfeatures=config.max_keypoints).detectAndCompute(img, None)
@@ -99,8 +96,8 @@ class Features:
     response: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @classmethod
-    def from_gray(cls, gray: np.ndarray, config: VerifyConfig) -> "Features":
-        pts, des, response = sift_features(gray, config)
+    def from_gray(cls, gray: np.ndarray, config: VerifyConfig, first_octave: int = -1) -> "Features":
+        pts, des, response = sift_features(gray, config, first_octave)
         if des is None:
             return cls(points=np.zeros((0, 2)), descriptors=np.zeros((0, 128), np.uint8))
         whole = des.min() >= 0 and des.max() <= 255 and np.array_equal(des, np.round(des))

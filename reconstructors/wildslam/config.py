@@ -252,6 +252,11 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     loop_words: int = field(default=32, metadata=_h("VLAD vocabulary size (default 32)"))
     loop_vocab_frames: int = field(default=30, metadata=_h(
         "the vocabulary is trained once, on the model's first N described keyframes (default 30)"))
+    loop_first_octave: int = field(default=-1, metadata=_h(
+        "SIFT's first octave for the loop closer's keyframe features (place recognition and loop verification): "
+        "-1 (default) the keyframe doubled first (after loop.verify.min_side's upsampling), as relocalisation and "
+        "model merging always do; 0 its own size (about a third of the cost, a quarter to a half of the "
+        "keypoints, weaker loops)"))
     loop_features: int = field(default=500, metadata=_h(
         "the strongest N of a keyframe's verification SIFT keypoints make its place-recognition descriptor "
         "(default 500)"))
@@ -298,6 +303,8 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
                     "klt_iterations"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key}={getattr(self, key)} must be >= 1")
+        if self.loop_first_octave not in (-1, 0):
+            raise ValueError(f"loop_first_octave={self.loop_first_octave} must be -1 or 0")
         if self.klt_max_gap < 0:
             raise ValueError(f"klt_max_gap={self.klt_max_gap} must be >= 0 (0: no limit)")
         if not 0.0 <= self.init_keep_tracked < 1.0:

@@ -65,8 +65,8 @@ class _StoredKeyframe:
 
     @classmethod
     def of(cls, gray: np.ndarray, depth: np.ndarray | None, patch_centres: np.ndarray,
-           config: VerifyConfig) -> "_StoredKeyframe":
-        features = Features.from_gray(gray, config)
+           config: VerifyConfig, first_octave: int) -> "_StoredKeyframe":
+        features = Features.from_gray(gray, config, first_octave)
         if depth is None:
             return cls(features=features, prior_at_keypoints=None, prior_at_patches=None)
         return cls(features=features,
@@ -131,7 +131,7 @@ class LoopCloser:
     def _describe(self, k: int) -> None:
         gray, depth = self._pending.pop(k)
         self._stored[k] = _StoredKeyframe.of(gray, depth, self.graph.centre[self.graph.patch_ids([k])],
-                                             self.verify_config)
+                                             self.verify_config, self.cfg.loop_first_octave)
         des = self._place_descriptors(gray, self._stored[k].features)
         if self.fitted:
             self._add(k, des)

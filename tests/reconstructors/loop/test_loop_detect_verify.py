@@ -70,9 +70,10 @@ def test_relative_sim3_recovers_pose_and_scale(tiny_sequence_dir, first_octave):
     a, b = 6, 10
     K = seq.intrinsics.K()
     scale_b = 2.5  # frame B's depths live at another (drifted) scale
-    result = relative_sim3(seq.read_image(a, gray=True), seq.read_image(b, gray=True),
-                           dense_depth_lookup(seq.read_depth(a)), dense_depth_lookup(seq.read_depth(b) * scale_b),
-                           K, config=VerifyConfig(first_octave=first_octave), seed=0)
+    config = VerifyConfig()
+    fa, fb = (Features.from_gray(seq.read_image(i, gray=True), config, first_octave) for i in (a, b))
+    result = relative_sim3(fa, fb, dense_depth_lookup(seq.read_depth(a)),
+                           dense_depth_lookup(seq.read_depth(b) * scale_b), K, config=config, seed=0)
     assert result.accepted, result.reason
     # truth: x_a = R_a R_b^T (x_b_true - t_b) + t_a with x_b_true = x_b / scale_b
     R_ab, t_ab = compose(gt.R[a], gt.t[a], *invert(gt.R[b], gt.t[b]))
@@ -87,12 +88,12 @@ def test_own_size_sift_keypoints_sit_where_the_doubled_ones_do(tiny_sequence_dir
     within 0.5 px of one of the other's, for most of them), and own size finds fewer."""
     gray = Sequence.load(tiny_sequence_dir).read_image(6, gray=True)
     doubled, _, _ = sift_features(gray, VerifyConfig())
-    own, _, _ = sift_features(gray, VerifyConfig(first_octave=0))
+    own, _, _ = sift_features(gray, VerifyConfig(), first_octave=0)
     assert 0 < len(own) < len(doubled)
     nearest = np.min(np.linalg.norm(own[:, None] - doubled[None], axis=2), axis=1)
     assert np.median(nearest) < 0.5
     with pytest.raises(ValueError, match="first_octave"):
-        VerifyConfig(first_octave=1)
+        sift_features(gray, VerifyConfig(), first_octave=1)
 
 
 def test_unrelated_frames_are_not_verified(tiny_sequence_dir):

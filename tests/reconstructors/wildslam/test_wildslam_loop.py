@@ -121,3 +121,12 @@ def test_a_rotation_dominant_frame_cannot_measure_a_loop_scale():
     closer._stored = {3: None, 7: None}  # never read: the pair is refused before verification
     closer._close(LoopCandidate(query_frame=7, match_frame=3, score=0.5, support=((7, 3),)))
     assert closer.accepted == [] and "rotation-dominant" in closer.rejected[-1]["reason"]
+
+
+
+def test_the_loop_closers_first_octave_is_checked():
+    from reconstructors.wildslam.config import WildSlamConfig
+
+    assert WildSlamConfig().loop_first_octave == -1 and WildSlamConfig(loop_first_octave=0).loop_first_octave == 0
+    with pytest.raises(ValueError, match="loop_first_octave"):
+        WildSlamConfig(loop_first_octave=1)
