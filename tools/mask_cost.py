@@ -1,8 +1,9 @@
-"""What the classical masks cost a frame, HOG on every frame against the default probes, on one or more sequences.
+"""What the classical masks cost a frame: HOG on every frame, the default probes, and probes searching the frames
+between them only around the probes' boxes (``between="near"``), on one or more sequences.
 
-Each sequence's frames are masked in order by ``ClassicalMasks`` twice in one process, once with
-``detect_every=1`` (the people detector on every frame) and once with the defaults (probes), OpenCV on one
-thread; prints the CPU milliseconds a frame of each, how many frames HOG ran on, and the ratio.
+Each sequence's frames are masked in order by ``ClassicalMasks`` three times in one process (OpenCV on one
+thread); prints per variant the CPU milliseconds a frame, how many frames HOG ran on, the share of pixels whose
+keep-mask differs from HOG on every frame, and the share masked.
 
     .venv/bin/python tools/mask_cost.py SEQUENCE_FOLDER [SEQUENCE_FOLDER ...]
 """
@@ -13,18 +14,21 @@ import sys
 import time
 
 import cv2
+import numpy as np
 
 from reconstructors.priors.classical_masks import ClassicalMasks
 from wildbench.core.sequence import Sequence
 
+#: variant name -> ClassicalMasks options
+VARIANTS = {"every frame": {"detect_every": 1}, "probes": {}, "probes, near": {"between": "near"}}
 
-def mask_cost(sequence: Sequence, **options) -> tuple[float, int]:
-    """CPU seconds a frame to mask every frame of ``sequence`` in order, and the frames HOG ran on."""
+
+def mask_cost(sequence: Sequence, **options) -> tuple[float, int, np.ndarray]:
+    """CPU seconds a frame to mask every frame of ``sequence`` in order, the frames HOG ran on, the keep-masks."""
     masks = ClassicalMasks(sequence, **options)
     start = time.process_time()
-    for index in range(len(sequence)):
-        masks.keep_mask(index)
-    return (time.process_time() - start) / len(sequence), len(masks.people_frames())
+    keeps = np.stack([masks.keep_mask(index) for index in range(len(sequence))])
+    return (time.process_time() - start) / len(sequence), len(masks.people_frames()), keeps
 
 
 def main(argv: list[str]) -> None:
@@ -33,10 +37,11 @@ def main(argv: list[str]) -> None:
     cv2.setNumThreads(1)
     for folder in argv:
         sequence = Sequence.load(folder)
-        every, n_every = mask_cost(sequence, detect_every=1)
-        probes, n_probes = mask_cost(sequence)
-        print(f"{sequence.name}: {len(sequence)} frames; every frame {1000 * every:.1f} CPU ms a frame "
-              f"(HOG on {n_every}), probes {1000 * probes:.1f} ms ({n_probes}), {every / probes:.2f}x", flush=True)
+        results = {name: mask_cost(sequence, **options) for name, options in VARIANTS.items()}
+        reference = results["every frame"][2]
+        parts = [f"{name} {1000 * cpu:.1f} CPU ms a frame (HOG on {n}, differ {np.mean(keeps != reference):.4f}, "
+                 f"masked {1 - keeps.mean():.4f})" for name, (cpu, n, keeps) in results.items()]
+        print(f"{sequence.name}: {len(sequence)} frames; " + "; ".join(parts), flush=True)
 
 
 if __name__ == "__main__":
