@@ -253,9 +253,9 @@ class WildSlamConfig(ReconstructorConfig, PriorSettings):
     loop_vocab_frames: int = field(default=30, metadata=_h(
         "the vocabulary is trained once, on the model's first N described keyframes (default 30)"))
     loop_first_octave: int = field(default=-1, metadata=_h(
-        "SIFT's first octave for the loop closer's keyframe features (place recognition and loop verification): "
-        "-1 (default) the keyframe doubled first (after loop.verify.min_side's upsampling), as relocalisation and "
-        "model merging always do; 0 its own size (about a third of the cost, a quarter to a half of the "
+        "SIFT's first octave for the loop closer's keyframe features (place recognition, loop verification and "
+        "model merging): -1 (default) the keyframe doubled first (after loop.verify.min_side's upsampling), as "
+        "relocalisation always does; 0 its own size (about a third of the cost, a quarter to a half of the "
         "keypoints, weaker loops)"))
     loop_features: int = field(default=500, metadata=_h(
         "the strongest N of a keyframe's verification SIFT keypoints make its place-recognition descriptor "
