@@ -51,7 +51,7 @@ class KLTEstimator:
 
     def __init__(self, options: KLTOptions | None = None):
         self.o = options or KLTOptions()
-        self.calls = 0  # OpenCV LK calls made (two per frame pair)
+        self.calls = 0  # OpenCV LK calls made (two per frame pair, one where the forward call kept nothing)
 
     def _lk(self, a: np.ndarray, b: np.ndarray, pts: np.ndarray, init: np.ndarray, levels: int
             ) -> tuple[np.ndarray, np.ndarray]:
@@ -65,11 +65,18 @@ class KLTEstimator:
 
     def _track(self, a: np.ndarray, b: np.ndarray, pts: np.ndarray, seed: np.ndarray, inside
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Forward LK from ``seed``, backward check; returns positions, fb errors, accepted."""
-        fwd, ok_f = self._lk(a, b, pts, seed, self.o.levels)
-        back, ok_b = self._lk(b, a, fwd, pts, self.o.check_levels if self.o.check_levels >= 0 else self.o.levels)
-        fb = np.linalg.norm(back - pts, axis=1)
-        return fwd, fb, ok_f & ok_b & (fb < self.o.fb_max) & inside(fwd, self.o.border)
+        """Forward LK from ``seed``, backward check of the tracks it kept (LK tracks each point on its own, so
+        the others' are not needed); returns positions, fb errors (inf where not checked), accepted."""
+        fwd, ok = self._lk(a, b, pts, seed, self.o.levels)
+        ok &= inside(fwd, self.o.border)
+        fb = np.full(len(pts), np.inf)
+        checked = np.flatnonzero(ok)
+        if len(checked):
+            back, ok_b = self._lk(b, a, fwd[checked], pts[checked],
+                                  self.o.check_levels if self.o.check_levels >= 0 else self.o.levels)
+            fb[checked] = np.linalg.norm(back - pts[checked], axis=1)
+            ok[checked] &= ok_b & (fb[checked] < self.o.fb_max)
+        return fwd, fb, ok
 
     def _refine(self, graph: PatchGraph, edges: Edges, ref_frame: np.ndarray, targets: np.ndarray,
                 weights: np.ndarray) -> None:

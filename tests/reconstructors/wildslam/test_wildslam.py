@@ -356,3 +356,24 @@ def test_a_lost_track_is_tried_again_after_doubling_gaps_with_klt_lost_retry_dou
     assert tracked("doubling") == ([True, True, False, True, True, True], 2 * 5)
     graph.remove_keyframe(3)  # culled frames do not count: patch 4 has now missed 6 frames
     assert tracked("doubling") == ([True, True, False, True, False, True], 2 * 4)
+
+
+def test_the_backward_check_runs_only_on_the_tracks_the_forward_call_kept():
+    """The forward-backward check tracks back only the points the forward LK kept inside the image; the accepted
+    tracks and their errors are what a backward call over every point gives, and a pair whose forward call keeps
+    nothing costs one call."""
+    from reconstructors.wildslam.frontend.klt import KLTEstimator
+
+    rng = np.random.default_rng(1)
+    a = cv2.GaussianBlur((rng.random((72, 96)) * 255).astype(np.uint8), (0, 0), 1.5)
+    b = np.ascontiguousarray(np.roll(a, 3, axis=1))  # the content moves 3 px right
+    pts = np.array([[20.0, 20.0], [40.0, 30.0], [60.0, 50.0], [92.5, 30.0], [94.0, 60.0]])  # the last two leave
+    inside = lambda p, m: (p[:, 0] >= m) & (p[:, 0] <= 95 - m) & (p[:, 1] >= m) & (p[:, 1] <= 71 - m)
+    est = KLTEstimator()
+    fwd, fb, ok = est._track(a, b, pts, pts + [3.0, 0.0], inside)
+    assert est.calls == 2 and ok[:3].all() and not ok[3:].any() and np.isinf(fb[3:]).all()
+    full_back, ok_b = est._lk(b, a, fwd, pts, est.o.levels)  # the backward call over every point
+    np.testing.assert_array_equal(fb[:3], np.linalg.norm(full_back - pts, axis=1)[:3])
+    est.calls = 0
+    est._track(a, b, pts[3:], pts[3:] + [3.0, 0.0], inside)
+    assert est.calls == 1
