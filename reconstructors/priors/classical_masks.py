@@ -332,8 +332,6 @@ class ClassicalMasks(MaskProvider):
                  between: str = DETECT_BETWEEN,
                  **kw: Any):
         super().__init__(sequence, **kw)
-        import cv2
-
         if int(detect_every) < 1:
             raise ConfigError(f"mask detect_every must be >= 1, got {detect_every}")
         self.people, self.sky = bool(people), bool(sky)
@@ -347,8 +345,7 @@ class ClassicalMasks(MaskProvider):
         if between not in self.BETWEEN:
             raise ConfigError(f"mask between must be one of {', '.join(self.BETWEEN)}, got {between!r}")
         self.between = between
-        self._hog = cv2.HOGDescriptor()
-        self._hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+        self._hog = _people_detector(None)
         self._boxes: dict[int, np.ndarray] = {}  # detection frame -> boxes
         self._small: dict[int, np.ndarray] = {}  # detection frame -> its small grey copy (SHIFT_SIDE)
 
