@@ -46,7 +46,7 @@ from __future__ import annotations
 from abc import abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Literal
+from typing import Any, Callable, Iterable, Literal, Mapping
 
 import cv2  # noqa: F401  - must be loaded before pycolmap: the other order crashes cv2's PNG writer
 import numpy as np
@@ -254,18 +254,23 @@ class LighterSift:
 def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progress: Progress,
             log: ColmapLog, *, image_names: list[str] | None = None,
             keep_mask: "Callable[[int], np.ndarray | None] | None" = None,
-            lighter: LighterSift | None = None) -> tuple[Path, dict[str, Any]]:
+            lighter: LighterSift | None = None,
+            given: "Mapping[str, tuple[np.ndarray, np.ndarray]] | None" = None) -> tuple[Path, dict[str, Any]]:
     """SIFT extraction into a new database; returns it and the extraction details.
 
     ``image_names`` restricts extraction to those frames (COLMAP image names); default every frame.
     ``keep_mask(frame)`` (a keep-mask, True = usable, or None for no mask) replaces the sequence's masks/.
     ``lighter``: the frames among them extracted with its settings instead of ``cfg``'s (keypoints are in
-    the frame's own pixels either way); ``details.lighter`` has their count and keypoints."""
+    the frame's own pixels either way); ``details.lighter`` has their count and keypoints.  ``given``: frames
+    whose SIFT was computed elsewhere, name -> (points, descriptors) as :func:`write_opencv_features` takes
+    them: imported but not extracted, their keypoints on masked pixels dropped as the extraction drops them;
+    ``details.given`` has their count and keypoints."""
     import pycolmap
 
     database = workdir / "database.db"
     image_root = (sequence.root / "images").resolve()
     names = list(image_names) if image_names is not None else [image_name(sequence, i) for i in range(len(sequence))]
+    given = {n: given[n] for n in names if n in given} if given else {}
     details: dict[str, Any] = {}
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = cfg.camera_model
@@ -286,8 +291,9 @@ def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progre
         keep_mask = sequence.read_mask
     if keep_mask is not None:
         mask_dir = workdir / "masks"
+        mask_dir.mkdir(parents=True, exist_ok=True)
         index_of = {image_name(sequence, i): i for i in range(len(sequence))}
-        for name in names:
+        for name in (n for n in names if n not in given):  # the given frames' masks are applied here
             keep = keep_mask(index_of[name])
             keep = np.ones((sequence.height, sequence.width), bool) if keep is None else keep
             target = mask_dir / f"{name}.png"
@@ -305,17 +311,26 @@ def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progre
                                                                                       sequence.height)
     extraction.sift.max_num_features = cfg.max_num_features
     extraction.sift.first_octave = cfg.first_octave
-    groups = [([n for n in names if lighter is None or n not in lighter.names], extraction)]
+    groups = [([n for n in names if (lighter is None or n not in lighter.names) and n not in given], extraction)]
     if lighter is not None:
         light = pycolmap.FeatureExtractionOptions(extraction.todict())
         light.max_image_size = lighter.max_image_size
         light.sift.max_num_features = lighter.max_num_features
         light.sift.first_octave = lighter.first_octave
-        groups.append(([n for n in names if n in lighter.names], light))
+        groups.append(([n for n in names if n in lighter.names and n not in given], light))
     chunk = max(10, min(100, len(names) // 10 or 1))
     import_in_name_order(database, image_root, names, reader)  # the same database for any thread count
     progress("extract", 0, len(names))
     done = 0
+    if given:
+        index_of = {image_name(sequence, i): i for i in range(len(sequence))}
+        with pycolmap.Database.open(database) as db:
+            id_of = {im.name: int(im.image_id) for im in db.read_all_images()}
+            for name, (points, descriptors) in given.items():
+                keep = keep_mask(index_of[name]) if keep_mask is not None else None
+                write_opencv_features(db, id_of[name], points, descriptors, keep)
+        done = len(given)
+        progress("extract", done, len(names))
     for group, options in groups:
         for start in range(0, len(group), chunk):
             if done > 0:
@@ -330,6 +345,7 @@ def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progre
         cameras = db.read_all_cameras()
         keypoints_of = {im.name: db.num_keypoints_for_image(im.image_id) for im in db.read_all_images()}
         n_keypoints = [keypoints_of[n] for n in groups[0][0] if n in keypoints_of]
+        given_keypoints = [keypoints_of[n] for n in given if n in keypoints_of]
     if len(cameras) != 1:
         raise RuntimeError(f"expected one shared camera in the database, found {len(cameras)}")
     camera = cameras[0]
@@ -342,20 +358,56 @@ def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progre
                         "focal": float(camera.mean_focal_length()),
                         "source": "sequence intrinsics" if fixed else
                         f"COLMAP default {FOCAL_PRIOR_FACTOR} max(W, H) (not a prior: the focal is self-calibrated)"},
-        "keypoints_per_image": {"mean": float(np.mean(n_keypoints)) if n_keypoints else 0.0,
-                                "min": int(min(n_keypoints, default=0)), "max": int(max(n_keypoints, default=0))},
+        "keypoints_per_image": _count_summary(n_keypoints),
         "extraction_options": plain(extraction.todict()),
         "reader_options": plain(reader.todict()),
     })
+    if given:
+        details["given"] = {"frames": len(given), "keypoints_per_image": _count_summary(given_keypoints)}
     if lighter is not None:
         light_keypoints = [keypoints_of[n] for n in groups[1][0] if n in keypoints_of]
         details["lighter"] = {
             "frames": len(groups[1][0]), "max_image_size": lighter.max_image_size,
             "max_num_features": lighter.max_num_features, "first_octave": lighter.first_octave,
-            "keypoints_per_image": {"mean": float(np.mean(light_keypoints)) if light_keypoints else 0.0,
-                                    "min": int(min(light_keypoints, default=0)),
-                                    "max": int(max(light_keypoints, default=0))}}
+            "keypoints_per_image": _count_summary(light_keypoints)}
     return database, details
+
+
+def _count_summary(counts: list[int]) -> dict[str, float | int]:
+    return {"mean": float(np.mean(counts)) if counts else 0.0, "min": int(min(counts, default=0)),
+            "max": int(max(counts, default=0))}
+
+
+def colmap_sift_bytes(descriptors: np.ndarray) -> np.ndarray:
+    """OpenCV SIFT descriptors (N, 128; L2-normalised times 512) as COLMAP stores its own: L1-root normalised
+    (RootSIFT), times 512, rounded and clipped to uint8."""
+    d = np.asarray(descriptors, dtype=np.float32).reshape(-1, 128)
+    d = np.sqrt(d / np.maximum(d.sum(axis=1, keepdims=True), 1e-12))
+    return np.minimum(np.round(512.0 * d), 255).astype(np.uint8)
+
+
+def write_opencv_features(db: Any, image_id: int, points: np.ndarray, descriptors: np.ndarray,
+                          keep: np.ndarray | None = None) -> int:
+    """Write OpenCV SIFT features of one image into an open COLMAP database: ``points`` (N, 2) in the image's
+    pixels with OpenCV's pixel centres (the first pixel's centre is 0; COLMAP's is 0.5), ``descriptors`` as
+    OpenCV gives them; points on pixels where ``keep`` (H, W) is False are dropped, as COLMAP drops masked
+    keypoints.  Returns the keypoints written."""
+    import pycolmap
+
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    descriptors = np.asarray(descriptors).reshape(-1, 128)
+    if len(points) != len(descriptors):
+        raise ValueError(f"{len(points)} points but {len(descriptors)} descriptors")
+    if keep is not None:
+        h, w = keep.shape
+        col = np.clip(np.floor(points[:, 0] + 0.5).astype(int), 0, w - 1)
+        row = np.clip(np.floor(points[:, 1] + 0.5).astype(int), 0, h - 1)
+        inside = keep[row, col]
+        points, descriptors = points[inside], descriptors[inside]
+    db.write_keypoints(image_id, (points + 0.5).astype(np.float32))
+    db.write_descriptors(image_id, pycolmap.FeatureDescriptors(type=pycolmap.FeatureExtractorType.SIFT,
+                                                               data=colmap_sift_bytes(descriptors)))
+    return len(points)
 
 
 def match(database: Path, names: list[str], image_ids: list[int], cfg: SfmConfig, seed: int, progress: Progress,

@@ -59,6 +59,12 @@ class LoopVerification:
     n_inliers: int = 0
 
 
+#: Pixels by which OpenCV's SIFT (without ``enable_precise_upscale``) places its keypoints right and down of
+#: where they are: its first octave doubles the image with pixel centres at +0.5 and halves the keypoints
+#: without them (measured against COLMAP's SIFT on the same frame: 0.25 px, and 0.00 with the precise upscale).
+OPENCV_DOUBLING_SHIFT = 0.25
+
+
 def upsampling(shape: tuple[int, ...], config: VerifyConfig) -> int:
     """Integer factor a frame of ``shape`` is upsampled by before SIFT (``min_side``)."""
     return max(1, int(np.ceil(config.min_side / max(min(shape[:2]), 1))))
@@ -79,9 +85,12 @@ def sift_features(gray: np.ndarray, config: VerifyConfig, first_octave: int = -1
         img = cv2.resize(img, (max(1, round(img.shape[1] / 2)), max(1, round(img.shape[0] / 2))),
                          interpolation=cv2.INTER_AREA)
     kp, des = cv2.SIFT_create(nfeatures=config.max_keypoints).detectAndCompute(img, None)
+    # OpenCV's SIFT doubles ``img`` by a resize with pixel centres at +0.5 but halves the keypoints without
+    # them: its points are OPENCV_DOUBLING_SHIFT to the right and down of where they are in ``img``
+    at = np.array([k.pt for k in kp], np.float64).reshape(-1, 2) - OPENCV_DOUBLING_SHIFT
     # pixel centres: resized x' + 0.5 = s (x + 0.5), s the resized image's size over the frame's
     scale = np.array([img.shape[1] / gray.shape[1], img.shape[0] / gray.shape[0]])
-    pts = (np.array([k.pt for k in kp], np.float64).reshape(-1, 2) + 0.5) / scale - 0.5
+    pts = (at + 0.5) / scale - 0.5
     return pts, des, np.array([k.response for k in kp], np.float64)
 
 
@@ -106,10 +115,15 @@ class Features:
     def strongest(self, n: int) -> np.ndarray:
         """Descriptors (float32) of the ``n`` keypoints with the strongest response (the set OpenCV's SIFT
         keeps when asked for ``n`` features), in their original order."""
+        return self.strongest_subset(n).descriptors.astype(np.float32)
+
+    def strongest_subset(self, n: int) -> "Features":
+        """The ``n`` keypoints with the strongest response, in their original order (all of them when there
+        are no more, or no responses)."""
         if len(self.response) != len(self.descriptors) or len(self.descriptors) <= n:
-            return self.descriptors.astype(np.float32)
+            return self
         keep = np.sort(np.argsort(-self.response, kind="stable")[:n])
-        return self.descriptors[keep].astype(np.float32)
+        return Features(points=self.points[keep], descriptors=self.descriptors[keep], response=self.response[keep])
 
 
 def match_features(a: Features, b: Features, config: VerifyConfig) -> tuple[np.ndarray, np.ndarray]:

@@ -18,6 +18,8 @@ PairVerification = Literal["auto", "poses", "ransac"]
 PAIR_VERIFICATIONS = ("auto", "poses", "ransac")
 FrameRoles = Literal["keyframes", "all"]
 FRAME_ROLES = ("keyframes", "all")
+FeatureSource = Literal["reuse", "colmap"]
+FEATURE_SOURCES = ("reuse", "colmap")
 
 
 @dataclass(kw_only=True)
@@ -37,6 +39,15 @@ class RefineConfig(ReconstructorConfig):
         "as configured; every other frame is extracted smaller (others_scale, others_max_features), matched with "
         "its others_pairs nearest keyframes only, and then triangulated and checked like the keyframes; all: "
         "every frame (also what keyframes does when the caller names fewer than two keyframes)"))
+    features: FeatureSource = field(default="reuse", metadata=_help(
+        "where the SIFT features come from: reuse (default): each keyframe's from the caller (the SLAM's loop "
+        "closer computed them already, OpenCV's SIFT; the strongest reuse_max_features), the other frames' by "
+        "OpenCV's SIFT at others_scale of the keyframes' size, and COLMAP's extraction only for keyframes the "
+        "caller has none for (loop=off, backward passes: with none at all, every frame as with colmap); colmap: "
+        "COLMAP's extraction for every frame (max_num_features, first_octave, double_below)"))
+    reuse_max_features: int = field(default=400, metadata=_help(
+        "features=reuse: a keyframe's strongest features taken at most (the matching's cost grows with the "
+        "square)"))
     others_scale: float = field(default=0.5, metadata=_help(
         "frames=keyframes: the other frames' SIFT image size as a share of the keyframes' (after doubling, see "
         "double_below)"))
@@ -132,6 +143,10 @@ class RefineConfig(ReconstructorConfig):
             raise ValueError(f"double_below={self.double_below} must be >= 0")
         if self.frames not in FRAME_ROLES:
             raise ValueError(f"frames={self.frames!r} must be one of {', '.join(FRAME_ROLES)}")
+        if self.features not in FEATURE_SOURCES:
+            raise ValueError(f"features={self.features!r} must be one of {', '.join(FEATURE_SOURCES)}")
+        if self.reuse_max_features < 1:
+            raise ValueError(f"reuse_max_features={self.reuse_max_features} must be positive")
         if not 0.0 < self.others_scale <= 2.0:
             raise ValueError(f"others_scale={self.others_scale} must be in (0, 2]")
         if self.others_max_features < 1 or self.others_pairs < 1:

@@ -2,12 +2,18 @@
 
 Steps, each timed as a :class:`wildbench.core.timing.StageTiming`:
 
-1. ``extract``: SIFT on every registered frame of the model, through the
-   baselines' shared extraction (:func:`reconstructors.colmap.common.extract`),
-   into a new database in ``workdir``; the database camera has the model's
-   camera model.  With ``frames=keyframes`` (default) and the SLAM's keyframes
-   given, only the keyframes are extracted as configured; the other frames at
-   ``others_scale`` of that size with ``others_max_features``.
+1. ``extract``: SIFT on every registered frame of the model into a new
+   database in ``workdir``; the database camera has the model's camera model.
+   With ``features=reuse`` (default) and the caller's features for the
+   keyframes (``reused``: the SLAM's loop closer computed them), those are
+   written as they are and the other frames described by the same OpenCV SIFT
+   at ``others_scale`` of the keyframes' size
+   (:mod:`reconstructors.refine.features`); otherwise, and for keyframes
+   without features, COLMAP's extraction as the baselines run it
+   (:func:`reconstructors.colmap.common.extract`).  With ``frames=keyframes``
+   (default) and the SLAM's keyframes given, only the keyframes are extracted
+   as configured; the other frames at ``others_scale`` of that size with
+   ``others_max_features``.
 2. ``match``: the pairs the SLAM poses say overlap (``pairs``, among the
    keyframes), each other frame with its ``others_pairs`` nearest keyframes,
    plus the SLAM's accepted loop pairs, matched by the shared matching
@@ -63,6 +69,7 @@ from reconstructors.base import ReconstructionFailed
 from reconstructors.colmap.common import LighterSift, _seed, extract, match, pycolmap_version, verified_pairs
 from reconstructors.colmap.pairs import sequential_pairs
 from reconstructors.colmap.log import ColmapLog
+from reconstructors.refine.features import ReusedFeatures, other_frame_features
 from reconstructors.refine.config import PAIR_SELECTIONS, PAIR_VERIFICATIONS, REFINE_MODES, RefineConfig, RefineMode
 from reconstructors.refine.gauge_ba import anchor_to, bundle_adjust, median_step
 from reconstructors.refine.model import (camera_dict, observations, registered, restore_model, triangulation_options,
@@ -156,7 +163,8 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
                           seed: int = 0, progress: Progress = null_progress,
                           keep_mask: "Callable[[int], np.ndarray | None] | None" = None,
                           scene_depth: "dict[int, float] | None" = None,
-                          keyframes: "Iterable[int] | None" = None) -> RefineResult:
+                          keyframes: "Iterable[int] | None" = None,
+                          reused: ReusedFeatures | None = None) -> RefineResult:
     """Post-refine a SLAM model of ``sequence`` (see the module docs).
 
     ``reconstruction``: a ``pycolmap.Reconstruction`` with the SLAM poses and one camera shared by every
@@ -168,7 +176,9 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     depth seen from that frame in the reconstruction's units (e.g. the SLAM's median patch depth), for the
     ``covisible`` pair selection.  ``keyframes``: frame indices of the SLAM's keyframes (``frames=keyframes``:
     the pair selection runs over those of them in the model, every other frame is extracted smaller and
-    matched with its nearest keyframes; None: every frame is treated as a keyframe).  ``workdir``: scratch
+    matched with its nearest keyframes; None: every frame is treated as a keyframe).  ``reused``: SIFT features
+    the caller already computed (e.g. the SLAM's loop closer), taken for the keyframes with ``features=reuse``
+    (:mod:`reconstructors.refine.features`).  ``workdir``: scratch
     folder (``database.db``, ``refine.log``, ``sparse/``; an old database there is replaced).  Bad input
     raises :class:`wildbench.core.errors.InputError`; a refinement that cannot triangulate anything raises
     :class:`ReconstructionFailed`.
@@ -214,11 +224,29 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
         side, octave = cfg.others_sift(sequence.width, sequence.height)
         lighter = LighterSift(names=frozenset(n for n, k in zip(names, is_key) if not k), max_image_size=side,
                               max_num_features=cfg.others_max_features, first_octave=octave)
+    given: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    reusing = cfg.features == "reuse" and reused is not None and any(
+        index_of[n] in reused.by_frame for n, key in zip(names, is_key) if key)
     with timer.stage("extract"):
+        if reusing:
+            others_side = max(16, round(cfg.others_scale * reused.side))
+            for k, (name, key) in enumerate(zip(names, is_key)):
+                if key and index_of[name] in reused.by_frame:
+                    given[name] = reused.strongest(index_of[name], cfg.reuse_max_features)
+                elif not key:
+                    given[name] = other_frame_features(sequence, index_of[name], others_side,
+                                                       cfg.others_max_features)
+                    progress("describe", k + 1, len(names))
         database, extraction = extract(sequence, workdir, sfm, seed, progress, log, image_names=names,
-                                       keep_mask=keep_mask, lighter=lighter)
-    if lighter is not None:
+                                       keep_mask=keep_mask, lighter=None if reusing else lighter, given=given)
+    if lighter is not None and not reusing:
         details["frames"]["others_extraction"] = extraction["lighter"]
+    details["features"] = {"source": "reuse" if reusing else "colmap",
+                           "colmap_extracted": len(names) - len(given), **({
+                               "reused_keyframes": sum(1 for n, key in zip(names, is_key) if key and n in given),
+                               "reused_max_features": cfg.reuse_max_features, "others_side": others_side,
+                               "opencv_keypoints_per_image": extraction["given"]["keypoints_per_image"]}
+                               if reusing else {})}
     with pycolmap.Database.open(database) as db:
         id_of = {im.name: int(im.image_id) for im in db.read_all_images()}
         db_cameras = db.read_all_cameras()

@@ -29,6 +29,7 @@ import numpy as np
 
 from reconstructors.calib import SfmStart
 from reconstructors.loop.sim3 import Sim3
+from reconstructors.loop.verify import Features
 from reconstructors.wildslam.lie import se3_exp, se3_log
 from reconstructors.wildslam.sweep import PassModel, PassResult
 from wildbench.core.geometry import camera_centers
@@ -79,6 +80,19 @@ class Track:
         """The sequence frames of the track that were keyframes of one of its VO models (sorted)."""
         frames = set(self.frames.tolist())
         return sorted({int(model.order[k]) for model, _ in self.parts for k in model.vo.graph.keyframes} & frames)
+
+    def loop_features(self) -> dict[int, Features]:
+        """The loop closers' SIFT features of the track's keyframes, by sequence frame (points in the VO's working
+        pixels); keyframes of a part without a loop closer (a backward pass) have none."""
+        features: dict[int, Features] = {}
+        frames = set(self.frames.tolist())
+        for model, _ in self.parts:
+            if model.vo.loops is None:
+                continue
+            for k, f in model.vo.loops.described_features().items():
+                if int(model.order[k]) in frames:
+                    features.setdefault(int(model.order[k]), f)
+        return features
 
     def frame_depths(self) -> dict[int, float]:
         """Scene depth seen from each frame of the track, in the track's units: the median depth of the frame's

@@ -330,6 +330,11 @@ class LoopCloser:
         """The z-depth lookup keyframe ``k``'s matches are lifted with, in the reconstruction's current scale."""
         return self._lookup(k)[0]
 
+    def described_features(self) -> dict[int, Features]:
+        """The verification features of every keyframe described so far, by VO position (in the VO's working
+        pixels): what a later stage can reuse instead of extracting SIFT again."""
+        return {k: stored.features for k, stored in self._stored.items()}
+
     def summary(self) -> dict[str, Any]:
         return {"vocabulary": {**self.vocab.info(), "trained_on_keyframes": self.cfg.loop_vocab_frames,
                                "fitted": self.fitted},

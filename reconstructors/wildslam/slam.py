@@ -20,9 +20,11 @@ import numpy as np
 
 from reconstructors.base import ReconstructionFailed, ReconstructionOutput, Reconstructor
 from reconstructors.calib import CalibResult, SfmStart, parse_intrinsics, resolve_intrinsics
+from reconstructors.loop.verify import upsampling
 from reconstructors.priors.masks import MaskCache
 from reconstructors.priors.settings import resolve_priors
 from reconstructors.refine import refine_reconstruction
+from reconstructors.refine.features import ReusedFeatures
 from reconstructors.wildslam.blas import single_threaded_blas
 from reconstructors.wildslam.config import WildSlamConfig
 from reconstructors.wildslam.frontend import make_estimator
@@ -229,6 +231,15 @@ class WildSlamReconstructor(Reconstructor):
         # sequence's ground-truth masks/ behind a classical mask's back
         refine_masks = masks is not None
         loop_pairs = [(a["query"], a["match"]) for v in vos if v.loops is not None for a in v.loops.accepted]
+
+        def reused_features(track: Track) -> ReusedFeatures:
+            """The loop closers' keyframe features, in the input frames' pixels, for the refinement."""
+            by_frame = {f: dataclasses.replace(x, points=working.input_points(x.points))
+                        for f, x in track.loop_features().items()}
+            work = (working.work_height, working.work_width)
+            side = max(work) * upsampling(work, cfg.loop_verify) * (2 if cfg.loop_first_octave == -1 else 1)
+            return ReusedFeatures(by_frame=by_frame, side=side)
+
         if cfg.refine != "off":
             for k, rec in enumerate(reconstructions):
                 try:
@@ -238,7 +249,8 @@ class WildSlamReconstructor(Reconstructor):
                                                     use_masks=refine_masks),
                                                 seed=seed, progress=progress, keep_mask=masks,
                                                 scene_depth=tracks[k].frame_depths(),
-                                                keyframes=tracks[k].keyframes())
+                                                keyframes=tracks[k].keyframes(),
+                                                reused=reused_features(tracks[k]))
                 except ReconstructionFailed as exc:
                     res, spent = None, exc.stages  # what a failed refinement cost is still the run's
                     refine_records.append({"model": k, "refined": False, "reason": f"kept unrefined: {exc}"})

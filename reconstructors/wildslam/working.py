@@ -72,6 +72,14 @@ class WorkingFrame:
         K[1, 2] = (K[1, 2] + 0.5) * self.sy - 0.5
         return K
 
+    def input_points(self, points: np.ndarray) -> np.ndarray:
+        """Working-frame pixel coordinates (N, 2) in the input frame's pixels (the inverse of :meth:`camera`'s
+        ``c' = (c + 0.5) s - 0.5``)."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        if not self.scaled:
+            return points
+        return (points + 0.5) / np.array([self.sx, self.sy]) - 0.5
+
     def image(self, image: np.ndarray) -> np.ndarray:
         """A grey or colour image at the working size (area averaging)."""
         if not self.scaled:

@@ -122,6 +122,10 @@ def test_working_frame_scales_to_the_pixel_budget_without_enlarging():
     Kw = landscape.camera(K)
     assert np.isclose(Kw[0, 2], (512 - 1) / 2) and np.isclose(Kw[1, 2], (288 - 1) / 2)
     assert np.isclose(Kw[0, 0], 800 * 512 / 854)
+    # a point seen at the working size maps back to where the input camera sees it
+    X = np.array([[0.3, -0.2, 2.0], [-1.0, 0.5, 4.0]])
+    seen, seen_work = (X @ K.T)[:, :2] / X[:, 2:], (X @ Kw.T)[:, :2] / X[:, 2:]
+    assert np.allclose(landscape.input_points(seen_work), seen) and np.allclose(small.input_points(seen), seen)
     mask = np.ones((480, 854), bool)
     mask[:, :10] = False
     assert landscape.mask(mask).shape == (288, 512) and not landscape.mask(mask)[:, 0].any()

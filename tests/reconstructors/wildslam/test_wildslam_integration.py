@@ -88,11 +88,23 @@ def test_refine_triangulate_is_recorded_and_keeps_frames(tiny_sequence_dir, tmp_
     roles = model["details"]["frames"]
     assert roles["mode"] == "keyframes" and roles["keyframes"] == out.details["keyframes"][0]
     assert roles["keyframes"] + roles["others"] == model["registered_before"]
+    # the keyframes' SIFT is the loop closer's (every keyframe was described by the end of the model)
+    features = model["details"]["features"]
+    assert features["source"] == "reuse" and features["colmap_extracted"] == 0
+    assert features["reused_keyframes"] == roles["keyframes"]
     # refine_focal=on refines them anyway
     freed = _run(seq, tmp_path / "on", depth="off", refine="triangulate", refine_focal="on").details["refine"]
     assert freed["refine_focal"] is True
     focal = freed["models"][0]["focal_after"]
     assert focal != seq.intrinsics.focal and abs(focal - seq.intrinsics.focal) / seq.intrinsics.focal < 0.03
+
+
+def test_refine_without_loop_closure_extracts_its_own_features(tiny_sequence_dir, tmp_path):
+    seq = Sequence.load(tiny_sequence_dir)
+    out = _run(seq, tmp_path, depth="off", refine="triangulate", loop="off")
+    model = out.details["refine"]["models"][0]
+    assert model["details"]["features"] == {"source": "colmap", "colmap_extracted": model["registered_before"]}
+    assert model["registered_after"] == len(seq)
 
 
 def test_refine_failure_keeps_the_unrefined_model(tiny_sequence_dir, tmp_path, monkeypatch):

@@ -1,0 +1,51 @@
+"""The refinement's SIFT when ``features=reuse``: the keyframes' from the caller, the other frames' by OpenCV.
+
+The SLAM's loop closer has already run OpenCV's SIFT on every keyframe it described (for place recognition
+and loop verification); :class:`ReusedFeatures` hands those to the refinement, so that the keyframes are not
+extracted a second time.  The other frames are described by the same detector (:func:`other_frame_features`),
+smaller, so that their matches to the keyframes come from one kind of feature.  Both are written into the
+refinement's database in COLMAP's conventions by :func:`reconstructors.colmap.common.write_opencv_features`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import cv2
+import numpy as np
+
+from reconstructors.loop.verify import Features, VerifyConfig, sift_features
+from wildbench.core.sequence import Sequence
+
+
+@dataclass(frozen=True)
+class ReusedFeatures:
+    """OpenCV SIFT features a caller already computed for some frames."""
+
+    by_frame: Mapping[int, Features]  # frame index -> features, points in the frame's own pixels
+    side: int  # the longer side of the finest image their SIFT detected in (after its doubling, if any)
+
+    def strongest(self, frame: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Points and descriptors of frame ``frame``'s ``n`` strongest features."""
+        chosen = self.by_frame[frame].strongest_subset(n)
+        return chosen.points, chosen.descriptors
+
+
+def other_frame_features(sequence: Sequence, frame: int, side: int, max_features: int
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV SIFT of frame ``frame`` resized to ``side`` pixels on its longer side (never enlarged), without
+    SIFT's doubled first octave: points (N, 2) in the frame's own pixels and descriptors, at most
+    ``max_features`` of them."""
+    gray = sequence.read_image(frame, gray=True)
+    h, w = gray.shape
+    scale = min(1.0, side / max(h, w))
+    small = gray if scale == 1.0 else cv2.resize(gray, (max(1, round(w * scale)), max(1, round(h * scale))),
+                                                 interpolation=cv2.INTER_AREA)
+    points, descriptors, _ = sift_features(small, VerifyConfig(max_keypoints=max_features, min_side=0),
+                                           first_octave=0)
+    if descriptors is None:
+        return np.zeros((0, 2)), np.zeros((0, 128), np.float32)
+    # pixel centres: x_small + 0.5 = s (x + 0.5) on each axis
+    s = np.array([small.shape[1] / w, small.shape[0] / h])
+    return (points + 0.5) / s - 0.5, descriptors
