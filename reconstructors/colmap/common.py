@@ -255,22 +255,24 @@ def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progre
             log: ColmapLog, *, image_names: list[str] | None = None,
             keep_mask: "Callable[[int], np.ndarray | None] | None" = None,
             lighter: LighterSift | None = None,
-            given: "Mapping[str, tuple[np.ndarray, np.ndarray]] | None" = None) -> tuple[Path, dict[str, Any]]:
+            given: "Mapping[str, Callable[[], tuple[np.ndarray, np.ndarray]]] | None" = None
+            ) -> tuple[Path, dict[str, Any]]:
     """SIFT extraction into a new database; returns it and the extraction details.
 
     ``image_names`` restricts extraction to those frames (COLMAP image names); default every frame.
     ``keep_mask(frame)`` (a keep-mask, True = usable, or None for no mask) replaces the sequence's masks/.
     ``lighter``: the frames among them extracted with its settings instead of ``cfg``'s (keypoints are in
     the frame's own pixels either way); ``details.lighter`` has their count and keypoints.  ``given``: frames
-    whose SIFT was computed elsewhere, name -> (points, descriptors) as :func:`write_opencv_features` takes
-    them: imported but not extracted, their keypoints on masked pixels dropped as the extraction drops them;
+    whose SIFT comes from elsewhere, name -> a function giving (points, descriptors) as
+    :func:`write_opencv_features` takes them, called when the frame is written (one frame in memory at a
+    time): imported but not extracted, their keypoints on masked pixels dropped as the extraction drops them;
     ``details.given`` has their count and keypoints."""
     import pycolmap
 
     database = workdir / "database.db"
     image_root = (sequence.root / "images").resolve()
     names = list(image_names) if image_names is not None else [image_name(sequence, i) for i in range(len(sequence))]
-    given = {n: given[n] for n in names if n in given} if given else {}
+    given = {n: given[n] for n in names if n in given} if given else {}  # in the names' order
     details: dict[str, Any] = {}
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = cfg.camera_model
@@ -326,11 +328,11 @@ def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progre
         index_of = {image_name(sequence, i): i for i in range(len(sequence))}
         with pycolmap.Database.open(database) as db:
             id_of = {im.name: int(im.image_id) for im in db.read_all_images()}
-            for name, (points, descriptors) in given.items():
+            for name, features in given.items():
                 keep = keep_mask(index_of[name]) if keep_mask is not None else None
-                write_opencv_features(db, id_of[name], points, descriptors, keep)
-        done = len(given)
-        progress("extract", done, len(names))
+                write_opencv_features(db, id_of[name], *features(), keep)
+                done += 1
+                progress("extract", done, len(names))
     for group, options in groups:
         for start in range(0, len(group), chunk):
             if done > 0:

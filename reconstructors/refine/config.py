@@ -65,6 +65,9 @@ class RefineConfig(ReconstructorConfig):
     pairs_min_overlap: float = field(default=0.3, metadata=_help(
         "covisible pairs: share of each view the other must see (at the scene depth) for a pair beyond the "
         "next frame"))
+    min_points: int = field(default=20, metadata=_help(
+        "a re-triangulation with fewer 3D points fails (the model is kept unrefined): a camera refined on a "
+        "handful of points is noise, and frames cannot be checked against them"))
     min_observations: int = field(default=15, metadata=_help(
         "a frame with fewer triangulated observations after refinement is deregistered and reported as lost"))
     keep_unverified: bool = field(default=True, metadata=_help(
@@ -161,6 +164,8 @@ class RefineConfig(ReconstructorConfig):
             raise ValueError(f"verify_max_error={self.verify_max_error} must be positive")
         if not 0.0 <= self.pairs_min_overlap <= 1.0:
             raise ValueError(f"pairs_min_overlap={self.pairs_min_overlap} must be in [0, 1]")
+        if self.min_points < 0:
+            raise ValueError(f"min_points={self.min_points} must be >= 0")
         if self.min_observations < 0:
             raise ValueError(f"min_observations={self.min_observations} must be >= 0")
         if self.threads == 0 or self.threads < -1:

@@ -224,19 +224,18 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
         side, octave = cfg.others_sift(sequence.width, sequence.height)
         lighter = LighterSift(names=frozenset(n for n, k in zip(names, is_key) if not k), max_image_size=side,
                               max_num_features=cfg.others_max_features, first_octave=octave)
-    given: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    given: dict[str, Callable[[], tuple[np.ndarray, np.ndarray]]] = {}
     reusing = cfg.features == "reuse" and reused is not None and any(
         index_of[n] in reused.by_frame for n, key in zip(names, is_key) if key)
+    if reusing:
+        others_side = max(16, round(cfg.others_scale * reused.side))
+        for name, key in zip(names, is_key):
+            if key and index_of[name] in reused.by_frame:
+                given[name] = functools.partial(reused.strongest, index_of[name], cfg.reuse_max_features)
+            elif not key:
+                given[name] = functools.partial(other_frame_features, sequence, index_of[name], others_side,
+                                                cfg.others_max_features)
     with timer.stage("extract"):
-        if reusing:
-            others_side = max(16, round(cfg.others_scale * reused.side))
-            for k, (name, key) in enumerate(zip(names, is_key)):
-                if key and index_of[name] in reused.by_frame:
-                    given[name] = reused.strongest(index_of[name], cfg.reuse_max_features)
-                elif not key:
-                    given[name] = other_frame_features(sequence, index_of[name], others_side,
-                                                       cfg.others_max_features)
-                    progress("describe", k + 1, len(names))
         database, extraction = extract(sequence, workdir, sfm, seed, progress, log, image_names=names,
                                        keep_mask=keep_mask, lighter=None if reusing else lighter, given=given)
     if lighter is not None and not reusing:
@@ -307,10 +306,12 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
                                           clear_points=True, options=triangulation_options(cfg, seed),
                                           refine_intrinsics=cfg.refine_focal)
     progress("triangulate", 1, 1)
-    if rec.num_points3D() == 0:
+    if rec.num_points3D() < max(cfg.min_points, 1):
         details["log_tail"] = log.tail(40)
-        raise ReconstructionFailed(f"post-refinement: no 3D point could be triangulated from the SLAM poses "
-                                   f"({matching['pairs']['verified']} verified pairs of {matching['pairs']['total']})",
+        found = "no 3D point" if rec.num_points3D() == 0 else f"only {rec.num_points3D()} 3D points (min_points={cfg.min_points})"
+        raise ReconstructionFailed(f"post-refinement: {found} could be triangulated from the SLAM poses "
+                                   f"({matching['pairs']['verified']} verified pairs of {matching['pairs']['total']}): "
+                                   f"too few to refine the camera or check the frames with",
                                    details=details, stages=timer.stages)
     details["triangulation"] = {"points3D": int(rec.num_points3D()),
                                 "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error()),

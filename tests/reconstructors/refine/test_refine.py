@@ -222,6 +222,19 @@ def test_featureless_sequence_fails_with_a_reason(room, tmp_path):
         refine_reconstruction(sequence, gt_model(sequence, frames), tmp_path / "work", config=RefineConfig(**FAST))
 
 
+def test_a_map_of_too_few_points_fails_rather_than_refine_the_camera_on_it(room, tmp_path):
+    """A re-triangulation under ``min_points`` is a failure (the caller keeps the model unrefined), not a
+    camera refined on a handful of points."""
+    frames = list(range(6))
+    enough = refine_reconstruction(room, gt_model(room, frames), tmp_path / "ok", config=RefineConfig(**FAST))
+    n = enough.details["triangulation"]["points3D"]
+    with pytest.raises(ReconstructionFailed, match=rf"only {n} 3D points \(min_points={n + 1}\)"):
+        refine_reconstruction(room, gt_model(room, frames), tmp_path / "few",
+                              config=RefineConfig(**FAST, min_points=n + 1))
+    with pytest.raises(ValueError, match="min_points"):
+        RefineConfig(min_points=-1)
+
+
 def test_config_validation_and_overrides():
     assert RefineConfig().mode == "triangulate" and RefineConfig().overlap == 20
     assert RefineConfig.from_overrides({"mode": "ba", "min_observations": "30"}) == RefineConfig(
