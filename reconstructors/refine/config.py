@@ -45,7 +45,7 @@ class RefineConfig(ReconstructorConfig):
         "OpenCV's SIFT at others_scale of the keyframes' size, and COLMAP's extraction only for keyframes the "
         "caller has none for (loop=off, backward passes: with none at all, every frame as with colmap); colmap: "
         "COLMAP's extraction for every frame (max_num_features, first_octave, double_below)"))
-    reuse_max_features: int = field(default=400, metadata=_help(
+    reuse_max_features: int = field(default=500, metadata=_help(
         "features=reuse: a keyframe's strongest features taken at most (the matching's cost grows with the "
         "square)"))
     others_scale: float = field(default=0.5, metadata=_help(
