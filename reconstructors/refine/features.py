@@ -34,16 +34,17 @@ class ReusedFeatures:
 
 def other_frame_features(sequence: Sequence, frame: int, side: int, max_features: int
                          ) -> tuple[np.ndarray, np.ndarray]:
-    """OpenCV SIFT of frame ``frame`` resized to ``side`` pixels on its longer side (never enlarged), without
-    SIFT's doubled first octave: points (N, 2) in the frame's own pixels and descriptors, at most
-    ``max_features`` of them."""
+    """OpenCV SIFT of frame ``frame`` resized to ``side`` pixels on its longer side, without SIFT's doubled
+    first octave; a frame smaller than ``side`` is not enlarged but gets the doubled octave (as COLMAP's
+    extraction of the other frames does, ``RefineConfig.others_sift``).  Points (N, 2) in the frame's own
+    pixels and descriptors, at most ``max_features`` of them."""
     gray = sequence.read_image(frame, gray=True)
     h, w = gray.shape
     scale = min(1.0, side / max(h, w))
     small = gray if scale == 1.0 else cv2.resize(gray, (max(1, round(w * scale)), max(1, round(h * scale))),
                                                  interpolation=cv2.INTER_AREA)
     points, descriptors, _ = sift_features(small, VerifyConfig(max_keypoints=max_features, min_side=0),
-                                           first_octave=0)
+                                           first_octave=-1 if side > max(h, w) else 0)
     if descriptors is None:
         return np.zeros((0, 2)), np.zeros((0, 128), np.float32)
     # pixel centres: x_small + 0.5 = s (x + 0.5) on each axis

@@ -146,10 +146,11 @@ def test_keyframes_without_reused_features_are_extracted_and_colmap_extracts_eve
 
 def test_an_other_frame_is_described_at_the_side_asked_in_its_own_pixels(room):
     small, _ = other_frame_features(room, 3, side=160, max_features=2048)
-    full, _ = other_frame_features(room, 3, side=10_000, max_features=2048)  # never enlarged
-    assert 0 < len(small) < len(full)
-    assert small[:, 0].max() > 0.75 * SIZE[0] and full[:, 0].max() < SIZE[0]
-    few, descriptors = other_frame_features(room, 3, side=10_000, max_features=20)
+    own, _ = other_frame_features(room, 3, side=max(SIZE), max_features=2048)
+    finer, _ = other_frame_features(room, 3, side=10_000, max_features=2048)  # not enlarged: SIFT's doubling
+    assert 0 < len(small) < len(own) < len(finer)
+    assert small[:, 0].max() > 0.75 * SIZE[0] and finer[:, 0].max() < SIZE[0]
+    few, descriptors = other_frame_features(room, 3, side=max(SIZE), max_features=20)
     assert len(few) == len(descriptors) <= 20
 
 
