@@ -291,10 +291,10 @@ def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progre
         details["intrinsics_source"] = f"known_intrinsics=false: self-calibrated from f = {FOCAL_PRIOR_FACTOR} max(W, H)"
     if keep_mask is None and reads_mask_folder(cfg.use_masks, sequence):
         keep_mask = sequence.read_mask
+    index_of = {image_name(sequence, i): i for i in range(len(sequence))}
     if keep_mask is not None:
         mask_dir = workdir / "masks"
         mask_dir.mkdir(parents=True, exist_ok=True)
-        index_of = {image_name(sequence, i): i for i in range(len(sequence))}
         for name in (n for n in names if n not in given):  # the given frames' masks are applied here
             keep = keep_mask(index_of[name])
             keep = np.ones((sequence.height, sequence.width), bool) if keep is None else keep
@@ -325,7 +325,6 @@ def extract(sequence: Sequence, workdir: Path, cfg: SfmConfig, seed: int, progre
     progress("extract", 0, len(names))
     done = 0
     if given:
-        index_of = {image_name(sequence, i): i for i in range(len(sequence))}
         with pycolmap.Database.open(database) as db:
             id_of = {im.name: int(im.image_id) for im in db.read_all_images()}
             for name, features in given.items():

@@ -70,17 +70,22 @@ def upsampling(shape: tuple[int, ...], config: VerifyConfig) -> int:
     return max(1, int(np.ceil(config.min_side / max(min(shape[:2]), 1))))
 
 
-def sift_features(gray: np.ndarray, config: VerifyConfig, first_octave: int = -1
+def sift_features(gray: np.ndarray, config: VerifyConfig, first_octave: int = -1, max_side: int | None = None
                   ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """SIFT keypoints (pixel coordinates of ``gray``, (N, 2)), descriptors and detector responses (N,),
-    upsampled per ``min_side``; ``first_octave`` -1 (OpenCV's: that image doubled first) or 0 (at that size:
-    about a third of the cost, and fewer keypoints)."""
+    upsampled per ``min_side``, or shrunk (area averaging) to at most ``max_side`` pixels on the longer side;
+    ``first_octave`` -1 (OpenCV's: that image doubled first) or 0 (at that size: about a third of the cost,
+    and fewer keypoints)."""
     import cv2
 
     if first_octave not in (-1, 0):
         raise ValueError(f"first_octave must be -1 or 0, got {first_octave}")
     f = upsampling(gray.shape, config)
     img = cv2.resize(gray, None, fx=f, fy=f, interpolation=cv2.INTER_LINEAR) if f > 1 else gray
+    if max_side is not None and max(img.shape[:2]) > max_side:
+        shrink = max_side / max(img.shape[:2])
+        img = cv2.resize(img, (max(1, round(img.shape[1] * shrink)), max(1, round(img.shape[0] * shrink))),
+                         interpolation=cv2.INTER_AREA)
     if first_octave == 0:  # OpenCV's SIFT doubles what it is given: give it half
         img = cv2.resize(img, (max(1, round(img.shape[1] / 2)), max(1, round(img.shape[0] / 2))),
                          interpolation=cv2.INTER_AREA)

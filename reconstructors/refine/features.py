@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Mapping
 
-import cv2
 import numpy as np
 
 from reconstructors.loop.verify import Features, VerifyConfig, sift_features
@@ -39,14 +38,8 @@ def other_frame_features(sequence: Sequence, frame: int, side: int, max_features
     extraction of the other frames does, ``RefineConfig.others_sift``).  Points (N, 2) in the frame's own
     pixels and descriptors, at most ``max_features`` of them."""
     gray = sequence.read_image(frame, gray=True)
-    h, w = gray.shape
-    scale = min(1.0, side / max(h, w))
-    small = gray if scale == 1.0 else cv2.resize(gray, (max(1, round(w * scale)), max(1, round(h * scale))),
-                                                 interpolation=cv2.INTER_AREA)
-    points, descriptors, _ = sift_features(small, VerifyConfig(max_keypoints=max_features, min_side=0),
-                                           first_octave=-1 if side > max(h, w) else 0)
+    points, descriptors, _ = sift_features(gray, VerifyConfig(max_keypoints=max_features, min_side=0),
+                                           first_octave=-1 if side > max(gray.shape) else 0, max_side=side)
     if descriptors is None:
         return np.zeros((0, 2)), np.zeros((0, 128), np.float32)
-    # pixel centres: x_small + 0.5 = s (x + 0.5) on each axis
-    s = np.array([small.shape[1] / w, small.shape[0] / h])
-    return (points + 0.5) / s - 0.5, descriptors
+    return points, descriptors

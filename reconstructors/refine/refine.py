@@ -308,7 +308,8 @@ def refine_reconstruction(sequence: Sequence, reconstruction, workdir: str | Pat
     progress("triangulate", 1, 1)
     if rec.num_points3D() < max(cfg.min_points, 1):
         details["log_tail"] = log.tail(40)
-        found = "no 3D point" if rec.num_points3D() == 0 else f"only {rec.num_points3D()} 3D points (min_points={cfg.min_points})"
+        n = rec.num_points3D()
+        found = "no 3D point" if n == 0 else f"only {n} 3D points (min_points={cfg.min_points})"
         raise ReconstructionFailed(f"post-refinement: {found} could be triangulated from the SLAM poses "
                                    f"({matching['pairs']['verified']} verified pairs of {matching['pairs']['total']}): "
                                    f"too few to refine the camera or check the frames with",
