@@ -96,6 +96,10 @@ class CalibConfig:
     fov_prior_deg: float = field(default=65.0, metadata={"help": "fallback field of view on the longer side"})
     view_graph_calibration: bool = field(default=True, metadata={
         "help": "estimate focal priors from fundamental matrices (pycolmap.calibrate_view_graph) before GLOMAP"})
+    glomap_tracks_per_view: int = field(default=200, metadata={"help": (
+        "GLOMAP's global positioning and the bundle adjustments after it run on the longest tracks, taken until "
+        "every frame is in this many (GLOMAP's track_required_tracks_per_view); its retriangulation and last "
+        "adjustment then use every match (default 200; 0 = every track, GLOMAP's own default)")})
     num_threads: int = field(default=1, metadata={"help": (
         "threads for the mappers (default 1: multi-threaded COLMAP/GLOMAP is not deterministic), and for SIFT "
         "when more than feature_threads")})
@@ -126,6 +130,8 @@ class CalibConfig:
             raise ValueError(f"n_init must be >= 2, got {self.n_init}")
         if self.degenerate_retries < 0 or self.min_points_per_frame < 0:
             raise ValueError("degenerate_retries and min_points_per_frame must be >= 0")
+        if self.glomap_tracks_per_view < 0:
+            raise ValueError(f"glomap_tracks_per_view must be >= 0 (0 = every track), got {self.glomap_tracks_per_view}")
         if self.min_flow_halvings < 0:
             raise ValueError(f"min_flow_halvings must be >= 0, got {self.min_flow_halvings}")
         if self.sharpness_window < 0:

@@ -269,6 +269,8 @@ def _run_mapper(mapper: str, database: Path, image_root: Path, out: Path, config
         options = pycolmap.GlobalPipelineOptions(num_threads=config.num_threads, random_seed=seed)
         options.mapper.num_threads = config.num_threads
         options.mapper.random_seed = seed
+        if config.glomap_tracks_per_view > 0:
+            options.mapper.track_required_tracks_per_view = config.glomap_tracks_per_view
         return pycolmap.global_mapping(database, image_root, out, options)
     database_ready()  # the incremental mapper does not write to the database
     options = pycolmap.IncrementalPipelineOptions(num_threads=config.num_threads, random_seed=seed)

@@ -302,6 +302,34 @@ def test_the_incremental_mappers_global_adjustments_follow_the_ratio(room, tmp_p
 
 
 @pytest.mark.slow
+def test_glomap_positions_the_cameras_on_the_longest_tracks_and_still_calibrates(room, tmp_path, monkeypatch):
+    """``glomap_tracks_per_view`` reaches GLOMAP's track selection (0: GLOMAP's own default, every track), and
+    either way the focal is found."""
+    import pycolmap
+
+    seen = []
+    original = pycolmap.global_mapping
+
+    def spy(database, image_root, out, options):
+        seen.append(options.mapper.track_required_tracks_per_view)
+        return original(database, image_root, out, options)
+
+    monkeypatch.setattr(pycolmap, "global_mapping", spy)
+    every_track = pycolmap.GlobalMapperOptions().track_required_tracks_per_view
+    focal = {}
+    for tracks in (0, CalibConfig().glomap_tracks_per_view):
+        config = CalibConfig(n_init=30, mappers=("glomap",), glomap_tracks_per_view=tracks)
+        result = initialise_intrinsics(room, tmp_path / str(tracks), config, seed=0)
+        assert result.path == "glomap", result.reason
+        focal[tracks] = result.intrinsics.focal
+    assert seen == [every_track, CalibConfig().glomap_tracks_per_view] and 0 < seen[1] < every_track
+    for value in focal.values():
+        assert abs(value - room.intrinsics.focal) / room.intrinsics.focal < MAX_FOCAL_ERROR
+    with pytest.raises(ValueError, match="glomap_tracks_per_view"):
+        CalibConfig(glomap_tracks_per_view=-1)
+
+
+@pytest.mark.slow
 def test_sequential_matching_pairs_each_frame_with_its_next_ones_and_still_calibrates(room, tmp_path):
     """``matching=sequential`` matches only each selected frame's next ``overlap`` frames (and the 2^k-th
     beyond); the answer keeps its focal."""
