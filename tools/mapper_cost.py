@@ -2,17 +2,20 @@
 
 Builds the database the default self-calibration builds (its frame selection, classical masks, SIFT and
 matching) in OUT, then runs each named mapper (glomap, incremental) alone on a fresh copy of it, printing its
-wall and CPU seconds, registered frames, points and camera.  ``-v`` lets COLMAP log its stages and timings.
+wall and CPU seconds, registered frames, points and camera.  ``KEY=VALUE`` arguments set the self-calibration's
+options (``CalibConfig`` fields, e.g. ``glomap_tracks_per_view=0``); ``-v`` lets COLMAP log its stages and
+timings.
 
-    .venv/bin/python tools/mapper_cost.py SEQUENCE_FOLDER OUT glomap,incremental [-v]
+    .venv/bin/python tools/mapper_cost.py SEQUENCE_FOLDER OUT glomap,incremental [KEY=VALUE ...] [-v]
 
-A second call with the same OUT reuses the database.
+A second call with the same OUT reuses the database (built with the options of the first).
 """
 
 from __future__ import annotations
 
 import shutil
 import sys
+import dataclasses
 from pathlib import Path
 
 from reconstructors.calib import CalibConfig
@@ -23,6 +26,17 @@ from wildbench.core.sequence import Sequence
 from wildbench.core.timing import Stopwatch
 
 
+def _parse(kind: type, text: str) -> object:
+    """A ``KEY=VALUE`` argument's value as the option's type (booleans as true/false, tuples comma-separated)."""
+    if kind is bool:
+        if text.lower() not in ("true", "false", "1", "0"):
+            sys.exit(f"not a boolean: {text!r}")
+        return text.lower() in ("true", "1")
+    if kind is tuple:
+        return tuple(text.split(","))
+    return kind(text)
+
+
 def main(argv: list[str]) -> None:
     if len(argv) < 3:
         sys.exit(__doc__)
@@ -30,7 +44,12 @@ def main(argv: list[str]) -> None:
 
     sequence, work, mappers = Sequence.load(argv[0]), Path(argv[1]), argv[2].split(",")
     work.mkdir(parents=True, exist_ok=True)
-    config = CalibConfig()
+    types = {f.name: type(f.default) for f in dataclasses.fields(CalibConfig)}
+    overrides = dict(arg.split("=", 1) for arg in argv[3:] if "=" in arg)
+    unknown = sorted(set(overrides) - set(types))
+    if unknown:
+        sys.exit(f"unknown CalibConfig option(s) {unknown}")
+    config = CalibConfig(**{key: _parse(types[key], value) for key, value in overrides.items()})
     built = work / "built.db"
     if not built.is_file():
         frames, _ = select_init_frames(sequence, config)
