@@ -15,26 +15,16 @@ from __future__ import annotations
 
 import shutil
 import sys
-import dataclasses
 from pathlib import Path
 
 from reconstructors.calib import CalibConfig
 from reconstructors.calib import init as calib_init
 from reconstructors.calib.select import select_init_frames
 from reconstructors.priors.classical_masks import ClassicalMasks
+from wildbench.core.config import from_overrides, parse_set_options
+from wildbench.core.errors import ConfigError
 from wildbench.core.sequence import Sequence
 from wildbench.core.timing import Stopwatch
-
-
-def _parse(kind: type, text: str) -> object:
-    """A ``KEY=VALUE`` argument's value as the option's type (booleans as true/false, tuples comma-separated)."""
-    if kind is bool:
-        if text.lower() not in ("true", "false", "1", "0"):
-            sys.exit(f"not a boolean: {text!r}")
-        return text.lower() in ("true", "1")
-    if kind is tuple:
-        return tuple(text.split(","))
-    return kind(text)
 
 
 def main(argv: list[str]) -> None:
@@ -44,12 +34,11 @@ def main(argv: list[str]) -> None:
 
     sequence, work, mappers = Sequence.load(argv[0]), Path(argv[1]), argv[2].split(",")
     work.mkdir(parents=True, exist_ok=True)
-    types = {f.name: type(f.default) for f in dataclasses.fields(CalibConfig)}
-    overrides = dict(arg.split("=", 1) for arg in argv[3:] if "=" in arg)
-    unknown = sorted(set(overrides) - set(types))
-    if unknown:
-        sys.exit(f"unknown CalibConfig option(s) {unknown}")
-    config = CalibConfig(**{key: _parse(types[key], value) for key, value in overrides.items()})
+    try:
+        config = from_overrides(CalibConfig, parse_set_options([arg for arg in argv[3:] if arg != "-v"]),
+                                what="the self-calibration")
+    except ConfigError as exc:
+        sys.exit(str(exc))
     built = work / "built.db"
     if not built.is_file():
         frames, _ = select_init_frames(sequence, config)
